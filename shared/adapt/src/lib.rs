@@ -1,0 +1,1 @@
+//! sol-adapt: placeholder, filled in by its issue.

@@ -1,0 +1,1 @@
+//! sol-datasets: placeholder, filled in by its issue.

@@ -1,0 +1,18 @@
+//! sol-geometry: rigid and similarity transforms, the pinhole camera, and trajectory alignment.
+//!
+//! Poses are `nalgebra::Isometry3<f64>` (camera-to-world unless a name says otherwise); this crate
+//! adds the Lie-algebra maps SLAM needs ([`se3`]), the similarity type for scale-free evaluation
+//! ([`sim3`]), and a pinhole camera whose intrinsics follow image resizes ([`camera`]).
+//!
+//! ```
+//! use sol_geometry::camera::PinholeCamera;
+//! let cam = PinholeCamera::new(585.0, 585.0, 320.0, 240.0, 640, 480).unwrap();
+//! let net = cam.resized(224, 224);
+//! assert!((net.fx - 585.0 * 224.0 / 640.0).abs() < 1e-12);
+//! ```
+
+pub mod camera;
+pub mod se3;
+
+pub use camera::{CameraError, Distortion, PinholeCamera};
+pub use nalgebra::{Isometry3, Matrix3, Matrix4, Point2, Point3, UnitQuaternion, Vector3};

@@ -1,0 +1,1 @@
+//! sol-ipc: placeholder, filled in by its issue.

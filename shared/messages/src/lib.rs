@@ -1,0 +1,1 @@
+//! sol-messages: placeholder, filled in by its issue.

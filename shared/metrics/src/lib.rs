@@ -1,0 +1,1 @@
+//! sol-metrics: placeholder, filled in by its issue.

@@ -1,0 +1,1 @@
+//! sol-networks: placeholder, filled in by its issue.

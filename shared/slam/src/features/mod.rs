@@ -1,0 +1,1 @@
+//! ORB features: pyramid, FAST, orientation, steered BRIEF, matching.
