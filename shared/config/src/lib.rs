@@ -138,6 +138,20 @@ mod tests {
     }
 
     #[test]
+    fn shipped_configs_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                SolConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 3, "expected the shipped configs in {}", dir.display());
+    }
+
+    #[test]
     fn empty_file_gives_defaults() {
         let cfg = SolConfig::from_toml_str("", Path::new("empty.toml")).unwrap();
         assert_eq!(cfg, SolConfig::default());

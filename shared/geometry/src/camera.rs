@@ -233,9 +233,10 @@ mod tests {
     fn resize_keeps_rays() {
         let cam = PinholeCamera::new(585.0, 585.0, 319.5, 239.5, 640, 480).unwrap();
         let small = cam.resized(320, 240);
-        // Pixel centre (u + 0.5) scales by 0.5.
-        let r1 = cam.ray(100.5 * 2.0 - 0.5, 50.0 * 2.0 + 0.5);
-        let r2 = small.ray(100.0, 50.25);
+        // Pixel edges scale: small pixel u_s sits at big pixel 2·(u_s + 0.5) − 0.5.
+        let (us, vs) = (100.0, 50.25);
+        let r1 = cam.ray(2.0 * (us + 0.5) - 0.5, 2.0 * (vs + 0.5) - 0.5);
+        let r2 = small.ray(us, vs);
         assert!((r1 - r2).norm() < 1e-9);
     }
 }
