@@ -1,1 +1,109 @@
-//! sol-messages: placeholder, filled in by its issue.
+//! sol-messages: the fixed-layout message types that sol's services exchange over iceoryx2.
+//!
+//! Every topic carries a `#[repr(C)]` + [`ZeroCopySend`] *user header* and, for images, a dynamically
+//! sized payload slice (`[u8]` pixels, `[f32]` depth in metres, `[FeatureMatch]`). Small messages
+//! (pose, loss report, heartbeat, control) are fixed-size and carry no slice.
+//!
+//! Layout rules, checked by the tests at the bottom of each module:
+//! - fields ordered 8-byte first, then 4-byte, with explicit `reserved` padding, so no header has
+//!   implicit padding bytes (shared memory is read by other processes; no uninitialised bytes);
+//! - enums are `#[repr(C)]` fieldless (4 bytes) with explicit discriminants;
+//! - every header carries a sequence number, a publish time (`publish_ns`, CLOCK_MONOTONIC, so it
+//!   is comparable across processes on one machine) and an `origin`: a random `u64` chosen when the
+//!   publisher is created, so a restarted publisher is recognised although its sequence restarts.
+//!
+//! The [`Header`] trait gives `sol-ipc` uniform access to `seq`, `origin` and `publish_ns`, which the
+//! transport stamps itself on send and uses for latency statistics and restart detection.
+//!
+//! ```
+//! use sol_messages::{FrameHeader, PixelFormat, Header};
+//! let mut h = FrameHeader { width: 640, height: 480, stride: 640 * 3, format: PixelFormat::Rgb8, ..Default::default() };
+//! h.seq = 7;
+//! assert_eq!(h.payload_len(), 640 * 480 * 3);
+//! assert_eq!(Header::seq(&h), 7);
+//! ```
+#![warn(missing_docs)]
+
+mod control;
+mod images;
+mod slam;
+
+pub use control::{Control, ControlCommand, Heartbeat, ServiceKind};
+pub use images::{DepthHeader, FrameHeader, LabelKind, LabelsHeader, PixelFormat};
+pub use slam::{FeatureMatch, KeyframeHeader, LossReport, PoseMsg, TrackingState};
+
+/// Re-export so downstream crates can name the trait without depending on iceoryx2 directly.
+pub use iceoryx2::prelude::ZeroCopySend;
+
+/// Sentinel for "no sequence number" (e.g. a heartbeat before the first frame).
+pub const NO_SEQ: u64 = u64::MAX;
+
+/// Uniform access to the transport-relevant fields of every message header.
+///
+/// `sol-ipc` stamps `origin` and `publish_ns` on send, so services only fill the domain fields.
+pub trait Header: Copy + Default + core::fmt::Debug + ZeroCopySend + 'static {
+    /// The sequence number the message refers to (frame seq, keyframe seq, step, counter…).
+    fn seq(&self) -> u64;
+    /// Random id of the publisher instance that sent the message.
+    fn origin(&self) -> u64;
+    /// Sets the publisher instance id (done by the transport).
+    fn set_origin(&mut self, origin: u64);
+    /// CLOCK_MONOTONIC nanoseconds at publish.
+    fn publish_ns(&self) -> u64;
+    /// Sets the publish time (done by the transport right before sending).
+    fn set_publish_ns(&mut self, ns: u64);
+}
+
+/// Implements [`Header`] for a struct with fields `origin`, `publish_ns` and the given seq field.
+macro_rules! impl_header {
+    ($t:ty, $seq:ident) => {
+        impl $crate::Header for $t {
+            fn seq(&self) -> u64 {
+                self.$seq
+            }
+            fn origin(&self) -> u64 {
+                self.origin
+            }
+            fn set_origin(&mut self, origin: u64) {
+                self.origin = origin;
+            }
+            fn publish_ns(&self) -> u64 {
+                self.publish_ns
+            }
+            fn set_publish_ns(&mut self, ns: u64) {
+                self.publish_ns = ns;
+            }
+        }
+    };
+}
+pub(crate) use impl_header;
+
+/// A 3×4 row-major rigid transform `[R | t]`; the identity.
+pub const IDENTITY_3X4: [f64; 12] = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn is_zero_copy<T: ZeroCopySend>() {}
+
+    #[test]
+    fn all_types_are_zero_copy_send() {
+        is_zero_copy::<FrameHeader>();
+        is_zero_copy::<DepthHeader>();
+        is_zero_copy::<LabelsHeader>();
+        is_zero_copy::<PoseMsg>();
+        is_zero_copy::<KeyframeHeader>();
+        is_zero_copy::<FeatureMatch>();
+        is_zero_copy::<LossReport>();
+        is_zero_copy::<Heartbeat>();
+        is_zero_copy::<Control>();
+    }
+
+    #[test]
+    fn type_names_are_stable() {
+        // SAFETY: `type_name` is only unsafe because iceoryx2 uses it for type matching.
+        let name = unsafe { <FrameHeader as ZeroCopySend>::type_name() };
+        assert_eq!(name, "sol::FrameHeader");
+    }
+}

@@ -1,0 +1,150 @@
+//! Supervision topics: heartbeats and control commands.
+
+use crate::impl_header;
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Which service a message comes from or is meant for.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
+#[type_name("sol::ServiceKind")]
+pub enum ServiceKind {
+    /// Everyone (broadcast target).
+    #[default]
+    Any = 0,
+    /// The `sol run` supervisor.
+    Supervisor = 1,
+    /// Camera reader.
+    Camera = 2,
+    /// Depth / segmentation inference (and adaptation).
+    Depth = 3,
+    /// Pseudo RGB-D SLAM.
+    Slam = 4,
+    /// Stand-alone adaptation process, if split from depth.
+    Adapt = 5,
+    /// Test or benchmark tools.
+    Tool = 6,
+}
+
+impl ServiceKind {
+    /// Short lowercase name used in file names, binary names and topics.
+    pub fn name(self) -> &'static str {
+        match self {
+            ServiceKind::Any => "any",
+            ServiceKind::Supervisor => "supervisor",
+            ServiceKind::Camera => "camera",
+            ServiceKind::Depth => "depth",
+            ServiceKind::Slam => "slam",
+            ServiceKind::Adapt => "adapt",
+            ServiceKind::Tool => "tool",
+        }
+    }
+
+    /// Parses [`ServiceKind::name`] back.
+    pub fn from_name(name: &str) -> Option<Self> {
+        [
+            ServiceKind::Any,
+            ServiceKind::Supervisor,
+            ServiceKind::Camera,
+            ServiceKind::Depth,
+            ServiceKind::Slam,
+            ServiceKind::Adapt,
+            ServiceKind::Tool,
+        ]
+        .into_iter()
+        .find(|k| k.name() == name)
+    }
+
+    /// Whether a control message addressed to `target` concerns `self`.
+    pub fn is_addressed_by(self, target: ServiceKind) -> bool {
+        target == ServiceKind::Any || target == self
+    }
+}
+
+/// Liveness signal every service sends periodically (fixed size).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("sol::Heartbeat")]
+pub struct Heartbeat {
+    /// Increments with every heartbeat of this process.
+    pub counter: u64,
+    /// CLOCK_MONOTONIC ns when the heartbeat was made.
+    pub time_ns: u64,
+    /// Last sequence number the service finished ([`crate::NO_SEQ`] if none yet).
+    pub last_seq: u64,
+    /// CLOCK_MONOTONIC ns at publish (stamped by the transport).
+    pub publish_ns: u64,
+    /// Random id of the publisher instance (stamped by the transport).
+    pub origin: u64,
+    /// Sending service.
+    pub service: ServiceKind,
+    /// OS process id of the sender.
+    pub pid: u32,
+}
+impl_header!(Heartbeat, counter);
+
+/// What a [`Control`] asks for or reports.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("sol::ControlCommand")]
+pub enum ControlCommand {
+    /// No-op (default value of a fresh loan).
+    #[default]
+    Nop = 0,
+    /// Stop and exit cleanly (supervisor → services).
+    Shutdown = 1,
+    /// Freeze the network weights (supervisor's stop rule → depth/adapt).
+    StopLearning = 2,
+    /// A consumer finished frame `arg` (lockstep pacing; consumer → camera).
+    Ack = 3,
+    /// The camera published its last frame, `arg` = its seq (camera → supervisor).
+    EndOfStream = 4,
+    /// A service finished its start-up and is ready (service → supervisor), `arg` = pid.
+    Ready = 5,
+}
+
+/// A command or notification between services (fixed size).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("sol::Control")]
+pub struct Control {
+    /// Command argument (frame seq for `Ack` / `EndOfStream`).
+    pub arg: u64,
+    /// CLOCK_MONOTONIC ns at publish (stamped by the transport).
+    pub publish_ns: u64,
+    /// Random id of the publisher instance (stamped by the transport).
+    pub origin: u64,
+    /// The command.
+    pub command: ControlCommand,
+    /// Who it is for ([`ServiceKind::Any`] = everyone).
+    pub target: ServiceKind,
+    /// Who sent it.
+    pub sender: ServiceKind,
+    /// Explicit padding, keep 0.
+    pub reserved: u32,
+}
+impl_header!(Control, arg);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{offset_of, size_of};
+
+    #[test]
+    fn layouts_have_no_implicit_padding() {
+        assert_eq!(size_of::<ServiceKind>(), 4);
+        assert_eq!(size_of::<Heartbeat>(), 48);
+        assert_eq!(offset_of!(Heartbeat, pid), 44);
+        assert_eq!(size_of::<Control>(), 40);
+        assert_eq!(offset_of!(Control, reserved), 36);
+    }
+
+    #[test]
+    fn service_names_round_trip() {
+        for k in [ServiceKind::Camera, ServiceKind::Depth, ServiceKind::Slam] {
+            assert_eq!(ServiceKind::from_name(k.name()), Some(k));
+        }
+        assert_eq!(ServiceKind::from_name("nope"), None);
+        assert!(ServiceKind::Depth.is_addressed_by(ServiceKind::Any));
+        assert!(!ServiceKind::Depth.is_addressed_by(ServiceKind::Slam));
+    }
+}

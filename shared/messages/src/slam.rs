@@ -1,0 +1,173 @@
+//! SLAM and adaptation topics: poses, keyframe bundles with matches, loss reports.
+
+use crate::impl_header;
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Tracking state of the SLAM front end for one frame.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("sol::TrackingState")]
+pub enum TrackingState {
+    /// No map yet.
+    #[default]
+    NotInitialised = 0,
+    /// Tracking.
+    Ok = 1,
+    /// Lost for a few frames, relocalising.
+    RecentlyLost = 2,
+    /// Lost.
+    Lost = 3,
+}
+
+/// Estimated camera pose of one frame (fixed size, no payload).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("sol::PoseMsg")]
+pub struct PoseMsg {
+    /// Sequence number of the frame.
+    pub frame_seq: u64,
+    /// Dataset timestamp of the frame, seconds.
+    pub dataset_time_s: f64,
+    /// Camera-to-world transform, 3×4 row-major `[R | t]`.
+    pub camera_to_world: [f64; 12],
+    /// CLOCK_MONOTONIC ns at publish (stamped by the transport).
+    pub publish_ns: u64,
+    /// Random id of the publisher instance (stamped by the transport).
+    pub origin: u64,
+    /// Tracking state for this frame.
+    pub state: TrackingState,
+    /// Explicit padding, keep 0.
+    pub reserved: u32,
+}
+impl_header!(PoseMsg, frame_seq);
+
+impl Default for PoseMsg {
+    fn default() -> Self {
+        Self {
+            frame_seq: 0,
+            dataset_time_s: 0.0,
+            camera_to_world: crate::IDENTITY_3X4,
+            publish_ns: 0,
+            origin: 0,
+            state: TrackingState::NotInitialised,
+            reserved: 0,
+        }
+    }
+}
+
+/// One feature correspondence between a keyframe and a neighbour frame.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("sol::FeatureMatch")]
+pub struct FeatureMatch {
+    /// Pixel u in the keyframe.
+    pub u_kf: f32,
+    /// Pixel v in the keyframe.
+    pub v_kf: f32,
+    /// Map-point depth in the keyframe, metres (0 if none).
+    pub depth_kf: f32,
+    /// Pixel u in the neighbour.
+    pub u_nb: f32,
+    /// Pixel v in the neighbour.
+    pub v_nb: f32,
+    /// Map-point depth in the neighbour, metres (0 if none).
+    pub depth_nb: f32,
+}
+
+/// Header of a keyframe bundle for adaptation; payload `[FeatureMatch]` of `n_matches`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("sol::KeyframeHeader")]
+pub struct KeyframeHeader {
+    /// Frame sequence number of the keyframe.
+    pub keyframe_seq: u64,
+    /// Frame sequence number of the neighbour frame.
+    pub neighbour_seq: u64,
+    /// Dataset timestamp of the keyframe.
+    pub keyframe_time_s: f64,
+    /// Dataset timestamp of the neighbour.
+    pub neighbour_time_s: f64,
+    /// Relative pose keyframe ← neighbour, 3×4 row-major.
+    pub t_kf_from_neighbour: [f64; 12],
+    /// CLOCK_MONOTONIC ns at publish (stamped by the transport).
+    pub publish_ns: u64,
+    /// Random id of the publisher instance (stamped by the transport).
+    pub origin: u64,
+    /// Number of matches in the payload.
+    pub n_matches: u32,
+    /// Explicit padding, keep 0.
+    pub reserved: u32,
+}
+impl_header!(KeyframeHeader, keyframe_seq);
+
+impl Default for KeyframeHeader {
+    fn default() -> Self {
+        Self {
+            keyframe_seq: 0,
+            neighbour_seq: 0,
+            keyframe_time_s: 0.0,
+            neighbour_time_s: 0.0,
+            t_kf_from_neighbour: crate::IDENTITY_3X4,
+            publish_ns: 0,
+            origin: 0,
+            n_matches: 0,
+            reserved: 0,
+        }
+    }
+}
+
+/// Losses of one adaptation step (fixed size), consumed by the supervisor's stop rule.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("sol::LossReport")]
+pub struct LossReport {
+    /// Adaptation step counter.
+    pub step: u64,
+    /// Total weighted loss.
+    pub total: f64,
+    /// Photometric term.
+    pub photometric: f64,
+    /// Smoothness term.
+    pub smoothness: f64,
+    /// Geometric (sparse) term.
+    pub geometric: f64,
+    /// Depth consistency term.
+    pub depth: f64,
+    /// Learning rate used.
+    pub lr: f64,
+    /// Wall time of the step in milliseconds.
+    pub step_ms: f64,
+    /// Keyframe sequence number the step trained on.
+    pub keyframe_seq: u64,
+    /// CLOCK_MONOTONIC ns at publish (stamped by the transport).
+    pub publish_ns: u64,
+    /// Random id of the publisher instance (stamped by the transport).
+    pub origin: u64,
+}
+impl_header!(LossReport, step);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{offset_of, size_of};
+
+    #[test]
+    fn layouts_have_no_implicit_padding() {
+        assert_eq!(size_of::<TrackingState>(), 4);
+        assert_eq!(size_of::<PoseMsg>(), 8 * 2 + 96 + 16 + 8);
+        assert_eq!(offset_of!(PoseMsg, state), 128);
+        assert_eq!(size_of::<FeatureMatch>(), 24);
+        assert_eq!(size_of::<KeyframeHeader>(), 32 + 96 + 16 + 8);
+        assert_eq!(offset_of!(KeyframeHeader, reserved), 148);
+        assert_eq!(size_of::<LossReport>(), 88);
+    }
+
+    #[test]
+    fn defaults_are_identity() {
+        assert_eq!(PoseMsg::default().camera_to_world, crate::IDENTITY_3X4);
+        assert_eq!(
+            KeyframeHeader::default().t_kf_from_neighbour,
+            crate::IDENTITY_3X4
+        );
+    }
+}
