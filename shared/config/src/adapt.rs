@@ -1,16 +1,298 @@
-//! `[adapt]` section of the run configuration.
+//! `[adapt]` section of the run configuration: online adaptation of the depth network.
+//!
+//! Every constant of the paper (Method C–E and Implementation Details) has its documented
+//! default here. Consumed by `sol-adapt` (SDD, DCE, losses, learning loop) and by the
+//! supervisor (the stop-learning rule).
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// Settings of the `[adapt]` section; `Default` holds the documented defaults.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
-pub struct AdaptConfig {}
+pub struct AdaptConfig {
+    /// Master switch; `sol run --no-adapt` sets it to false (the paper's "w/o OL" rows).
+    pub enabled: bool,
+    /// Sparse depth densification (paper §III-C).
+    pub sdd: SddConfig,
+    /// Dynamic consistency enhancement (paper §III-D).
+    pub dce: DceConfig,
+    /// Loss weights (paper §III-E).
+    pub loss: LossConfig,
+    /// Optimiser and schedule (paper §IV-A).
+    pub optim: OptimConfig,
+    /// Stop-learning rule (paper §IV-A, "SL strategy").
+    pub stop: StopConfig,
+    /// Ablation switches (paper Table "Ablation study").
+    pub ablation: AblationConfig,
+}
+
+impl Default for AdaptConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            sdd: SddConfig::default(),
+            dce: DceConfig::default(),
+            loss: LossConfig::default(),
+            optim: OptimConfig::default(),
+            stop: StopConfig::default(),
+            ablation: AblationConfig::default(),
+        }
+    }
+}
+
+/// Sparse depth densification parameters.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SddConfig {
+    /// The image is divided into `grid`×`grid` cells (paper: d = 20).
+    pub grid: u32,
+    /// Empty cells take the mean of this many nearest same-class sparse points (paper: 5).
+    pub k_nearest: u32,
+    /// Triangulated points with a ray angle below this (degrees) are rejected (low parallax).
+    pub min_parallax_deg: f64,
+    /// Triangulated points nearer than this (SLAM units) are rejected.
+    pub min_depth: f64,
+}
+
+impl Default for SddConfig {
+    fn default() -> Self {
+        Self {
+            grid: 20,
+            k_nearest: 5,
+            min_parallax_deg: 1.0,
+            min_depth: 1e-3,
+        }
+    }
+}
+
+/// Dynamic consistency enhancement parameters.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DceConfig {
+    /// IoU threshold τ_s for the semantic consistency mask M_sc (paper: 0.85).
+    pub iou_threshold: f64,
+    /// Fraction of valid pixels with the lowest W_s masked by M_gc (paper: 0.2).
+    pub gc_lowest_fraction: f64,
+}
+
+impl Default for DceConfig {
+    fn default() -> Self {
+        Self {
+            iou_threshold: 0.85,
+            gc_lowest_fraction: 0.2,
+        }
+    }
+}
+
+/// Loss weights: L = W_s·L_p + λ1·L_s + M·(λ2·L_g + λ3·L_d).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossConfig {
+    /// SSIM / L1 balance α of the photometric loss (paper: 0.85).
+    pub alpha: f64,
+    /// λ1, edge-aware smoothness (paper: 0.1).
+    pub lambda_smooth: f64,
+    /// λ2, geometry consistency (paper: 0.1).
+    pub lambda_geometric: f64,
+    /// λ3, densified-depth consistency (paper: 0.1).
+    pub lambda_depth: f64,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        Self {
+            alpha: 0.85,
+            lambda_smooth: 0.1,
+            lambda_geometric: 0.1,
+            lambda_depth: 0.1,
+        }
+    }
+}
+
+/// Adam optimiser and learning-rate schedule.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimConfig {
+    /// Adam β1 (paper: 0.9).
+    pub beta1: f64,
+    /// Adam β2 (paper: 0.99).
+    pub beta2: f64,
+    /// Initial learning rate (paper: 1e-4).
+    pub lr: f64,
+    /// Multiplicative decay of the learning rate (paper: 0.1) ...
+    pub lr_decay: f64,
+    /// ... applied every this many steps (paper: 100).
+    pub lr_decay_every: u32,
+    /// Samples (keyframe pairs) per learning step (paper: 4).
+    pub batch_size: u32,
+    /// Keyframe pairs kept in the sample buffer (newest replace oldest).
+    pub buffer_size: u32,
+}
+
+impl Default for OptimConfig {
+    fn default() -> Self {
+        Self {
+            beta1: 0.9,
+            beta2: 0.99,
+            lr: 1e-4,
+            lr_decay: 0.1,
+            lr_decay_every: 100,
+            batch_size: 4,
+            buffer_size: 16,
+        }
+    }
+}
+
+/// Stop-learning rule: after `min_steps`, stop when the population variance of the last
+/// `window` EMA values of the total loss is below `tau`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct StopConfig {
+    /// N: no stop before this many learning steps (paper: 300).
+    pub min_steps: u32,
+    /// L: number of consecutive EMA values whose variance is tested (paper: 50).
+    pub window: u32,
+    /// τ: variance threshold (paper: 0.1).
+    pub tau: f64,
+    /// s: EMA smoothing, weight of the previous EMA value (paper: 0.6).
+    pub ema_smoothing: f64,
+}
+
+impl Default for StopConfig {
+    fn default() -> Self {
+        Self {
+            min_steps: 300,
+            window: 50,
+            tau: 0.1,
+            ema_smoothing: 0.6,
+        }
+    }
+}
+
+/// Ablation switches; all `true`/`false` defaults give the full method.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct AblationConfig {
+    /// Use SDD (the L_d term); false = "w/o SDD".
+    pub sdd: bool,
+    /// Use DCE (W_s, M_sc and M_gc); false = "w/o DCE" (all weights 1).
+    pub dce: bool,
+    /// Use the semantic consistency mask M_sc; false = "w/o M_sc".
+    pub msc: bool,
+    /// Use the geometric consistency mask M_gc; false = "w/o M_gc".
+    pub mgc: bool,
+    /// Supervise L_d with the sparse triangulated map instead of the densified one ("with SDM").
+    pub sparse_only: bool,
+}
+
+impl Default for AblationConfig {
+    fn default() -> Self {
+        Self {
+            sdd: true,
+            dce: true,
+            msc: true,
+            mgc: true,
+            sparse_only: false,
+        }
+    }
+}
 
 impl AdaptConfig {
     /// Checks value ranges; `origin` names the file in errors.
-    pub fn validate(&self, _origin: &Path) -> Result<(), crate::ConfigError> {
+    pub fn validate(&self, origin: &Path) -> Result<(), crate::ConfigError> {
+        use crate::invalid;
+        let unit = |key: &str, v: f64, open_low: bool| {
+            let ok = v.is_finite() && v <= 1.0 && if open_low { v > 0.0 } else { v >= 0.0 };
+            if ok {
+                Ok(())
+            } else {
+                Err(invalid(origin, key, v, "must lie in [0, 1] (or (0, 1])"))
+            }
+        };
+        let pos_int = |key: &str, v: u32| {
+            if v > 0 {
+                Ok(())
+            } else {
+                Err(invalid(origin, key, v, "must be positive"))
+            }
+        };
+        let nonneg = |key: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(invalid(origin, key, v, "must be finite and non-negative"))
+            }
+        };
+        pos_int("adapt.sdd.grid", self.sdd.grid)?;
+        pos_int("adapt.sdd.k_nearest", self.sdd.k_nearest)?;
+        nonneg("adapt.sdd.min_parallax_deg", self.sdd.min_parallax_deg)?;
+        nonneg("adapt.sdd.min_depth", self.sdd.min_depth)?;
+        unit("adapt.dce.iou_threshold", self.dce.iou_threshold, false)?;
+        unit(
+            "adapt.dce.gc_lowest_fraction",
+            self.dce.gc_lowest_fraction,
+            false,
+        )?;
+        unit("adapt.loss.alpha", self.loss.alpha, false)?;
+        nonneg("adapt.loss.lambda_smooth", self.loss.lambda_smooth)?;
+        nonneg("adapt.loss.lambda_geometric", self.loss.lambda_geometric)?;
+        nonneg("adapt.loss.lambda_depth", self.loss.lambda_depth)?;
+        unit("adapt.optim.beta1", self.optim.beta1, false)?;
+        unit("adapt.optim.beta2", self.optim.beta2, false)?;
+        if !(self.optim.lr.is_finite() && self.optim.lr > 0.0) {
+            return Err(invalid(
+                origin,
+                "adapt.optim.lr",
+                self.optim.lr,
+                "must be positive",
+            ));
+        }
+        unit("adapt.optim.lr_decay", self.optim.lr_decay, true)?;
+        pos_int("adapt.optim.lr_decay_every", self.optim.lr_decay_every)?;
+        pos_int("adapt.optim.batch_size", self.optim.batch_size)?;
+        pos_int("adapt.optim.buffer_size", self.optim.buffer_size)?;
+        pos_int("adapt.stop.window", self.stop.window)?;
+        nonneg("adapt.stop.tau", self.stop.tau)?;
+        let s = self.stop.ema_smoothing;
+        if !(s.is_finite() && (0.0..1.0).contains(&s)) {
+            return Err(invalid(
+                origin,
+                "adapt.stop.ema_smoothing",
+                s,
+                "must lie in [0, 1)",
+            ));
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers_constants() {
+        let c = AdaptConfig::default();
+        assert_eq!((c.sdd.grid, c.sdd.k_nearest), (20, 5));
+        assert_eq!((c.dce.iou_threshold, c.dce.gc_lowest_fraction), (0.85, 0.2));
+        assert_eq!(c.loss.alpha, 0.85);
+        assert_eq!(
+            (c.optim.beta1, c.optim.beta2, c.optim.lr),
+            (0.9, 0.99, 1e-4)
+        );
+        assert_eq!((c.optim.lr_decay, c.optim.lr_decay_every), (0.1, 100));
+        assert_eq!(c.optim.batch_size, 4);
+        assert_eq!((c.stop.min_steps, c.stop.window), (300, 50));
+        assert_eq!((c.stop.tau, c.stop.ema_smoothing), (0.1, 0.6));
+        c.validate(Path::new("d.toml")).unwrap();
+    }
+
+    #[test]
+    fn out_of_range_value_names_key() {
+        let mut c = AdaptConfig::default();
+        c.stop.ema_smoothing = 1.5;
+        let e = c.validate(Path::new("x.toml")).unwrap_err().to_string();
+        assert!(e.contains("adapt.stop.ema_smoothing"), "{e}");
     }
 }
