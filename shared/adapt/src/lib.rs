@@ -1,11 +1,16 @@
 //! sol-adapt: online adaptation of the depth network (paper §III-C–E, §IV-A).
 //!
 //! The SLAM's keyframes and poses supervise the refiners of R-DepthNet:
+//! - [`sdd`]: sparse depth from two-view triangulation, densified per grid cell and class.
 //! - [`stop`]: the stop-learning rule (EMA of the loss, variance over a window).
 //!
 //! Everything here runs in one process; the depth service wraps it in a thread.
 #![warn(missing_docs)]
 
+pub mod error;
+pub mod sdd;
 pub mod stop;
+
+pub use error::{AdaptError, Result};
 
 pub use stop::{StopDecision, StopParams, StopRule};
