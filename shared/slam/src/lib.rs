@@ -2,5 +2,10 @@
 //!
 //! Module ownership while the issue is in progress: `features/` (ORB extraction and matching)
 //! is one work stream, everything else (tracking, map, optimisation) another.
+//!
+//! The optimisation core ([`optim`]) uses only the plain 2-D reprojection residual of the
+//! paper, so a wrong global depth scale cancels.
+#![warn(missing_docs)]
 
 pub mod features;
+pub mod optim;
