@@ -1,12 +1,14 @@
 //! sol-adapt: online adaptation of the depth network (paper §III-C–E, §IV-A).
 //!
 //! The SLAM's keyframes and poses supervise the refiners of R-DepthNet:
+//! - [`dce`]: dynamic consistency enhancement — W_s, M_sc, M_gc and M.
 //! - [`sdd`]: sparse depth from two-view triangulation, densified per grid cell and class.
 //! - [`stop`]: the stop-learning rule (EMA of the loss, variance over a window).
 //!
 //! Everything here runs in one process; the depth service wraps it in a thread.
 #![warn(missing_docs)]
 
+pub mod dce;
 pub mod error;
 pub mod sdd;
 pub mod stop;
