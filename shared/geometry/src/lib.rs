@@ -11,8 +11,12 @@
 //! assert!((net.fx - 585.0 * 224.0 / 640.0).abs() < 1e-12);
 //! ```
 
+pub mod align;
 pub mod camera;
 pub mod se3;
+pub mod sim3;
 
+pub use align::{umeyama, AlignError};
 pub use camera::{CameraError, Distortion, PinholeCamera};
 pub use nalgebra::{Isometry3, Matrix3, Matrix4, Point2, Point3, UnitQuaternion, Vector3};
+pub use sim3::Sim3;
