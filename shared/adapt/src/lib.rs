@@ -2,6 +2,7 @@
 //!
 //! The SLAM's keyframes and poses supervise the refiners of R-DepthNet:
 //! - [`dce`]: dynamic consistency enhancement — W_s, M_sc, M_gc and M.
+//! - [`loss`]: the differentiable loss W_s·L_p + λ1·L_s + M·(λ2·L_g + λ3·L_d) with bilinear warping.
 //! - [`sdd`]: sparse depth from two-view triangulation, densified per grid cell and class.
 //! - [`stop`]: the stop-learning rule (EMA of the loss, variance over a window).
 //!
@@ -10,6 +11,7 @@
 
 pub mod dce;
 pub mod error;
+pub mod loss;
 pub mod sdd;
 pub mod stop;
 

@@ -1,0 +1,182 @@
+use super::*;
+use candle_core::{DType, Device, Var};
+
+const W: usize = 12;
+const H: usize = 9;
+const F: f64 = 10.0;
+
+fn grid() -> PixelGrid {
+    PixelGrid::new([F, F, 5.5, 4.0], W, H, DType::F64, &Device::Cpu).unwrap()
+}
+
+/// Texture on the plane Z = depth, seen from a camera at x-offset `cx_world`: B×3×H×W.
+fn render(cx_world: f64, depth: f64) -> Tensor {
+    let mut v = vec![0f64; 3 * H * W];
+    for c in 0..3 {
+        for y in 0..H {
+            for x in 0..W {
+                let xw = cx_world + (x as f64 - 5.5) / F * depth;
+                let yw = (y as f64 - 4.0) / F * depth;
+                v[(c * H + y) * W + x] =
+                    0.5 + 0.3 * (2.5 * xw + c as f64).sin() * (1.7 * yw + 0.3).cos();
+            }
+        }
+    }
+    Tensor::from_vec(v, (1, 3, H, W), &Device::Cpu).unwrap()
+}
+
+fn pose(tx: f64) -> Tensor {
+    let p = vec![1.0, 0.0, 0.0, tx, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+    Tensor::from_vec(p, (1, 3, 4), &Device::Cpu).unwrap()
+}
+
+fn full(v: f64) -> Tensor {
+    Tensor::full(v, (1, 1, H, W), &Device::Cpu).unwrap()
+}
+
+/// Bilinear sampling of a linear ramp is exact, and identity coordinates return the source.
+#[test]
+fn bilinear_sampling_is_exact_on_a_ramp() {
+    let ramp: Vec<f64> = (0..H * W)
+        .map(|i| 0.1 * (i % W) as f64 + 0.3 * (i / W) as f64)
+        .collect();
+    let src = Tensor::from_vec(ramp, (1, 1, H, W), &Device::Cpu).unwrap();
+    let u = full(3.25);
+    let v = full(2.5);
+    let s: Vec<f64> = bilinear_sample(&src, &u, &v)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert!(s.iter().all(|x| (x - (0.325 + 0.75)).abs() < 1e-12));
+    let proj = project(&grid(), &full(2.0), &pose(0.0)).unwrap();
+    let back = bilinear_sample(&src, &proj.u, &proj.v).unwrap();
+    let err = back
+        .sub(&src)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f64>()
+        .unwrap();
+    assert!(err < 1e-5, "{err}"); // the last column is clamped 1e-6 inside
+}
+
+fn batch_loss(depth_t: &Tensor, depth_s: &Tensor, img_t: &Tensor, img_s: &Tensor) -> LossOutput {
+    batch_loss_with(depth_t, depth_s, img_t, img_s, &LossParams::default())
+}
+
+fn batch_loss_with(
+    depth_t: &Tensor,
+    depth_s: &Tensor,
+    img_t: &Tensor,
+    img_s: &Tensor,
+    params: &LossParams,
+) -> LossOutput {
+    let pose = pose(0.2);
+    let dense = full(2.0);
+    let mask = full(1.0);
+    let scale = Tensor::ones((1, 1, 1, 1), DType::F64, &Device::Cpu).unwrap();
+    let b = PairBatch {
+        image_t: img_t,
+        image_s: img_s,
+        depth_t,
+        depth_s,
+        pose_s_from_t: &pose,
+        dense: &dense,
+        mask: &mask,
+        scale: &scale,
+    };
+    self_supervised_loss(&grid(), &b, params).unwrap()
+}
+
+/// The true depth gives a lower loss (all terms) than a wrong one.
+#[test]
+fn true_depth_minimises_the_loss() {
+    let (img_s, img_t) = (render(0.0, 2.0), render(0.2, 2.0));
+    let good = batch_loss(&full(2.0), &full(2.0), &img_t, &img_s);
+    let bad = batch_loss(&full(2.6), &full(2.0), &img_t, &img_s);
+    let g = good.total.to_scalar::<f64>().unwrap();
+    let b = bad.total.to_scalar::<f64>().unwrap();
+    assert!(good.photometric < bad.photometric, "{good:?} {bad:?}");
+    assert!(good.depth < 1e-9 && bad.depth > 0.1, "{good:?} {bad:?}");
+    assert!(g < b, "{g} {b}");
+}
+
+/// Gradients of the total loss w.r.t. the target depth match central finite differences.
+/// W_s is detached by design, so the check runs with the weighting off (W_s = 1): every other
+/// path (warp, bilinear weights, SSIM, L_g, L_s, L_d) is exercised.
+#[test]
+fn gradient_matches_finite_differences() {
+    let (img_s, img_t) = (render(0.0, 2.0), render(0.2, 2.0));
+    let mut d0 = Vec::with_capacity(H * W);
+    for i in 0..H * W {
+        d0.push(2.0 + 0.3 * ((i as f64 * 0.77).sin()));
+    }
+    let var = Var::from_vec(d0.clone(), (1, 1, H, W), &Device::Cpu).unwrap();
+    let depth_s = full(2.1);
+    let params = LossParams {
+        use_weight: false,
+        ..Default::default()
+    };
+    let out = batch_loss_with(var.as_tensor(), &depth_s, &img_t, &img_s, &params);
+    let grads = out.total.backward().unwrap();
+    let g: Vec<f64> = grads
+        .get(var.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let eval = |d: &[f64]| {
+        let t = Tensor::from_vec(d.to_vec(), (1, 1, H, W), &Device::Cpu).unwrap();
+        batch_loss_with(&t, &depth_s, &img_t, &img_s, &params)
+            .total
+            .to_scalar::<f64>()
+            .unwrap()
+    };
+    let h = 1e-6;
+    let mut checked = 0;
+    for i in [13usize, 26, 40, 53, 61, 75, 88, 94] {
+        let (mut p, mut m) = (d0.clone(), d0.clone());
+        p[i] += h;
+        m[i] -= h;
+        let fd = (eval(&p) - eval(&m)) / (2.0 * h);
+        let tol = 1e-4 * fd.abs().max(g[i].abs()).max(1e-3);
+        assert!(
+            (fd - g[i]).abs() < tol,
+            "pixel {i}: fd {fd} vs autograd {}",
+            g[i]
+        );
+        checked += (g[i].abs() > 1e-6) as usize;
+    }
+    assert!(
+        checked >= 6,
+        "gradients should be non-zero at most checked pixels"
+    );
+}
+
+#[test]
+fn median_scale_aligns_and_falls_back() {
+    let depth = Tensor::from_vec(
+        vec![1.0f64, 2.0, 3.0, 4.0, 1.0, 1.0, 1.0, 1.0],
+        (2, 1, 2, 2),
+        &Device::Cpu,
+    )
+    .unwrap();
+    let dense = Tensor::from_vec(
+        vec![0.0f64, 4.0, 6.0, 8.0, 0.0, 0.0, 0.0, 0.0],
+        (2, 1, 2, 2),
+        &Device::Cpu,
+    )
+    .unwrap();
+    let s: Vec<f64> = median_scale(&depth, &dense, &[1.0, 0.5])
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert_eq!(s, vec![2.0, 0.5]);
+}
