@@ -1,0 +1,145 @@
+//! `sol eval depth`: a folder of prediction PNGs against a dataset's own depth.
+
+use crate::depth::{DepthEvaluator, DepthOptions, DepthSummary, ImageDepthResult};
+use crate::MetricsError;
+use serde::Serialize;
+use sol_datasets::{
+    depth_png_path, open_dataset, read_depth_png, Decoder, FrameSource, OpenOptions,
+};
+use std::path::Path;
+
+/// Result of [`evaluate_depth_dir`].
+#[derive(Debug, Clone, Serialize)]
+pub struct DepthDirReport {
+    /// Metrics averaged over the evaluated images.
+    #[serde(flatten)]
+    pub summary: DepthSummary,
+    /// Dataset frames with ground-truth depth.
+    pub gt_frames: usize,
+    /// Frames for which a prediction file existed.
+    pub predictions_found: usize,
+    /// Predictions that could not be read or had no valid pixel.
+    pub skipped: usize,
+    /// Options used.
+    pub options: DepthOptions,
+}
+
+/// Resamples `src` (`sw`×`sh`) to `dw`×`dh` into `dst`: bilinear where all four neighbours are
+/// valid (> 0), nearest otherwise (so invalid pixels do not bleed into valid ones).
+pub fn resample_depth(src: &[f32], sw: usize, sh: usize, dst: &mut Vec<f32>, dw: usize, dh: usize) {
+    dst.clear();
+    dst.reserve(dw * dh);
+    let (sx, sy) = (sw as f64 / dw as f64, sh as f64 / dh as f64);
+    for y in 0..dh {
+        let fy = ((y as f64 + 0.5) * sy - 0.5).clamp(0.0, (sh - 1) as f64);
+        let y0 = fy.floor() as usize;
+        let y1 = (y0 + 1).min(sh - 1);
+        let wy = fy - y0 as f64;
+        for x in 0..dw {
+            let fx = ((x as f64 + 0.5) * sx - 0.5).clamp(0.0, (sw - 1) as f64);
+            let x0 = fx.floor() as usize;
+            let x1 = (x0 + 1).min(sw - 1);
+            let wx = fx - x0 as f64;
+            let q = [
+                src[y0 * sw + x0],
+                src[y0 * sw + x1],
+                src[y1 * sw + x0],
+                src[y1 * sw + x1],
+            ];
+            let v = if q.iter().all(|&v| v > 0.0) {
+                let top = q[0] as f64 * (1.0 - wx) + q[1] as f64 * wx;
+                let bot = q[2] as f64 * (1.0 - wx) + q[3] as f64 * wx;
+                (top * (1.0 - wy) + bot * wy) as f32
+            } else {
+                src[fy.round() as usize * sw + fx.round() as usize]
+            };
+            dst.push(v);
+        }
+    }
+}
+
+/// Evaluates every dataset frame that has ground-truth depth and a prediction
+/// `pred_dir/<timestamp:.6>.png` (metres × 5000). Predictions of another size are resampled
+/// to the ground truth's.
+pub fn evaluate_depth_dir(
+    dataset: &Path,
+    pred_dir: &Path,
+    opts: &DepthOptions,
+) -> Result<DepthDirReport, MetricsError> {
+    if !pred_dir.is_dir() {
+        return Err(sol_datasets::DatasetError::Missing {
+            what: "prediction folder",
+            path: pred_dir.to_path_buf(),
+        }
+        .into());
+    }
+    let mut src = open_dataset(
+        dataset,
+        &OpenOptions {
+            depth: true,
+            ..Default::default()
+        },
+    )?;
+    let mut decoder = Decoder::default();
+    let mut ev = DepthEvaluator::default();
+    let mut summary = DepthSummary::default();
+    let (mut pred, mut resized) = (Vec::new(), Vec::new());
+    let (mut gt_frames, mut found, mut skipped) = (0, 0, 0);
+    let entries: Vec<_> = src.entries().to_vec();
+    let mut frame = sol_datasets::Frame::default();
+    for (seq, entry) in entries.iter().enumerate() {
+        if entry.depth.is_none() {
+            continue;
+        }
+        gt_frames += 1;
+        let p = depth_png_path(pred_dir, entry.timestamp);
+        if !p.exists() {
+            continue;
+        }
+        found += 1;
+        src.seek(seq as u64)?;
+        let gt_ok = matches!(src.read_next(&mut frame), Ok(true)) && frame.has_depth();
+        let dims = read_depth_png(&mut decoder, &p, sol_datasets::PRED_DEPTH_SCALE, &mut pred);
+        let (Ok((pw, ph)), true) = (dims, gt_ok) else {
+            skipped += 1;
+            continue;
+        };
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let pred_ref: &[f32] = if (pw as usize, ph as usize) == (w, h) {
+            &pred
+        } else {
+            resample_depth(&pred, pw as usize, ph as usize, &mut resized, w, h);
+            &resized
+        };
+        match ev.evaluate(&frame.depth, pred_ref, w, h, opts) {
+            Some(r) => summary.add(&r),
+            None => skipped += 1,
+        }
+    }
+    if summary.images == 0 {
+        return Err(MetricsError::NoDepth {
+            reason: format!(
+                "{gt_frames} frames with ground-truth depth, {found} matching predictions in {}, {skipped} unusable",
+                pred_dir.display()
+            ),
+        });
+    }
+    Ok(DepthDirReport {
+        summary,
+        gt_frames,
+        predictions_found: found,
+        skipped,
+        options: *opts,
+    })
+}
+
+/// Convenience for callers that already hold both maps: one image's metrics.
+pub fn evaluate_pair(
+    gt: &[f32],
+    pred: &[f32],
+    w: usize,
+    h: usize,
+    opts: &DepthOptions,
+) -> Option<ImageDepthResult> {
+    DepthEvaluator::default().evaluate(gt, pred, w, h, opts)
+}

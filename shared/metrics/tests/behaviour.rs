@@ -1,0 +1,196 @@
+//! End-to-end behaviour of the trajectory and depth metrics on constructed and real data.
+
+use sol_datasets::{open_dataset, write_depth_png, FrameSource, OpenOptions, PRED_DEPTH_SCALE};
+use sol_geometry::{Isometry3, Sim3, UnitQuaternion, Vector3};
+use sol_metrics::*;
+use std::path::PathBuf;
+
+fn shared() -> PathBuf {
+    std::env::var_os("SOL_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"))
+}
+
+fn curve(n: usize) -> (Vec<f64>, Vec<Isometry3<f64>>) {
+    let t: Vec<f64> = (0..n).map(|i| i as f64 / 30.0).collect();
+    let p = t
+        .iter()
+        .map(|&s| {
+            Isometry3::new(
+                Vector3::new(s.sin() * 3.0, s * 0.5, (2.0 * s).cos()),
+                Vector3::new(0.1 * s, 0.3 * s.sin(), 0.0),
+            )
+        })
+        .collect();
+    (t, p)
+}
+
+#[test]
+fn sim3_transformed_copy_has_zero_sim3_ate_only() {
+    let (t, gt) = curve(200);
+    let s = Sim3::new(
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.2, 1.0, -0.4)),
+        Vector3::new(5.0, -1.0, 2.0),
+        0.37,
+    );
+    let est: Vec<_> = gt.iter().map(|p| s.transform_pose(p)).collect();
+    let opts = TrajEvalOptions {
+        alignment: Alignment::Sim3,
+        ..Default::default()
+    };
+    let r = evaluate_trajectory(&t, &gt, &t, &est, &opts).unwrap();
+    assert!(
+        r.ate_rmse_m < 1e-9 && r.rpe_trans_rmse_m < 1e-9 && r.rpe_rot_rmse_deg < 1e-6,
+        "{r:?}"
+    );
+    assert!((r.scale - 1.0 / 0.37).abs() < 1e-9);
+    assert_eq!(r.matched, 200);
+    let se3 = evaluate_trajectory(&t, &gt, &t, &est, &TrajEvalOptions::default()).unwrap();
+    assert!(se3.ate_rmse_m > 0.1 && se3.scale == 1.0);
+    // Timestamps shifted by more than the tolerance: nothing matches.
+    let late: Vec<f64> = t.iter().map(|x| x + 0.5 / 30.0).collect();
+    assert!(matches!(
+        evaluate_trajectory(&t, &gt, &late, &est, &opts),
+        Err(MetricsError::NoMatches)
+    ));
+}
+
+#[test]
+fn rpe_sees_per_step_error_and_ate_sees_offsets() {
+    // gt: 1 m steps along x; est: 1.1 m steps → RPE(1 frame) = 0.1 m per pair without alignment.
+    let n = 50;
+    let t: Vec<f64> = (0..n).map(|i| i as f64).collect();
+    let gt: Vec<_> = (0..n)
+        .map(|i| Isometry3::translation(i as f64, 0.0, 0.0))
+        .collect();
+    let est: Vec<_> = (0..n)
+        .map(|i| Isometry3::translation(1.1 * i as f64, 0.0, 0.0))
+        .collect();
+    let opts = TrajEvalOptions {
+        alignment: Alignment::None,
+        association: Association::Index,
+        ..Default::default()
+    };
+    let r = evaluate_trajectory(&t, &gt, &t, &est, &opts).unwrap();
+    assert!(
+        (r.rpe_trans_rmse_m - 0.1).abs() < 1e-12,
+        "{}",
+        r.rpe_trans_rmse_m
+    );
+    assert_eq!(r.rpe.pairs, n - 1);
+    assert!((r.ate_max_m - 0.1 * (n - 1) as f64).abs() < 1e-9);
+    let d5 = TrajEvalOptions {
+        rpe_delta: RpeDelta::Frames(5),
+        ..opts.clone()
+    };
+    let r5 = evaluate_trajectory(&t, &gt, &t, &est, &d5).unwrap();
+    assert_eq!(r5.rpe.pairs, 9);
+    assert!((r5.rpe_trans_rmse_m - 0.5).abs() < 1e-12);
+    let m = TrajEvalOptions {
+        rpe_delta: RpeDelta::Metres(3.0),
+        ..opts
+    };
+    let rm = evaluate_trajectory(&t, &gt, &t, &est, &m).unwrap();
+    // Pairs chosen on the estimate: every 3rd frame reaches 3.3 m ≥ 3 m.
+    assert_eq!(rm.rpe.pairs, 16);
+    assert!((rm.rpe_trans_rmse_m - 0.3).abs() < 1e-12);
+}
+
+#[test]
+fn kitti_segments_measure_scale_drift() {
+    let n = 400;
+    let t: Vec<f64> = (0..n).map(|i| i as f64 * 0.1).collect();
+    let gt: Vec<_> = (0..n)
+        .map(|i| Isometry3::translation(0.0, 0.0, i as f64))
+        .collect();
+    let est: Vec<_> = (0..n)
+        .map(|i| Isometry3::translation(0.0, 0.0, 1.01 * i as f64))
+        .collect();
+    let opts = TrajEvalOptions {
+        alignment: Alignment::None,
+        association: Association::Index,
+        segment_lengths: vec![100.0, 200.0, 800.0],
+        ..Default::default()
+    };
+    let r = evaluate_trajectory(&t, &gt, &t, &est, &opts).unwrap();
+    let s100 = r.segments.per_length[0];
+    // A segment closes at the first frame beyond the length: 101 m travelled, 1.01 m error.
+    assert!((s100.t_rel_pct - 1.01).abs() < 1e-9, "{s100:?}");
+    assert_eq!(s100.r_rel_deg_per_100m, 0.0);
+    assert_eq!(r.segments.undefined_lengths, vec![800.0]);
+    assert!(r.kitti_t_rel_pct.unwrap() > 1.0);
+    assert!((r.short_segments.per_length[0].t_rel_pct - 1.1).abs() < 1e-9); // 11 m segment, 0.11 m error
+    let identical = evaluate_trajectory(&t, &gt, &t, &gt, &opts).unwrap();
+    assert_eq!(identical.kitti_t_rel_pct, Some(0.0));
+}
+
+#[test]
+fn depth_dir_on_7scenes() {
+    let root = shared().join("data/7scenes-redkitchen");
+    let mut src = open_dataset(
+        &root,
+        &OpenOptions {
+            depth: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let exact = tempfile::tempdir().unwrap();
+    let halved = tempfile::tempdir().unwrap();
+    let mut scratch = Vec::new();
+    for seq in [0u64, 100, 200] {
+        src.seek(seq).unwrap();
+        let f = src.next_frame().unwrap().unwrap();
+        let p = sol_datasets::depth_png_path(exact.path(), f.timestamp);
+        write_depth_png(
+            &p,
+            f.width,
+            f.height,
+            &f.depth,
+            PRED_DEPTH_SCALE,
+            &mut scratch,
+        )
+        .unwrap();
+        let half: Vec<f32> = f.depth.iter().map(|d| d * 0.5).collect();
+        let p = sol_datasets::depth_png_path(halved.path(), f.timestamp);
+        write_depth_png(&p, f.width, f.height, &half, PRED_DEPTH_SCALE, &mut scratch).unwrap();
+    }
+    let none = DepthOptions {
+        scaling: Scaling::None,
+        ..Default::default()
+    };
+    let r = depth_eval::evaluate_depth_dir(&root, exact.path(), &none).unwrap();
+    assert_eq!(
+        (r.summary.images, r.predictions_found, r.gt_frames),
+        (3, 3, 1000)
+    );
+    assert!(
+        r.summary.mean.abs_rel < 1e-4 && r.summary.mean.delta1 == 1.0,
+        "{r:?}"
+    );
+    let r = depth_eval::evaluate_depth_dir(&root, halved.path(), &none).unwrap();
+    assert!((r.summary.mean.abs_rel - 0.5).abs() < 1e-3, "{r:?}");
+    let r = depth_eval::evaluate_depth_dir(&root, halved.path(), &DepthOptions::default()).unwrap();
+    assert!(
+        r.summary.mean.abs_rel < 1e-3 && (r.summary.scale_median - 2.0).abs() < 1e-3,
+        "{r:?}"
+    );
+    let empty = tempfile::tempdir().unwrap();
+    assert!(matches!(
+        depth_eval::evaluate_depth_dir(&root, empty.path(), &none),
+        Err(MetricsError::NoDepth { .. })
+    ));
+}
+
+#[test]
+fn resample_keeps_constant_and_invalid_regions() {
+    let src = vec![2.0f32; 4 * 4];
+    let mut dst = Vec::new();
+    depth_eval::resample_depth(&src, 4, 4, &mut dst, 8, 6);
+    assert!(dst.iter().all(|&v| (v - 2.0).abs() < 1e-6));
+    let mut holes = src.clone();
+    holes[0] = 0.0;
+    depth_eval::resample_depth(&holes, 4, 4, &mut dst, 8, 8);
+    assert_eq!(dst[0], 0.0);
+    assert!(dst.iter().all(|&v| v == 0.0 || (v - 2.0).abs() < 1e-6));
+}
