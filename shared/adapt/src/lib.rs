@@ -1,6 +1,8 @@
 //! sol-adapt: online adaptation of the depth network (paper §III-C–E, §IV-A).
 //!
 //! The SLAM's keyframes and poses supervise the refiners of R-DepthNet:
+//! - [`adapter`]: the learning loop (buffer, batch 4, Adam on the refiners, lr schedule).
+//! - [`sample`]: one keyframe pair → SDD + DCE → a buffered training sample.
 //! - [`dce`]: dynamic consistency enhancement — W_s, M_sc, M_gc and M.
 //! - [`loss`]: the differentiable loss W_s·L_p + λ1·L_s + M·(λ2·L_g + λ3·L_d) with bilinear warping.
 //! - [`sdd`]: sparse depth from two-view triangulation, densified per grid cell and class.
@@ -9,12 +11,16 @@
 //! Everything here runs in one process; the depth service wraps it in a thread.
 #![warn(missing_docs)]
 
+pub mod adapter;
 pub mod dce;
 pub mod error;
 pub mod loss;
+pub mod sample;
 pub mod sdd;
 pub mod stop;
 
+pub use adapter::{Adapter, AdapterParams, StepReport, TrainableDepth};
 pub use error::{AdaptError, Result};
+pub use sample::{PairInputs, Sample, SampleBuilder, SampleOptions};
 
 pub use stop::{StopDecision, StopParams, StopRule};

@@ -1,0 +1,312 @@
+//! The online learning loop: a buffer of prepared keyframe pairs, batches of 4, Adam on the
+//! refiner tensors only, the paper's step-decayed learning rate.
+//!
+//! The network is reached through [`TrainableDepth`] so this crate does not depend on how the
+//! depth network is built; the depth service implements it for R-DepthNet (forward on
+//! N×3×H×W images in [0, 1], its own input normalisation inside, and its refiner `Var`s).
+
+use crate::error::{AdaptError, Result};
+use crate::loss::{median_scale, self_supervised_loss, LossParams, PairBatch, PixelGrid};
+use crate::sample::Sample;
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use std::collections::VecDeque;
+use std::time::Instant;
+
+/// A depth network whose refiners can be trained.
+pub trait TrainableDepth {
+    /// Depth (network units, > 0) of N×3×H×W RGB images in [0, 1]: N×1×H×W, in the graph.
+    fn forward_train(&self, images: &Tensor) -> candle_core::Result<Tensor>;
+    /// The tensors the optimiser updates (the refiners only; the backbone stays frozen).
+    fn trainable_vars(&self) -> Vec<Var>;
+}
+
+/// Optimiser and schedule (paper §IV-A).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdapterParams {
+    /// Initial learning rate (1e-4).
+    pub lr: f64,
+    /// Learning-rate factor (0.1) ...
+    pub lr_decay: f64,
+    /// ... every this many steps (100).
+    pub lr_decay_every: u32,
+    /// Adam β1 (0.9).
+    pub beta1: f64,
+    /// Adam β2 (0.99).
+    pub beta2: f64,
+    /// Samples per step (4).
+    pub batch_size: usize,
+    /// Samples kept; the oldest is dropped when full.
+    pub buffer_size: usize,
+    /// Loss weights and switches.
+    pub loss: LossParams,
+}
+
+impl Default for AdapterParams {
+    fn default() -> Self {
+        Self {
+            lr: 1e-4,
+            lr_decay: 0.1,
+            lr_decay_every: 100,
+            beta1: 0.9,
+            beta2: 0.99,
+            batch_size: 4,
+            buffer_size: 16,
+            loss: LossParams::default(),
+        }
+    }
+}
+
+impl From<&sol_config::adapt::AdaptConfig> for AdapterParams {
+    fn from(c: &sol_config::adapt::AdaptConfig) -> Self {
+        let ab = &c.ablation;
+        Self {
+            lr: c.optim.lr,
+            lr_decay: c.optim.lr_decay,
+            lr_decay_every: c.optim.lr_decay_every,
+            beta1: c.optim.beta1,
+            beta2: c.optim.beta2,
+            batch_size: c.optim.batch_size as usize,
+            buffer_size: c.optim.buffer_size as usize,
+            loss: LossParams {
+                alpha: c.loss.alpha,
+                lambda_smooth: c.loss.lambda_smooth,
+                lambda_geometric: c.loss.lambda_geometric,
+                lambda_depth: if ab.sdd { c.loss.lambda_depth } else { 0.0 },
+                use_weight: ab.dce,
+            },
+        }
+    }
+}
+
+/// What one learning step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// Step number, from 1.
+    pub step: u64,
+    /// Total loss.
+    pub total: f64,
+    /// W_s·L_p.
+    pub photometric: f64,
+    /// L_s.
+    pub smoothness: f64,
+    /// L_g.
+    pub geometric: f64,
+    /// L_d.
+    pub depth: f64,
+    /// Learning rate used by this step.
+    pub lr: f64,
+    /// Wall time of the step (forward, backward, update), milliseconds.
+    pub step_ms: f64,
+    /// Samples in the batch.
+    pub batch: usize,
+}
+
+/// The online learner: owns the sample buffer and the optimiser; borrows the network per step.
+pub struct Adapter {
+    params: AdapterParams,
+    grid: PixelGrid,
+    device: Device,
+    buffer: VecDeque<Sample>,
+    optimizer: AdamW,
+    steps: u64,
+    cursor: usize,
+    width: usize,
+    height: usize,
+}
+
+impl std::fmt::Debug for Adapter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Adapter")
+            .field("params", &self.params)
+            .field("buffered", &self.buffer.len())
+            .field("steps", &self.steps)
+            .finish()
+    }
+}
+
+fn terr(op: &'static str) -> impl Fn(candle_core::Error) -> AdaptError {
+    move |source| AdaptError::Tensor { op, source }
+}
+
+impl Adapter {
+    /// A learner for images of `width`×`height` with intrinsics `(fx, fy, cx, cy)` at that size,
+    /// optimising `vars` (the network's refiners).
+    pub fn new(
+        params: AdapterParams,
+        intrinsics: [f64; 4],
+        width: usize,
+        height: usize,
+        vars: Vec<Var>,
+        device: &Device,
+    ) -> Result<Self> {
+        if params.batch_size == 0 || params.buffer_size < params.batch_size {
+            return Err(AdaptError::InvalidParam {
+                name: "batch_size",
+                value: format!("{} (buffer {})", params.batch_size, params.buffer_size),
+                reason: "need 0 < batch_size <= buffer_size",
+            });
+        }
+        let grid = PixelGrid::new(intrinsics, width, height, DType::F32, device)
+            .map_err(terr("pixel grid"))?;
+        let optimizer = AdamW::new(
+            vars,
+            ParamsAdamW {
+                lr: params.lr,
+                beta1: params.beta1,
+                beta2: params.beta2,
+                eps: 1e-8,
+                weight_decay: 0.0,
+            },
+        )
+        .map_err(terr("adam"))?;
+        Ok(Self {
+            params,
+            grid,
+            device: device.clone(),
+            buffer: VecDeque::with_capacity(params.buffer_size),
+            optimizer,
+            steps: 0,
+            cursor: 0,
+            width,
+            height,
+        })
+    }
+
+    /// Adds a prepared pair; drops the oldest when the buffer is full.
+    pub fn push(&mut self, sample: Sample) -> Result<()> {
+        let n = self.width * self.height;
+        if sample.image_t.len() != 3 * n || sample.dense.len() != n || sample.mask.len() != n {
+            return Err(AdaptError::BufferSize {
+                name: "sample",
+                got: sample.dense.len(),
+                expected: n,
+                width: self.width as u32,
+                height: self.height as u32,
+            });
+        }
+        if self.buffer.len() == self.params.buffer_size {
+            self.buffer.pop_front();
+        }
+        self.buffer.push_back(sample);
+        Ok(())
+    }
+
+    /// Samples buffered.
+    pub fn buffered(&self) -> usize {
+        self.buffer.len()
+    }
+
+    /// Learning steps done.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The learning rate of step `step` (from 1): `lr · decay^⌊(step−1)/every⌋`.
+    pub fn lr_at(&self, step: u64) -> f64 {
+        let k = (step.saturating_sub(1)) / self.params.lr_decay_every.max(1) as u64;
+        self.params.lr * self.params.lr_decay.powi(k as i32)
+    }
+
+    /// True once enough samples are buffered for a full batch.
+    pub fn ready(&self) -> bool {
+        self.buffer.len() >= self.params.batch_size
+    }
+
+    /// One learning step on a batch: the newest sample plus the others taken round-robin
+    /// from the buffer. `None` while the buffer holds fewer than a batch.
+    pub fn step(&mut self, net: &dyn TrainableDepth) -> Result<Option<StepReport>> {
+        if !self.ready() {
+            return Ok(None);
+        }
+        let t0 = Instant::now();
+        let picks = self.pick_batch();
+        let step = self.steps + 1;
+        let lr = self.lr_at(step);
+        self.optimizer.set_learning_rate(lr);
+        let out = self.train_on(net, &picks)?;
+        self.steps = step;
+        Ok(Some(StepReport {
+            step,
+            lr,
+            step_ms: t0.elapsed().as_secs_f64() * 1e3,
+            batch: picks.len(),
+            ..out
+        }))
+    }
+
+    fn pick_batch(&mut self) -> Vec<usize> {
+        let n = self.buffer.len();
+        let mut picks = vec![n - 1];
+        while picks.len() < self.params.batch_size {
+            self.cursor = (self.cursor + 1) % (n - 1).max(1);
+            let i = self.cursor;
+            if !picks.contains(&i) {
+                picks.push(i);
+            }
+        }
+        picks
+    }
+
+    fn train_on(&mut self, net: &dyn TrainableDepth, picks: &[usize]) -> Result<StepReport> {
+        let (h, w) = (self.height, self.width);
+        let b = picks.len();
+        let stack = |f: &dyn Fn(&Sample) -> &Vec<f32>, c: usize| -> Result<Tensor> {
+            let mut v = Vec::with_capacity(b * c * h * w);
+            for &i in picks {
+                v.extend_from_slice(f(&self.buffer[i]));
+            }
+            Tensor::from_vec(v, (b, c, h, w), &self.device).map_err(terr("stack"))
+        };
+        let img_t = stack(&|s| &s.image_t, 3)?;
+        let img_s = stack(&|s| &s.image_s, 3)?;
+        let dense = stack(&|s| &s.dense, 1)?;
+        let mask = stack(&|s| &s.mask, 1)?;
+        let pose: Vec<f32> = picks
+            .iter()
+            .flat_map(|&i| self.buffer[i].pose_s_from_t.map(|x| x as f32))
+            .collect();
+        let pose = Tensor::from_vec(pose, (b, 3, 4), &self.device).map_err(terr("pose"))?;
+        let both = Tensor::cat(&[&img_t, &img_s], 0).map_err(terr("cat"))?;
+        let depth = net.forward_train(&both).map_err(terr("forward"))?;
+        let depth_t = depth.narrow(0, 0, b).map_err(terr("split"))?;
+        let depth_s = depth.narrow(0, b, b).map_err(terr("split"))?;
+        let hints: Vec<f64> = picks.iter().map(|&i| self.buffer[i].scale_hint).collect();
+        let scale = median_scale(&depth_t, &dense, &hints)?;
+        let batch = PairBatch {
+            image_t: &img_t,
+            image_s: &img_s,
+            depth_t: &depth_t,
+            depth_s: &depth_s,
+            pose_s_from_t: &pose,
+            dense: &dense,
+            mask: &mask,
+            scale: &scale,
+        };
+        let out = self_supervised_loss(&self.grid, &batch, &self.params.loss)?;
+        let total = out
+            .total
+            .to_dtype(DType::F64)
+            .and_then(|t| t.to_scalar::<f64>())
+            .map_err(terr("total"))?;
+        if total.is_finite() {
+            self.optimizer
+                .backward_step(&out.total)
+                .map_err(terr("backward"))?;
+        }
+        Ok(StepReport {
+            step: 0,
+            total,
+            photometric: out.photometric,
+            smoothness: out.smoothness,
+            geometric: out.geometric,
+            depth: out.depth,
+            lr: 0.0,
+            step_ms: 0.0,
+            batch: b,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,149 @@
+use super::*;
+use crate::sample::{PairInputs, SampleBuilder, SampleOptions};
+use crate::sdd::PixelMatch;
+use nalgebra::{Isometry3, Point3, Translation3};
+use sol_geometry::camera::PinholeCamera;
+
+const W: usize = 32;
+const H: usize = 24;
+
+/// Depth = exp(c0 + c1·x̂) with x̂ ∈ [−1, 1] across the image: a slanted plane.
+struct Slant {
+    c: Var,
+    xs: Tensor,
+}
+
+impl Slant {
+    fn new(c1: f32) -> Self {
+        let xs: Vec<f32> = (0..H * W)
+            .map(|i| 2.0 * (i % W) as f32 / (W - 1) as f32 - 1.0)
+            .collect();
+        Self {
+            c: Var::from_vec(vec![0.5f32, c1], 2, &Device::Cpu).unwrap(),
+            xs: Tensor::from_vec(xs, (1, 1, H, W), &Device::Cpu).unwrap(),
+        }
+    }
+    fn c1(&self) -> f32 {
+        self.c.as_tensor().to_vec1::<f32>().unwrap()[1]
+    }
+}
+
+impl TrainableDepth for Slant {
+    fn forward_train(&self, images: &Tensor) -> candle_core::Result<Tensor> {
+        let n = images.dim(0)?;
+        let c = self.c.as_tensor();
+        let log = self
+            .xs
+            .broadcast_mul(&c.narrow(0, 1, 1)?.reshape((1, 1, 1, 1))?)?
+            .broadcast_add(&c.narrow(0, 0, 1)?.reshape((1, 1, 1, 1))?)?;
+        log.exp()?.broadcast_as((n, 1, H, W))?.contiguous()
+    }
+    fn trainable_vars(&self) -> Vec<Var> {
+        vec![self.c.clone()]
+    }
+}
+
+/// RGB8 texture of the plane Z = 2 seen from a camera at x-offset `cx`.
+fn render(cam: &PinholeCamera, cx: f64) -> Vec<u8> {
+    let mut v = vec![0u8; 3 * H * W];
+    for y in 0..H {
+        for x in 0..W {
+            let r = cam.ray(x as f64, y as f64) * 2.0;
+            let (xw, yw) = (cx + r.x, r.y);
+            for c in 0..3 {
+                let s = 0.5 + 0.35 * (3.0 * xw + c as f64).sin() * (2.3 * yw + 0.4).cos();
+                v[3 * (y * W + x) + c] = (s * 255.0) as u8;
+            }
+        }
+    }
+    v
+}
+
+/// A network that predicts a wrong slant learns the true fronto-parallel plane from
+/// keyframe pairs prepared by the sample builder (triangulated matches, SDD, DCE).
+#[test]
+fn learning_loop_corrects_a_wrong_slant() {
+    let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
+    let mut builder = SampleBuilder::new(SampleOptions::default()).unwrap();
+    let mut params = AdapterParams {
+        lr: 2e-2,
+        lr_decay_every: 1000,
+        ..Default::default()
+    };
+    params.buffer_size = 6;
+    let net = Slant::new(0.4);
+    let mut ad = Adapter::new(
+        params,
+        [30.0, 30.0, 15.5, 11.5],
+        W,
+        H,
+        net.trainable_vars(),
+        &Device::Cpu,
+    )
+    .unwrap();
+    let ones = vec![1f32; H * W];
+    for k in 0..6 {
+        let tx = 0.15 + 0.02 * k as f64;
+        // Target camera at x = tx, source at 0: X_t = X_s − tx.
+        let t_t_from_s =
+            Isometry3::from_parts(Translation3::new(-tx, 0.0, 0.0), Default::default());
+        let (rgb_t, rgb_s) = (render(&cam, tx), render(&cam, 0.0));
+        let mut matches = Vec::new();
+        for y in (2..H).step_by(4) {
+            for x in (2..W).step_by(4) {
+                let p = cam.unproject(x as f64, y as f64, 2.0);
+                let q = cam.project(&Point3::new(p.x + tx, p.y, p.z)).unwrap();
+                matches.push(PixelMatch {
+                    u_kf: x as f32,
+                    v_kf: y as f32,
+                    u_nb: q.x as f32,
+                    v_nb: q.y as f32,
+                });
+            }
+        }
+        let inputs = PairInputs {
+            seq_t: k + 1,
+            seq_s: 0,
+            camera: &cam,
+            rgb_t: &rgb_t,
+            rgb_s: &rgb_s,
+            depth_t: &ones,
+            depth_s: &ones,
+            classes_t: None,
+            instances_t: None,
+            instances_s: None,
+            matches: &matches,
+            t_t_from_s: &t_t_from_s,
+        };
+        let s = builder.build(&inputs).unwrap();
+        assert!(s.triangulation.accepted > 20, "{:?}", s.triangulation);
+        assert!(s.dense.iter().all(|d| (d - 2.0).abs() < 1e-3));
+        ad.push(s).unwrap();
+    }
+    let first = ad.step(&net).unwrap().unwrap();
+    let mut last = first;
+    for _ in 0..80 {
+        last = ad.step(&net).unwrap().unwrap();
+    }
+    assert_eq!(last.step, 81);
+    assert_eq!(last.batch, 4);
+    assert!(last.total < 0.5 * first.total, "{first:?} -> {last:?}");
+    assert!(net.c1().abs() < 0.1, "slant {}", net.c1());
+}
+
+#[test]
+fn lr_schedule_decays_every_100_steps() {
+    let ad = Adapter::new(
+        AdapterParams::default(),
+        [1.0, 1.0, 0.5, 0.5],
+        2,
+        2,
+        vec![],
+        &Device::Cpu,
+    )
+    .unwrap();
+    assert_eq!(ad.lr_at(1), 1e-4);
+    assert_eq!(ad.lr_at(100), 1e-4);
+    assert!((ad.lr_at(101) - 1e-5).abs() < 1e-18);
+    assert!((ad.lr_at(201) - 1e-6).abs() < 1e-19);
+}
