@@ -1,16 +1,184 @@
-//! `[depth]` section of the run configuration.
+//! `[depth]` section of the run configuration: the depth network (R-DepthNet), its refiners,
+//! the segmenter and the inference service's publishing schedule.
 
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Settings of the `[depth]` section; `Default` holds the documented defaults.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
-pub struct DepthConfig {}
+pub struct DepthConfig {
+    /// Folder holding the model folders; default: `<run.shared_dir>/models` (empty = default).
+    pub models_dir: Option<PathBuf>,
+    /// Depth model folder inside `models_dir`.
+    pub model: String,
+    /// Worker threads of the network kernels (inference and training).
+    pub threads: usize,
+    /// Low-rank refiners of R-DepthNet.
+    pub refiner: RefinerConfig,
+    /// Semantic segmenter used by SDD / DCE.
+    pub segmenter: SegmenterConfig,
+    /// Publish segmentation labels for every keyframe the SLAM announces.
+    pub labels_on_keyframes: bool,
+    /// Also publish labels for every k-th processed frame (0 = never).
+    pub labels_every: u32,
+}
+
+impl Default for DepthConfig {
+    fn default() -> Self {
+        Self {
+            models_dir: None,
+            model: "fastdepth-nyu-224".into(),
+            threads: 1,
+            refiner: RefinerConfig::default(),
+            segmenter: SegmenterConfig::default(),
+            labels_on_keyframes: true,
+            labels_every: 0,
+        }
+    }
+}
+
+/// Refiner (LoRA) settings: `h = W0 x + (alpha / rank) · B (A x)`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefinerConfig {
+    /// Insert refiners at all (false = the frozen pre-trained network only).
+    pub enabled: bool,
+    /// Rank r of every low-rank refiner (paper: 2…128, best 8).
+    pub rank: usize,
+    /// LoRA scale numerator α (the update is scaled by α / r).
+    pub alpha: f64,
+    /// Seed of the Gaussian initialisation of the A matrices.
+    pub seed: u64,
+}
+
+impl Default for RefinerConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            rank: 8,
+            alpha: 8.0,
+            seed: 0,
+        }
+    }
+}
+
+/// Which pre-trained segmenter to use.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum SegmenterKind {
+    /// DeepLabV3 MobileNetV2, Pascal VOC (21 classes; objects, indoor).
+    Pascal,
+    /// DeepLab MobileNet-EdgeTPU, Cityscapes (19 classes; driving).
+    Cityscapes,
+}
+
+/// Segmenter and instance-extraction settings.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SegmenterConfig {
+    /// Which network.
+    pub kind: SegmenterKind,
+    /// Pixel connectivity of object instances (4 or 8).
+    pub connectivity: u8,
+    /// Instances smaller than this many pixels (at image resolution) are dropped.
+    pub min_instance_area: usize,
+}
+
+impl Default for SegmenterConfig {
+    fn default() -> Self {
+        Self {
+            kind: SegmenterKind::Pascal,
+            connectivity: 8,
+            min_instance_area: 200,
+        }
+    }
+}
+
+impl SegmenterKind {
+    /// Model folder name under the models directory.
+    pub fn model_dir(self) -> &'static str {
+        match self {
+            Self::Pascal => "deeplabv3-mnv2-pascal-513",
+            Self::Cityscapes => "deeplab-edgetpu-cityscapes-513",
+        }
+    }
+}
 
 impl DepthConfig {
+    /// The models folder: `models_dir` if set, else `<shared_dir>/models`.
+    pub fn models_dir(&self, shared_dir: &Path) -> PathBuf {
+        self.models_dir
+            .clone()
+            .unwrap_or_else(|| shared_dir.join("models"))
+    }
+
     /// Checks value ranges; `origin` names the file in errors.
-    pub fn validate(&self, _origin: &Path) -> Result<(), crate::ConfigError> {
+    pub fn validate(&self, origin: &Path) -> Result<(), crate::ConfigError> {
+        use crate::invalid;
+        if self.model.is_empty() {
+            return Err(invalid(
+                origin,
+                "depth.model",
+                "\"\"",
+                "must name a model folder",
+            ));
+        }
+        if !(1..=64).contains(&self.threads) {
+            return Err(invalid(
+                origin,
+                "depth.threads",
+                self.threads,
+                "must be in 1..=64",
+            ));
+        }
+        let r = &self.refiner;
+        if !(1..=512).contains(&r.rank) {
+            return Err(invalid(
+                origin,
+                "depth.refiner.rank",
+                r.rank,
+                "must be in 1..=512 (paper: 2..128)",
+            ));
+        }
+        if !(r.alpha.is_finite() && r.alpha > 0.0) {
+            return Err(invalid(
+                origin,
+                "depth.refiner.alpha",
+                r.alpha,
+                "must be positive",
+            ));
+        }
+        let s = &self.segmenter;
+        if s.connectivity != 4 && s.connectivity != 8 {
+            return Err(invalid(
+                origin,
+                "depth.segmenter.connectivity",
+                s.connectivity,
+                "must be 4 or 8",
+            ));
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_depth_section_and_rejects_bad_rank() {
+        let cfg = crate::SolConfig::from_toml_str(
+            "[depth.refiner]\nrank = 16\n[depth.segmenter]\nkind = \"cityscapes\"\n",
+            Path::new("d.toml"),
+        )
+        .unwrap();
+        assert_eq!(cfg.depth.refiner.rank, 16);
+        assert_eq!(cfg.depth.segmenter.kind, SegmenterKind::Cityscapes);
+        let err =
+            crate::SolConfig::from_toml_str("[depth.refiner]\nrank = 0\n", Path::new("d.toml"))
+                .unwrap_err()
+                .to_string();
+        assert!(err.contains("depth.refiner.rank"), "{err}");
     }
 }

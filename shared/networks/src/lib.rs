@@ -1,1 +1,24 @@
-//! sol-networks: placeholder, filled in by its issue.
+//! sol-networks: the networks of sol in candle on the CPU — R-DepthNet (FastDepth with
+//! low-rank refiners) and the DeepLab segmenters — with fast custom kernels.
+//!
+//! See the README section at the end of this doc for the public API.
+#![warn(missing_docs)]
+
+pub mod adam;
+pub mod checkpoint;
+pub mod error;
+pub mod fastdepth;
+pub mod graph;
+pub mod kernels;
+pub mod layers;
+pub mod ops;
+pub mod preprocess;
+pub mod refiner;
+pub mod weights;
+
+pub use adam::{Adam, AdamParams};
+pub use checkpoint::RefinerState;
+pub use error::{NetError, Result};
+pub use fastdepth::{DepthMap, DepthNet};
+pub use preprocess::{ImageRef, PixelLayout};
+pub use refiner::RefinerInit;

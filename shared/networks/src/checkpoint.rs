@@ -1,0 +1,240 @@
+//! Refiner checkpoints: refiner tensors (+ optional Adam moments) in one safetensors file whose
+//! metadata names the base model (weights fingerprint), the rank and α. Loading refuses a
+//! checkpoint written for another base model, rank, α or layer set.
+
+use crate::adam::Adam;
+use crate::error::{NetError, Result};
+use crate::fastdepth::DepthNet;
+use candle_core::{Device, Tensor};
+use std::collections::HashMap;
+use std::path::Path;
+
+const FORMAT: &str = "sol-refiners-v1";
+
+/// A snapshot of every refiner tensor: what the adaptation hands to the inference side between
+/// two inferences ([`DepthNet::set_refiner_state`]).
+#[derive(Debug, Clone)]
+pub struct RefinerState {
+    /// Fingerprint of the base model's weights.
+    pub fingerprint: u64,
+    /// Rank of the low-rank refiners.
+    pub rank: usize,
+    /// LoRA α.
+    pub alpha: f64,
+    /// `(name, value)` in the network's order.
+    pub tensors: Vec<(String, Tensor)>,
+}
+
+impl DepthNet {
+    /// Copies the current refiner values (deep copy, safe to send to another thread).
+    pub fn refiner_state(&self) -> Result<RefinerState> {
+        let init = self
+            .refiner_init()
+            .ok_or_else(|| NetError::Config("network has no refiners".into()))?;
+        let tensors = self
+            .named_refiner_vars()
+            .into_iter()
+            .map(|(n, v)| Ok((n, v.as_tensor().copy()?)))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(RefinerState {
+            fingerprint: self.fingerprint(),
+            rank: init.rank,
+            alpha: init.alpha,
+            tensors,
+        })
+    }
+
+    /// Swaps refiner values in (between two inferences); refuses a state of another model.
+    pub fn set_refiner_state(&self, state: &RefinerState) -> Result<()> {
+        self.check_compatible(state, Path::new("<in-memory state>"))?;
+        for ((_, var), (_, t)) in self.named_refiner_vars().iter().zip(&state.tensors) {
+            var.set(t)?;
+        }
+        Ok(())
+    }
+
+    fn check_compatible(&self, s: &RefinerState, path: &Path) -> Result<()> {
+        let refuse = |reason: String| NetError::CheckpointMismatch {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let init = self
+            .refiner_init()
+            .ok_or_else(|| refuse("network has no refiners".into()))?;
+        if s.fingerprint != self.fingerprint() {
+            return Err(refuse(format!(
+                "written for base model {:016x}, this is {:016x} ({})",
+                s.fingerprint,
+                self.fingerprint(),
+                self.model_dir().display()
+            )));
+        }
+        if s.rank != init.rank || s.alpha != init.alpha {
+            return Err(refuse(format!(
+                "rank {} alpha {} in checkpoint, network has rank {} alpha {}",
+                s.rank, s.alpha, init.rank, init.alpha
+            )));
+        }
+        let vars = self.named_refiner_vars();
+        if vars.len() != s.tensors.len() {
+            return Err(refuse(format!(
+                "{} tensors, network has {}",
+                s.tensors.len(),
+                vars.len()
+            )));
+        }
+        for ((vn, v), (sn, t)) in vars.iter().zip(&s.tensors) {
+            if vn != sn || v.dims() != t.dims() {
+                return Err(refuse(format!(
+                    "tensor {sn} {:?} does not match {vn} {:?}",
+                    t.dims(),
+                    v.dims()
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the refiners (and `adam`'s moments, step and lr if given) to `path`.
+    pub fn save_refiners(&self, path: &Path, adam: Option<&Adam>) -> Result<()> {
+        let state = self.refiner_state()?;
+        let mut named: Vec<(String, Tensor)> = state
+            .tensors
+            .iter()
+            .map(|(n, t)| (format!("refiner/{n}"), t.clone()))
+            .collect();
+        let mut meta = HashMap::new();
+        meta.insert("format".to_string(), FORMAT.to_string());
+        meta.insert(
+            "fingerprint".to_string(),
+            format!("{:016x}", state.fingerprint),
+        );
+        meta.insert("rank".to_string(), state.rank.to_string());
+        meta.insert("alpha".to_string(), format!("{:?}", state.alpha));
+        meta.insert("model".to_string(), self.model_dir().display().to_string());
+        if let Some(a) = adam {
+            for (n, m, v) in a.moments() {
+                named.push((format!("adam_m/{n}"), m.clone()));
+                named.push((format!("adam_v/{n}"), v.clone()));
+            }
+            meta.insert("adam_step".to_string(), a.step_count().to_string());
+            meta.insert("adam_lr".to_string(), format!("{:?}", a.lr()));
+        }
+        write_safetensors(path, &named, meta)
+    }
+
+    /// Loads refiners (and, if `adam` is given and the file has them, its moments) from `path`.
+    pub fn load_refiners(&self, path: &Path, adam: Option<&mut Adam>) -> Result<()> {
+        let bytes = std::fs::read(path).map_err(|source| NetError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let fmt = |m: String| NetError::Format {
+            path: path.to_path_buf(),
+            message: m,
+        };
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| fmt(e.to_string()))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        let get = |k: &str| {
+            meta.get(k)
+                .cloned()
+                .ok_or_else(|| fmt(format!("metadata `{k}` missing")))
+        };
+        if get("format")? != FORMAT {
+            return Err(fmt(format!("not a {FORMAT} file")));
+        }
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| fmt(e.to_string()))?;
+        let read = |name: &str| -> Result<Tensor> {
+            let v = st.tensor(name).map_err(|_| NetError::MissingTensor {
+                path: path.to_path_buf(),
+                tensor: name.into(),
+            })?;
+            let data: Vec<f32> = v
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            Ok(Tensor::from_vec(data, v.shape(), &Device::Cpu)?)
+        };
+        let names: Vec<String> = self
+            .named_refiner_vars()
+            .into_iter()
+            .map(|(n, _)| n)
+            .collect();
+        let state = RefinerState {
+            fingerprint: u64::from_str_radix(&get("fingerprint")?, 16)
+                .map_err(|e| fmt(e.to_string()))?,
+            rank: get("rank")?
+                .parse()
+                .map_err(|e: std::num::ParseIntError| fmt(e.to_string()))?,
+            alpha: get("alpha")?
+                .parse()
+                .map_err(|e: std::num::ParseFloatError| fmt(e.to_string()))?,
+            tensors: names
+                .iter()
+                .map(|n| Ok((n.clone(), read(&format!("refiner/{n}"))?)))
+                .collect::<Result<Vec<_>>>()
+                .map_err(|e| match e {
+                    NetError::MissingTensor { tensor, .. } => NetError::CheckpointMismatch {
+                        path: path.to_path_buf(),
+                        reason: format!("tensor {tensor} missing (different layer set)"),
+                    },
+                    e => e,
+                })?,
+        };
+        self.check_compatible(&state, path)?;
+        if let (Some(adam), Ok(step)) = (adam, get("adam_step")) {
+            let mut m = Vec::new();
+            let mut v = Vec::new();
+            for (n, var) in adam.vars() {
+                let (tm, tv) = (read(&format!("adam_m/{n}"))?, read(&format!("adam_v/{n}"))?);
+                if tm.dims() != var.dims() || tv.dims() != var.dims() {
+                    return Err(NetError::CheckpointMismatch {
+                        path: path.to_path_buf(),
+                        reason: format!("Adam moment {n} has the wrong shape"),
+                    });
+                }
+                m.push(tm);
+                v.push(tv);
+            }
+            let step = step
+                .parse()
+                .map_err(|e: std::num::ParseIntError| fmt(e.to_string()))?;
+            let lr = get("adam_lr")?
+                .parse()
+                .map_err(|e: std::num::ParseFloatError| fmt(e.to_string()))?;
+            adam.restore(step, lr, m, v);
+        }
+        self.set_refiner_state(&state)
+    }
+}
+
+/// Writes f32 tensors plus string metadata as safetensors.
+fn write_safetensors(
+    path: &Path,
+    named: &[(String, Tensor)],
+    meta: HashMap<String, String>,
+) -> Result<()> {
+    let mut bufs = Vec::with_capacity(named.len());
+    for (n, t) in named {
+        let data: Vec<f32> = t.flatten_all()?.to_vec1()?;
+        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        bufs.push((n.clone(), t.dims().to_vec(), bytes));
+    }
+    let views = bufs
+        .iter()
+        .map(|(n, shape, bytes)| {
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+                .map(|v| (n.clone(), v))
+                .map_err(|e| NetError::Format {
+                    path: path.to_path_buf(),
+                    message: e.to_string(),
+                })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    safetensors::serialize_to_file(views, Some(meta), path).map_err(|e| NetError::Format {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}

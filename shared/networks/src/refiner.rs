@@ -1,0 +1,159 @@
+//! Refiners: the trainable parts of R-DepthNet.
+//!
+//! * Standard and pointwise convolutions get a **low-rank refiner** (LoRA):
+//!   `h = W0 x + (α / r) · B (A x)`, `A ∈ R^{r × Cin·kh·kw}` Gaussian (seeded, std 1/√fan-in),
+//!   `B ∈ R^{Cout × r}` zero, so a fresh refiner leaves the network's output unchanged (bit for
+//!   bit: `B·(A x)` is exactly zero and adding zero is exact).
+//! * Depthwise convolutions get a **per-channel scale-and-shift** `h = s ⊙ (W0 ∗ x + b0) + t`
+//!   (`s = 1`, `t = 0` initially). A depthwise kernel maps each channel to itself through a
+//!   k×k filter: its weight is a `C × k²` stack of tiny filters, not a `d × k` linear map between
+//!   feature spaces, so a rank-r factorisation `B A` has no meaning there (with k² = 9 or 25 any
+//!   rank ≥ k² is full rank, and a low rank couples unrelated channels). A per-channel affine is
+//!   the natural low-parameter adapter for such a layer (as in BN-tuning).
+//!
+//! The refiner is applied to the pre-activation output; the activation follows it.
+
+use crate::error::Result;
+use crate::kernels::Window;
+use crate::layers::{Conv, ConvKind};
+use crate::ops::Im2colOp;
+use candle_core::{DType, Device, Tensor, Var};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+/// How a refiner is initialised.
+#[derive(Debug, Clone, Copy)]
+pub struct RefinerInit {
+    /// Rank r of the low-rank refiners.
+    pub rank: usize,
+    /// LoRA α; the update is scaled by α / r.
+    pub alpha: f64,
+    /// Seed of the Gaussian `A` initialisation.
+    pub seed: u64,
+}
+
+/// Low-rank refiner of a dense or pointwise convolution.
+pub struct LowRank {
+    /// `[r, Cin·kh·kw]`.
+    pub a: Var,
+    /// `[Cout, r]`.
+    pub b: Var,
+    /// α / r.
+    pub scale: f64,
+    /// `None` for 1×1 convs; the window of a k×k conv, whose input is unfolded by im2col.
+    ///
+    /// The im2col path treats the layer input as a constant (no gradient flows to it), which
+    /// holds for FastDepth's only dense conv: the first layer, reading the image.
+    pub unfold: Option<Window>,
+}
+
+/// Per-channel scale-and-shift refiner of a depthwise convolution.
+pub struct ScaleShift {
+    /// `[1, C, 1, 1]`, initially ones.
+    pub scale: Var,
+    /// `[1, C, 1, 1]`, initially zeros.
+    pub shift: Var,
+}
+
+/// One layer's refiner.
+pub enum Refiner {
+    /// LoRA on a dense / pointwise conv.
+    LowRank(LowRank),
+    /// Scale-and-shift on a depthwise conv.
+    ScaleShift(ScaleShift),
+}
+
+/// A frozen conv with an optional refiner.
+pub struct RefinedConv {
+    /// The pre-trained layer.
+    pub conv: Conv,
+    /// Its refiner, if refiners are enabled.
+    pub refiner: Option<Refiner>,
+}
+
+impl RefinedConv {
+    /// Wraps `conv`; `init = None` gives a plain frozen layer. `layer_index` decorrelates the
+    /// seeds of different layers.
+    pub fn new(conv: Conv, init: Option<&RefinerInit>, layer_index: u64) -> Result<Self> {
+        let Some(init) = init else {
+            return Ok(Self {
+                conv,
+                refiner: None,
+            });
+        };
+        let dev = Device::Cpu;
+        let refiner = match conv.kind {
+            ConvKind::Depthwise => Refiner::ScaleShift(ScaleShift {
+                scale: Var::ones((1, conv.cout, 1, 1), DType::F32, &dev)?,
+                shift: Var::zeros((1, conv.cout, 1, 1), DType::F32, &dev)?,
+            }),
+            ConvKind::Pointwise | ConvKind::Dense => {
+                let fan_in = conv.cin * conv.win.kh * conv.win.kw;
+                let mut rng = rand::rngs::StdRng::seed_from_u64(
+                    init.seed ^ (layer_index.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+                );
+                let std = 1.0 / (fan_in as f32).sqrt();
+                let normal = Normal::new(0.0f32, std)
+                    .map_err(|e| crate::NetError::Config(format!("refiner init: {e}")))?;
+                let a: Vec<f32> = (0..init.rank * fan_in)
+                    .map(|_| normal.sample(&mut rng))
+                    .collect();
+                let a = Tensor::from_vec(a, (init.rank, fan_in), &dev)?;
+                Refiner::LowRank(LowRank {
+                    a: Var::from_tensor(&a)?,
+                    b: Var::zeros((conv.cout, init.rank), DType::F32, &dev)?,
+                    scale: init.alpha / init.rank as f64,
+                    unfold: (conv.kind == ConvKind::Dense).then_some(conv.win),
+                })
+            }
+        };
+        Ok(Self {
+            conv,
+            refiner: Some(refiner),
+        })
+    }
+
+    /// Forward pass: the frozen layer plus the refiner, then the activation.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let Some(refiner) = &self.refiner else {
+            return self.conv.forward(x);
+        };
+        let z = self.conv.forward_pre(x)?;
+        let z = match refiner {
+            Refiner::ScaleShift(ss) => z
+                .broadcast_mul(ss.scale.as_tensor())?
+                .broadcast_add(ss.shift.as_tensor())?,
+            Refiner::LowRank(lr) => {
+                let (n, cout, ho, wo) = z.dims4()?;
+                let cols = match lr.unfold {
+                    Some(win) => x.contiguous()?.apply_op1_no_bwd(&Im2colOp { win })?,
+                    None => {
+                        let (n, c, h, w) = x.dims4()?;
+                        x.reshape((n, c, h * w))?
+                    }
+                };
+                let ax = lr.a.as_tensor().broadcast_matmul(&cols)?;
+                let bax = lr.b.as_tensor().broadcast_matmul(&ax)?;
+                let delta = (bax * lr.scale)?.reshape((n, cout, ho, wo))?;
+                (z + delta)?
+            }
+        };
+        self.conv.activate(&z)
+    }
+
+    /// Appends this layer's trainable tensors as `(name, var)`.
+    pub fn collect_vars(&self, out: &mut Vec<(String, Var)>) {
+        let name = &self.conv.name;
+        match &self.refiner {
+            None => {}
+            Some(Refiner::LowRank(lr)) => {
+                out.push((format!("{name}.lora_a"), lr.a.clone()));
+                out.push((format!("{name}.lora_b"), lr.b.clone()));
+            }
+            Some(Refiner::ScaleShift(ss)) => {
+                out.push((format!("{name}.scale"), ss.scale.clone()));
+                out.push((format!("{name}.shift"), ss.shift.clone()));
+            }
+        }
+    }
+}
