@@ -1,0 +1,276 @@
+//! FAST-9 corner detection (16-pixel Bresenham circle of radius 3, 9 contiguous pixels all
+//! brighter than `centre + t` or all darker than `centre − t`).
+//!
+//! On x86-64 sixteen pixels are tested at once with SSE2 (always available there): first the
+//! rejection test on circle pixels 1, 5, 9, 13 (an arc of 9 covers two neighbouring ones of
+//! them), then the exact test by run-length counting over the circle. Elsewhere a scalar path
+//! applies the same tests. Scores are the largest threshold at which the pixel is still a
+//! corner.
+
+/// Minimum distance (px) of a detected corner to the level edge.
+pub(crate) const FAST_EDGE: usize = 3;
+
+/// A corner candidate in level pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Corner {
+    /// Column.
+    pub x: u16,
+    /// Row.
+    pub y: u16,
+    /// FAST score.
+    pub score: u8,
+}
+
+const CIRCLE: [(isize, isize); 16] = [
+    (0, -3),
+    (1, -3),
+    (2, -2),
+    (3, -1),
+    (3, 0),
+    (3, 1),
+    (2, 2),
+    (1, 3),
+    (0, 3),
+    (-1, 3),
+    (-2, 2),
+    (-3, 1),
+    (-3, 0),
+    (-3, -1),
+    (-2, -2),
+    (-1, -3),
+];
+
+/// Buffer offsets of the 16 circle pixels for rows `stride` bytes apart.
+pub(crate) fn circle_offsets(stride: usize) -> [isize; 16] {
+    CIRCLE.map(|(dx, dy)| dy * stride as isize + dx)
+}
+
+/// Largest `t` for which the pixel at `idx` is a FAST-9 corner with threshold `t` (0 if none).
+#[inline]
+pub(crate) fn corner_score(img: &[u8], idx: usize, offs: &[isize; 16]) -> u8 {
+    let c = img[idx] as i16;
+    let mut e = [0i16; 32];
+    for k in 0..16 {
+        let v = c - img[idx.wrapping_add_signed(offs[k])] as i16;
+        e[k] = v;
+        e[k + 16] = v;
+    }
+    // Sliding minima/maxima over arcs of 2, 4, 8 and then 9 pixels.
+    let (mut n2, mut x2) = ([0i16; 30], [0i16; 30]);
+    for k in 0..30 {
+        n2[k] = e[k].min(e[k + 1]);
+        x2[k] = e[k].max(e[k + 1]);
+    }
+    let (mut n4, mut x4) = ([0i16; 26], [0i16; 26]);
+    for k in 0..26 {
+        n4[k] = n2[k].min(n2[k + 2]);
+        x4[k] = x2[k].max(x2[k + 2]);
+    }
+    let (mut dark, mut bright) = (i16::MIN, i16::MIN);
+    for s in 0..16 {
+        let n9 = n4[s].min(n4[s + 4]).min(e[s + 8]);
+        let x9 = x4[s].max(x4[s + 4]).max(e[s + 8]);
+        dark = dark.max(n9);
+        bright = bright.max(-x9);
+    }
+    (dark.max(bright) - 1).clamp(0, 255) as u8
+}
+
+/// Scalar version of the rejection test (some neighbouring pair of pixels 1/5/9/13 both
+/// brighter or both darker than the threshold band).
+#[inline]
+fn quick_reject(img: &[u8], idx: usize, offs: &[isize; 16], t: u8) -> bool {
+    let c = img[idx];
+    let hi = c.saturating_add(t);
+    let lo = c.saturating_sub(t);
+    let p = |k: usize| img[idx.wrapping_add_signed(offs[k])];
+    let (p0, p1, p2, p3) = (p(0), p(4), p(8), p(12));
+    let b = [p0 > hi, p1 > hi, p2 > hi, p3 > hi];
+    let d = [p0 < lo, p1 < lo, p2 < lo, p3 < lo];
+    let pair = |m: [bool; 4]| (m[0] || m[2]) && (m[1] || m[3]);
+    !(pair(b) || pair(d))
+}
+
+/// Detects corners with threshold `t` in rows `ys` and columns `xs` of the level whose pixel
+/// (0, 0) is at `origin`. Pixels whose `scores` entry is already non-zero are skipped; every
+/// new corner gets its score written there and is appended to `out`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn detect(
+    img: &[u8],
+    stride: usize,
+    origin: usize,
+    xs: (usize, usize),
+    ys: (usize, usize),
+    t: u8,
+    scores: &mut [u8],
+    out: &mut Vec<Corner>,
+) {
+    let offs = circle_offsets(stride);
+    let reach = 3 * stride + 3;
+    for y in ys.0..ys.1 {
+        let row = origin + y * stride;
+        let push = |x: usize, scores: &mut [u8], out: &mut Vec<Corner>| {
+            let idx = row + x;
+            if scores[idx] != 0 {
+                return;
+            }
+            let s = corner_score(img, idx, &offs);
+            if s >= t {
+                scores[idx] = s;
+                out.push(Corner {
+                    x: x as u16,
+                    y: y as u16,
+                    score: s,
+                });
+            }
+        };
+        let mut x = xs.0;
+        #[cfg(target_arch = "x86_64")]
+        {
+            let fits = row + xs.0 >= reach && row + xs.1 + reach <= img.len();
+            if xs.1 >= xs.0 + 16 && fits {
+                while x < xs.1 {
+                    let start = x.min(xs.1 - 16);
+                    // SAFETY: `start ≥ xs.0` and `start + 16 ≤ xs.1`, and `fits` checked that
+                    // every byte within `reach` of the columns `[xs.0, xs.1)` of this row is
+                    // inside `img`, which covers all loads of `simd::corner_mask`.
+                    let mut m =
+                        unsafe { simd::corner_mask(img.as_ptr().add(row + start), &offs, t) };
+                    m &= !((1u32 << (x - start)) - 1);
+                    while m != 0 {
+                        let lane = m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        push(start + lane, scores, out);
+                    }
+                    x = start + 16;
+                }
+            }
+        }
+        while x < xs.1 {
+            if !quick_reject(img, row + x, &offs, t) {
+                push(x, scores, out);
+            }
+            x += 1;
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+
+    /// Bit `i` set ⇔ pixel `p + i` (i < 16) is a FAST-9 corner with threshold `t`.
+    ///
+    /// # Safety
+    /// Every byte `p + i + o` for `i ∈ [0, 16)` and `o ∈ offs` must be readable.
+    #[inline]
+    pub(super) unsafe fn corner_mask(p: *const u8, offs: &[isize; 16], t: u8) -> u32 {
+        // SAFETY: SSE2 is part of the x86-64 baseline; the loads are covered by the caller's
+        // contract.
+        unsafe {
+            let delta = _mm_set1_epi8(i8::MIN);
+            let tv = _mm_set1_epi8(t as i8);
+            let c = _mm_loadu_si128(p as *const __m128i);
+            let hi = _mm_xor_si128(_mm_adds_epu8(c, tv), delta);
+            let lo = _mm_xor_si128(_mm_subs_epu8(c, tv), delta);
+            let ld = |k: usize| {
+                _mm_xor_si128(_mm_loadu_si128(p.offset(offs[k]) as *const __m128i), delta)
+            };
+            let (x0, x1, x2, x3) = (ld(0), ld(4), ld(8), ld(12));
+            let b = |x| _mm_cmpgt_epi8(x, hi);
+            let d = |x| _mm_cmpgt_epi8(lo, x);
+            let pairs = |f: &dyn Fn(__m128i) -> __m128i| {
+                let (m0, m1, m2, m3) = (f(x0), f(x1), f(x2), f(x3));
+                _mm_or_si128(
+                    _mm_or_si128(_mm_and_si128(m0, m1), _mm_and_si128(m1, m2)),
+                    _mm_or_si128(_mm_and_si128(m2, m3), _mm_and_si128(m3, m0)),
+                )
+            };
+            let quick = _mm_or_si128(pairs(&b), pairs(&d));
+            if _mm_movemask_epi8(quick) == 0 {
+                return 0;
+            }
+            let mut xs = [_mm_setzero_si128(); 16];
+            for (k, x) in xs.iter_mut().enumerate() {
+                *x = ld(k);
+            }
+            let (mut cb, mut cd) = (_mm_setzero_si128(), _mm_setzero_si128());
+            let (mut mb, mut md) = (_mm_setzero_si128(), _mm_setzero_si128());
+            for k in 0..25 {
+                let x = xs[k & 15];
+                let (vb, vd) = (b(x), d(x));
+                cb = _mm_and_si128(_mm_sub_epi8(cb, vb), vb);
+                cd = _mm_and_si128(_mm_sub_epi8(cd, vd), vd);
+                mb = _mm_max_epu8(mb, cb);
+                md = _mm_max_epu8(md, cd);
+            }
+            let eight = _mm_set1_epi8(8);
+            let ok = _mm_or_si128(_mm_cmpgt_epi8(mb, eight), _mm_cmpgt_epi8(md, eight));
+            (_mm_movemask_epi8(_mm_and_si128(ok, quick)) as u32) & 0xffff
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The SIMD and scalar paths find exactly the same corners.
+    #[test]
+    fn simd_equals_scalar() {
+        let (w, h) = (97usize, 41usize);
+        let mut img = vec![0u8; w * h];
+        let mut s = 12345u32;
+        for p in img.iter_mut() {
+            s = s.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            *p = (s >> 24) as u8;
+        }
+        for t in [7u8, 20, 40] {
+            let mut scores = vec![0u8; w * h];
+            let mut fast = Vec::new();
+            detect(
+                &img,
+                w,
+                0,
+                (3, w - 3),
+                (3, h - 3),
+                t,
+                &mut scores,
+                &mut fast,
+            );
+            let offs = circle_offsets(w);
+            let mut slow = Vec::new();
+            for y in 3..h - 3 {
+                for x in 3..w - 3 {
+                    let sc = corner_score(&img, y * w + x, &offs);
+                    if sc >= t {
+                        slow.push(Corner {
+                            x: x as u16,
+                            y: y as u16,
+                            score: sc,
+                        });
+                    }
+                }
+            }
+            assert!(!slow.is_empty());
+            assert_eq!(fast, slow, "threshold {t}");
+        }
+    }
+
+    /// A bright square's corner is a FAST corner, a flat region is not, and the score is the
+    /// largest passing threshold.
+    #[test]
+    fn score_is_largest_threshold() {
+        let w = 20;
+        let mut img = vec![50u8; w * w];
+        for y in 10..20 {
+            for x in 10..20 {
+                img[y * w + x] = 150;
+            }
+        }
+        let offs = circle_offsets(w);
+        // Pixel (10,10) is the square's corner: 11 of 16 circle pixels are dark (50 < 150 - t).
+        assert_eq!(corner_score(&img, 10 * w + 10, &offs), 99);
+        assert_eq!(corner_score(&img, 4 * w + 4, &offs), 0);
+    }
+}

@@ -1,0 +1,231 @@
+//! The image pyramid: levels in preallocated, bordered buffers that share one row stride.
+
+use super::{blur, FeatureError, GrayImageView};
+
+/// Border (px) of reflected pixels around every pyramid level, enough for the orientation
+/// disc (radius 15) and the rotated BRIEF pattern (≤ 14 px) around a keypoint at least 3 px
+/// inside the level, and for the 7×7 blur that feeds the pattern.
+pub const BORDER: usize = 16;
+
+/// Smallest level side accepted (a level must hold a FAST cell and its reflection).
+pub(crate) const MIN_LEVEL_SIDE: usize = 2 * BORDER + 8;
+
+/// Geometry of one level.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LevelGeom {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Index of pixel (0, 0) in the level buffer.
+    pub origin: usize,
+    /// Level-0 pixels per level pixel, horizontally (`w0 / w`).
+    pub map_x: f32,
+    /// Level-0 pixels per level pixel, vertically (`h0 / h`).
+    pub map_y: f32,
+}
+
+impl LevelGeom {
+    /// Level-0 coordinates of level pixel `(x, y)` (inverse of the pixel-centre resampling map).
+    #[inline]
+    pub fn to_level0(self, x: f32, y: f32) -> (f32, f32) {
+        ((x + 0.5) * self.map_x - 0.5, (y + 0.5) * self.map_y - 0.5)
+    }
+}
+
+/// Horizontal resampling table of one level: source column and weight (of 128) per column.
+#[derive(Debug, Clone, Default)]
+struct ResizeTable {
+    x0: Vec<u32>,
+    wx: Vec<u16>,
+    y0: Vec<u32>,
+    wy: Vec<u16>,
+}
+
+/// Pyramid buffers for one input size.
+#[derive(Debug, Default)]
+pub(crate) struct Pyramid {
+    width: usize,
+    height: usize,
+    stride: usize,
+    geoms: Vec<LevelGeom>,
+    images: Vec<Vec<u8>>,
+    blurred: Vec<Vec<u8>>,
+    tables: Vec<ResizeTable>,
+    row_tmp: Vec<u16>,
+    blur_tmp: Vec<u8>,
+}
+
+/// Source coordinate and 7-bit weight of destination pixel `d` (OpenCV's pixel-centre map).
+fn tap(d: usize, ratio: f64, src_len: usize) -> (u32, u16) {
+    let s = ((d as f64 + 0.5) * ratio - 0.5).max(0.0);
+    let i = (s.floor() as usize).min(src_len - 2);
+    let w = ((s - i as f64) * 128.0).round().clamp(0.0, 128.0) as u16;
+    (i as u32, w)
+}
+
+impl Pyramid {
+    /// (Re)allocates every buffer for `width × height` input if the size changed.
+    pub fn ensure(
+        &mut self,
+        width: usize,
+        height: usize,
+        n_levels: usize,
+        scale: f32,
+    ) -> Result<(), FeatureError> {
+        if self.width == width && self.height == height && self.geoms.len() == n_levels {
+            return Ok(());
+        }
+        let stride = width + 2 * BORDER;
+        let mut geoms = Vec::with_capacity(n_levels);
+        for l in 0..n_levels {
+            let s = (scale as f64).powi(l as i32);
+            let w = (width as f64 / s).round() as usize;
+            let h = (height as f64 / s).round() as usize;
+            if w < MIN_LEVEL_SIDE || h < MIN_LEVEL_SIDE {
+                return Err(FeatureError::ImageTooSmall {
+                    width,
+                    height,
+                    level: l,
+                    level_width: w,
+                    level_height: h,
+                    min: MIN_LEVEL_SIDE,
+                });
+            }
+            geoms.push(LevelGeom {
+                width: w,
+                height: h,
+                origin: BORDER * stride + BORDER,
+                map_x: (width as f64 / w as f64) as f32,
+                map_y: (height as f64 / h as f64) as f32,
+            });
+        }
+        self.tables = (0..n_levels)
+            .map(|l| {
+                if l == 0 {
+                    return ResizeTable::default();
+                }
+                let (src, dst) = (geoms[l - 1], geoms[l]);
+                let rx = src.width as f64 / dst.width as f64;
+                let ry = src.height as f64 / dst.height as f64;
+                let (x0, wx) = (0..dst.width).map(|d| tap(d, rx, src.width)).unzip();
+                let (y0, wy) = (0..dst.height).map(|d| tap(d, ry, src.height)).unzip();
+                ResizeTable { x0, wx, y0, wy }
+            })
+            .collect();
+        self.images = geoms
+            .iter()
+            .map(|g| vec![0u8; stride * (g.height + 2 * BORDER)])
+            .collect();
+        self.blurred = self.images.clone();
+        self.row_tmp = vec![0u16; width];
+        self.blur_tmp = vec![0u8; stride * (height + 2 * BORDER)];
+        self.width = width;
+        self.height = height;
+        self.stride = stride;
+        self.geoms = geoms;
+        Ok(())
+    }
+
+    /// Row stride shared by every level buffer.
+    pub fn stride(&self) -> usize {
+        self.stride
+    }
+
+    /// Geometry of level `l`.
+    pub fn geom(&self, l: usize) -> LevelGeom {
+        self.geoms[l]
+    }
+
+    /// Number of levels.
+    pub fn n_levels(&self) -> usize {
+        self.geoms.len()
+    }
+
+    /// Level `l` buffer (bordered).
+    pub fn image(&self, l: usize) -> &[u8] {
+        &self.images[l]
+    }
+
+    /// Smoothed level `l` buffer (valid after [`Pyramid::blur_level`]).
+    pub fn blurred(&self, l: usize) -> &[u8] {
+        &self.blurred[l]
+    }
+
+    /// Fills every level from `image` (which must have the size given to `ensure`).
+    pub fn build(&mut self, image: &GrayImageView<'_>) {
+        let (stride, g0) = (self.stride, self.geoms[0]);
+        for y in 0..g0.height {
+            let o = g0.origin + y * stride;
+            self.images[0][o..o + g0.width].copy_from_slice(image.row(y));
+        }
+        reflect_border(&mut self.images[0], stride, g0.width, g0.height);
+        for l in 1..self.geoms.len() {
+            let (src_g, dst_g) = (self.geoms[l - 1], self.geoms[l]);
+            let (before, after) = self.images.split_at_mut(l);
+            let (src, dst) = (&before[l - 1], &mut after[0]);
+            let t = &self.tables[l];
+            let tmp = &mut self.row_tmp[..src_g.width];
+            for (y, (&y0, &wy)) in t.y0.iter().zip(&t.wy).enumerate() {
+                let r0 = src_g.origin + y0 as usize * stride;
+                let (a, b) = (
+                    &src[r0..r0 + src_g.width],
+                    &src[r0 + stride..r0 + stride + src_g.width],
+                );
+                let (w0, w1) = (128 - wy, wy);
+                for i in 0..tmp.len() {
+                    tmp[i] = a[i] as u16 * w0 + b[i] as u16 * w1;
+                }
+                let o = dst_g.origin + y * stride;
+                let out = &mut dst[o..o + dst_g.width];
+                for ((px, &x0), &wx) in out.iter_mut().zip(&t.x0).zip(&t.wx) {
+                    let x0 = x0 as usize;
+                    let v = tmp[x0] as u32 * (128 - wx) as u32 + tmp[x0 + 1] as u32 * wx as u32;
+                    *px = ((v + 8192) >> 14) as u8;
+                }
+            }
+            reflect_border(dst, stride, dst_g.width, dst_g.height);
+        }
+    }
+
+    /// Smooths level `l` (bordered extent, minus the outer 3 px) into its blurred buffer.
+    pub fn blur_level(&mut self, l: usize, k: &[u16; 7]) {
+        let stride = self.stride;
+        let g = self.geoms[l];
+        let (w, h) = (g.width + 2 * BORDER, g.height + 2 * BORDER);
+        let src = &self.images[l];
+        let tmp = &mut self.blur_tmp;
+        for y in 0..h {
+            let r = y * stride;
+            blur::row_pass(&src[r..r + w], &mut tmp[r..r + w], k);
+        }
+        let dst = &mut self.blurred[l];
+        for y in 3..h - 3 {
+            let rows: [&[u8]; 7] = std::array::from_fn(|j| {
+                let r = (y + j - 3) * stride;
+                &tmp[r..r + w]
+            });
+            let r = y * stride;
+            blur::column_pass(rows, &mut dst[r..r + w], k);
+        }
+    }
+}
+
+/// Fills the border of a level with a reflect-101 copy of its interior (`gfedcb|abcdefgh|gfedcba`).
+fn reflect_border(buf: &mut [u8], stride: usize, w: usize, h: usize) {
+    let b = BORDER;
+    for y in b..b + h {
+        let r = y * stride;
+        for k in 1..=b {
+            buf[r + b - k] = buf[r + b + k];
+            buf[r + b + w - 1 + k] = buf[r + b + w - 1 - k];
+        }
+    }
+    let row_len = w + 2 * b;
+    for k in 1..=b {
+        let (dst, src) = ((b - k) * stride, (b + k) * stride);
+        buf.copy_within(src..src + row_len, dst);
+        let (dst, src) = ((b + h - 1 + k) * stride, (b + h - 1 - k) * stride);
+        buf.copy_within(src..src + row_len, dst);
+    }
+}

@@ -1,0 +1,391 @@
+//! Behaviour tests of the ORB front end (synthetic and real 7-Scenes frames).
+
+use super::pattern::{self, N_PAIRS, PATTERN_RADIUS};
+use super::*;
+use std::path::PathBuf;
+
+fn shared_dir() -> PathBuf {
+    std::env::var_os("SOL_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"))
+}
+
+/// Grey 7-Scenes frame `i` (0-based, sorted file names) as (pixels, width, height).
+fn frame(i: usize) -> (Vec<u8>, usize, usize) {
+    let dir = shared_dir().join("data/7scenes-redkitchen/rgb");
+    let mut names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    let rgb = ::image::open(&names[i]).unwrap().to_rgb8();
+    let (w, h) = (rgb.width() as usize, rgb.height() as usize);
+    let mut gray = vec![0u8; w * h];
+    rgb_to_gray(rgb.as_raw(), w, h, &mut gray).unwrap();
+    (gray, w, h)
+}
+
+fn extract(img: &[u8], w: usize, h: usize, mask: Option<&[u8]>) -> Features {
+    let mut orb = OrbExtractor::new(OrbParams::default()).unwrap();
+    let mut f = Features::default();
+    orb.extract(&GrayImageView::new(img, w, h).unwrap(), mask, &mut f)
+        .unwrap();
+    f
+}
+
+/// Bilinear sample with 0 outside.
+fn sample(img: &[u8], w: usize, h: usize, x: f32, y: f32) -> u8 {
+    if x < 0.0 || y < 0.0 || x > (w - 1) as f32 || y > (h - 1) as f32 {
+        return 0;
+    }
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let p = |x: usize, y: usize| img[y * w + x] as f32;
+    let v = p(x0, y0) * (1.0 - fx) * (1.0 - fy)
+        + p(x1, y0) * fx * (1.0 - fy)
+        + p(x0, y1) * (1.0 - fx) * fy
+        + p(x1, y1) * fx * fy;
+    v.round() as u8
+}
+
+/// Fraction of brute-force matches that agree with the known warp `map` (old → new px) within
+/// `tol` px × level scale, and their number.
+fn warp_agreement(
+    a: &Features,
+    b: &Features,
+    map: impl Fn(f32, f32) -> (f32, f32),
+    tol: f32,
+) -> (f32, usize) {
+    let mut scratch = MatchScratch::default();
+    let mut m = Vec::new();
+    let search = BruteForceSearch::from_params(&MatchParams::default());
+    match_brute_force(a, b, &search, &mut scratch, &mut m);
+    let good = m
+        .iter()
+        .filter(|m| {
+            let (ka, kb) = (a.keypoints[m.query as usize], b.keypoints[m.train as usize]);
+            let (x, y) = map(ka.x, ka.y);
+            let s = 1.2f32.powi(ka.level as i32);
+            (x - kb.x).hypot(y - kb.y) < tol * s
+        })
+        .count();
+    (good as f32 / m.len().max(1) as f32, good)
+}
+
+#[test]
+fn extracts_requested_number_with_levels_and_bounds() {
+    let (img, w, h) = frame(0);
+    let f = extract(&img, w, h, None);
+    assert!(f.len() >= 950 && f.len() <= 1000, "{} features", f.len());
+    assert_eq!(f.keypoints.len(), f.descriptors.len());
+    let mut per_level = [0usize; 8];
+    for k in &f.keypoints {
+        assert!(
+            k.x >= 0.0 && k.y >= 0.0 && k.x < w as f32 && k.y < h as f32,
+            "{k:?}"
+        );
+        assert!((0.0..360.0).contains(&k.angle));
+        assert!(k.response >= 7.0);
+        per_level[k.level as usize] += 1;
+    }
+    assert!(per_level.iter().all(|&n| n > 20), "{per_level:?}");
+    assert!(per_level[0] > per_level[7], "{per_level:?}");
+}
+
+#[test]
+fn output_is_deterministic_and_buffers_are_reused() {
+    let (img, w, h) = frame(10);
+    let (img2, _, _) = frame(20);
+    let view = GrayImageView::new(&img, w, h).unwrap();
+    let mut orb = OrbExtractor::new(OrbParams::default()).unwrap();
+    let (mut a, mut b) = (Features::default(), Features::default());
+    orb.extract(&view, None, &mut a).unwrap();
+    orb.extract(&GrayImageView::new(&img2, w, h).unwrap(), None, &mut b)
+        .unwrap();
+    let cap = (b.keypoints.capacity(), b.descriptors.capacity());
+    orb.extract(&view, None, &mut b).unwrap();
+    assert_eq!(a, b, "same image, same extractor, different history");
+    assert_eq!(cap, (b.keypoints.capacity(), b.descriptors.capacity()));
+    assert_eq!(a, extract(&img, w, h, None), "fresh extractor");
+}
+
+#[test]
+fn masked_features_are_dropped() {
+    let (img, w, h) = frame(0);
+    let mut mask = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w / 2 {
+            mask[y * w + x] = 255;
+        }
+    }
+    let f = extract(&img, w, h, Some(&mask));
+    assert!(f.len() > 300, "{}", f.len());
+    for k in &f.keypoints {
+        assert!(k.x.round() as usize >= w / 2, "{k:?}");
+    }
+    let wrong = vec![0u8; 10];
+    let mut orb = OrbExtractor::new(OrbParams::default()).unwrap();
+    let err = orb.extract(
+        &GrayImageView::new(&img, w, h).unwrap(),
+        Some(&wrong),
+        &mut Features::default(),
+    );
+    assert!(matches!(err, Err(FeatureError::MaskSize { len: 10, .. })));
+}
+
+#[test]
+fn features_are_spread_over_the_image() {
+    let (img, w, h) = frame(0);
+    let f = extract(&img, w, h, None);
+    let mut cells = [0usize; 16];
+    for k in &f.keypoints {
+        let (cx, cy) = (
+            (k.x * 4.0 / w as f32) as usize,
+            (k.y * 4.0 / h as f32) as usize,
+        );
+        cells[cy.min(3) * 4 + cx.min(3)] += 1;
+    }
+    let max = *cells.iter().max().unwrap();
+    assert!(
+        max * 5 < f.len(),
+        "one of 16 cells holds {max} of {}: {cells:?}",
+        f.len()
+    );
+    assert!(cells.iter().filter(|&&c| c > 0).count() >= 14, "{cells:?}");
+}
+
+#[test]
+fn rotation_by_90_and_30_degrees_is_recovered() {
+    let (img, w, h) = frame(0);
+    let a = extract(&img, w, h, None);
+    // 90° clockwise: new (x', y') = old (y', h - 1 - x'), size h × w.
+    let mut r90 = vec![0u8; w * h];
+    for yn in 0..w {
+        for xn in 0..h {
+            r90[yn * h + xn] = img[(h - 1 - xn) * w + yn];
+        }
+    }
+    let b = extract(&r90, h, w, None);
+    let (frac, good) = warp_agreement(&a, &b, |x, y| (h as f32 - 1.0 - y, x), 2.0);
+    eprintln!("90°: {frac} agree, {good} good");
+    assert!(
+        frac > 0.8 && good > 200,
+        "90°: {frac} of matches agree ({good})"
+    );
+    // 30° about the centre, same size, black outside.
+    let (c, s) = (30f32.to_radians().cos(), 30f32.to_radians().sin());
+    let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
+    let mut r30 = vec![0u8; w * h];
+    for yn in 0..h {
+        for xn in 0..w {
+            let (dx, dy) = (xn as f32 - cx, yn as f32 - cy);
+            // inverse rotation: old = R(-θ)(new - c) + c
+            let (xo, yo) = (c * dx + s * dy + cx, -s * dx + c * dy + cy);
+            r30[yn * w + xn] = sample(&img, w, h, xo, yo);
+        }
+    }
+    let b = extract(&r30, w, h, None);
+    let fwd = |x: f32, y: f32| {
+        let (dx, dy) = (x - cx, y - cy);
+        (c * dx - s * dy + cx, s * dx + c * dy + cy)
+    };
+    let (frac, good) = warp_agreement(&a, &b, fwd, 2.5);
+    eprintln!("30°: {frac} agree, {good} good");
+    assert!(
+        frac > 0.8 && good > 100,
+        "30°: {frac} of matches agree ({good})"
+    );
+}
+
+#[test]
+fn scale_change_is_recovered() {
+    let (img, w, h) = frame(0);
+    let a = extract(&img, w, h, None);
+    let k = 0.7f32;
+    let (ws, hs) = (
+        (w as f32 * k).round() as usize,
+        (h as f32 * k).round() as usize,
+    );
+    let mut small = vec![0u8; ws * hs];
+    for y in 0..hs {
+        for x in 0..ws {
+            let (xo, yo) = ((x as f32 + 0.5) / k - 0.5, (y as f32 + 0.5) / k - 0.5);
+            // box-ish prefilter: average of a 2×2 bilinear neighbourhood
+            let v = [(-0.35, -0.35), (0.35, -0.35), (-0.35, 0.35), (0.35, 0.35)]
+                .iter()
+                .map(|(dx, dy)| sample(&img, w, h, xo + dx, yo + dy) as u32)
+                .sum::<u32>();
+            small[y * ws + x] = ((v + 2) / 4) as u8;
+        }
+    }
+    let b = extract(&small, ws, hs, None);
+    let (frac, good) = warp_agreement(
+        &a,
+        &b,
+        |x, y| ((x + 0.5) * k - 0.5, (y + 0.5) * k - 0.5),
+        2.0,
+    );
+    eprintln!("scale {k}: {frac} agree, {good} good");
+    assert!(
+        frac > 0.7 && good > 150,
+        "scale 0.7: {frac} of matches agree ({good})"
+    );
+}
+
+#[test]
+fn consecutive_frames_match_by_projection() {
+    let (img, w, h) = frame(0);
+    let (img2, _, _) = frame(3);
+    let a = extract(&img, w, h, None);
+    let b = extract(&img2, w, h, None);
+    let mut grid = FeatureGrid::new(w, h, 10.0);
+    grid.rebuild(&b.keypoints);
+    let queries: Vec<ProjectionQuery> = a
+        .keypoints
+        .iter()
+        .zip(&a.descriptors)
+        .map(|(k, d)| ProjectionQuery {
+            x: k.x,
+            y: k.y,
+            level: k.level,
+            radius: 15.0,
+            descriptor: *d,
+            angle: Some(k.angle),
+        })
+        .collect();
+    let scales: Vec<f32> = (0..8).map(|l| 1.2f32.powi(l)).collect();
+    let mut search = ProjectionSearch::from_params(&MatchParams::default());
+    search.check_orientation = true;
+    let (mut scratch, mut out) = (MatchScratch::default(), Vec::new());
+    let n = match_by_projection(
+        &queries,
+        &b,
+        &grid,
+        &scales,
+        &search,
+        &mut scratch,
+        &mut out,
+    );
+    assert!(n > 400, "{n} matches between frames 0 and 3");
+    let mut used = std::collections::HashSet::new();
+    for (q, m) in queries.iter().zip(&out) {
+        if let Some(i) = m {
+            assert!(used.insert(*i), "feature {i} matched twice");
+            let k = b.keypoints[*i as usize];
+            let r = q.radius * scales[q.level as usize];
+            assert!((k.x - q.x).abs() < r && (k.y - q.y).abs() < r);
+            assert!(hamming(&q.descriptor, &b.descriptors[*i as usize]) <= 100);
+        }
+    }
+}
+
+#[test]
+fn grid_search_equals_brute_force() {
+    let (img, w, h) = frame(5);
+    let f = extract(&img, w, h, None);
+    let mut grid = FeatureGrid::new(w, h, 10.0);
+    grid.rebuild(&f.keypoints);
+    assert_eq!(grid.len(), f.len());
+    let mut out = Vec::new();
+    let mut s = 7u64;
+    for _ in 0..500 {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let x = (s >> 40) as f32 % (w as f32 + 40.0) - 20.0;
+        let y = (s >> 20 & 0xfffff) as f32 % (h as f32 + 40.0) - 20.0;
+        let r = 1.0 + (s & 0x3f) as f32;
+        let (lo, hi) = (((s >> 8) % 4) as u8, ((s >> 8) % 4 + (s >> 12) % 5) as u8);
+        grid.features_in_area(x, y, r, lo, hi, &mut out);
+        let expect: Vec<u32> = (0..f.len() as u32)
+            .filter(|&i| {
+                let k = f.keypoints[i as usize];
+                (k.x - x).abs() < r && (k.y - y).abs() < r && k.level >= lo && k.level <= hi
+            })
+            .collect();
+        assert_eq!(out, expect, "window ({x}, {y}) r {r} levels {lo}..={hi}");
+    }
+}
+
+#[test]
+fn hamming_counts_differing_bits() {
+    let a = Descriptor([0, 0, 0, 0]);
+    let b = Descriptor([u64::MAX, 1, 0b1011, 1 << 63]);
+    assert_eq!(hamming(&a, &b), 64 + 1 + 3 + 1);
+    assert_eq!(hamming(&b, &b), 0);
+    let mut s = 99u64;
+    for _ in 0..100 {
+        let mut d = [[0u64; 4]; 2];
+        for v in d.iter_mut().flatten() {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
+            *v = s;
+        }
+        let slow = (0..256)
+            .filter(|&i| (d[0][i / 64] >> (i % 64)) & 1 != (d[1][i / 64] >> (i % 64)) & 1)
+            .count() as u32;
+        assert_eq!(hamming(&Descriptor(d[0]), &Descriptor(d[1])), slow);
+    }
+}
+
+#[test]
+fn pattern_is_pinned() {
+    let p = pattern::generate(pattern::DEFAULT_SEED);
+    assert_eq!(p.len(), N_PAIRS);
+    for q in &p {
+        for (x, y) in [(q[0], q[1]), (q[2], q[3])] {
+            let (x, y) = (x as i32, y as i32);
+            assert!(x * x + y * y <= PATTERN_RADIUS * PATTERN_RADIUS);
+        }
+        assert_ne!((q[0], q[1]), (q[2], q[3]));
+    }
+    assert_eq!(p, pattern::generate(pattern::DEFAULT_SEED));
+    assert_ne!(p, pattern::generate(1));
+    let sum: i64 = p
+        .iter()
+        .enumerate()
+        .map(|(i, q)| {
+            (i as i64 + 1)
+                * (q[0] as i64 * 3 + q[1] as i64 * 5 + q[2] as i64 * 7 + q[3] as i64 * 11)
+        })
+        .sum();
+    assert_eq!(
+        sum, PINNED_PATTERN_CHECKSUM,
+        "the default BRIEF pattern changed"
+    );
+}
+
+/// Checksum of the default pattern (see `pattern_is_pinned`).
+const PINNED_PATTERN_CHECKSUM: i64 = -108_678;
+
+#[test]
+fn bad_inputs_are_typed_errors() {
+    let p = OrbParams {
+        scale_factor: 0.9,
+        ..OrbParams::default()
+    };
+    assert!(matches!(
+        OrbExtractor::new(p),
+        Err(FeatureError::InvalidParam {
+            name: "scale_factor",
+            ..
+        })
+    ));
+    assert!(GrayImageView::new(&[0u8; 10], 4, 4).is_err());
+    let tiny = vec![0u8; 100 * 80];
+    let mut orb = OrbExtractor::new(OrbParams::default()).unwrap();
+    let err = orb.extract(
+        &GrayImageView::new(&tiny, 100, 80).unwrap(),
+        None,
+        &mut Features::default(),
+    );
+    assert!(
+        matches!(err, Err(FeatureError::ImageTooSmall { .. })),
+        "{err:?}"
+    );
+    let flat = vec![128u8; 640 * 480];
+    let mut f = Features::default();
+    orb.extract(&GrayImageView::new(&flat, 640, 480).unwrap(), None, &mut f)
+        .unwrap();
+    assert!(f.is_empty());
+}
