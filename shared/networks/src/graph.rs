@@ -199,6 +199,11 @@ impl GraphReader {
         Err(self.err("graph ended early"))
     }
 
+    /// Input ids of the next real op, without consuming it.
+    pub fn peek_inputs(&mut self) -> Result<Vec<usize>> {
+        Ok(self.peek_real()?.inputs)
+    }
+
     /// Type of the next real (non-QUANTIZE) op, without consuming it.
     pub fn next_kind(&mut self) -> Result<String> {
         Ok(self.peek_real()?.op)

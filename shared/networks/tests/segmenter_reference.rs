@@ -1,0 +1,59 @@
+//! The DeepLab segmenters reproduce the float graph's class ids on ≥ 99.5 % of pixels.
+
+mod common;
+
+use candle_core::Tensor;
+use sol_config::depth::{SegmenterConfig, SegmenterKind};
+use sol_networks::{ImageRef, PixelLayout, Segmenter};
+
+fn agreement(kind: SegmenterKind) -> f64 {
+    let cfg = SegmenterConfig {
+        kind,
+        ..Default::default()
+    };
+    let mut seg = Segmenter::load(&common::models(), &cfg, 2).unwrap();
+    let refs = common::references(kind.model_dir());
+    assert!(!refs.is_empty());
+    let mut worst = 1.0f64;
+    for (png, npy) in refs {
+        let (w, h, rgb) = common::read_rgb(&png);
+        let out = seg
+            .segment(&ImageRef::packed(w, h, PixelLayout::Rgb8, &rgb))
+            .unwrap();
+        let want: Vec<u8> = Tensor::read_npy(&npy)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        assert_eq!(want.len(), out.classes.len());
+        let same = out
+            .classes
+            .iter()
+            .zip(&want)
+            .filter(|(a, b)| a == b)
+            .count();
+        let frac = same as f64 / want.len() as f64;
+        eprintln!(
+            "{kind:?} {}: {:.4} % pixels agree, {} instances",
+            png.display(),
+            100.0 * frac,
+            out.instances.len()
+        );
+        assert!(out.confidence.iter().all(|&c| c > 0.0 && c <= 1.0));
+        worst = worst.min(frac);
+    }
+    worst
+}
+
+#[test]
+fn pascal_deeplab_matches_reference() {
+    let a = agreement(SegmenterKind::Pascal);
+    assert!(a >= 0.995, "agreement {a}");
+}
+
+#[test]
+fn cityscapes_deeplab_matches_reference() {
+    let a = agreement(SegmenterKind::Cityscapes);
+    assert!(a >= 0.995, "agreement {a}");
+}
