@@ -73,6 +73,37 @@ impl Conv {
         })
     }
 
+    /// Builds a layer from raw parts (weights `[Cout, Cin/groups·kh·kw]` flattened); used by
+    /// tests and synthetic models. Sizes are checked.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_parts(
+        name: &str,
+        kind: ConvKind,
+        cin: usize,
+        cout: usize,
+        win: Window,
+        act: Activation,
+        weight: Vec<f32>,
+        bias: Vec<f32>,
+    ) -> Result<Self> {
+        let per = if kind == ConvKind::Depthwise { 1 } else { cin } * win.kh * win.kw;
+        if weight.len() != cout * per || bias.len() != cout {
+            return Err(NetError::Input(format!(
+                "layer {name}: weight/bias sizes do not match"
+            )));
+        }
+        let weights = Arc::new(FrozenWeights { weight, bias });
+        Ok(Self {
+            name: name.into(),
+            kind,
+            cin,
+            cout,
+            win,
+            act,
+            weights,
+        })
+    }
+
     /// Output with the fused activation.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.run(x, self.act)

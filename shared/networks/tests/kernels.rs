@@ -1,0 +1,258 @@
+//! Custom kernels against naive references and their gradients against finite differences.
+
+use candle_core::{Device, Tensor, Var};
+use sol_networks::kernels::activation::Activation;
+use sol_networks::kernels::depthwise::{self, DwShape};
+use sol_networks::kernels::{Pad2d, Window};
+use sol_networks::layers::{Conv, ConvKind};
+use sol_networks::ops::NearestOp;
+use sol_networks::refiner::{RefinedConv, Refiner, RefinerInit};
+
+fn rand_vec(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 33) as f32 / (1u64 << 31) as f32) - 0.5
+        })
+        .collect()
+}
+
+fn win(k: usize, stride: usize, dilation: usize, pad: [usize; 4]) -> Window {
+    Window {
+        kh: k,
+        kw: k,
+        stride,
+        dilation,
+        pad: Pad2d {
+            top: pad[0],
+            bottom: pad[1],
+            left: pad[2],
+            right: pad[3],
+        },
+    }
+}
+
+#[test]
+fn depthwise_matches_naive_reference() {
+    let cases = [
+        win(3, 1, 1, [1, 1, 1, 1]),
+        win(3, 2, 1, [0, 1, 0, 1]),
+        win(3, 2, 1, [1, 1, 1, 1]),
+        win(5, 1, 2, [4, 4, 4, 4]),
+        win(5, 1, 1, [2, 2, 2, 2]),
+        win(3, 1, 2, [2, 2, 2, 2]),
+    ];
+    for (i, w) in cases.iter().enumerate() {
+        let (c, h, wd) = (5, 11, 9);
+        let s = DwShape {
+            planes: 2 * c,
+            channels: c,
+            h,
+            w: wd,
+            win: *w,
+        };
+        let x = rand_vec(2 * c * h * wd, i as u64);
+        let k = rand_vec(c * w.kh * w.kw, 100 + i as u64);
+        let b = rand_vec(c, 200 + i as u64);
+        let (ho, wo) = w.output_size(h, wd);
+        let mut out = vec![0.0; 2 * c * ho * wo];
+        depthwise::forward(&s, &x, &k, &b, Activation::None, &mut out);
+        let want = depthwise::reference(&s, &x, &k, &b);
+        let err = out
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(err < 1e-5, "case {i}: {err}");
+    }
+}
+
+/// Checks d(sum(f(x)·r))/dx from autograd against central differences at a few entries.
+fn check_input_grad(
+    f: &dyn Fn(&Tensor) -> Tensor,
+    dims: (usize, usize, usize, usize),
+    seed: u64,
+    eps: f32,
+) {
+    let n = dims.0 * dims.1 * dims.2 * dims.3;
+    let x0 = rand_vec(n, seed);
+    let xv = Var::from_tensor(&Tensor::from_vec(x0.clone(), dims, &Device::Cpu).unwrap()).unwrap();
+    let y = f(xv.as_tensor());
+    let r = Tensor::from_vec(rand_vec(y.elem_count(), seed + 1), y.dims(), &Device::Cpu).unwrap();
+    let loss = (y * &r).unwrap().sum_all().unwrap();
+    let grads = loss.backward().unwrap();
+    let g: Vec<f32> = grads
+        .get(xv.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let eval = |x: &[f32]| -> f64 {
+        let t = Tensor::from_vec(x.to_vec(), dims, &Device::Cpu).unwrap();
+        let y = f(&t).to_dtype(candle_core::DType::F64).unwrap();
+        let r64 = r.to_dtype(candle_core::DType::F64).unwrap();
+        (y * r64)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap()
+    };
+    for idx in (0..n).step_by((n / 13).max(1)) {
+        let mut xp = x0.clone();
+        xp[idx] += eps;
+        let mut xm = x0.clone();
+        xm[idx] -= eps;
+        let fd = (eval(&xp) - eval(&xm)) / (2.0 * eps as f64);
+        let tol = 2e-3 * (1.0 + fd.abs());
+        assert!(
+            (fd - g[idx] as f64).abs() < tol,
+            "entry {idx}: fd {fd} autograd {}",
+            g[idx]
+        );
+    }
+}
+
+fn conv(kind: ConvKind, cin: usize, cout: usize, w: Window, act: Activation, seed: u64) -> Conv {
+    let per = if kind == ConvKind::Depthwise { 1 } else { cin } * w.kh * w.kw;
+    Conv::from_parts(
+        "t",
+        kind,
+        cin,
+        cout,
+        w,
+        act,
+        rand_vec(cout * per, seed),
+        rand_vec(cout, seed + 9),
+    )
+    .unwrap()
+}
+
+#[test]
+fn frozen_conv_input_gradients_match_finite_differences() {
+    let dw = conv(
+        ConvKind::Depthwise,
+        4,
+        4,
+        win(3, 2, 1, [0, 1, 0, 1]),
+        Activation::None,
+        1,
+    );
+    check_input_grad(&|x| dw.forward(x).unwrap(), (2, 4, 9, 8), 10, 1e-2);
+    let dwd = conv(
+        ConvKind::Depthwise,
+        3,
+        3,
+        win(5, 1, 2, [4, 4, 4, 4]),
+        Activation::None,
+        2,
+    );
+    check_input_grad(&|x| dwd.forward(x).unwrap(), (1, 3, 10, 10), 11, 1e-2);
+    let pw = conv(
+        ConvKind::Pointwise,
+        6,
+        5,
+        win(1, 1, 1, [0; 4]),
+        Activation::None,
+        3,
+    );
+    check_input_grad(&|x| pw.forward(x).unwrap(), (2, 6, 5, 4), 12, 1e-2);
+    let dense = conv(
+        ConvKind::Dense,
+        3,
+        4,
+        win(3, 2, 1, [1, 1, 1, 1]),
+        Activation::None,
+        4,
+    );
+    check_input_grad(&|x| dense.forward(x).unwrap(), (2, 3, 8, 7), 13, 1e-2);
+    let relu = conv(
+        ConvKind::Pointwise,
+        4,
+        4,
+        win(1, 1, 1, [0; 4]),
+        Activation::Relu6,
+        5,
+    );
+    check_input_grad(
+        &|x| relu.forward(&(x * 4.0).unwrap()).unwrap(),
+        (1, 4, 6, 6),
+        14,
+        1e-3,
+    );
+    check_input_grad(
+        &|x| x.apply_op1(NearestOp { ho: 8, wo: 6 }).unwrap(),
+        (2, 3, 4, 3),
+        15,
+        1e-2,
+    );
+}
+
+#[test]
+fn refiner_gradients_match_finite_differences() {
+    let init = RefinerInit {
+        rank: 3,
+        alpha: 6.0,
+        seed: 1,
+    };
+    for (kind, w, cin) in [
+        (ConvKind::Pointwise, win(1, 1, 1, [0; 4]), 5),
+        (ConvKind::Depthwise, win(3, 1, 1, [1, 1, 1, 1]), 4),
+    ] {
+        let layer =
+            RefinedConv::new(conv(kind, cin, 4, w, Activation::Relu, 7), Some(&init), 1).unwrap();
+        // Make B non-zero so that gradients of A are non-trivial.
+        let vars = {
+            let mut v = Vec::new();
+            layer.collect_vars(&mut v);
+            v
+        };
+        if let Some(Refiner::LowRank(lr)) = &layer.refiner {
+            lr.b.set(&Tensor::from_vec(rand_vec(4 * 3, 3), (4, 3), &Device::Cpu).unwrap())
+                .unwrap();
+        }
+        let x = Tensor::from_vec(rand_vec(2 * cin * 36, 5), (2, cin, 6, 6), &Device::Cpu).unwrap();
+        let r = Tensor::from_vec(rand_vec(2 * 4 * 36, 6), (2, 4, 6, 6), &Device::Cpu).unwrap();
+        let loss = |layer: &RefinedConv| -> Tensor {
+            (layer.forward(&x).unwrap() * &r)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+        };
+        let grads = loss(&layer).backward().unwrap();
+        for (name, var) in &vars {
+            let g: Vec<f32> = grads
+                .get(var.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let v0: Vec<f32> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+            for idx in 0..v0.len().min(6) {
+                let eps = 1e-3f32;
+                let eval = |d: f32| {
+                    let mut v = v0.clone();
+                    v[idx] += d;
+                    var.set(&Tensor::from_vec(v, var.dims(), &Device::Cpu).unwrap())
+                        .unwrap();
+                    loss(&layer).to_scalar::<f32>().unwrap() as f64
+                };
+                let fd = (eval(eps) - eval(-eps)) / (2.0 * eps as f64);
+                var.set(&Tensor::from_vec(v0.clone(), var.dims(), &Device::Cpu).unwrap())
+                    .unwrap();
+                assert!(
+                    (fd - g[idx] as f64).abs() < 2e-2 * (1.0 + fd.abs()),
+                    "{name}[{idx}]: fd {fd} vs {}",
+                    g[idx]
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,90 @@
+//! Refiner checkpoints round-trip exactly and are refused for another model or rank.
+
+mod common;
+
+use candle_core::{Device, Tensor};
+use sol_networks::{Adam, AdamParams, DepthNet, RefinerInit};
+
+fn net(rank: usize, seed: u64) -> DepthNet {
+    let init = RefinerInit {
+        rank,
+        alpha: 8.0,
+        seed,
+    };
+    DepthNet::load_dir(&common::models().join("fastdepth-nyu-224"), Some(init), 2).unwrap()
+}
+
+#[test]
+fn checkpoint_round_trips_refiners_and_adam_exactly() {
+    let a = net(8, 1);
+    // One real training step so that refiners and moments are non-trivial.
+    let x = Tensor::rand(0f32, 1f32, (2, 3, 224, 224), &Device::Cpu).unwrap();
+    let mut adam = Adam::new(
+        a.named_refiner_vars(),
+        AdamParams {
+            lr: 1e-2,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let loss = a.forward(&x).unwrap().mean_all().unwrap();
+    let grads = a.install(|| loss.backward()).unwrap();
+    adam.step(&grads).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("refiners.safetensors");
+    a.save_refiners(&path, Some(&adam)).unwrap();
+
+    let b = net(8, 2);
+    let mut adam_b = Adam::new(b.named_refiner_vars(), AdamParams::default()).unwrap();
+    b.load_refiners(&path, Some(&mut adam_b)).unwrap();
+    for ((na, va), (nb, vb)) in a
+        .named_refiner_vars()
+        .iter()
+        .zip(b.named_refiner_vars().iter())
+    {
+        assert_eq!(na, nb);
+        let x: Vec<f32> = va.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        let y: Vec<f32> = vb.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        assert!(
+            x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()),
+            "{na}"
+        );
+    }
+    assert_eq!(adam_b.step_count(), 1);
+    assert_eq!(adam_b.lr(), 1e-2);
+    for ((_, ma, va), (_, mb, vb)) in adam.moments().zip(adam_b.moments()) {
+        let eq = |s: &Tensor, t: &Tensor| {
+            let s: Vec<f32> = s.flatten_all().unwrap().to_vec1().unwrap();
+            let t: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+            s.iter().zip(&t).all(|(p, q)| p.to_bits() == q.to_bits())
+        };
+        assert!(eq(ma, mb) && eq(va, vb));
+    }
+    // Identical outputs after the round trip.
+    let ya: Vec<f32> = a
+        .forward(&x)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let yb: Vec<f32> = b
+        .forward(&x)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert!(ya.iter().zip(&yb).all(|(p, q)| p.to_bits() == q.to_bits()));
+
+    let err = net(4, 1)
+        .load_refiners(&path, None)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("rank"), "{err}");
+    let mut state = a.refiner_state().unwrap();
+    state.fingerprint ^= 1;
+    let err = b.set_refiner_state(&state).err().unwrap().to_string();
+    assert!(err.contains("base model"), "{err}");
+}
