@@ -16,6 +16,22 @@ pub fn nearest_forward(
     input: &[f32],
     out: &mut [f32],
 ) {
+    if ho == 2 * h && wo == 2 * w {
+        // Exact ×2: duplicate each column, then each row.
+        for p in 0..planes {
+            let src = &input[p * h * w..(p + 1) * h * w];
+            let dst = &mut out[p * ho * wo..(p + 1) * ho * wo];
+            for y in 0..h {
+                let (r0, r1) = dst[2 * y * wo..(2 * y + 2) * wo].split_at_mut(wo);
+                for (pair, &v) in r0.chunks_exact_mut(2).zip(&src[y * w..(y + 1) * w]) {
+                    pair[0] = v;
+                    pair[1] = v;
+                }
+                r1.copy_from_slice(r0);
+            }
+        }
+        return;
+    }
     let xs: Vec<usize> = (0..wo).map(|x| nearest_src(x, w, wo)).collect();
     for p in 0..planes {
         let src = &input[p * h * w..(p + 1) * h * w];

@@ -1,0 +1,126 @@
+//! Network speed benchmark: FastDepth / DeepLab inference and one refiner training step.
+//!
+//! Prints `SOL <name> threads=<n> median_ms=<m> min_ms=<m> runs=<r>` per model; see
+//! `tools/net_bench.sh` for the side-by-side comparison with the TFLite peer.
+
+use anyhow::{Context, Result};
+use candle_core::{Device, Tensor};
+use clap::Parser;
+use sol_config::depth::{SegmenterConfig, SegmenterKind};
+use sol_networks::{Adam, AdamParams, DepthNet, ImageRef, PixelLayout, RefinerInit, Segmenter};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Parser)]
+struct Args {
+    /// Models folder (default `$SOL_SHARED/models` or `../shared/models`).
+    #[arg(long)]
+    models_dir: Option<PathBuf>,
+    /// Kernel threads for inference.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// Timed runs per model (after 3 warm-up runs).
+    #[arg(long, default_value_t = 20)]
+    runs: usize,
+    /// Comma-separated: fastdepth, pascal, cityscapes, train.
+    #[arg(long, default_value = "fastdepth,pascal,cityscapes,train")]
+    models: String,
+    /// Threads of the training step.
+    #[arg(long, default_value_t = 2)]
+    train_threads: usize,
+    /// Batch size of the training step.
+    #[arg(long, default_value_t = 4)]
+    batch: usize,
+    /// Refiner rank of the training step.
+    #[arg(long, default_value_t = 8)]
+    rank: usize,
+}
+
+fn time_runs(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<(f64, f64)> {
+    for _ in 0..3 {
+        f()?;
+    }
+    let mut t = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let t0 = Instant::now();
+        f()?;
+        t.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(|a, b| a.total_cmp(b));
+    Ok((t[t.len() / 2], t[0]))
+}
+
+fn report(name: &str, threads: usize, runs: usize, (med, min): (f64, f64)) {
+    println!("SOL {name} threads={threads} median_ms={med:.2} min_ms={min:.2} runs={runs}");
+}
+
+fn main() -> Result<()> {
+    let a = Args::parse();
+    let models = a
+        .models_dir
+        .clone()
+        .unwrap_or_else(|| sol_config::default_shared_dir().join("models"));
+    let noise = |n: usize| -> Vec<u8> {
+        (0..n)
+            .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+            .collect()
+    };
+    for name in a.models.split(',') {
+        match name {
+            "fastdepth" => {
+                let mut net =
+                    DepthNet::load_dir(&models.join("fastdepth-nyu-224"), None, a.threads)?;
+                let px = noise(224 * 224 * 3);
+                let img = ImageRef::packed(224, 224, PixelLayout::Rgb8, &px);
+                let r = time_runs(a.runs, || Ok(net.predict(&img).map(|_| ())?))?;
+                report(name, a.threads, a.runs, r);
+            }
+            "pascal" | "cityscapes" => {
+                let kind = if name == "pascal" {
+                    SegmenterKind::Pascal
+                } else {
+                    SegmenterKind::Cityscapes
+                };
+                let cfg = SegmenterConfig {
+                    kind,
+                    ..Default::default()
+                };
+                let mut seg = Segmenter::load(&models, &cfg, a.threads)?;
+                let px = noise(513 * 513 * 3);
+                let img = ImageRef::packed(513, 513, PixelLayout::Rgb8, &px);
+                let r = time_runs(a.runs, || Ok(seg.segment(&img).map(|_| ())?))?;
+                report(name, a.threads, a.runs, r);
+            }
+            "train" => {
+                let init = RefinerInit {
+                    rank: a.rank,
+                    alpha: a.rank as f64,
+                    seed: 0,
+                };
+                let net = DepthNet::load_dir(
+                    &models.join("fastdepth-nyu-224"),
+                    Some(init),
+                    a.train_threads,
+                )?;
+                let mut adam = Adam::new(net.named_refiner_vars(), AdamParams::default())?;
+                let x = Tensor::rand(0f32, 1f32, (a.batch, 3, 224, 224), &Device::Cpu)?;
+                let target = Tensor::rand(0.5f32, 4f32, (a.batch, 1, 224, 224), &Device::Cpu)?;
+                let r = time_runs(a.runs, || {
+                    let y = net.forward(&x)?;
+                    let loss = (y - &target)?.abs()?.mean_all()?;
+                    let grads = net.install(|| loss.backward()).context("backward")?;
+                    adam.step(&grads)?;
+                    Ok(())
+                })?;
+                report(
+                    &format!("train_step_b{}_r{}", a.batch, a.rank),
+                    a.train_threads,
+                    a.runs,
+                    r,
+                );
+            }
+            other => anyhow::bail!("unknown model {other}"),
+        }
+    }
+    Ok(())
+}
