@@ -1,0 +1,72 @@
+//! `adapt_offline`: the online-adaptation loop in one process on a TUM-layout sequence
+//! (7-Scenes redkitchen), reporting depth AbsRel of the frozen network and of the depth each
+//! frame got when it was processed (online protocol).
+//!
+//! Supervision source, stated plainly: **dataset ground-truth poses** replace the SLAM's
+//! relative poses, and the 2-D matches come from an epipolar NCC search with those poses
+//! ([`matching`]) instead of the SLAM's ORB matches. No dataset depth enters training; it is
+//! read only for the evaluation. No segmenter runs here: SDD uses one class, DCE no instances.
+//!
+//! ```text
+//! adapt_offline --dataset ../shared/data/7scenes-redkitchen --frames 1000 --out /tmp/adapt
+//! ```
+
+mod matching;
+mod net;
+mod run;
+
+use anyhow::Result;
+use clap::Parser;
+use std::path::PathBuf;
+
+/// Command line.
+#[derive(Debug, Parser)]
+#[command(about = "Online depth adaptation in one process (GT poses, epipolar matches)")]
+pub struct Args {
+    /// TUM-layout dataset folder.
+    #[arg(long, default_value = "../shared/data/7scenes-redkitchen")]
+    pub dataset: PathBuf,
+    /// Model folder of the depth network.
+    #[arg(long, default_value = "../shared/models/fastdepth-nyu-224")]
+    pub model: PathBuf,
+    /// Optional config file for the `[adapt]` and `[depth.refiner]` settings.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Frames to process (from the start).
+    #[arg(long, default_value_t = 1000)]
+    pub frames: usize,
+    /// Frames kept to choose a keyframe's neighbour from (the longest gap allowed).
+    #[arg(long, default_value_t = 45)]
+    pub gap: usize,
+    /// Minimal camera baseline between a keyframe and its neighbour (GT metres).
+    #[arg(long, default_value_t = 0.1)]
+    pub min_baseline: f64,
+    /// A keyframe every this many frames.
+    #[arg(long, default_value_t = 3)]
+    pub every: usize,
+    /// Learning steps after each keyframe.
+    #[arg(long, default_value_t = 1)]
+    pub steps_per_keyframe: usize,
+    /// Hard cap on learning steps.
+    #[arg(long, default_value_t = 1000)]
+    pub max_steps: u64,
+    /// Do not adapt (the "w/o OL" baseline).
+    #[arg(long)]
+    pub no_adapt: bool,
+    /// Also run the frozen network on every frame for a paired baseline.
+    #[arg(long)]
+    pub baseline: bool,
+    /// Kernel threads.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Output folder for loss.csv and report.json.
+    #[arg(long, default_value = "/tmp/adapt_offline")]
+    pub out: PathBuf,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let report = run::run(&args)?;
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
+}
