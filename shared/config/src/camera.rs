@@ -1,16 +1,190 @@
-//! `[camera]` section of the run configuration.
+//! `[camera]` section: the camera-reader service (frame source, pixel format, pacing, RGB-D).
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// Pixel format the camera publishes.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum PixelChoice {
+    /// As stored: greyscale files as gray8, colour files as rgb8 (default).
+    #[default]
+    Native,
+    /// Always gray8.
+    Gray8,
+    /// Always rgb8.
+    Rgb8,
+}
+
+/// Fallback intrinsics, used only when the dataset carries no calibration file
+/// (`camera.toml`, KITTI `calib.txt`, `cam.txt` always win; the run report says which was used).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Intrinsics {
+    /// Focal length x, pixels.
+    pub fx: f64,
+    /// Focal length y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+    /// Image width the intrinsics refer to.
+    pub width: u32,
+    /// Image height the intrinsics refer to.
+    pub height: u32,
+    /// Radial distortion k1.
+    #[serde(default)]
+    pub k1: f64,
+    /// Radial distortion k2.
+    #[serde(default)]
+    pub k2: f64,
+    /// Tangential distortion p1.
+    #[serde(default)]
+    pub p1: f64,
+    /// Tangential distortion p2.
+    #[serde(default)]
+    pub p2: f64,
+    /// Radial distortion k3.
+    #[serde(default)]
+    pub k3: f64,
+}
+
 /// Settings of the `[camera]` section; `Default` holds the documented defaults.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
-pub struct CameraConfig {}
+pub struct CameraConfig {
+    /// Pixel format of published frames (default `native`).
+    pub format: PixelChoice,
+    /// RGB-D mode: also publish the dataset's own depth on `camera/depth` (default false).
+    pub publish_depth: bool,
+    /// Realtime pacing: dataset time runs this many times faster than the wall clock
+    /// (default 1.0; 2.0 = twice as fast).
+    pub speed: f64,
+    /// Frame rate of image folders without `camera.toml` `rate_hz`, Hz (default 30).
+    pub rate_hz: f64,
+    /// Depth PNG value per metre when the dataset's `camera.toml` does not say (default 5000,
+    /// the TUM convention).
+    pub depth_factor: f64,
+    /// TUM: maximal rgb/depth timestamp difference for association without
+    /// `associations.txt`, seconds (default 0.02).
+    pub max_time_diff: f64,
+    /// KITTI odometry: read the colour camera `image_2` instead of `image_0` (default false).
+    pub kitti_color: bool,
+    /// Camera id stamped into frame headers (default 0).
+    pub camera_id: u32,
+    /// Lockstep: services whose acknowledgement the camera waits for; empty = every service of
+    /// `run.services` except the camera (default empty).
+    pub lockstep_consumers: Vec<String>,
+    /// Intrinsics for datasets without a calibration file (default none).
+    pub intrinsics: Option<Intrinsics>,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self {
+            format: PixelChoice::Native,
+            publish_depth: false,
+            speed: 1.0,
+            rate_hz: 30.0,
+            depth_factor: 5000.0,
+            max_time_diff: 0.02,
+            kitti_color: false,
+            camera_id: 0,
+            lockstep_consumers: Vec::new(),
+            intrinsics: None,
+        }
+    }
+}
 
 impl CameraConfig {
     /// Checks value ranges; `origin` names the file in errors.
-    pub fn validate(&self, _origin: &Path) -> Result<(), crate::ConfigError> {
+    pub fn validate(&self, origin: &Path) -> Result<(), crate::ConfigError> {
+        let positive = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(crate::invalid(
+                    origin,
+                    key,
+                    v,
+                    "must be finite and positive",
+                ))
+            }
+        };
+        positive("camera.speed", self.speed)?;
+        positive("camera.rate_hz", self.rate_hz)?;
+        positive("camera.depth_factor", self.depth_factor)?;
+        positive("camera.max_time_diff", self.max_time_diff)?;
+        for s in &self.lockstep_consumers {
+            if !matches!(s.as_str(), "depth" | "slam" | "adapt") {
+                return Err(crate::invalid(
+                    origin,
+                    "camera.lockstep_consumers",
+                    s,
+                    "expected depth, slam or adapt",
+                ));
+            }
+        }
+        if let Some(k) = &self.intrinsics {
+            positive("camera.intrinsics.fx", k.fx)?;
+            positive("camera.intrinsics.fy", k.fy)?;
+            if k.width == 0 || k.height == 0 {
+                return Err(crate::invalid(
+                    origin,
+                    "camera.intrinsics.width",
+                    format!("{}x{}", k.width, k.height),
+                    "image size must be positive",
+                ));
+            }
+            if !(0.0..=k.width as f64).contains(&k.cx) {
+                return Err(crate::invalid(
+                    origin,
+                    "camera.intrinsics.cx",
+                    k.cx,
+                    "outside the image",
+                ));
+            }
+            if !(0.0..=k.height as f64).contains(&k.cy) {
+                return Err(crate::invalid(
+                    origin,
+                    "camera.intrinsics.cy",
+                    k.cy,
+                    "outside the image",
+                ));
+            }
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::SolConfig;
+
+    #[test]
+    fn parses_and_validates() {
+        let cfg = SolConfig::from_toml_str(
+            "[camera]\nformat = \"gray8\"\npublish_depth = true\nspeed = 2.0\n\
+             [camera.intrinsics]\nfx = 500.0\nfy = 500.0\ncx = 320.0\ncy = 240.0\nwidth = 640\nheight = 480\n",
+            Path::new("c.toml"),
+        )
+        .unwrap();
+        assert_eq!(cfg.camera.format, PixelChoice::Gray8);
+        assert!(cfg.camera.publish_depth);
+        assert_eq!(cfg.camera.intrinsics.unwrap().k1, 0.0);
+        let e = SolConfig::from_toml_str("[camera]\nspeed = 0\n", Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("camera.speed") && e.contains("c.toml"), "{e}");
+        let e = SolConfig::from_toml_str(
+            "[camera]\nlockstep_consumers = [\"camera\"]\n",
+            Path::new("c.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("lockstep_consumers"), "{e}");
+        assert!(SolConfig::from_toml_str("[camera]\nfps = 3\n", Path::new("c.toml")).is_err());
     }
 }
