@@ -2,6 +2,7 @@
 //!
 //! The SLAM's keyframes and poses supervise the refiners of R-DepthNet:
 //! - [`adapter`]: the learning loop (buffer, batch 4, Adam on the refiners, lr schedule).
+//! - [`monitor`]: the supervisor's stop-rule application and `loss.csv` writer.
 //! - [`sample`]: one keyframe pair → SDD + DCE → a buffered training sample.
 //! - [`dce`]: dynamic consistency enhancement — W_s, M_sc, M_gc and M.
 //! - [`loss`]: the differentiable loss W_s·L_p + λ1·L_s + M·(λ2·L_g + λ3·L_d) with bilinear warping.
@@ -15,12 +16,14 @@ pub mod adapter;
 pub mod dce;
 pub mod error;
 pub mod loss;
+pub mod monitor;
 pub mod sample;
 pub mod sdd;
 pub mod stop;
 
 pub use adapter::{Adapter, AdapterParams, StepReport, TrainableDepth};
 pub use error::{AdaptError, Result};
+pub use monitor::{LearningMonitor, LossRow, LOSS_CSV_HEADER};
 pub use sample::{PairInputs, Sample, SampleBuilder, SampleOptions};
 
 pub use stop::{StopDecision, StopParams, StopRule};

@@ -103,6 +103,11 @@ impl StopRule {
         self.stopped_at.is_some()
     }
 
+    /// The step at which the rule fired, if it has.
+    pub fn stopped_at(&self) -> Option<u64> {
+        self.stopped_at
+    }
+
     /// Pushes the loss of the next learning step and returns the decision.
     pub fn push(&mut self, loss: f64) -> StopDecision {
         self.step += 1;

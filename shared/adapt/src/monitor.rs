@@ -1,0 +1,167 @@
+//! The supervisor's side of learning: feed each loss report to the [`StopRule`] and append a
+//! row to `loss.csv` (step, terms, lr, EMA, variance, stopped).
+//!
+//! Integration in the supervisor (about ten lines):
+//! ```ignore
+//! let mut mon = LearningMonitor::create(&run_dir.join("loss.csv"), StopParams::from(&cfg.adapt.stop))?;
+//! while let Some(msg) = loss_sub.recv_timeout(timeout)? {          // sol_messages::LossReport
+//!     let d = mon.on_loss(&LossRow::from(&msg))?;
+//!     if d.stop && !stop_sent {
+//!         control_pub.send(Control { command: ControlCommand::StopLearning,
+//!                                    target: ServiceKind::Depth, arg: d.step, ..Default::default() })?;
+//!         stop_sent = true;
+//!     }
+//! }
+//! ```
+
+use crate::adapter::StepReport;
+use crate::stop::{StopDecision, StopParams, StopRule};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+/// One loss report, transport-independent (the fields of `sol_messages::LossReport`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LossRow {
+    /// Learning step.
+    pub step: u64,
+    /// Total loss.
+    pub total: f64,
+    /// W_s·L_p.
+    pub photometric: f64,
+    /// L_s.
+    pub smoothness: f64,
+    /// L_g.
+    pub geometric: f64,
+    /// L_d.
+    pub depth: f64,
+    /// Learning rate.
+    pub lr: f64,
+    /// Step wall time (ms).
+    pub step_ms: f64,
+    /// Keyframe the step trained on (newest sample).
+    pub keyframe_seq: u64,
+}
+
+impl From<&StepReport> for LossRow {
+    fn from(r: &StepReport) -> Self {
+        Self {
+            step: r.step,
+            total: r.total,
+            photometric: r.photometric,
+            smoothness: r.smoothness,
+            geometric: r.geometric,
+            depth: r.depth,
+            lr: r.lr,
+            step_ms: r.step_ms,
+            keyframe_seq: 0,
+        }
+    }
+}
+
+/// The header line of `loss.csv`.
+pub const LOSS_CSV_HEADER: &str =
+    "step,total,photometric,smoothness,geometric,depth,lr,step_ms,keyframe_seq,ema,variance,stopped";
+
+/// Stop rule + CSV log of every loss.
+#[derive(Debug)]
+pub struct LearningMonitor<W: Write> {
+    rule: StopRule,
+    out: W,
+    step_ms: Vec<f64>,
+}
+
+impl LearningMonitor<BufWriter<File>> {
+    /// Creates (truncates) `path` and writes the header.
+    pub fn create(path: &Path, params: StopParams) -> std::io::Result<Self> {
+        Self::new(BufWriter::new(File::create(path)?), params)
+    }
+}
+
+impl<W: Write> LearningMonitor<W> {
+    /// A monitor writing to `out` (the header is written now).
+    pub fn new(mut out: W, params: StopParams) -> std::io::Result<Self> {
+        writeln!(out, "{LOSS_CSV_HEADER}")?;
+        Ok(Self {
+            rule: StopRule::new(params),
+            out,
+            step_ms: Vec::new(),
+        })
+    }
+
+    /// Applies the rule to one report, logs it and returns the decision.
+    pub fn on_loss(&mut self, r: &LossRow) -> std::io::Result<StopDecision> {
+        let d = self.rule.push(r.total);
+        self.step_ms.push(r.step_ms);
+        writeln!(
+            self.out,
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:e},{:.2},{},{:.6},{},{}",
+            r.step,
+            r.total,
+            r.photometric,
+            r.smoothness,
+            r.geometric,
+            r.depth,
+            r.lr,
+            r.step_ms,
+            r.keyframe_seq,
+            d.ema,
+            d.variance.map_or(String::new(), |v| format!("{v:.6e}")),
+            d.stop as u8
+        )?;
+        self.out.flush()?;
+        Ok(d)
+    }
+
+    /// Step at which the rule fired.
+    pub fn stopped_at(&self) -> Option<u64> {
+        self.rule.stopped_at()
+    }
+
+    /// Median and 90th percentile of the learning-step time (ms) seen so far.
+    pub fn step_time_ms(&self) -> Option<(f64, f64)> {
+        if self.step_ms.is_empty() {
+            return None;
+        }
+        let mut v = self.step_ms.clone();
+        v.sort_by(f64::total_cmp);
+        let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+        Some((q(0.5), q(0.9)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn logs_every_row_and_stops_on_rule() {
+        let params = StopParams {
+            min_steps: 3,
+            window: 2,
+            tau: 1e-3,
+            ema_smoothing: 0.6,
+        };
+        let mut m = LearningMonitor::new(Vec::new(), params).unwrap();
+        let mut stops = Vec::new();
+        for (i, l) in [1.0, 0.5, 0.5, 0.5, 0.5, 0.5].iter().enumerate() {
+            let row = LossRow {
+                step: i as u64 + 1,
+                total: *l,
+                step_ms: 10.0 * (i + 1) as f64,
+                ..Default::default()
+            };
+            stops.push(m.on_loss(&row).unwrap().stop);
+        }
+        // ema: 1, .8, .68, .608, .5648 → variance of the last two: .01, .0036, .001296, .000467
+        // (< 1e-3 first at step 5, and step 5 ≥ N = 3).
+        assert_eq!(stops, vec![false, false, false, false, true, true]);
+        assert_eq!(m.stopped_at(), Some(5));
+        assert_eq!(m.step_time_ms(), Some((40.0, 60.0)));
+        let text = String::from_utf8(m.out.clone()).unwrap();
+        let lines: Vec<_> = text.lines().collect();
+        assert_eq!(lines.len(), 7);
+        assert_eq!(lines[0], LOSS_CSV_HEADER);
+        assert!(lines[6].ends_with(",1"), "{}", lines[6]);
+    }
+}
