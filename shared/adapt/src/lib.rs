@@ -7,6 +7,7 @@
 //! - [`dce`]: dynamic consistency enhancement — W_s, M_sc, M_gc and M.
 //! - [`loss`]: the differentiable loss W_s·L_p + λ1·L_s + M·(λ2·L_g + λ3·L_d) with bilinear warping.
 //! - [`sdd`]: sparse depth from two-view triangulation, densified per grid cell and class.
+//! - [`worker`]: the learning thread of the depth service (jobs in; losses and weights out).
 //! - [`stop`]: the stop-learning rule (EMA of the loss, variance over a window).
 //!
 //! Everything here runs in one process; the depth service wraps it in a thread.
@@ -20,6 +21,9 @@ pub mod monitor;
 pub mod sample;
 pub mod sdd;
 pub mod stop;
+#[cfg(test)]
+mod test_util;
+pub mod worker;
 
 pub use adapter::{Adapter, AdapterParams, StepReport, TrainableDepth};
 pub use error::{AdaptError, Result};
@@ -27,3 +31,4 @@ pub use monitor::{LearningMonitor, LossRow, LOSS_CSV_HEADER};
 pub use sample::{PairInputs, Sample, SampleBuilder, SampleOptions};
 
 pub use stop::{StopDecision, StopParams, StopRule};
+pub use worker::{AdaptEvent, AdaptJob, AdaptWorker, SnapshotDepth, WorkerParams};

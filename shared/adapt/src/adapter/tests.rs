@@ -1,63 +1,9 @@
 use super::*;
 use crate::sample::{PairInputs, SampleBuilder, SampleOptions};
 use crate::sdd::PixelMatch;
+use crate::test_util::{render, Slant, H, W};
 use nalgebra::{Isometry3, Point3, Translation3};
 use sol_geometry::camera::PinholeCamera;
-
-const W: usize = 32;
-const H: usize = 24;
-
-/// Depth = exp(c0 + c1·x̂) with x̂ ∈ [−1, 1] across the image: a slanted plane.
-struct Slant {
-    c: Var,
-    xs: Tensor,
-}
-
-impl Slant {
-    fn new(c1: f32) -> Self {
-        let xs: Vec<f32> = (0..H * W)
-            .map(|i| 2.0 * (i % W) as f32 / (W - 1) as f32 - 1.0)
-            .collect();
-        Self {
-            c: Var::from_vec(vec![0.5f32, c1], 2, &Device::Cpu).unwrap(),
-            xs: Tensor::from_vec(xs, (1, 1, H, W), &Device::Cpu).unwrap(),
-        }
-    }
-    fn c1(&self) -> f32 {
-        self.c.as_tensor().to_vec1::<f32>().unwrap()[1]
-    }
-}
-
-impl TrainableDepth for Slant {
-    fn forward_train(&self, images: &Tensor) -> candle_core::Result<Tensor> {
-        let n = images.dim(0)?;
-        let c = self.c.as_tensor();
-        let log = self
-            .xs
-            .broadcast_mul(&c.narrow(0, 1, 1)?.reshape((1, 1, 1, 1))?)?
-            .broadcast_add(&c.narrow(0, 0, 1)?.reshape((1, 1, 1, 1))?)?;
-        log.exp()?.broadcast_as((n, 1, H, W))?.contiguous()
-    }
-    fn trainable_vars(&self) -> Vec<Var> {
-        vec![self.c.clone()]
-    }
-}
-
-/// RGB8 texture of the plane Z = 2 seen from a camera at x-offset `cx`.
-fn render(cam: &PinholeCamera, cx: f64) -> Vec<u8> {
-    let mut v = vec![0u8; 3 * H * W];
-    for y in 0..H {
-        for x in 0..W {
-            let r = cam.ray(x as f64, y as f64) * 2.0;
-            let (xw, yw) = (cx + r.x, r.y);
-            for c in 0..3 {
-                let s = 0.5 + 0.35 * (3.0 * xw + c as f64).sin() * (2.3 * yw + 0.4).cos();
-                v[3 * (y * W + x) + c] = (s * 255.0) as u8;
-            }
-        }
-    }
-    v
-}
 
 /// A network that predicts a wrong slant learns the true fronto-parallel plane from
 /// keyframe pairs prepared by the sample builder (triangulated matches, SDD, DCE).

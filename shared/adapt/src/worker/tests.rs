@@ -1,0 +1,75 @@
+use super::*;
+use crate::test_util::{plane_matches, render, Slant, H, W};
+use nalgebra::Translation3;
+use std::time::Duration;
+
+fn job(cam: &PinholeCamera, k: u64) -> AdaptJob {
+    let tx = 0.15 + 0.02 * k as f64;
+    AdaptJob {
+        seq_t: k + 1,
+        seq_s: 0,
+        rgb_t: render(cam, tx),
+        rgb_s: render(cam, 0.0),
+        depth_t: vec![1.0; H * W],
+        depth_s: vec![1.0; H * W],
+        matches: plane_matches(cam, tx),
+        t_t_from_s: Isometry3::from_parts(Translation3::new(-tx, 0.0, 0.0), Default::default()),
+        ..Default::default()
+    }
+}
+
+/// Jobs in, steps and weight snapshots out; the stop command ends learning; a bad job
+/// yields an error event without killing the learner.
+#[test]
+fn learner_thread_reports_steps_weights_and_stops() {
+    let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
+    let params = WorkerParams {
+        camera: cam,
+        adapter: AdapterParams {
+            lr: 2e-2,
+            buffer_size: 8,
+            ..Default::default()
+        },
+        sample: SampleOptions::default(),
+        steps_per_job: 2,
+        queue: 16,
+        min_points: 10,
+    };
+    let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
+    let mut bad = job(&cam, 0);
+    bad.rgb_t.truncate(5);
+    assert!(w.submit(bad));
+    for k in 0..6 {
+        assert!(w.submit(job(&cam, k)));
+    }
+    let (mut steps, mut last_weights, mut errors) = (0, None, 0);
+    while steps < 6 {
+        match w
+            .recv_timeout(Duration::from_secs(30))
+            .expect("learner stalled")
+        {
+            AdaptEvent::Step { report, .. } => {
+                steps += 1;
+                assert_eq!(report.step, steps);
+            }
+            AdaptEvent::Weights { step, snapshot } => last_weights = Some((step, snapshot)),
+            AdaptEvent::Error(_) => errors += 1,
+            AdaptEvent::Stopped { .. } => panic!("not stopped yet"),
+        }
+    }
+    w.stop();
+    let rest = w.shutdown();
+    assert_eq!(errors, 1, "the truncated job is reported");
+    assert!(rest.iter().any(|e| matches!(e, AdaptEvent::Stopped { .. })));
+    let (step, c) = rest
+        .into_iter()
+        .filter_map(|e| match e {
+            AdaptEvent::Weights { step, snapshot } => Some((step, snapshot)),
+            _ => None,
+        })
+        .next_back()
+        .or(last_weights)
+        .unwrap();
+    assert!(step >= 6);
+    assert!(c[1] < 0.4, "the slant moved towards 0: {c:?}");
+}
