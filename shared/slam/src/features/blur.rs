@@ -25,7 +25,7 @@ pub(crate) fn kernel(sigma: f32) -> [u16; 7] {
 
 /// Horizontal pass on one row: `dst[x] = round(Σ k[j] src[x + j - 3] / 256)` for
 /// `x ∈ [3, len - 3)`; the outer three pixels on each side are copied.
-#[inline]
+#[inline(always)]
 pub(crate) fn row_pass(src: &[u8], dst: &mut [u8], k: &[u16; 7]) {
     let n = src.len().min(dst.len());
     if n < 7 {
@@ -48,7 +48,7 @@ pub(crate) fn row_pass(src: &[u8], dst: &mut [u8], k: &[u16; 7]) {
 }
 
 /// Vertical pass: `out[x] = round(Σ k[j] rows[j][x] / 256)` over seven source rows.
-#[inline]
+#[inline(always)]
 pub(crate) fn column_pass(rows: [&[u8]; 7], out: &mut [u8], k: &[u16; 7]) {
     let n = rows
         .iter()

@@ -206,7 +206,8 @@ impl OrbExtractor {
     }
 
     /// FAST with the cell fallback, non-maximum suppression and the mask, for level `l`;
-    /// result in `self.corners` (raster order).
+    /// result in `self.corners` (first-pass corners in raster order, then the fallback cells'
+    /// corners cell by cell: deterministic, which is all the tie-breaks downstream need).
     fn detect_level(&mut self, l: usize, mask: Option<&[u8]>, w0: usize, h0: usize) {
         let p = &self.params;
         let g = self.pyramid.geom(l);
@@ -240,7 +241,6 @@ impl OrbExtractor {
             self.cell_counts[j * nc + i] += 1;
         }
         let tmin = p.fast_min_threshold;
-        let first_pass = self.candidates.len();
         for j in 0..nr {
             for i in 0..nc {
                 if (self.cell_counts[j * nc + i] as usize) < p.fast_min_cell_corners {
@@ -258,9 +258,6 @@ impl OrbExtractor {
                     );
                 }
             }
-        }
-        if self.candidates.len() > first_pass {
-            self.candidates.sort_unstable_by_key(|c| (c.y, c.x));
         }
         self.suppress(g, mask, w0, h0);
     }

@@ -154,6 +154,10 @@ impl Pyramid {
 
     /// Fills every level from `image` (which must have the size given to `ensure`).
     pub fn build(&mut self, image: &GrayImageView<'_>) {
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2 = false;
         let (stride, g0) = (self.stride, self.geoms[0]);
         for y in 0..g0.height {
             let o = g0.origin + y * stride;
@@ -172,10 +176,7 @@ impl Pyramid {
                     &src[r0..r0 + src_g.width],
                     &src[r0 + stride..r0 + stride + src_g.width],
                 );
-                let (w0, w1) = (128 - wy, wy);
-                for i in 0..tmp.len() {
-                    tmp[i] = a[i] as u16 * w0 + b[i] as u16 * w1;
-                }
+                lerp_rows_best(a, b, wy, tmp, avx2);
                 let o = dst_g.origin + y * stride;
                 let out = &mut dst[o..o + dst_g.width];
                 for ((px, &x0), &wx) in out.iter_mut().zip(&t.x0).zip(&t.wx) {
@@ -193,22 +194,92 @@ impl Pyramid {
         let stride = self.stride;
         let g = self.geoms[l];
         let (w, h) = (g.width + 2 * BORDER, g.height + 2 * BORDER);
-        let src = &self.images[l];
-        let tmp = &mut self.blur_tmp;
-        for y in 0..h {
-            let r = y * stride;
-            blur::row_pass(&src[r..r + w], &mut tmp[r..r + w], k);
+        let (src, tmp, dst) = (&self.images[l], &mut self.blur_tmp, &mut self.blurred[l]);
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 was detected at run time.
+            unsafe { blur_avx2(src, tmp, dst, stride, w, h, k) };
+            return;
         }
-        let dst = &mut self.blurred[l];
-        for y in 3..h - 3 {
-            let rows: [&[u8]; 7] = std::array::from_fn(|j| {
-                let r = (y + j - 3) * stride;
-                &tmp[r..r + w]
-            });
-            let r = y * stride;
-            blur::column_pass(rows, &mut dst[r..r + w], k);
-        }
+        blur_generic(src, tmp, dst, stride, w, h, k);
     }
+}
+
+/// Both blur passes over a `w × h` bordered level (rows `stride` apart).
+#[inline(always)]
+fn blur_generic(
+    src: &[u8],
+    tmp: &mut [u8],
+    dst: &mut [u8],
+    stride: usize,
+    w: usize,
+    h: usize,
+    k: &[u16; 7],
+) {
+    for y in 0..h {
+        let r = y * stride;
+        blur::row_pass(&src[r..r + w], &mut tmp[r..r + w], k);
+    }
+    for y in 3..h - 3 {
+        let rows: [&[u8]; 7] = std::array::from_fn(|j| {
+            let r = (y + j - 3) * stride;
+            &tmp[r..r + w]
+        });
+        let r = y * stride;
+        blur::column_pass(rows, &mut dst[r..r + w], k);
+    }
+}
+
+/// [`blur_generic`] compiled for AVX2 (twice the u16 lanes).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn blur_avx2(
+    src: &[u8],
+    tmp: &mut [u8],
+    dst: &mut [u8],
+    stride: usize,
+    w: usize,
+    h: usize,
+    k: &[u16; 7],
+) {
+    blur_generic(src, tmp, dst, stride, w, h, k)
+}
+
+/// Vertical interpolation of two rows: `tmp[i] = a[i]·(128 − wy) + b[i]·wy`.
+#[inline(always)]
+fn lerp_rows(a: &[u8], b: &[u8], wy: u16, tmp: &mut [u16]) {
+    let n = tmp.len().min(a.len()).min(b.len());
+    let (a, b, tmp) = (&a[..n], &b[..n], &mut tmp[..n]);
+    let w0 = 128 - wy;
+    for i in 0..n {
+        tmp[i] = a[i] as u16 * w0 + b[i] as u16 * wy;
+    }
+}
+
+/// [`lerp_rows`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn lerp_rows_avx2(a: &[u8], b: &[u8], wy: u16, tmp: &mut [u16]) {
+    lerp_rows(a, b, wy, tmp)
+}
+
+/// [`lerp_rows`] with the best instruction set available.
+#[inline]
+fn lerp_rows_best(a: &[u8], b: &[u8], wy: u16, tmp: &mut [u16], avx2: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is only true when AVX2 was detected at run time.
+        unsafe { lerp_rows_avx2(a, b, wy, tmp) };
+        return;
+    }
+    let _ = avx2;
+    lerp_rows(a, b, wy, tmp)
 }
 
 /// Fills the border of a level with a reflect-101 copy of its interior (`gfedcb|abcdefgh|gfedcba`).
