@@ -114,6 +114,21 @@ pub struct MatchScratch {
 }
 
 impl MatchScratch {
+    /// Reserves room for frames of up to `n_features` features, so that no later call
+    /// allocates.
+    pub fn reserve(&mut self, n_features: usize) {
+        for v in [
+            &mut self.area,
+            &mut self.owner,
+            &mut self.owner_dist,
+            &mut self.reverse,
+        ] {
+            v.reserve(n_features.saturating_sub(v.len()));
+        }
+        self.rot.reserve(n_features.saturating_sub(self.rot.len()));
+        self.bins.reserve(360usize.saturating_sub(self.bins.len()));
+    }
+
     fn reset_owner(&mut self, n: usize) {
         self.owner.clear();
         self.owner.resize(n, NONE);
