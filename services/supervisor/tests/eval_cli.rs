@@ -1,0 +1,124 @@
+//! `sol eval traj|depth` end to end: the binary's JSON against the stored evo figures, and
+//! clear errors for bad input.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn workspace() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn shared() -> PathBuf {
+    std::env::var_os("SOL_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace().join("../shared"))
+}
+
+fn sol(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_sol"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn evo(case: &str) -> serde_json::Value {
+    let text =
+        std::fs::read_to_string(workspace().join("tools/fixtures/evo_results.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v[case].clone()
+}
+
+#[test]
+fn eval_traj_json_matches_evo() {
+    let gt = shared().join("data/7scenes-redkitchen/groundtruth.txt");
+    let est = workspace().join("tools/fixtures/7scenes_perturbed.tum");
+    let out = sol(&[
+        "eval",
+        "traj",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        est.to_str().unwrap(),
+        "--format",
+        "tum",
+        "--align",
+        "sim3",
+        "--rpe-delta",
+        "10",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ate = evo("tum_ape_sim3");
+    assert!(
+        (r["ate_rmse_m"].as_f64().unwrap() - ate["stats"]["rmse"].as_f64().unwrap()).abs() < 1e-5
+    );
+    assert!((r["scale"].as_f64().unwrap() - ate["scale"].as_f64().unwrap()).abs() < 1e-5);
+    assert_eq!(r["matched"], ate["matched"]);
+    let rpe = evo("tum_rpe_trans_sim3_d10f");
+    assert!(
+        (r["rpe_trans_rmse_m"].as_f64().unwrap() - rpe["stats"]["rmse"].as_f64().unwrap()).abs()
+            < 1e-5
+    );
+
+    let gt = shared().join("data/kitti-odometry-07/poses/07.txt");
+    let est = workspace().join("tools/fixtures/kitti07_perturbed.txt");
+    let out = sol(&[
+        "eval",
+        "traj",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        est.to_str().unwrap(),
+        "--format",
+        "kitti",
+        "--align",
+        "se3",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ate = evo("kitti_ape_se3");
+    assert!(
+        (r["ate_rmse_m"].as_f64().unwrap() - ate["stats"]["rmse"].as_f64().unwrap()).abs() < 1e-5
+    );
+    // KITTI-07 (90 m) is shorter than 100 m: devkit errors undefined, short-segment drift defined.
+    assert!(r["kitti_t_rel_pct"].is_null());
+    assert_eq!(
+        r["short_segments"]["per_length"].as_array().unwrap().len(),
+        3
+    );
+}
+
+#[test]
+fn eval_errors_name_the_missing_path() {
+    let out = sol(&[
+        "eval",
+        "traj",
+        "--gt",
+        "/nonexistent/gt.txt",
+        "--est",
+        "/nonexistent/est.txt",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/gt.txt"));
+    let data = shared().join("data/7scenes-redkitchen");
+    let out = sol(&[
+        "eval",
+        "depth",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--pred",
+        "/nonexistent/pred",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/pred"));
+}
