@@ -1,11 +1,13 @@
 //! FAST-9 corner detection (16-pixel Bresenham circle of radius 3, 9 contiguous pixels all
 //! brighter than `centre + t` or all darker than `centre − t`).
 //!
-//! On x86-64 sixteen pixels are tested at once with SSE2 (always available there): first the
+//! Scores are the largest threshold at which the pixel is still a corner, so a pixel is a
+//! corner for threshold `t` exactly when its score is at least `t`.
+//!
+//! On x86-64 sixteen pixels are processed at once with SSE2 (always available there): first the
 //! rejection test on circle pixels 1, 5, 9, 13 (an arc of 9 covers two neighbouring ones of
-//! them), then the exact test by run-length counting over the circle. Elsewhere a scalar path
-//! applies the same tests. Scores are the largest threshold at which the pixel is still a
-//! corner. (A 32-lane AVX2 variant measured slower here — about 15 vs 9 ms per frame under the
+//! them), then the scores of all 16 lanes together (saturating differences, sliding minima over
+//! arcs of 9, maximum over arcs). Elsewhere a scalar path computes the same values. (A 32-lane AVX2 variant measured slower here — about 15 vs 9 ms per frame under the
 //! same load — so only the SSE2 path exists.)
 
 /// Minimum distance (px) of a detected corner to the level edge.
@@ -150,15 +152,25 @@ fn detect_impl(
                 while x < xs.1 {
                     let start = x.min(xs.1 - lanes);
                     let p = img.as_ptr().wrapping_add(row + start);
+                    let mut lane_scores = [0u8; 16];
                     // SAFETY: `start ≥ xs.0` and `start + lanes ≤ xs.1`, and `fits` checked that
                     // every byte within `reach` of the columns `[xs.0, xs.1)` of this row is
-                    // inside `img`, which covers all loads of `corner_mask16`.
-                    let mut m = unsafe { simd::corner_mask16(p, &offs, t) };
+                    // inside `img`, which covers all loads of `corner_scores16`.
+                    let mut m = unsafe { simd::corner_scores16(p, &offs, t, &mut lane_scores) };
                     m &= !((1u32 << (x - start)) - 1);
                     while m != 0 {
                         let lane = m.trailing_zeros() as usize;
                         m &= m - 1;
-                        push(start + lane, scores, out);
+                        let idx = row + start + lane;
+                        if scores[idx] == 0 {
+                            let s = lane_scores[lane];
+                            scores[idx] = s;
+                            out.push(Corner {
+                                x: (start + lane) as u16,
+                                y: y as u16,
+                                score: s,
+                            });
+                        }
                     }
                     x = start + lanes;
                 }
@@ -177,12 +189,20 @@ fn detect_impl(
 mod simd {
     use std::arch::x86_64::*;
 
-    /// Bit `i` set ⇔ pixel `p + i` (i < 16) is a FAST-9 corner with threshold `t`.
+    /// FAST scores of the 16 pixels at `p` (written to `out`, valid where the returned bit is
+    /// set) and the mask of those that are corners with threshold `t`. Uses saturating
+    /// differences `max(p_k − c, 0)` and `max(c − p_k, 0)`, sliding minima over arcs of 9 and
+    /// the maximum over arcs — the same value as [`super::corner_score`], for 16 lanes at once.
     ///
     /// # Safety
     /// Every byte `p + i + o` for `i ∈ [0, 16)` and `o ∈ offs` must be readable.
     #[inline]
-    pub(super) unsafe fn corner_mask16(p: *const u8, offs: &[isize; 16], t: u8) -> u32 {
+    pub(super) unsafe fn corner_scores16(
+        p: *const u8,
+        offs: &[isize; 16],
+        t: u8,
+        out: &mut [u8; 16],
+    ) -> u32 {
         // SAFETY: SSE2 is part of the x86-64 baseline; the loads are covered by the caller's
         // contract.
         unsafe {
@@ -191,37 +211,50 @@ mod simd {
             let c = _mm_loadu_si128(p as *const __m128i);
             let hi = _mm_xor_si128(_mm_adds_epu8(c, tv), delta);
             let lo = _mm_xor_si128(_mm_subs_epu8(c, tv), delta);
-            let ld = |k: usize| {
-                _mm_xor_si128(_mm_loadu_si128(p.offset(offs[k]) as *const __m128i), delta)
-            };
+            let ld = |k: usize| _mm_loadu_si128(p.offset(offs[k]) as *const __m128i);
             let (x0, x1, x2, x3) = (ld(0), ld(4), ld(8), ld(12));
-            let b = |x| _mm_cmpgt_epi8(x, hi);
-            let d = |x| _mm_cmpgt_epi8(lo, x);
-            let pairs = |f: &dyn Fn(__m128i) -> __m128i| {
-                let (m0, m1, m2, m3) = (f(x0), f(x1), f(x2), f(x3));
-                _mm_and_si128(_mm_or_si128(m0, m2), _mm_or_si128(m1, m3))
-            };
-            let quick = _mm_or_si128(pairs(&b), pairs(&d));
-            if _mm_movemask_epi8(quick) == 0 {
+            let b = |x| _mm_cmpgt_epi8(_mm_xor_si128(x, delta), hi);
+            let d = |x| _mm_cmpgt_epi8(lo, _mm_xor_si128(x, delta));
+            let qb = _mm_and_si128(_mm_or_si128(b(x0), b(x2)), _mm_or_si128(b(x1), b(x3)));
+            let qd = _mm_and_si128(_mm_or_si128(d(x0), d(x2)), _mm_or_si128(d(x1), d(x3)));
+            if _mm_movemask_epi8(_mm_or_si128(qb, qd)) == 0 {
                 return 0;
             }
-            let mut xs = [_mm_setzero_si128(); 16];
-            for (k, x) in xs.iter_mut().enumerate() {
-                *x = ld(k);
-            }
-            let (mut cb, mut cd) = (_mm_setzero_si128(), _mm_setzero_si128());
-            let (mut mb, mut md) = (_mm_setzero_si128(), _mm_setzero_si128());
-            for k in 0..25 {
-                let x = xs[k & 15];
-                let (vb, vd) = (b(x), d(x));
-                cb = _mm_and_si128(_mm_sub_epi8(cb, vb), vb);
-                cd = _mm_and_si128(_mm_sub_epi8(cd, vd), vd);
-                mb = _mm_max_epu8(mb, cb);
-                md = _mm_max_epu8(md, cd);
-            }
-            let eight = _mm_set1_epi8(8);
-            let ok = _mm_or_si128(_mm_cmpgt_epi8(mb, eight), _mm_cmpgt_epi8(md, eight));
-            (_mm_movemask_epi8(_mm_and_si128(ok, quick)) as u32) & 0xffff
+            let best = |up: bool| {
+                let mut e = [_mm_setzero_si128(); 24];
+                for k in 0..16 {
+                    let x = ld(k);
+                    let v = if up {
+                        _mm_subs_epu8(x, c)
+                    } else {
+                        _mm_subs_epu8(c, x)
+                    };
+                    e[k] = v;
+                    if k < 8 {
+                        e[k + 16] = v;
+                    }
+                }
+                let mut n2 = [_mm_setzero_si128(); 23];
+                for k in 0..23 {
+                    n2[k] = _mm_min_epu8(e[k], e[k + 1]);
+                }
+                let mut n4 = [_mm_setzero_si128(); 21];
+                for k in 0..21 {
+                    n4[k] = _mm_min_epu8(n2[k], n2[k + 2]);
+                }
+                let mut m = _mm_setzero_si128();
+                for s in 0..16 {
+                    let n9 = _mm_min_epu8(_mm_min_epu8(n4[s], n4[s + 4]), e[s + 8]);
+                    m = _mm_max_epu8(m, n9);
+                }
+                m
+            };
+            // score + 1 = largest arc minimum; corner ⇔ score + 1 > t.
+            let s1 = _mm_max_epu8(best(true), best(false));
+            let score = _mm_subs_epu8(s1, _mm_set1_epi8(1));
+            _mm_storeu_si128(out.as_mut_ptr() as *mut __m128i, score);
+            let not_corner = _mm_cmpeq_epi8(_mm_subs_epu8(s1, tv), _mm_setzero_si128());
+            (!_mm_movemask_epi8(not_corner) as u32) & 0xffff
         }
     }
 }
@@ -292,9 +325,16 @@ mod tests {
                         .filter(|&i| corner_score(&img, idx + i, &offs) >= t)
                         .map(|i| 1u32 << i)
                         .sum();
+                    let mut sc = [0u8; 16];
                     // SAFETY: rows 3..h-3 and columns x0-3..x0+19 keep every load inside `img`.
-                    let m16 = unsafe { simd::corner_mask16(img.as_ptr().add(idx), &offs, t) };
-                    assert_eq!(m16, exact);
+                    let m =
+                        unsafe { simd::corner_scores16(img.as_ptr().add(idx), &offs, t, &mut sc) };
+                    assert_eq!(m, exact);
+                    for i in 0..16 {
+                        if m >> i & 1 == 1 {
+                            assert_eq!(sc[i], corner_score(&img, idx + i, &offs));
+                        }
+                    }
                 }
             }
         }
