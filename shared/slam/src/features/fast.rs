@@ -7,8 +7,9 @@
 //! On x86-64 sixteen pixels are processed at once with SSE2 (always available there): first the
 //! rejection test on circle pixels 1, 5, 9, 13 (an arc of 9 covers two neighbouring ones of
 //! them), then the scores of all 16 lanes together (saturating differences, sliding minima over
-//! arcs of 9, maximum over arcs). Elsewhere a scalar path computes the same values. (A 32-lane AVX2 variant measured slower here — about 15 vs 9 ms per frame under the
-//! same load — so only the SSE2 path exists.)
+//! arcs of 9, maximum over arcs). Elsewhere a scalar path computes the same values. (A 32-lane
+//! AVX2 variant of the earlier run-length test measured slower here — about 15 vs 9 ms per
+//! frame under the same load — so only the SSE2 path exists.)
 
 /// Minimum distance (px) of a detected corner to the level edge.
 pub(crate) const FAST_EDGE: usize = 3;
@@ -330,9 +331,9 @@ mod tests {
                     let m =
                         unsafe { simd::corner_scores16(img.as_ptr().add(idx), &offs, t, &mut sc) };
                     assert_eq!(m, exact);
-                    for i in 0..16 {
+                    for (i, &v) in sc.iter().enumerate() {
                         if m >> i & 1 == 1 {
-                            assert_eq!(sc[i], corner_score(&img, idx + i, &offs));
+                            assert_eq!(v, corner_score(&img, idx + i, &offs));
                         }
                     }
                 }
