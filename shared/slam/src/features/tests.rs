@@ -389,3 +389,14 @@ fn bad_inputs_are_typed_errors() {
         .unwrap();
     assert!(f.is_empty());
 }
+
+#[test]
+fn kitti_frame_wide_and_grey() {
+    let p = shared_dir().join("data/kitti-odometry-07/sequences/07/image_0/000000.png");
+    let g = ::image::open(&p).unwrap().to_luma8();
+    let (w, h) = (g.width() as usize, g.height() as usize);
+    let f = extract(g.as_raw(), w, h, None);
+    assert!(f.len() >= 900, "{} features on {w}x{h}", f.len());
+    let right = f.keypoints.iter().filter(|k| k.x > 0.75 * w as f32).count();
+    assert!(right > 100, "{right} features in the right quarter");
+}
