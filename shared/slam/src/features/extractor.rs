@@ -3,7 +3,7 @@
 use super::distribute::Distributor;
 use super::fast::{self, Corner, FAST_EDGE};
 use super::orient::{self, HALF_PATCH};
-use super::pattern::{self, SteeredPattern, N_PAIRS};
+use super::pattern::{self, SteeredPattern};
 use super::pyramid::{LevelGeom, Pyramid};
 use super::{blur, Descriptor, FeatureError, GrayImageView, OrbParams};
 
@@ -310,13 +310,7 @@ impl OrbExtractor {
             let c = self.corners[k as usize];
             let idx = g.origin + c.y as usize * stride + c.x as usize;
             let angle = orient::ic_angle(img, idx, stride, &self.umax);
-            let offs = steered.offsets(steered.bin(angle));
-            let mut d = [0u64; 4];
-            for (i, pair) in offs.chunks_exact(2).enumerate().take(N_PAIRS) {
-                let a = blurred[idx.wrapping_add_signed(pair[0] as isize)];
-                let b = blurred[idx.wrapping_add_signed(pair[1] as isize)];
-                d[i >> 6] |= ((a < b) as u64) << (i & 63);
-            }
+            let d = steered.describe(blurred, idx, steered.bin(angle));
             let (x, y) = g.to_level0(c.x as f32, c.y as f32);
             out.keypoints.push(Keypoint {
                 x,
@@ -326,7 +320,7 @@ impl OrbExtractor {
                 response: c.score as f32,
                 size: PATCH_SIZE * scale,
             });
-            out.descriptors.push(Descriptor(d));
+            out.descriptors.push(d);
         }
     }
 }

@@ -78,6 +78,8 @@ pub struct SteeredPattern {
     stride: usize,
     /// `bins × 2·N_PAIRS` offsets (first point, second point, interleaved).
     offsets: Vec<i32>,
+    /// Largest `|offset|`.
+    reach: usize,
 }
 
 impl SteeredPattern {
@@ -99,10 +101,16 @@ impl SteeredPattern {
                 offsets.push(rot(p[2], p[3]));
             }
         }
+        let reach = offsets
+            .iter()
+            .map(|o| o.unsigned_abs() as usize)
+            .max()
+            .unwrap_or(0);
         Self {
             bins,
             stride,
             offsets,
+            reach,
         }
     }
 
@@ -123,5 +131,42 @@ impl SteeredPattern {
     pub fn offsets(&self, bin: usize) -> &[i32] {
         let n = 2 * N_PAIRS;
         &self.offsets[bin * n..(bin + 1) * n]
+    }
+
+    /// Steered BRIEF of the smoothed image `img` around buffer index `idx` with the pattern of
+    /// orientation bin `bin`: bit `i` is set when the first point of pair `i` is darker.
+    #[inline]
+    pub fn describe(&self, img: &[u8], idx: usize, bin: usize) -> super::Descriptor {
+        let offs = self.offsets(bin % self.bins);
+        let mut d = [0u64; 4];
+        if idx >= self.reach && idx + self.reach < img.len() {
+            for (w, word) in d.iter_mut().enumerate() {
+                let pairs = &offs[w * 128..(w + 1) * 128];
+                for (j, pair) in pairs.chunks_exact(2).enumerate() {
+                    // SAFETY: every offset has `|o| ≤ reach` (computed in `new`), and
+                    // `[idx − reach, idx + reach]` lies inside `img` (checked above).
+                    let (a, b) = unsafe {
+                        (
+                            *img.get_unchecked(idx.wrapping_add_signed(pair[0] as isize)),
+                            *img.get_unchecked(idx.wrapping_add_signed(pair[1] as isize)),
+                        )
+                    };
+                    *word |= ((a < b) as u64) << j;
+                }
+            }
+        } else {
+            // Near the buffer edge (not reached by the extractor, whose border is wider than the
+            // pattern): checked reads, pixels outside count as 0.
+            let px = |o: i32| {
+                idx.checked_add_signed(o as isize)
+                    .and_then(|i| img.get(i))
+                    .copied()
+                    .unwrap_or(0)
+            };
+            for (i, pair) in offs.chunks_exact(2).enumerate() {
+                d[i >> 6] |= ((px(pair[0]) < px(pair[1])) as u64) << (i & 63);
+            }
+        }
+        super::Descriptor(d)
     }
 }
