@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Side-by-side network speed: sol (candle + custom kernels) vs the TFLite runtime (XNNPACK) on
 # the same .tflite models, same thread count, median of N runs, measured in one command.
-# Usage: tools/net_bench.sh [threads=1] [runs=20]   (run from the repository root)
+# Both wall-clock and process-CPU medians are shown: on a loaded machine the CPU ratio is the
+# meaningful one. Usage (from the repository root): tools/net_bench.sh [threads=1] [runs=20]
 set -euo pipefail
 THREADS=${1:-1}
 RUNS=${2:-20}
@@ -9,13 +10,14 @@ SHARED=${SOL_SHARED:-../shared}
 export RAYON_NUM_THREADS=$THREADS
 cargo build --release -q -p sol-tools --bin net_bench
 BIN=${CARGO_TARGET_DIR:-target}/release/net_bench
-declare -A SOL PEER
+field() { sed -n "s/.* $1=\([0-9.]*\).*/\1/p"; }
+printf '%-11s %7s %9s %11s %7s %9s %11s %7s\n' model threads sol_ms tflite_ms ratio sol_cpu tflite_cpu ratio
 for m in fastdepth pascal cityscapes; do
-  SOL[$m]=$("$BIN" --models-dir "$SHARED/models" --threads "$THREADS" --runs "$RUNS" --models "$m" | sed -n 's/.*median_ms=\([0-9.]*\).*/\1/p')
-  PEER[$m]=$(python3 tools/peers/tflite_bench.py --models-dir "$SHARED/models" --threads "$THREADS" --runs "$RUNS" --models "$m" | sed -n 's/.*median_ms=\([0-9.]*\).*/\1/p')
-done
-printf '%-12s %8s %12s %12s %8s\n' model threads sol_ms tflite_ms ratio
-for m in fastdepth pascal cityscapes; do
-  printf '%-12s %8s %12s %12s %8s\n' "$m" "$THREADS" "${SOL[$m]}" "${PEER[$m]}" "$(python3 -c "print(f'{${SOL[$m]}/${PEER[$m]}:.2f}')")"
+  S=$("$BIN" --models-dir "$SHARED/models" --threads "$THREADS" --runs "$RUNS" --models "$m")
+  P=$(python3 tools/peers/tflite_bench.py --models-dir "$SHARED/models" --threads "$THREADS" --runs "$RUNS" --models "$m" 2>/dev/null)
+  sw=$(echo "$S" | field median_ms); pw=$(echo "$P" | field median_ms)
+  sc=$(echo "$S" | field cpu_median_ms); pc=$(echo "$P" | field cpu_median_ms)
+  printf '%-11s %7s %9s %11s %7s %9s %11s %7s\n' "$m" "$THREADS" "$sw" "$pw" \
+    "$(python3 -c "print(f'{$sw/$pw:.2f}')")" "$sc" "$pc" "$(python3 -c "print(f'{$sc/$pc:.2f}')")"
 done
 RAYON_NUM_THREADS=2 "$BIN" --models-dir "$SHARED/models" --runs "$RUNS" --models train --train-threads 2 --batch 4

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Peer benchmark: the original .tflite files run by the TFLite runtime (ai-edge-litert, XNNPACK).
 
-Prints one line per model: `PEER <name> threads=<n> median_ms=<m> min_ms=<m> runs=<r>`.
+Prints one line per model: `PEER <name> threads=<n> median_ms=<m> min_ms=<m> cpu_median_ms=<m> runs=<r>`
+(cpu = process CPU time per run, robust to other load on the machine).
 """
 import argparse
 import os
@@ -31,12 +32,13 @@ def bench(path, threads, runs, warmup):
     it.set_tensor(inp["index"], x)
     for _ in range(warmup):
         it.invoke()
-    times = []
+    times, cpu = [], []
     for _ in range(runs):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         it.invoke()
+        cpu.append((time.process_time() - c0) * 1e3)
         times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times), min(times)
+    return statistics.median(times), min(times), statistics.median(cpu)
 
 
 def main():
@@ -48,8 +50,8 @@ def main():
     ap.add_argument("--models", default="fastdepth,pascal,cityscapes")
     a = ap.parse_args()
     for name in a.models.split(","):
-        med, mn = bench(os.path.join(a.models_dir, MODELS[name]), a.threads, a.runs, a.warmup)
-        print(f"PEER {name} threads={a.threads} median_ms={med:.2f} min_ms={mn:.2f} runs={a.runs}", flush=True)
+        med, mn, cpu = bench(os.path.join(a.models_dir, MODELS[name]), a.threads, a.runs, a.warmup)
+        print(f"PEER {name} threads={a.threads} median_ms={med:.2f} min_ms={mn:.2f} cpu_median_ms={cpu:.2f} runs={a.runs}", flush=True)
 
 
 if __name__ == "__main__":

@@ -149,6 +149,11 @@ impl Conv {
         Ok(y)
     }
 
+    /// The frozen weights (shared, never trained).
+    pub fn frozen(&self) -> Arc<FrozenWeights> {
+        self.weights.clone()
+    }
+
     /// Number of frozen parameters.
     pub fn parameter_count(&self) -> usize {
         self.weights.weight.len() + self.weights.bias.len()

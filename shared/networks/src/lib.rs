@@ -14,6 +14,7 @@ pub mod kernels;
 pub mod layers;
 pub mod ops;
 pub mod preprocess;
+pub mod refined_ops;
 pub mod refiner;
 pub mod segmenter;
 pub mod weights;

@@ -11,12 +11,13 @@
 //!   rank ≥ k² is full rank, and a low rank couples unrelated channels). A per-channel affine is
 //!   the natural low-parameter adapter for such a layer (as in BN-tuning).
 //!
-//! The refiner is applied to the pre-activation output; the activation follows it.
+//! The refiner is applied to the pre-activation output; the activation follows it. Each
+//! refined layer runs as one fused custom op ([`crate::refined_ops`]).
 
 use crate::error::Result;
 use crate::kernels::Window;
 use crate::layers::{Conv, ConvKind};
-use crate::ops::Im2colOp;
+use crate::refined_ops::{LoraConvOp, LoraShape, ScaleShiftDwOp};
 use candle_core::{DType, Device, Tensor, Var};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -40,18 +41,15 @@ pub struct LowRank {
     pub b: Var,
     /// α / r.
     pub scale: f64,
-    /// `None` for 1×1 convs; the window of a k×k conv, whose input is unfolded by im2col.
-    ///
-    /// The im2col path treats the layer input as a constant (no gradient flows to it), which
-    /// holds for FastDepth's only dense conv: the first layer, reading the image.
+    /// `None` for 1×1 convs; the window of a k×k conv (its input is unfolded by im2col).
     pub unfold: Option<Window>,
 }
 
 /// Per-channel scale-and-shift refiner of a depthwise convolution.
 pub struct ScaleShift {
-    /// `[1, C, 1, 1]`, initially ones.
+    /// `[C]`, initially ones.
     pub scale: Var,
-    /// `[1, C, 1, 1]`, initially zeros.
+    /// `[C]`, initially zeros.
     pub shift: Var,
 }
 
@@ -84,8 +82,8 @@ impl RefinedConv {
         let dev = Device::Cpu;
         let refiner = match conv.kind {
             ConvKind::Depthwise => Refiner::ScaleShift(ScaleShift {
-                scale: Var::ones((1, conv.cout, 1, 1), DType::F32, &dev)?,
-                shift: Var::zeros((1, conv.cout, 1, 1), DType::F32, &dev)?,
+                scale: Var::ones(conv.cout, DType::F32, &dev)?,
+                shift: Var::zeros(conv.cout, DType::F32, &dev)?,
             }),
             ConvKind::Pointwise | ConvKind::Dense => {
                 let fan_in = conv.cin * conv.win.kh * conv.win.kw;
@@ -113,32 +111,37 @@ impl RefinedConv {
         })
     }
 
-    /// Forward pass: the frozen layer plus the refiner, then the activation.
+    /// Forward pass: the frozen layer plus the refiner, then the activation (one fused op).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let Some(refiner) = &self.refiner else {
             return self.conv.forward(x);
         };
-        let z = self.conv.forward_pre(x)?;
-        let z = match refiner {
-            Refiner::ScaleShift(ss) => z
-                .broadcast_mul(ss.scale.as_tensor())?
-                .broadcast_add(ss.shift.as_tensor())?,
-            Refiner::LowRank(lr) => {
-                let (n, cout, ho, wo) = z.dims4()?;
-                let cols = match lr.unfold {
-                    Some(win) => x.contiguous()?.apply_op1_no_bwd(&Im2colOp { win })?,
-                    None => {
-                        let (n, c, h, w) = x.dims4()?;
-                        x.reshape((n, c, h * w))?
-                    }
+        let x = x.contiguous()?;
+        let c = &self.conv;
+        let y = match refiner {
+            Refiner::ScaleShift(ss) => {
+                let op = ScaleShiftDwOp {
+                    w: c.frozen(),
+                    channels: c.cout,
+                    win: c.win,
+                    act: c.act,
                 };
-                let ax = lr.a.as_tensor().broadcast_matmul(&cols)?;
-                let bax = lr.b.as_tensor().broadcast_matmul(&ax)?;
-                let delta = (bax * lr.scale)?.reshape((n, cout, ho, wo))?;
-                (z + delta)?
+                x.apply_op3(ss.scale.as_tensor(), ss.shift.as_tensor(), op)?
+            }
+            Refiner::LowRank(lr) => {
+                let op = LoraConvOp {
+                    w: c.frozen(),
+                    shape: lr.unfold.map_or(LoraShape::Pointwise, LoraShape::Dense),
+                    cin: c.cin,
+                    cout: c.cout,
+                    rank: lr.a.dims()[0],
+                    scale: lr.scale as f32,
+                    act: c.act,
+                };
+                x.apply_op3(lr.a.as_tensor(), lr.b.as_tensor(), op)?
             }
         };
-        self.conv.activate(&z)
+        Ok(y)
     }
 
     /// Appends this layer's trainable tensors as `(name, var)`.

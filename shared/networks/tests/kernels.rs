@@ -204,6 +204,7 @@ fn refiner_gradients_match_finite_differences() {
     for (kind, w, cin) in [
         (ConvKind::Pointwise, win(1, 1, 1, [0; 4]), 5),
         (ConvKind::Depthwise, win(3, 1, 1, [1, 1, 1, 1]), 4),
+        (ConvKind::Dense, win(3, 2, 1, [0, 1, 0, 1]), 3),
     ] {
         let layer =
             RefinedConv::new(conv(kind, cin, 4, w, Activation::Relu, 7), Some(&init), 1).unwrap();
@@ -218,7 +219,10 @@ fn refiner_gradients_match_finite_differences() {
                 .unwrap();
         }
         let x = Tensor::from_vec(rand_vec(2 * cin * 36, 5), (2, cin, 6, 6), &Device::Cpu).unwrap();
-        let r = Tensor::from_vec(rand_vec(2 * 4 * 36, 6), (2, 4, 6, 6), &Device::Cpu).unwrap();
+        let y0 = layer.forward(&x).unwrap();
+        let r = Tensor::from_vec(rand_vec(y0.elem_count(), 6), y0.dims(), &Device::Cpu).unwrap();
+        // The input gradient through the fused refined op, too.
+        check_input_grad(&|xx| layer.forward(xx).unwrap(), (2, cin, 6, 6), 21, 1e-3);
         let loss = |layer: &RefinedConv| -> Tensor {
             (layer.forward(&x).unwrap() * &r)
                 .unwrap()

@@ -36,22 +36,35 @@ struct Args {
     rank: usize,
 }
 
-fn time_runs(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<(f64, f64)> {
+/// CPU time of the whole process (all threads), in milliseconds.
+fn process_cpu_ms() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_PROCESS_CPUTIME_ID is always available
+    // on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
+}
+
+/// Wall and process-CPU time per run: (median wall, min wall, median CPU).
+fn time_runs(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<(f64, f64, f64)> {
     for _ in 0..3 {
         f()?;
     }
     let mut t = Vec::with_capacity(runs);
+    let mut c = Vec::with_capacity(runs);
     for _ in 0..runs {
-        let t0 = Instant::now();
+        let (t0, c0) = (Instant::now(), process_cpu_ms());
         f()?;
+        c.push(process_cpu_ms() - c0);
         t.push(t0.elapsed().as_secs_f64() * 1e3);
     }
     t.sort_by(|a, b| a.total_cmp(b));
-    Ok((t[t.len() / 2], t[0]))
+    c.sort_by(|a, b| a.total_cmp(b));
+    Ok((t[t.len() / 2], t[0], c[c.len() / 2]))
 }
 
-fn report(name: &str, threads: usize, runs: usize, (med, min): (f64, f64)) {
-    println!("SOL {name} threads={threads} median_ms={med:.2} min_ms={min:.2} runs={runs}");
+fn report(name: &str, threads: usize, runs: usize, (med, min, cpu): (f64, f64, f64)) {
+    println!("SOL {name} threads={threads} median_ms={med:.2} min_ms={min:.2} cpu_median_ms={cpu:.2} runs={runs}");
 }
 
 fn main() -> Result<()> {

@@ -1,0 +1,460 @@
+//! Fused refiner ops: a frozen conv and its refiner in one custom op, so training never runs
+//! candle's generic element-wise ops on full-size feature maps.
+//!
+//! * [`LoraConvOp`] (`x`, `A`, `B`): `y = act((W0 + s·B·A) ∗ x + b)` — the refiner is merged
+//!   into the weights before the one GEMM (exact: with `B = 0` the merged weights are `W0` bit
+//!   for bit). Backward gives `dx`, `dA = s·(Bᵀ g) Xᵀ`, `dB = s·g (A X)ᵀ` (X = x or im2col(x));
+//!   no gradient for `W0`.
+//! * [`ScaleShiftDwOp`] (`x`, `s`, `t`): `y = act(s ⊙ (w ∗ x + b) + t)`, merged as weights `s·w`
+//!   and bias `s·b + t` (exact at `s = 1, t = 0`). Backward gives `dx`, `ds = Σ g·(w∗x + b)`,
+//!   `dt = Σ g`.
+
+use crate::kernels::{
+    activation::Activation,
+    depthwise::{self, DwShape},
+    im2col::{self, DenseShape},
+    pointwise::{self, sgemm, MatRef, PwShape},
+    Window,
+};
+use crate::ops::FrozenWeights;
+use candle_core::{bail, CpuStorage, CustomOp3, Device, Layout, Shape, Storage, Tensor};
+use std::sync::Arc;
+
+type CResult<T> = candle_core::Result<T>;
+
+/// Contiguous f32 data of a storage / layout pair.
+fn data<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> CResult<&'a [f32]> {
+    let d = s.as_slice::<f32>()?;
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&d[a..b]),
+        None => bail!("{op}: inputs must be contiguous"),
+    }
+}
+
+/// Runs `f` on the contiguous f32 data of a CPU tensor.
+fn with_data<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> CResult<R>) -> CResult<R> {
+    let t = t.contiguous()?;
+    let (st, l) = t.storage_and_layout();
+    match &*st {
+        Storage::Cpu(c) => f(data(c, l, "refined-op")?),
+        _ => bail!("refined ops run on the CPU only"),
+    }
+}
+
+/// Whether a LoRA conv is 1×1 or k×k (im2col).
+#[derive(Debug, Clone, Copy)]
+pub enum LoraShape {
+    /// 1×1, stride 1, no padding.
+    Pointwise,
+    /// k×k with this window.
+    Dense(Window),
+}
+
+/// Frozen dense / pointwise conv plus LoRA refiner, fused.
+#[derive(Clone)]
+pub struct LoraConvOp {
+    /// Frozen weights `[Cout, K]`, K = Cin·kh·kw.
+    pub w: Arc<FrozenWeights>,
+    /// 1×1 or k×k.
+    pub shape: LoraShape,
+    /// Input channels.
+    pub cin: usize,
+    /// Output channels.
+    pub cout: usize,
+    /// Rank.
+    pub rank: usize,
+    /// α / r.
+    pub scale: f32,
+    /// Fused activation.
+    pub act: Activation,
+}
+
+impl LoraConvOp {
+    fn k(&self) -> usize {
+        match self.shape {
+            LoraShape::Pointwise => self.cin,
+            LoraShape::Dense(w) => self.cin * w.kh * w.kw,
+        }
+    }
+
+    /// `W0 + s·B·A` (exactly `W0` when `B = 0`).
+    fn merged(&self, a: &[f32], b: &[f32]) -> CResult<Vec<f32>> {
+        let (k, r) = (self.k(), self.rank);
+        let mut w = self.w.weight.clone();
+        let bs: Vec<f32> = b.iter().map(|v| v * self.scale).collect();
+        let ok = sgemm(
+            self.cout,
+            k,
+            r,
+            &mut w,
+            MatRef {
+                data: &bs,
+                rs: r,
+                cs: 1,
+            },
+            MatRef {
+                data: a,
+                rs: k,
+                cs: 1,
+            },
+            true,
+        );
+        if !ok {
+            bail!("lora: refiner shapes do not match the layer")
+        }
+        Ok(w)
+    }
+
+    fn out_hw(&self, h: usize, w: usize) -> (usize, usize) {
+        match self.shape {
+            LoraShape::Pointwise => (h, w),
+            LoraShape::Dense(win) => win.output_size(h, w),
+        }
+    }
+}
+
+impl CustomOp3 for LoraConvOp {
+    fn name(&self) -> &'static str {
+        "sol-lora-conv"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let x = data(s1, l1, self.name())?;
+        let Ok((n, c, h, w)) = l1.shape().dims4() else {
+            bail!("sol-lora-conv: x must be 4-D")
+        };
+        if c != self.cin {
+            bail!("sol-lora-conv: {c} input channels, layer has {}", self.cin)
+        }
+        let wm = self.merged(data(s2, l2, self.name())?, data(s3, l3, self.name())?)?;
+        let (ho, wo) = self.out_hw(h, w);
+        let mut out = vec![0.0f32; n * self.cout * ho * wo];
+        let ok = match self.shape {
+            LoraShape::Pointwise => {
+                let sh = PwShape {
+                    n,
+                    cin: c,
+                    cout: self.cout,
+                    hw: h * w,
+                };
+                pointwise::forward(&sh, x, &wm, &self.w.bias, self.act, &mut out)
+            }
+            LoraShape::Dense(win) => {
+                let sh = DenseShape {
+                    n,
+                    cin: c,
+                    cout: self.cout,
+                    h,
+                    w,
+                    win,
+                };
+                let mut cols = vec![0.0f32; sh.col_rows() * ho * wo];
+                im2col::forward(&sh, x, &wm, &self.w.bias, self.act, &mut cols, &mut out)
+            }
+        };
+        if !ok {
+            bail!("sol-lora-conv: operand size mismatch")
+        }
+        Ok((CpuStorage::F32(out), Shape::from((n, self.cout, ho, wo))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        a: &Tensor,
+        b: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (n, c, h, w) = x.dims4()?;
+        let (ho, wo) = self.out_hw(h, w);
+        let (k, r, co, hw) = (self.k(), self.rank, self.cout, ho * wo);
+        let mut g = grad.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        with_data(res, |y| {
+            self.act.mask_grad(y, &mut g);
+            Ok(())
+        })?;
+        let (av, bv) = (
+            a.flatten_all()?.to_vec1::<f32>()?,
+            b.flatten_all()?.to_vec1::<f32>()?,
+        );
+        let wm = self.merged(&av, &bv)?;
+        let mut dx = vec![0.0f32; n * c * h * w];
+        let mut da = vec![0.0f32; r * k];
+        let mut db = vec![0.0f32; co * r];
+        let (mut ax, mut u, mut cols) = (vec![0.0f32; r * hw], vec![0.0f32; r * hw], Vec::new());
+        let fail = || candle_core::Error::Msg("sol-lora-conv bwd: operand size mismatch".into());
+        with_data(x, |xd| {
+            for i in 0..n {
+                let gi = &g[i * co * hw..(i + 1) * co * hw];
+                let xi = &xd[i * c * h * w..(i + 1) * c * h * w];
+                let cols_i: &[f32] = match self.shape {
+                    LoraShape::Pointwise => xi,
+                    LoraShape::Dense(win) => {
+                        let sh = DenseShape {
+                            n: 1,
+                            cin: c,
+                            cout: co,
+                            h,
+                            w,
+                            win,
+                        };
+                        cols.resize(k * hw, 0.0);
+                        im2col::im2col(&sh, xi, &mut cols);
+                        &cols
+                    }
+                };
+                let xm = MatRef {
+                    data: cols_i,
+                    rs: hw,
+                    cs: 1,
+                };
+                let xt = MatRef {
+                    data: cols_i,
+                    rs: 1,
+                    cs: hw,
+                };
+                let gm = MatRef {
+                    data: gi,
+                    rs: hw,
+                    cs: 1,
+                };
+                let ok = sgemm(
+                    r,
+                    hw,
+                    k,
+                    &mut ax,
+                    MatRef {
+                        data: &av,
+                        rs: k,
+                        cs: 1,
+                    },
+                    xm,
+                    false,
+                ) && sgemm(
+                    co,
+                    r,
+                    hw,
+                    &mut db,
+                    gm,
+                    MatRef {
+                        data: &ax,
+                        rs: 1,
+                        cs: hw,
+                    },
+                    true,
+                ) && sgemm(
+                    r,
+                    hw,
+                    co,
+                    &mut u,
+                    MatRef {
+                        data: &bv,
+                        rs: 1,
+                        cs: r,
+                    },
+                    gm,
+                    false,
+                ) && sgemm(
+                    r,
+                    k,
+                    hw,
+                    &mut da,
+                    MatRef {
+                        data: &u,
+                        rs: hw,
+                        cs: 1,
+                    },
+                    xt,
+                    true,
+                );
+                if !ok {
+                    return Err(fail());
+                }
+            }
+            Ok(())
+        })?;
+        let ok = match self.shape {
+            LoraShape::Pointwise => {
+                let sh = PwShape {
+                    n,
+                    cin: c,
+                    cout: co,
+                    hw,
+                };
+                pointwise::backward_input(&sh, &g, &wm, &mut dx)
+            }
+            LoraShape::Dense(win) => {
+                let sh = DenseShape {
+                    n,
+                    cin: c,
+                    cout: co,
+                    h,
+                    w,
+                    win,
+                };
+                let mut cols = vec![0.0f32; k * hw];
+                im2col::backward_input(&sh, &g, &wm, &mut cols, &mut dx)
+            }
+        };
+        if !ok {
+            return Err(fail());
+        }
+        da.iter_mut()
+            .chain(db.iter_mut())
+            .for_each(|v| *v *= self.scale);
+        let dev = Device::Cpu;
+        Ok((
+            Some(Tensor::from_vec(dx, (n, c, h, w), &dev)?),
+            Some(Tensor::from_vec(da, (r, k), &dev)?),
+            Some(Tensor::from_vec(db, (co, r), &dev)?),
+        ))
+    }
+}
+
+/// Frozen depthwise conv plus per-channel scale-and-shift refiner, fused.
+#[derive(Clone)]
+pub struct ScaleShiftDwOp {
+    /// Frozen weights `[C, kh·kw]`.
+    pub w: Arc<FrozenWeights>,
+    /// Channels.
+    pub channels: usize,
+    /// Window.
+    pub win: Window,
+    /// Fused activation.
+    pub act: Activation,
+}
+
+impl ScaleShiftDwOp {
+    /// Weights `s·w` and bias `s·b + t`.
+    fn merged(&self, s: &[f32], t: &[f32]) -> CResult<(Vec<f32>, Vec<f32>)> {
+        if s.len() != self.channels || t.len() != self.channels {
+            bail!(
+                "scale-shift: refiner has {} channels, layer {}",
+                s.len(),
+                self.channels
+            )
+        }
+        let kk = self.win.kh * self.win.kw;
+        let w = self
+            .w
+            .weight
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| s[i / kk] * v)
+            .collect();
+        let b = self
+            .w
+            .bias
+            .iter()
+            .zip(s.iter().zip(t))
+            .map(|(&b, (&s, &t))| s * b + t)
+            .collect();
+        Ok((w, b))
+    }
+}
+
+impl CustomOp3 for ScaleShiftDwOp {
+    fn name(&self) -> &'static str {
+        "sol-scale-shift-depthwise"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let x = data(s1, l1, self.name())?;
+        let Ok((n, c, h, w)) = l1.shape().dims4() else {
+            bail!("scale-shift: x must be 4-D")
+        };
+        if c != self.channels {
+            bail!(
+                "scale-shift: {c} input channels, layer has {}",
+                self.channels
+            )
+        }
+        let (wm, bm) = self.merged(data(s2, l2, self.name())?, data(s3, l3, self.name())?)?;
+        let (ho, wo) = self.win.output_size(h, w);
+        let sh = DwShape {
+            planes: n * c,
+            channels: c,
+            h,
+            w,
+            win: self.win,
+        };
+        let mut out = vec![0.0f32; n * c * ho * wo];
+        depthwise::forward(&sh, x, &wm, &bm, self.act, &mut out);
+        Ok((CpuStorage::F32(out), Shape::from((n, c, ho, wo))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        s: &Tensor,
+        t: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (n, c, h, w) = x.dims4()?;
+        let (ho, wo) = self.win.output_size(h, w);
+        let plane = ho * wo;
+        let mut g = grad.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        with_data(res, |y| {
+            self.act.mask_grad(y, &mut g);
+            Ok(())
+        })?;
+        let (sv, tv) = (s.to_vec1::<f32>()?, t.to_vec1::<f32>()?);
+        let (wm, _) = self.merged(&sv, &tv)?;
+        let sh = DwShape {
+            planes: n * c,
+            channels: c,
+            h,
+            w,
+            win: self.win,
+        };
+        let mut dx = vec![0.0f32; n * c * h * w];
+        depthwise::backward_input(&sh, &g, &wm, &mut dx);
+        // z = w ∗ x + b, recomputed (cheaper than keeping it alive through the forward pass).
+        let mut z = vec![0.0f32; n * c * plane];
+        with_data(x, |xd| {
+            depthwise::forward(
+                &sh,
+                xd,
+                &self.w.weight,
+                &self.w.bias,
+                Activation::None,
+                &mut z,
+            );
+            Ok(())
+        })?;
+        let (mut ds, mut dt) = (vec![0.0f32; c], vec![0.0f32; c]);
+        for p in 0..n * c {
+            let ch = p % c;
+            let (gp, zp) = (
+                &g[p * plane..(p + 1) * plane],
+                &z[p * plane..(p + 1) * plane],
+            );
+            ds[ch] += gp.iter().zip(zp).map(|(a, b)| a * b).sum::<f32>();
+            dt[ch] += gp.iter().sum::<f32>();
+        }
+        let dev = Device::Cpu;
+        Ok((
+            Some(Tensor::from_vec(dx, (n, c, h, w), &dev)?),
+            Some(Tensor::from_vec(ds, c, &dev)?),
+            Some(Tensor::from_vec(dt, c, &dev)?),
+        ))
+    }
+}
