@@ -9,7 +9,9 @@
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use sol_datasets::{Decoder, OutputFormat};
-use sol_slam::features::{rgb_to_gray, Features, GrayImageView, OrbExtractor, OrbParams};
+use sol_slam::features::{
+    rgb_to_gray, Features, GrayImageView, MatchParams, OrbExtractor, OrbParams,
+};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -29,6 +31,35 @@ struct Args {
     /// Write the grey frames here for the OpenCV peer.
     #[arg(long)]
     dump_gray: Option<PathBuf>,
+    /// Run config whose `[slam.orb]` section sets the extractor (default: built-in defaults).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+/// `[slam.orb]` → extractor parameters (the two structs mirror each other field by field).
+fn orb_params(c: &sol_config::orb::OrbConfig) -> OrbParams {
+    let m = &c.matching;
+    OrbParams {
+        n_features: c.n_features,
+        scale_factor: c.scale_factor,
+        n_levels: c.n_levels,
+        fast_threshold: c.fast_threshold,
+        fast_min_threshold: c.fast_min_threshold,
+        fast_cell_size: c.fast_cell_size,
+        fast_min_cell_corners: c.fast_min_cell_corners,
+        blur_sigma: c.blur_sigma,
+        pattern_seed: c.pattern_seed,
+        steer_bins: c.steer_bins,
+        matching: MatchParams {
+            max_distance_high: m.max_distance_high,
+            max_distance_low: m.max_distance_low,
+            projection_ratio: m.projection_ratio,
+            brute_force_ratio: m.brute_force_ratio,
+            rotation_bins: m.rotation_bins,
+            rotation_keep: m.rotation_keep,
+            grid_cell_px: m.grid_cell_px,
+        },
+    }
 }
 
 fn load_gray(dir: &PathBuf, n: usize) -> Result<(Vec<Vec<u8>>, usize, usize)> {
@@ -83,7 +114,15 @@ fn main() -> Result<()> {
     if let Some(p) = &args.dump_gray {
         dump(p, &frames, w, h)?;
     }
-    let mut orb = OrbExtractor::new(OrbParams::default())?;
+    let params = match &args.config {
+        Some(p) => orb_params(&sol_config::SolConfig::load(p)?.slam.orb),
+        None => orb_params(&sol_config::orb::OrbConfig::default()),
+    };
+    anyhow::ensure!(
+        args.config.is_some() || params == OrbParams::default(),
+        "OrbConfig and OrbParams defaults disagree"
+    );
+    let mut orb = OrbExtractor::new(params)?;
     let mut feats = Features::default();
     let views: Vec<GrayImageView> = frames
         .iter()
