@@ -400,3 +400,94 @@ fn kitti_frame_wide_and_grey() {
     let right = f.keypoints.iter().filter(|k| k.x > 0.75 * w as f32).count();
     assert!(right > 100, "{right} features in the right quarter");
 }
+
+/// Synthetic feature set: `n` keypoints on a grid with distinct random descriptors.
+fn synthetic(n: usize, seed: u64) -> Features {
+    let mut s = seed;
+    let mut next = || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        s
+    };
+    let mut f = Features::default();
+    for i in 0..n {
+        f.keypoints.push(Keypoint {
+            x: (i % 40) as f32 * 15.0 + 10.0,
+            y: (i / 40) as f32 * 15.0 + 10.0,
+            level: 0,
+            angle: 10.0,
+            response: 20.0,
+            size: 31.0,
+        });
+        f.descriptors
+            .push(Descriptor([next(), next(), next(), next()]));
+    }
+    f
+}
+
+#[test]
+fn rotation_histogram_drops_inconsistent_matches() {
+    let a = synthetic(200, 1);
+    let mut b = a.clone();
+    // 180 matches rotated by +40°, 20 spread over 60° far from it (≤ 4 per 12° bin).
+    for (i, k) in b.keypoints.iter_mut().enumerate() {
+        k.angle = if i < 180 {
+            50.0
+        } else {
+            200.0 + (i - 180) as f32 * 3.0
+        };
+    }
+    let mut search = BruteForceSearch::from_params(&MatchParams::default());
+    let (mut scratch, mut m) = (MatchScratch::default(), Vec::new());
+    search.check_orientation = false;
+    match_brute_force(&a, &b, &search, &mut scratch, &mut m);
+    assert_eq!(m.len(), 200);
+    assert!(m.iter().all(|m| m.query == m.train && m.distance == 0));
+    search.check_orientation = true;
+    match_brute_force(&a, &b, &search, &mut scratch, &mut m);
+    // Bins with > 10 % of the largest bin survive: only the 180 consistent ones here.
+    assert_eq!(m.len(), 180, "{m:?}");
+    assert!(m.iter().all(|m| m.query < 180));
+}
+
+#[test]
+fn ratio_test_and_uniqueness() {
+    let a = synthetic(50, 2);
+    // Train set: each descriptor twice, the copy with 2 bits flipped.
+    let mut b = a.clone();
+    for (k, d) in a.keypoints.iter().zip(&a.descriptors) {
+        b.keypoints.push(*k);
+        b.descriptors
+            .push(Descriptor([d.0[0] ^ 0b11, d.0[1], d.0[2], d.0[3]]));
+    }
+    let mut search = BruteForceSearch::from_params(&MatchParams::default());
+    search.check_orientation = false;
+    let (mut scratch, mut m) = (MatchScratch::default(), Vec::new());
+    match_brute_force(&a, &b, &search, &mut scratch, &mut m);
+    assert_eq!(m.len(), 50, "best 0 vs second 2 passes 0 <= 0.7·2");
+    assert!(m.iter().all(|m| m.query == m.train));
+    // Make best and runner-up close: best 4, runner-up 5, and 4 > 0.7·5.
+    let mut c = b.clone();
+    for d in c.descriptors.iter_mut().take(50) {
+        d.0[1] ^= 0b1111;
+    }
+    for d in c.descriptors.iter_mut().skip(50) {
+        d.0[2] ^= 0b111;
+    }
+    match_brute_force(&a, &c, &search, &mut scratch, &mut m);
+    assert!(
+        m.is_empty(),
+        "ambiguous matches survived the ratio test: {m:?}"
+    );
+    search.ratio = 1.0;
+    match_brute_force(&a, &c, &search, &mut scratch, &mut m);
+    assert_eq!(m.len(), 50);
+    // Two queries with the same descriptor: only one gets the train feature.
+    let mut q = a.clone();
+    q.keypoints.push(a.keypoints[0]);
+    q.descriptors.push(a.descriptors[0]);
+    match_brute_force(&q, &a, &search, &mut scratch, &mut m);
+    assert_eq!(m.iter().filter(|m| m.train == 0).count(), 1);
+    assert_eq!(m.iter().find(|m| m.train == 0).map(|m| m.query), Some(0));
+}
