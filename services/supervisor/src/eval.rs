@@ -111,6 +111,9 @@ pub enum EvalCommand {
         /// Apply the KITTI Garg crop.
         #[arg(long)]
         kitti_crop: bool,
+        /// Prediction PNG value per metre (default 5000; u16 then ends at 13.1 m).
+        #[arg(long, default_value_t = sol_datasets::PRED_DEPTH_SCALE)]
+        pred_scale: f64,
         /// Print the full report as JSON.
         #[arg(long)]
         json: bool,
@@ -216,12 +219,14 @@ pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
             min_depth,
             max_depth,
             kitti_crop,
+            pred_scale,
             json,
         } => {
             anyhow::ensure!(
                 min_depth > 0.0 && max_depth > min_depth,
                 "need 0 < --min-depth < --max-depth"
             );
+            anyhow::ensure!(pred_scale > 0.0, "--pred-scale must be positive");
             let opts = DepthOptions {
                 scaling: match scaling {
                     ScalingArg::Median => Scaling::Median,
@@ -231,6 +236,7 @@ pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                 min_depth,
                 max_depth,
                 crop: if kitti_crop { Crop::Garg } else { Crop::None },
+                pred_scale,
             };
             let r = depth_eval::evaluate_depth_dir(&dataset, &pred, &opts)?;
             if json {

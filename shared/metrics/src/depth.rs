@@ -62,6 +62,14 @@ pub struct DepthOptions {
     pub max_depth: f64,
     /// Evaluation crop.
     pub crop: Crop,
+    /// Prediction PNG value per metre (default 5000 = [`sol_datasets::PRED_DEPTH_SCALE`]; the
+    /// u16 range then ends at 13.1 m, so outdoor predictions need a smaller scale, e.g. 256).
+    #[serde(default = "default_pred_scale")]
+    pub pred_scale: f64,
+}
+
+fn default_pred_scale() -> f64 {
+    sol_datasets::PRED_DEPTH_SCALE
 }
 
 impl Default for DepthOptions {
@@ -71,6 +79,7 @@ impl Default for DepthOptions {
             min_depth: 0.1,
             max_depth: 10.0,
             crop: Crop::None,
+            pred_scale: default_pred_scale(),
         }
     }
 }

@@ -59,7 +59,7 @@ pub fn resample_depth(src: &[f32], sw: usize, sh: usize, dst: &mut Vec<f32>, dw:
 }
 
 /// Evaluates every dataset frame that has ground-truth depth and a prediction
-/// `pred_dir/<timestamp:.6>.png` (metres × 5000). Predictions of another size are resampled
+/// `pred_dir/<timestamp:.6>.png` (metres × `opts.pred_scale`, default 5000). Predictions of another size are resampled
 /// to the ground truth's.
 pub fn evaluate_depth_dir(
     dataset: &Path,
@@ -99,7 +99,7 @@ pub fn evaluate_depth_dir(
         found += 1;
         src.seek(seq as u64)?;
         let gt_ok = matches!(src.read_next(&mut frame), Ok(true)) && frame.has_depth();
-        let dims = read_depth_png(&mut decoder, &p, sol_datasets::PRED_DEPTH_SCALE, &mut pred);
+        let dims = read_depth_png(&mut decoder, &p, opts.pred_scale, &mut pred);
         let (Ok((pw, ph)), true) = (dims, gt_ok) else {
             skipped += 1;
             continue;

@@ -194,3 +194,47 @@ fn resample_keeps_constant_and_invalid_regions() {
     assert_eq!(dst[0], 0.0);
     assert!(dst.iter().all(|&v| v == 0.0 || (v - 2.0).abs() < 1e-6));
 }
+
+#[test]
+fn depth_dir_on_kitti_raw_with_garg_crop() {
+    let root = shared().join("data/kitti-raw-tiny");
+    let mut src = open_dataset(
+        &root,
+        &OpenOptions {
+            depth: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let pred = tempfile::tempdir().unwrap();
+    let mut scratch = Vec::new();
+    // Prediction: the LiDAR depth × 1.5 where present, 10 m elsewhere (values up to ~120 m, so
+    // stored with the outdoor scale 256 instead of 5000).
+    for _ in 0..3 {
+        let f = src.next_frame().unwrap().unwrap();
+        let d: Vec<f32> = f
+            .depth
+            .iter()
+            .map(|&g| if g > 0.0 { 1.5 * g } else { 10.0 })
+            .collect();
+        let p = sol_datasets::depth_png_path(pred.path(), f.timestamp);
+        write_depth_png(&p, f.width, f.height, &d, 256.0, &mut scratch).unwrap();
+    }
+    let opts = DepthOptions {
+        scaling: Scaling::Median,
+        min_depth: 1e-3,
+        max_depth: 80.0,
+        crop: Crop::Garg,
+        pred_scale: 256.0,
+    };
+    let r = depth_eval::evaluate_depth_dir(&root, pred.path(), &opts).unwrap();
+    assert_eq!(r.summary.images, 3);
+    assert!(r.summary.mean.abs_rel < 2e-3, "{r:?}");
+    assert!((r.summary.scale_median - 1.0 / 1.5).abs() < 1e-3, "{r:?}");
+    let none = DepthOptions {
+        scaling: Scaling::None,
+        ..opts
+    };
+    let r = depth_eval::evaluate_depth_dir(&root, pred.path(), &none).unwrap();
+    assert!((r.summary.mean.abs_rel - 0.5).abs() < 0.01, "{r:?}");
+}
