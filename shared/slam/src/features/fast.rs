@@ -6,7 +6,7 @@
 //!
 //! On x86-64 sixteen pixels are processed at once with SSE2 (always available there): first the
 //! rejection test on circle pixels 1, 5, 9, 13 (an arc of 9 covers two neighbouring ones of
-//! them), then the scores of all 16 lanes together (saturating differences, sliding minima over
+//! them), the same test on the other three residue classes mod 4 of the circle, then the scores of all 16 lanes together (saturating differences, sliding minima over
 //! arcs of 9, maximum over arcs). Elsewhere a scalar path computes the same values. (A 32-lane
 //! AVX2 variant of the earlier run-length test measured slower here — about 15 vs 9 ms per
 //! frame under the same load — so only the SSE2 path exists.)
@@ -213,11 +213,29 @@ mod simd {
             let hi = _mm_xor_si128(_mm_adds_epu8(c, tv), delta);
             let lo = _mm_xor_si128(_mm_subs_epu8(c, tv), delta);
             let ld = |k: usize| _mm_loadu_si128(p.offset(offs[k]) as *const __m128i);
-            let (x0, x1, x2, x3) = (ld(0), ld(4), ld(8), ld(12));
             let b = |x| _mm_cmpgt_epi8(_mm_xor_si128(x, delta), hi);
             let d = |x| _mm_cmpgt_epi8(lo, _mm_xor_si128(x, delta));
-            let qb = _mm_and_si128(_mm_or_si128(b(x0), b(x2)), _mm_or_si128(b(x1), b(x3)));
-            let qd = _mm_and_si128(_mm_or_si128(d(x0), d(x2)), _mm_or_si128(d(x1), d(x3)));
+            // An arc of 9 holds two neighbouring pixels of every residue class mod 4 of the
+            // circle; test classes 0 (pixels 1, 5, 9, 13) and 2 first, then 1 and 3.
+            let class = |r: usize| {
+                let (x0, x1, x2, x3) = (ld(r), ld(r + 4), ld(r + 8), ld(r + 12));
+                let qb = _mm_and_si128(_mm_or_si128(b(x0), b(x2)), _mm_or_si128(b(x1), b(x3)));
+                let qd = _mm_and_si128(_mm_or_si128(d(x0), d(x2)), _mm_or_si128(d(x1), d(x3)));
+                (qb, qd)
+            };
+            let (b0, d0) = class(0);
+            if _mm_movemask_epi8(_mm_or_si128(b0, d0)) == 0 {
+                return 0;
+            }
+            let (b2, d2) = class(2);
+            let (qb, qd) = (_mm_and_si128(b0, b2), _mm_and_si128(d0, d2));
+            if _mm_movemask_epi8(_mm_or_si128(qb, qd)) == 0 {
+                return 0;
+            }
+            let (b1, d1) = class(1);
+            let (b3, d3) = class(3);
+            let qb = _mm_and_si128(qb, _mm_and_si128(b1, b3));
+            let qd = _mm_and_si128(qd, _mm_and_si128(d1, d3));
             if _mm_movemask_epi8(_mm_or_si128(qb, qd)) == 0 {
                 return 0;
             }

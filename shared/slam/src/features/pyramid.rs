@@ -36,6 +36,10 @@ impl LevelGeom {
 /// Horizontal resampling table of one level: source column and weight (of 128) per column.
 #[derive(Debug, Clone, Default)]
 struct ResizeTable {
+    /// Largest entry of `x0`.
+    max_x0: u32,
+    /// `(128 − wx) | wx << 16` per column: the two weights as packed i16 for `madd`.
+    wpair: Vec<u32>,
     x0: Vec<u32>,
     wx: Vec<u16>,
     y0: Vec<u32>,
@@ -108,9 +112,22 @@ impl Pyramid {
                 let (src, dst) = (geoms[l - 1], geoms[l]);
                 let rx = src.width as f64 / dst.width as f64;
                 let ry = src.height as f64 / dst.height as f64;
-                let (x0, wx) = (0..dst.width).map(|d| tap(d, rx, src.width)).unzip();
+                let (x0, wx): (Vec<u32>, Vec<u16>) =
+                    (0..dst.width).map(|d| tap(d, rx, src.width)).unzip();
                 let (y0, wy) = (0..dst.height).map(|d| tap(d, ry, src.height)).unzip();
-                ResizeTable { x0, wx, y0, wy }
+                let max_x0 = x0.iter().copied().max().unwrap_or(0);
+                let wpair = wx
+                    .iter()
+                    .map(|&w| (128 - w as u32) | (w as u32) << 16)
+                    .collect();
+                ResizeTable {
+                    max_x0,
+                    wpair,
+                    x0,
+                    wx,
+                    y0,
+                    wy,
+                }
             })
             .collect();
         self.images = geoms
@@ -179,11 +196,13 @@ impl Pyramid {
                 lerp_rows_best(a, b, wy, tmp, avx2);
                 let o = dst_g.origin + y * stride;
                 let out = &mut dst[o..o + dst_g.width];
-                for ((px, &x0), &wx) in out.iter_mut().zip(&t.x0).zip(&t.wx) {
-                    let x0 = x0 as usize;
-                    let v = tmp[x0] as u32 * (128 - wx) as u32 + tmp[x0 + 1] as u32 * wx as u32;
-                    *px = ((v + 8192) >> 14) as u8;
+                #[cfg(target_arch = "x86_64")]
+                if avx2 && (t.max_x0 as usize) + 1 < tmp.len() {
+                    // SAFETY: AVX2 was detected at run time, and every `x0 + 1 < tmp.len()`.
+                    unsafe { hresample_avx2(tmp, &t.x0, &t.wpair, out) };
+                    continue;
                 }
+                hresample(tmp, &t.x0, &t.wx, t.max_x0, out);
             }
             reflect_border(dst, stride, dst_g.width, dst_g.height);
         }
@@ -248,6 +267,70 @@ unsafe fn blur_avx2(
     blur_generic(src, tmp, dst, stride, w, h, k)
 }
 
+/// Horizontal interpolation: `out[i] = round((tmp[x0[i]]·(128 − wx[i]) + tmp[x0[i] + 1]·wx[i]) / 2¹⁴)`.
+#[inline]
+fn hresample(tmp: &[u16], x0: &[u32], wx: &[u16], max_x0: u32, out: &mut [u8]) {
+    let n = out.len().min(x0.len()).min(wx.len());
+    let (x0, wx, out) = (&x0[..n], &wx[..n], &mut out[..n]);
+    if (max_x0 as usize) + 1 < tmp.len() {
+        for i in 0..n {
+            let (a, w) = (x0[i] as usize, wx[i] as u32);
+            // SAFETY: `a ≤ max_x0` and `max_x0 + 1 < tmp.len()` (checked above).
+            let (p, q) = unsafe {
+                (
+                    *tmp.get_unchecked(a) as u32,
+                    *tmp.get_unchecked(a + 1) as u32,
+                )
+            };
+            out[i] = ((p * (128 - w) + q * w + 8192) >> 14) as u8;
+        }
+    } else {
+        for i in 0..n {
+            let (a, w) = (x0[i] as usize, wx[i] as u32);
+            let (p, q) = (tmp[a] as u32, tmp[(a + 1).min(tmp.len() - 1)] as u32);
+            out[i] = ((p * (128 - w) + q * w + 8192) >> 14) as u8;
+        }
+    }
+}
+
+/// [`hresample`] with AVX2: a 32-bit gather at `tmp[x0]` fetches both taps, `madd` weighs
+/// them (all values fit i16: taps ≤ 32640, weights ≤ 128).
+///
+/// # Safety
+/// The CPU must support AVX2 and every `x0[i] + 1 < tmp.len()`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn hresample_avx2(tmp: &[u16], x0: &[u32], wpair: &[u32], out: &mut [u8]) {
+    use std::arch::x86_64::*;
+    let n = out.len().min(x0.len()).min(wpair.len());
+    let base = tmp.as_ptr() as *const i32;
+    let mut i = 0;
+    // SAFETY: loads of `x0`/`wpair` and stores to `out` stay below `n`; every gathered 4-byte
+    // word `tmp[x0], tmp[x0 + 1]` is inside `tmp` by the caller's contract.
+    unsafe {
+        let round = _mm256_set1_epi32(8192);
+        while i + 8 <= n {
+            let idx = _mm256_loadu_si256(x0.as_ptr().add(i) as *const __m256i);
+            let taps = _mm256_i32gather_epi32::<2>(base, idx);
+            let w = _mm256_loadu_si256(wpair.as_ptr().add(i) as *const __m256i);
+            let v = _mm256_srli_epi32::<14>(_mm256_add_epi32(_mm256_madd_epi16(taps, w), round));
+            let p16 = _mm256_packus_epi32(v, v);
+            let p8 = _mm256_packus_epi16(p16, p16);
+            let lo = _mm_cvtsi128_si32(_mm256_castsi256_si128(p8));
+            let hi = _mm_cvtsi128_si32(_mm256_extracti128_si256::<1>(p8));
+            let o = out.as_mut_ptr().add(i);
+            (o as *mut i32).write_unaligned(lo);
+            (o.add(4) as *mut i32).write_unaligned(hi);
+            i += 8;
+        }
+    }
+    for j in i..n {
+        let (a, w) = (x0[j] as usize, wpair[j]);
+        let v = tmp[a] as u32 * (w & 0xffff) + tmp[a + 1] as u32 * (w >> 16);
+        out[j] = ((v + 8192) >> 14) as u8;
+    }
+}
+
 /// Vertical interpolation of two rows: `tmp[i] = a[i]·(128 − wy) + b[i]·wy`.
 #[inline(always)]
 fn lerp_rows(a: &[u8], b: &[u8], wy: u16, tmp: &mut [u16]) {
@@ -298,5 +381,41 @@ fn reflect_border(buf: &mut [u8], stride: usize, w: usize, h: usize) {
         buf.copy_within(src..src + row_len, dst);
         let (dst, src) = ((b + h - 1 + k) * stride, (b + h - 1 - k) * stride);
         buf.copy_within(src..src + row_len, dst);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 and scalar horizontal resampling give identical bytes.
+    #[test]
+    fn resample_paths_agree() {
+        let (src_w, dst_w) = (640usize, 533usize);
+        let ratio = src_w as f64 / dst_w as f64;
+        let (x0, wx): (Vec<u32>, Vec<u16>) = (0..dst_w).map(|d| tap(d, ratio, src_w)).unzip();
+        let wpair: Vec<u32> = wx
+            .iter()
+            .map(|&w| (128 - w as u32) | (w as u32) << 16)
+            .collect();
+        let max_x0 = *x0.iter().max().unwrap();
+        let mut s = 3u32;
+        let tmp: Vec<u16> = (0..src_w)
+            .map(|_| {
+                s = s.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                ((s >> 16) % 32641) as u16
+            })
+            .collect();
+        let mut a = vec![0u8; dst_w];
+        hresample(&tmp, &x0, &wx, max_x0, &mut a);
+        assert!(a.iter().any(|&v| v > 200) && a.iter().any(|&v| v < 50));
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            let mut b = vec![0u8; dst_w];
+            // SAFETY: AVX2 detected; `tap` keeps every x0 + 1 < src_w.
+            unsafe { hresample_avx2(&tmp, &x0, &wpair, &mut b) };
+            assert_eq!(a, b);
+        }
+        let _ = wpair;
     }
 }
