@@ -25,9 +25,31 @@ pub(crate) fn disc_half_widths() -> [i32; HALF_PATCH + 1] {
 }
 
 /// Angle (degrees, `[0, 360)`) of the vector from pixel `c` to the intensity centroid of the
-/// disc around it, in image axes (x right, y down).
+/// disc around it, in image axes (x right, y down). Uses AVX2 when the CPU has it (integer
+/// sums: same result).
 #[inline]
 pub(crate) fn ic_angle(img: &[u8], c: usize, stride: usize, umax: &[i32; HALF_PATCH + 1]) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected at run time.
+        return unsafe { ic_angle_avx2(img, c, stride, umax) };
+    }
+    ic_angle_generic(img, c, stride, umax)
+}
+
+/// [`ic_angle_generic`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn ic_angle_avx2(img: &[u8], c: usize, stride: usize, umax: &[i32; HALF_PATCH + 1]) -> f32 {
+    ic_angle_generic(img, c, stride, umax)
+}
+
+/// Portable body of [`ic_angle`].
+#[inline(always)]
+fn ic_angle_generic(img: &[u8], c: usize, stride: usize, umax: &[i32; HALF_PATCH + 1]) -> f32 {
     let r = HALF_PATCH;
     let mut m10: i32 = 0;
     let mut m01: i32 = 0;
