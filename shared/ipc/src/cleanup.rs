@@ -1,0 +1,99 @@
+//! Dead-node cleanup and removal of a run's leftover files.
+
+use crate::error::IpcError;
+use iceoryx2::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Removes the stale resources of every dead node visible under `config` (one run's nodes, as
+/// the run prefix scopes the node list); returns how many nodes were cleaned.
+pub fn cleanup_dead_nodes(config: &Config) -> u64 {
+    let mut dead = Vec::new();
+    let listed = Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    });
+    if let Err(e) = listed {
+        tracing::debug!(error = ?e, "listing nodes failed");
+    }
+    let mut cleaned = 0;
+    for view in dead {
+        match view.try_remove_stale_resources() {
+            Ok(()) => cleaned += 1,
+            Err(e) => tracing::debug!(error = ?e, "dead node cleanup failed"),
+        }
+    }
+    cleaned
+}
+
+/// Counts the nodes of a run by state: (alive, dead).
+pub fn count_nodes(run_id: &str) -> Result<(usize, usize), IpcError> {
+    let config = crate::node::run_config(run_id)?;
+    let (mut alive, mut dead) = (0, 0);
+    Node::<ipc::Service>::list(&config, |state| {
+        match state {
+            NodeState::Alive(_) => alive += 1,
+            NodeState::Dead(_) => dead += 1,
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Cleanup {
+        run_id: run_id.to_string(),
+        message: format!("{e:?}"),
+    })?;
+    Ok((alive, dead))
+}
+
+/// Directories iceoryx2 writes to with the default config: `/dev/shm` (segments) and
+/// `/tmp/iceoryx2` (service, node and connection files).
+pub fn resource_dirs() -> [PathBuf; 2] {
+    [PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")]
+}
+
+/// Every file or directory below the iceoryx2 directories whose name carries the run prefix.
+pub fn list_run_files(run_id: &str) -> Vec<PathBuf> {
+    let prefix = crate::node::run_prefix(run_id);
+    let mut out = Vec::new();
+    for dir in resource_dirs() {
+        collect(&dir, &prefix, 0, &mut out);
+    }
+    out
+}
+
+fn collect(dir: &Path, prefix: &str, depth: usize, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        let name = e.file_name();
+        if name.to_string_lossy().starts_with(prefix) {
+            out.push(path);
+        } else if depth < 3 && e.file_type().map(|t| t.is_dir()).unwrap_or(false) {
+            collect(&path, prefix, depth + 1, out);
+        }
+    }
+}
+
+/// Removes what a run left behind once all its processes are gone: first iceoryx2's own
+/// dead-node cleanup, then any remaining file carrying the run prefix. Returns the number of
+/// dead nodes cleaned and files removed. Call only when no process of the run is alive.
+pub fn remove_run_resources(run_id: &str) -> Result<(u64, usize), IpcError> {
+    let config = crate::node::run_config(run_id)?;
+    let cleaned = cleanup_dead_nodes(&config);
+    let mut removed = 0;
+    for path in list_run_files(run_id) {
+        let r = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        match r {
+            Ok(()) => removed += 1,
+            Err(e) => tracing::warn!(path = %path.display(), error = %e, "cannot remove leftover"),
+        }
+    }
+    Ok((cleaned, removed))
+}

@@ -1,0 +1,37 @@
+//! CLOCK_MONOTONIC time in nanoseconds, comparable across processes of one machine.
+
+/// Nanoseconds of CLOCK_MONOTONIC (system-wide on Linux, so publish/receive stamps taken in
+/// different processes can be subtracted).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC is always supported on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// A random `u64` (used as publisher `origin` and in run ids), from std's randomly keyed hasher
+/// mixed with time and pid.
+pub fn random_u64() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u64(monotonic_ns());
+    h.write_u32(std::process::id());
+    h.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn monotonic_increases_and_random_differs() {
+        let a = super::monotonic_ns();
+        let b = super::monotonic_ns();
+        assert!(a > 0 && b >= a);
+        assert_ne!(super::random_u64(), super::random_u64());
+    }
+}

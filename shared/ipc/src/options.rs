@@ -1,0 +1,117 @@
+//! Delivery modes and per-topic options.
+
+use sol_config::ipc::DeliveryChoice;
+use sol_config::run::RunMode;
+use sol_config::SolConfig;
+use std::time::Duration;
+
+/// How a topic trades freshness against completeness.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DeliveryMode {
+    /// Safe overflow, subscriber buffer 1, history 1: a slow consumer never blocks the producer
+    /// and always gets the newest sample; a late subscriber gets the last one. For realtime runs.
+    Latest,
+    /// No overflow, bounded buffer: the producer waits while a subscriber's buffer is full.
+    /// A dead subscriber is cleaned up while waiting, so it never blocks forever. For lockstep runs.
+    Lossless {
+        /// Subscriber buffer in samples.
+        buffer: usize,
+    },
+    /// Safe overflow with a bounded buffer: never blocks, keeps the newest `buffer` samples.
+    /// For control messages and heartbeats.
+    Queue {
+        /// Subscriber buffer in samples.
+        buffer: usize,
+    },
+}
+
+impl DeliveryMode {
+    /// The data-topic mode a configuration asks for (`[ipc] delivery`, `auto` follows `run.mode`).
+    pub fn from_config(cfg: &SolConfig) -> Self {
+        match (cfg.ipc.delivery, cfg.run.mode) {
+            (DeliveryChoice::Latest, _) | (DeliveryChoice::Auto, RunMode::Realtime) => {
+                DeliveryMode::Latest
+            }
+            (DeliveryChoice::Lossless, _) | (DeliveryChoice::Auto, RunMode::Lockstep) => {
+                DeliveryMode::Lossless {
+                    buffer: cfg.ipc.lossless_buffer,
+                }
+            }
+        }
+    }
+
+    pub(crate) fn safe_overflow(self) -> bool {
+        !matches!(self, DeliveryMode::Lossless { .. })
+    }
+
+    pub(crate) fn buffer(self) -> usize {
+        match self {
+            DeliveryMode::Latest => 1,
+            DeliveryMode::Lossless { buffer } | DeliveryMode::Queue { buffer } => buffer.max(1),
+        }
+    }
+
+    pub(crate) fn history(self) -> usize {
+        match self {
+            DeliveryMode::Latest => 1,
+            _ => 0,
+        }
+    }
+}
+
+/// Options of one topic. Every process opening the topic must use the same values
+/// (iceoryx2 rejects incompatible settings with [`crate::IpcError::Service`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TopicOptions {
+    /// Delivery mode.
+    pub mode: DeliveryMode,
+    /// Maximum simultaneous subscribers (each reserves `buffer + 2` samples of shared memory).
+    pub max_subscribers: usize,
+    /// Maximum simultaneous publishers (≥ 2 so a restarted publisher can open while the dead one
+    /// is not yet cleaned up).
+    pub max_publishers: usize,
+    /// Initial maximum payload elements per sample (slices grow by power of two beyond this).
+    pub max_slice_len: usize,
+    /// Lossless only: give up on a full subscriber after this long (`None` = wait until it
+    /// reads or dies).
+    pub max_block: Option<Duration>,
+}
+
+impl TopicOptions {
+    /// Options for a data topic in `mode` with the default limits.
+    pub fn new(mode: DeliveryMode) -> Self {
+        Self {
+            mode,
+            max_subscribers: 4,
+            max_publishers: 2,
+            max_slice_len: 640 * 480 * 3,
+            max_block: None,
+        }
+    }
+
+    /// Data-topic options from a configuration.
+    pub fn from_config(cfg: &SolConfig) -> Self {
+        Self {
+            max_subscribers: cfg.ipc.max_subscribers,
+            ..Self::new(DeliveryMode::from_config(cfg))
+        }
+    }
+
+    /// Options of the control / heartbeat / ack topics: a never-blocking queue of 64, up to 16
+    /// publishers and subscribers.
+    pub fn control() -> Self {
+        Self {
+            mode: DeliveryMode::Queue { buffer: 64 },
+            max_subscribers: 16,
+            max_publishers: 16,
+            max_slice_len: 1,
+            max_block: None,
+        }
+    }
+
+    /// Sets the initial maximum slice length.
+    pub fn with_max_slice_len(mut self, len: usize) -> Self {
+        self.max_slice_len = len.max(1);
+        self
+    }
+}

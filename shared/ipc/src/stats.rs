@@ -1,0 +1,255 @@
+//! Latency statistics: a log-bucketed histogram with a fixed bucket array (no allocation per
+//! record, ~3 % relative resolution) and its serialisable snapshot / summary.
+
+use serde::{Deserialize, Serialize};
+
+const SUB_BITS: u32 = 4;
+const SUB: usize = 1 << SUB_BITS;
+/// Buckets: 16 linear (0..16 ns) then 16 sub-buckets for each power of two up to 2^63.
+const BUCKETS: usize = SUB + (64 - SUB_BITS as usize) * SUB;
+
+/// Histogram of nanosecond values, log-bucketed.
+#[derive(Clone)]
+pub struct LatencyHistogram {
+    counts: Box<[u64; BUCKETS]>,
+    count: u64,
+    sum_ns: u128,
+    min_ns: u64,
+    max_ns: u64,
+}
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl std::fmt::Debug for LatencyHistogram {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "LatencyHistogram({:?})", self.summary())
+    }
+}
+
+fn bucket_of(v: u64) -> usize {
+    if v < SUB as u64 {
+        return v as usize;
+    }
+    let e = 63 - v.leading_zeros(); // >= SUB_BITS
+    let sub = ((v >> (e - SUB_BITS)) as usize) & (SUB - 1);
+    (e - SUB_BITS + 1) as usize * SUB + sub
+}
+
+fn bucket_bounds(i: usize) -> (u64, u64) {
+    if i < SUB {
+        return (i as u64, i as u64);
+    }
+    let e = (i / SUB) as u32 + SUB_BITS - 1;
+    let sub = (i % SUB) as u64;
+    let lo = (SUB as u64 + sub) << (e - SUB_BITS);
+    let width = 1u64 << (e - SUB_BITS);
+    (lo, lo.saturating_add(width - 1))
+}
+
+impl LatencyHistogram {
+    /// An empty histogram (one 7.8 KiB allocation, none afterwards).
+    pub fn new() -> Self {
+        Self {
+            counts: Box::new([0; BUCKETS]),
+            count: 0,
+            sum_ns: 0,
+            min_ns: u64::MAX,
+            max_ns: 0,
+        }
+    }
+
+    /// Records one value in nanoseconds.
+    pub fn record(&mut self, ns: u64) {
+        self.counts[bucket_of(ns)] += 1;
+        self.count += 1;
+        self.sum_ns += ns as u128;
+        self.min_ns = self.min_ns.min(ns);
+        self.max_ns = self.max_ns.max(ns);
+    }
+
+    /// Number of recorded values.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// Largest recorded value (0 if empty).
+    pub fn max_ns(&self) -> u64 {
+        self.max_ns
+    }
+
+    /// The value at quantile `q` in `[0, 1]` (bucket midpoint, clamped to min/max; 0 if empty).
+    pub fn quantile_ns(&self, q: f64) -> u64 {
+        if self.count == 0 {
+            return 0;
+        }
+        let target = ((q.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
+        let mut acc = 0;
+        for (i, &c) in self.counts.iter().enumerate() {
+            acc += c;
+            if acc >= target {
+                let (lo, hi) = bucket_bounds(i);
+                return (lo / 2 + hi / 2).clamp(self.min_ns, self.max_ns);
+            }
+        }
+        self.max_ns
+    }
+
+    /// Adds all values of `other`.
+    pub fn merge(&mut self, other: &LatencyHistogram) {
+        for (a, b) in self.counts.iter_mut().zip(other.counts.iter()) {
+            *a += b;
+        }
+        self.count += other.count;
+        self.sum_ns += other.sum_ns;
+        self.min_ns = self.min_ns.min(other.min_ns);
+        self.max_ns = self.max_ns.max(other.max_ns);
+    }
+
+    /// Percentile summary in microseconds.
+    pub fn summary(&self) -> LatencySummary {
+        let us = |ns: u64| ns as f64 / 1e3;
+        LatencySummary {
+            count: self.count,
+            mean_us: if self.count == 0 {
+                0.0
+            } else {
+                self.sum_ns as f64 / self.count as f64 / 1e3
+            },
+            p50_us: us(self.quantile_ns(0.5)),
+            p90_us: us(self.quantile_ns(0.9)),
+            p99_us: us(self.quantile_ns(0.99)),
+            max_us: us(self.max_ns),
+        }
+    }
+
+    /// A sparse, serialisable copy (non-empty buckets only).
+    pub fn snapshot(&self) -> HistogramSnapshot {
+        HistogramSnapshot {
+            count: self.count,
+            sum_ns: self.sum_ns as f64,
+            min_ns: if self.count == 0 { 0 } else { self.min_ns },
+            max_ns: self.max_ns,
+            buckets: self
+                .counts
+                .iter()
+                .enumerate()
+                .filter(|(_, &c)| c > 0)
+                .map(|(i, &c)| (i as u32, c))
+                .collect(),
+        }
+    }
+
+    /// Rebuilds a histogram from a snapshot (out-of-range buckets are ignored).
+    pub fn from_snapshot(s: &HistogramSnapshot) -> Self {
+        let mut h = Self::new();
+        for &(i, c) in &s.buckets {
+            if let Some(slot) = h.counts.get_mut(i as usize) {
+                *slot += c;
+            }
+        }
+        h.count = s.count;
+        h.sum_ns = s.sum_ns as u128;
+        h.min_ns = if s.count == 0 { u64::MAX } else { s.min_ns };
+        h.max_ns = s.max_ns;
+        h
+    }
+}
+
+/// Serialisable sparse histogram, as written into `stats/<service>.json`.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct HistogramSnapshot {
+    /// Number of values.
+    pub count: u64,
+    /// Sum of values, ns.
+    pub sum_ns: f64,
+    /// Smallest value, ns.
+    pub min_ns: u64,
+    /// Largest value, ns.
+    pub max_ns: u64,
+    /// `(bucket index, count)` of the non-empty buckets.
+    pub buckets: Vec<(u32, u64)>,
+}
+
+/// Percentiles of a latency distribution, microseconds.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq)]
+pub struct LatencySummary {
+    /// Number of values.
+    pub count: u64,
+    /// Mean.
+    pub mean_us: f64,
+    /// Median.
+    pub p50_us: f64,
+    /// 90th percentile.
+    pub p90_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+    /// Maximum.
+    pub max_us: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn buckets_are_monotonic_and_cover_values() {
+        for v in [
+            0u64,
+            1,
+            15,
+            16,
+            17,
+            31,
+            32,
+            1000,
+            123_456,
+            u64::MAX / 3,
+            u64::MAX,
+        ] {
+            let (lo, hi) = bucket_bounds(bucket_of(v));
+            assert!(lo <= v && v <= hi, "{v} not in [{lo},{hi}]");
+        }
+        let mut last = 0;
+        for v in (0..100_000u64).step_by(7) {
+            let b = bucket_of(v);
+            assert!(b >= last);
+            last = b;
+        }
+        assert!(bucket_of(u64::MAX) < BUCKETS);
+    }
+
+    #[test]
+    fn quantiles_within_resolution() {
+        let mut h = LatencyHistogram::new();
+        for v in 1..=10_000u64 {
+            h.record(v * 1000);
+        }
+        let p50 = h.quantile_ns(0.5) as f64;
+        let p99 = h.quantile_ns(0.99) as f64;
+        assert!((p50 / 5_000_000.0 - 1.0).abs() < 0.04, "{p50}");
+        assert!((p99 / 9_900_000.0 - 1.0).abs() < 0.04, "{p99}");
+        assert_eq!(h.max_ns(), 10_000_000);
+        let s = h.summary();
+        assert!((s.mean_us - 5000.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn snapshot_round_trip_and_merge() {
+        let mut a = LatencyHistogram::new();
+        let mut b = LatencyHistogram::new();
+        for v in 0..100 {
+            a.record(v * 10);
+            b.record(v * 1000);
+        }
+        let a2 = LatencyHistogram::from_snapshot(&a.snapshot());
+        assert_eq!(a2.summary(), a.summary());
+        a.merge(&b);
+        assert_eq!(a.count(), 200);
+        assert_eq!(a.max_ns(), 99_000);
+        assert_eq!(LatencyHistogram::new().quantile_ns(0.5), 0);
+    }
+}
