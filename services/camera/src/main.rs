@@ -1,1 +1,312 @@
-fn main() {}
+//! sol-camera-service: reads a dataset through a [`sol_datasets::FrameSource`] and publishes its
+//! frames (and, in RGB-D mode, the dataset's depth) on the run's shared-memory topics.
+//!
+//! - Pacing: *realtime* (dataset timestamps × `camera.speed`) or *lockstep* (the next frame only
+//!   after every expected consumer acknowledged the last one; a missing acknowledgement for
+//!   `ipc.lockstep_resend_ms` re-publishes the frame, e.g. for a restarted consumer).
+//! - Resume: the last published sequence number is persisted atomically in
+//!   `<out>/state/camera.json` (scoped by run id); a restarted camera continues with the next
+//!   frame. `--resume-from N` overrides it.
+//! - Bad input: a missing folder or index file exits with code 2 and a message naming the path
+//!   (the supervisor should not restart it); a corrupt image is skipped with a warning and
+//!   counted (`frames_skipped`).
+//! - End of stream: `Control { EndOfStream, arg = last seq }` to the supervisor, then the camera
+//!   stays up (heartbeating) until `Shutdown`, at most [`LINGER`].
+
+mod pacing;
+mod source;
+mod state;
+
+use anyhow::Context;
+use clap::Parser;
+use sol_config::run::RunMode;
+use sol_datasets::{open_dataset, DatasetError, Frame, FrameSource};
+use sol_ipc::lockstep::{GateResult, LockstepGate};
+use sol_ipc::service::{init_tracing, ServiceArgs, ServiceContext};
+use sol_ipc::{clock, topics, Publisher, TopicOptions};
+use sol_messages::{ControlCommand, DepthHeader, FrameHeader, PixelFormat, ServiceKind};
+use state::CameraState;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// Exit code for bad input (missing dataset / index / calibration): restarting cannot help.
+const EXIT_BAD_INPUT: u8 = 2;
+/// How long the camera stays up after the end of the stream waiting for `Shutdown`.
+const LINGER: Duration = Duration::from_secs(60);
+/// How long to wait for the expected consumers to subscribe before the first frame.
+const SUBSCRIBE_WAIT: Duration = Duration::from_secs(120);
+
+/// Command line: the common service arguments plus the resume override.
+#[derive(Parser, Debug)]
+#[command(name = "sol-camera-service")]
+struct Args {
+    #[command(flatten)]
+    service: ServiceArgs,
+    /// Start at this frame instead of the persisted progress.
+    #[arg(long)]
+    resume_from: Option<u64>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    init_tracing();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("camera: {e:#}");
+            if e.downcast_ref::<DatasetError>().is_some() {
+                ExitCode::from(EXIT_BAD_INPUT)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+/// Publishing side of the camera.
+struct Ports {
+    frames: Publisher<FrameHeader, u8>,
+    depth: Option<Publisher<DepthHeader, f32>>,
+    camera_id: u32,
+}
+
+impl Ports {
+    fn publish(&self, f: &Frame, capture_ns: u64) -> anyhow::Result<()> {
+        let mut loan = self.frames.loan(f.pixels.len())?;
+        *loan.header_mut() = FrameHeader {
+            seq: f.seq,
+            dataset_time_s: f.timestamp,
+            capture_ns,
+            width: f.width,
+            height: f.height,
+            stride: f.stride() as u32,
+            format: match f.format {
+                sol_datasets::PixelFormat::Gray8 => PixelFormat::Gray8,
+                sol_datasets::PixelFormat::Rgb8 => PixelFormat::Rgb8,
+            },
+            camera_id: self.camera_id,
+            ..Default::default()
+        };
+        loan.write_from_slice(&f.pixels);
+        loan.send()?;
+        if let Some(depth) = &self.depth {
+            // One depth map per frame; all zeros (= no depth) when the dataset has none for it.
+            let n = f.width as usize * f.height as usize;
+            let mut loan = depth.loan(n)?;
+            *loan.header_mut() = DepthHeader {
+                frame_seq: f.seq,
+                dataset_time_s: f.timestamp,
+                width: f.width,
+                height: f.height,
+                model_version: 0,
+                ..Default::default()
+            };
+            loan.write_from_slice(&f.depth);
+            loan.send()?;
+        }
+        Ok(())
+    }
+}
+
+/// Sleeps until `deadline` in heartbeat-sized steps; false if the service must stop.
+fn sleep_until(ctx: &mut ServiceContext, deadline: Instant) -> bool {
+    loop {
+        if !ctx.running() {
+            return false;
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return true;
+        }
+        std::thread::sleep((deadline - now).min(ctx.poll_interval()));
+    }
+}
+
+/// Waits (heartbeating) until `n` subscribers are attached to `frames`, up to [`SUBSCRIBE_WAIT`].
+fn wait_for_consumers(
+    ctx: &mut ServiceContext,
+    frames: &Publisher<FrameHeader, u8>,
+    n: usize,
+) -> bool {
+    let start = Instant::now();
+    while frames.subscriber_count() < n {
+        if !ctx.running() {
+            return false;
+        }
+        if start.elapsed() > SUBSCRIBE_WAIT {
+            tracing::warn!(
+                expected = n,
+                attached = frames.subscriber_count(),
+                "starting without all consumers"
+            );
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if let Err(e) = frames.update_connections() {
+        tracing::warn!(error = %e, "update_connections failed");
+    }
+    true
+}
+
+/// Lockstep: waits for every acknowledgement of `frame`, re-publishing it when one is missing
+/// for the resend period. False if the service must stop.
+fn await_acks(
+    ctx: &mut ServiceContext,
+    gate: &mut LockstepGate,
+    ports: &Ports,
+    frame: &Frame,
+    resend: Duration,
+) -> anyhow::Result<bool> {
+    let mut since = Instant::now();
+    loop {
+        if !ctx.running() {
+            return Ok(false);
+        }
+        match gate.wait(frame.seq, ctx.poll_interval())? {
+            GateResult::Complete => return Ok(true),
+            GateResult::Shutdown => return Ok(false),
+            GateResult::TimedOut { missing } => {
+                if since.elapsed() >= resend {
+                    tracing::warn!(
+                        seq = frame.seq,
+                        ?missing,
+                        "acknowledgement missing, re-publishing frame"
+                    );
+                    ports.publish(frame, clock::monotonic_ns())?;
+                    ctx.stats.add("frames_republished", 1);
+                    since = Instant::now();
+                }
+            }
+        }
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let mut ctx = ServiceContext::start(ServiceKind::Camera, args.service.clone())?;
+    let cfg = ctx.config.clone();
+    let dataset = cfg.run.dataset_path();
+    let mut src = open_dataset(&dataset, &source::open_options(&cfg.camera))?;
+    let info = src.info().clone();
+    ctx.stats.info.extend(source::describe(&info));
+    tracing::info!(dataset = %dataset.display(), frames = info.frames, calibration = ?info.calibration, "dataset opened");
+
+    let run_id = ctx.node.run_id().to_string();
+    let persisted: Option<CameraState> = ctx.load_state()?;
+    let start = state::resume_point(args.resume_from, persisted.as_ref(), &run_id).min(info.frames);
+    src.seek(start)?;
+    if start > 0 {
+        tracing::info!(seq = start, "resuming");
+        ctx.stats
+            .info
+            .insert("resumed_from".into(), start.to_string());
+    }
+    let limit = match cfg.run.max_frames {
+        0 => info.frames,
+        n => n.min(info.frames),
+    };
+
+    // Size the topics from the calibration, or from the first readable frame.
+    let (w, h) = match &info.camera {
+        Some(c) => (c.width as usize, c.height as usize),
+        None => (640, 480),
+    };
+    let topt = TopicOptions::from_config(&cfg);
+    let frames = ctx
+        .node
+        .publisher::<FrameHeader, u8>(topics::FRAMES, &topt.with_max_slice_len(w * h * 3))?;
+    let depth =
+        if cfg.camera.publish_depth {
+            Some(ctx.node.publisher::<DepthHeader, f32>(
+                topics::SENSOR_DEPTH,
+                &topt.with_max_slice_len(w * h),
+            )?)
+        } else {
+            None
+        };
+    let ports = Ports {
+        frames,
+        depth,
+        camera_id: cfg.camera.camera_id,
+    };
+    let expected: Vec<ServiceKind> = if cfg.camera.lockstep_consumers.is_empty() {
+        LockstepGate::expected_from_config(&cfg)
+    } else {
+        cfg.camera
+            .lockstep_consumers
+            .iter()
+            .filter_map(|s| ServiceKind::from_name(s))
+            .collect()
+    };
+    let lockstep = cfg.run.mode == RunMode::Lockstep;
+    let mut gate = if lockstep {
+        Some(LockstepGate::new(&ctx.node, expected.clone())?)
+    } else {
+        None
+    };
+    let resend = Duration::from_millis(cfg.ipc.lockstep_resend_ms);
+    ctx.stats
+        .info
+        .insert("pacing".into(), cfg.run.mode.name().to_string());
+
+    let mut clock_rt = pacing::RealtimeClock::new(cfg.camera.speed);
+    let mut frame = Frame::default();
+    let mut last_published = persisted
+        .filter(|s| s.run_id == run_id)
+        .map(|s| s.last_published_seq);
+    let mut stopped = !wait_for_consumers(&mut ctx, &ports.frames, expected.len());
+    while !stopped && src.position() < limit {
+        if !ctx.running() {
+            stopped = true;
+            break;
+        }
+        match src.read_next(&mut frame) {
+            Ok(true) => ctx.stats.add("frames_read", 1),
+            Ok(false) => break,
+            Err(e) if e.is_frame_error() => {
+                tracing::warn!("skipping frame: {e}");
+                ctx.stats.add("frames_skipped", 1);
+                continue;
+            }
+            Err(e) => return Err(e).context("reading the dataset"),
+        }
+        if !lockstep && !sleep_until(&mut ctx, clock_rt.due(frame.timestamp)) {
+            stopped = true;
+            break;
+        }
+        ports.publish(&frame, clock::monotonic_ns())?;
+        ctx.stats.add("frames_published", 1);
+        if cfg.camera.publish_depth {
+            ctx.stats.add("depth_published", 1);
+        }
+        last_published = Some(frame.seq);
+        ctx.set_last_seq(frame.seq);
+        ctx.save_state(&CameraState {
+            run_id: run_id.clone(),
+            last_published_seq: frame.seq,
+            finished: false,
+        })?;
+        if let Some(gate) = gate.as_mut() {
+            if !await_acks(&mut ctx, gate, &ports, &frame, resend)? {
+                stopped = true;
+            }
+        }
+    }
+    if !stopped {
+        let last = last_published.unwrap_or(sol_messages::NO_SEQ);
+        if let Some(seq) = last_published {
+            ctx.save_state(&CameraState {
+                run_id: run_id.clone(),
+                last_published_seq: seq,
+                finished: true,
+            })?;
+        }
+        ctx.send_control(ControlCommand::EndOfStream, ServiceKind::Supervisor, last)?;
+        tracing::info!(last_seq = last, "end of stream");
+        ctx.stats.info.insert("end_of_stream".into(), "true".into());
+        ctx.write_stats()?;
+        let _ = sleep_until(&mut ctx, Instant::now() + LINGER);
+    }
+    ctx.finish()?;
+    Ok(())
+}
