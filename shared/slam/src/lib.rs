@@ -7,5 +7,16 @@
 //! paper, so a wrong global depth scale cancels.
 #![warn(missing_docs)]
 
+pub mod depth;
+pub mod error;
 pub mod features;
+pub mod map;
+pub mod mapping;
 pub mod optim;
+pub mod tracking;
+
+pub use depth::DepthView;
+pub use error::SlamError;
+pub use tracking::{
+    KeyframeEvent, KeyframeMatch, TrackBreak, TrackResult, Tracker, TrackerParams, TrackingState,
+};

@@ -12,7 +12,7 @@ use super::robust::Huber;
 use super::{point_jacobian, pose_jacobian, project, projection_jacobian, CHI2_2D};
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix2x3, Matrix2x6, Matrix3, Matrix6x3, Vector2};
 use nalgebra::{Vector3, Vector6};
-use sol_geometry::{se3, PinholeCamera};
+use sol_geometry::PinholeCamera;
 
 /// A keyframe pose in the problem; `fixed` ones anchor the gauge and are not updated.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -260,7 +260,7 @@ impl<'a> Problem<'a> {
             for (k, s) in kfs.iter_mut().zip(&self.slot) {
                 if let Some(s) = s {
                     let xi = Vector6::from_iterator(dx.rows(6 * s, 6).iter().copied());
-                    k.pose_cw = se3::exp(&xi) * k.pose_cw;
+                    k.pose_cw = super::compose_left(&xi, &k.pose_cw);
                 }
             }
             for (p, d) in pts.iter_mut().zip(&dl) {

@@ -17,6 +17,26 @@ use sol_geometry::PinholeCamera;
 /// χ² threshold of a 2-D residual at 95 % (two degrees of freedom).
 pub const CHI2_2D: f64 = 5.991;
 
+/// Left-multiplies a pose by `exp(ξ)` and re-normalises the rotation quaternion.
+///
+/// Renormalising matters: the tracker composes poses every frame (velocity = T_k·T_{k−1}⁻¹,
+/// prediction = velocity·T_k), which multiplies quaternion norms, so a round-off of 1e-16
+/// grows geometrically (≈ 2.4× per frame) and would collapse the rotation within ~40 frames.
+#[inline]
+pub fn compose_left(
+    xi: &nalgebra::Vector6<f64>,
+    pose: &nalgebra::Isometry3<f64>,
+) -> nalgebra::Isometry3<f64> {
+    normalized(&(sol_geometry::se3::exp(xi) * pose))
+}
+
+/// The same pose with a unit-norm rotation quaternion.
+#[inline]
+pub fn normalized(pose: &nalgebra::Isometry3<f64>) -> nalgebra::Isometry3<f64> {
+    let q = nalgebra::UnitQuaternion::new_normalize(*pose.rotation.quaternion());
+    nalgebra::Isometry3::from_parts(pose.translation, q)
+}
+
 /// Projects a camera-frame point with the camera's pinhole intrinsics (no distortion).
 #[inline]
 pub(crate) fn project(cam: &PinholeCamera, pc: &Vector3<f64>) -> Vector2<f64> {

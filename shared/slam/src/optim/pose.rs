@@ -8,7 +8,7 @@
 use super::robust::Huber;
 use super::{pose_jacobian, project, projection_jacobian, CHI2_2D};
 use nalgebra::{Isometry3, Matrix6, Vector2, Vector3, Vector6};
-use sol_geometry::{se3, PinholeCamera};
+use sol_geometry::PinholeCamera;
 
 /// One 2-D observation of a fixed 3-D point.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -177,7 +177,7 @@ fn gauss_newton(
                 continue;
             };
             let dx = chol.solve(&b);
-            let candidate = se3::exp(&dx) * *pose_cw;
+            let candidate = super::compose_left(&dx, pose_cw);
             let c = cost(cam, &candidate, obs, outlier, kernel);
             if c <= current {
                 *pose_cw = candidate;
@@ -203,6 +203,7 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_distr::{Distribution, Normal};
+    use sol_geometry::se3;
 
     fn cam() -> PinholeCamera {
         PinholeCamera::new(525.0, 525.0, 319.5, 239.5, 640, 480).unwrap()

@@ -3,6 +3,7 @@
 use super::*;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
+use sol_geometry::se3;
 
 fn cam() -> PinholeCamera {
     PinholeCamera::new(525.0, 525.0, 319.5, 239.5, 640, 480).unwrap()

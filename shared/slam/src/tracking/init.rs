@@ -1,0 +1,73 @@
+//! Initialisation from a single frame with depth (the paper's pseudo RGB-D start).
+
+use super::{TrackBreak, Tracker, TrackingState};
+use crate::error::SlamError;
+use crate::map::KeyFrame;
+use std::collections::BTreeMap;
+
+impl Tracker {
+    /// Starts a map from the current frame if it has at least `min_init_points` keypoints with
+    /// depth: one keyframe, one map point per such keypoint. The frame is placed at the last
+    /// good pose (identity for the very first map) so a re-initialised trajectory continues
+    /// where it broke. Returns whether a map was created.
+    pub(crate) fn initialise(&mut self) -> Result<bool, SlamError> {
+        if self.current.n_with_depth() < self.params.min_init_points {
+            return Ok(false);
+        }
+        self.mapper.wait_idle()?;
+        let map_arc = self.map.clone();
+        let mut map = Self::lock_map(&map_arc)?;
+        map.clear();
+        let pose_cw = self
+            .last_ok
+            .map(|(_, p)| p)
+            .unwrap_or_else(nalgebra::Isometry3::identity);
+        if self.state == TrackingState::Lost || self.last_ok.is_some() {
+            self.breaks.push(TrackBreak {
+                last_ok_seq: self.last_ok.map(|(s, _)| s),
+                reinit_seq: self.current.seq,
+            });
+        }
+        let f = &mut self.current;
+        f.pose_cw = pose_cw;
+        let kf = KeyFrame {
+            id: 0,
+            frame_seq: f.seq,
+            timestamp: f.timestamp,
+            pose_cw,
+            keypoints: f.features.keypoints.clone(),
+            descriptors: f.features.descriptors.clone(),
+            depth: f.depth.clone(),
+            map_points: vec![None; f.features.len()],
+            covisibility: BTreeMap::new(),
+            parent: None,
+        };
+        let kf_id = map.add_keyframe(kf);
+        let pose_wc = pose_cw.inverse();
+        for i in 0..f.features.len() {
+            let z = f.depth[i];
+            if z <= 0.0 {
+                continue;
+            }
+            let k = &f.features.keypoints[i];
+            let pc = self.cam.unproject(k.x as f64, k.y as f64, z as f64);
+            let pw = pose_wc * pc;
+            let p = map.add_point(pw.coords, kf_id, i);
+            f.map_points[i] = Some(p);
+            f.outlier[i] = false;
+        }
+        tracing::info!(
+            seq = f.seq,
+            points = map.n_points(),
+            "map initialised from depth"
+        );
+        drop(map);
+        self.reference_kf = Some(kf_id);
+        self.last_kf_seq = self.current.seq;
+        self.velocity = None;
+        self.failed_frames = 0;
+        self.state = TrackingState::Ok;
+        self.mapper.insert(kf_id)?;
+        Ok(true)
+    }
+}

@@ -1,0 +1,169 @@
+//! Keyframe decision, keyframe creation (new map points from depth) and keyframe events.
+
+use super::Tracker;
+use crate::map::{KeyFrame, KeyFrameId, Map};
+use nalgebra::Isometry3;
+use std::collections::BTreeMap;
+
+/// One feature matched between a keyframe and its neighbour through a shared map point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KeyframeMatch {
+    /// Keypoint in the keyframe (level-0 px).
+    pub u_kf: f32,
+    /// See `u_kf`.
+    pub v_kf: f32,
+    /// Map-point depth in the keyframe's camera (z), metres of the map.
+    pub depth_kf: f32,
+    /// Keypoint in the neighbour.
+    pub u_nb: f32,
+    /// See `u_nb`.
+    pub v_nb: f32,
+    /// Map-point depth in the neighbour's camera.
+    pub depth_nb: f32,
+}
+
+/// What SDD needs about a new keyframe: the two frames, their relative pose and the 2-D
+/// correspondences with their current map-point depths.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeyframeEvent {
+    /// Sequence number of the keyframe's frame.
+    pub keyframe_seq: u64,
+    /// Sequence number of the neighbour keyframe's frame (most shared points).
+    pub neighbour_seq: u64,
+    /// Dataset time of the keyframe.
+    pub keyframe_time_s: f64,
+    /// Dataset time of the neighbour.
+    pub neighbour_time_s: f64,
+    /// Transform from the neighbour's camera frame to the keyframe's camera frame.
+    pub t_kf_from_neighbour: Isometry3<f64>,
+    /// Matched features.
+    pub matches: Vec<KeyframeMatch>,
+}
+
+impl Tracker {
+    /// ORB-SLAM2's RGB-D keyframe criteria.
+    pub(crate) fn need_new_keyframe(&self, map: &Map, inliers: usize) -> bool {
+        let Some(rk) = self.reference_kf.and_then(|k| map.keyframe(k)) else {
+            return true;
+        };
+        let min_obs = match map.n_keyframes() {
+            0 | 1 => 1,
+            _ => self.params.keyframe_min_observations,
+        };
+        let ref_matches = rk.tracked_points(map, min_obs);
+        let idle = self.mapper.is_idle();
+        let f = &self.current;
+        let (mut tracked_close, mut untracked_close) = (0usize, 0usize);
+        for (i, &z) in f.depth.iter().enumerate() {
+            if z > 0.0 && z < self.params.close_depth {
+                if f.map_points[i].is_some() && !f.outlier[i] {
+                    tracked_close += 1;
+                } else {
+                    untracked_close += 1;
+                }
+            }
+        }
+        let need_close = tracked_close < 100 && untracked_close > 70;
+        let since = f.seq.saturating_sub(self.last_kf_seq);
+        let c1a = since >= self.params.max_frames_between_keyframes;
+        let c1b = idle;
+        let c1c = (inliers as f32) < 0.25 * ref_matches as f32 || need_close;
+        let c2 = ((inliers as f32) < self.params.keyframe_ratio * ref_matches as f32 || need_close)
+            && inliers > 15;
+        (c1a || c1b || c1c) && c2
+    }
+
+    /// Turns the current frame into a keyframe: observations for its tracked points, new map
+    /// points for the closest untracked keypoints with depth, covisibility links; hands it to
+    /// local mapping and returns the event for SDD.
+    pub(crate) fn create_keyframe(&mut self, map: &mut Map) -> Option<KeyframeEvent> {
+        let f = &mut self.current;
+        let kf = KeyFrame {
+            id: 0,
+            frame_seq: f.seq,
+            timestamp: f.timestamp,
+            pose_cw: f.pose_cw,
+            keypoints: f.features.keypoints.clone(),
+            descriptors: f.features.descriptors.clone(),
+            depth: f.depth.clone(),
+            map_points: vec![None; f.features.len()],
+            covisibility: BTreeMap::new(),
+            parent: None,
+        };
+        let id = map.add_keyframe(kf);
+        for (i, mp) in f.map_points.iter().enumerate() {
+            if let Some(p) = mp.filter(|p| map.point(*p).is_some()) {
+                if !f.outlier[i] {
+                    map.add_observation(p, id, i);
+                    map.update_point(p);
+                }
+            }
+        }
+        // New points from depth for untracked keypoints, closest first.
+        let mut cand: Vec<(f32, usize)> = f
+            .depth
+            .iter()
+            .enumerate()
+            .filter(|(i, &z)| z > 0.0 && f.map_points[*i].is_none())
+            .map(|(i, &z)| (z, i))
+            .collect();
+        cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let pose_wc = f.pose_cw.inverse();
+        for (n, &(z, i)) in cand.iter().enumerate() {
+            if n >= self.params.max_new_points || (z > self.params.close_depth && n >= 100) {
+                break;
+            }
+            let k = &f.features.keypoints[i];
+            let pw = pose_wc * self.cam.unproject(k.x as f64, k.y as f64, z as f64);
+            let p = map.add_point(pw.coords, id, i);
+            f.map_points[i] = Some(p);
+            f.outlier[i] = false;
+        }
+        map.update_connections(id);
+        self.last_kf_seq = f.seq;
+        self.reference_kf = Some(id);
+        let event = keyframe_event(map, id);
+        if self.mapper.insert(id).is_err() {
+            tracing::error!("local mapping thread is gone; keyframe {id} not refined");
+        }
+        event
+    }
+}
+
+/// The event of keyframe `id` against its best covisible neighbour.
+pub fn keyframe_event(map: &Map, id: KeyFrameId) -> Option<KeyframeEvent> {
+    let kf = map.keyframe(id)?;
+    let nb_id = kf
+        .best_covisible(kf.covisibility.len())
+        .into_iter()
+        .find(|&n| n != id)?;
+    let nb = map.keyframe(nb_id)?;
+    let mut matches = Vec::new();
+    for (i, mp) in kf.map_points.iter().enumerate() {
+        let Some(p) = mp.and_then(|p| map.point(p)) else {
+            continue;
+        };
+        let Some(&j) = p.observations.get(&nb_id) else {
+            continue;
+        };
+        let zk = (kf.pose_cw * nalgebra::Point3::from(p.position)).z;
+        let zn = (nb.pose_cw * nalgebra::Point3::from(p.position)).z;
+        let (a, b) = (&kf.keypoints[i], &nb.keypoints[j]);
+        matches.push(KeyframeMatch {
+            u_kf: a.x,
+            v_kf: a.y,
+            depth_kf: zk.max(0.0) as f32,
+            u_nb: b.x,
+            v_nb: b.y,
+            depth_nb: zn.max(0.0) as f32,
+        });
+    }
+    Some(KeyframeEvent {
+        keyframe_seq: kf.frame_seq,
+        neighbour_seq: nb.frame_seq,
+        keyframe_time_s: kf.timestamp,
+        neighbour_time_s: nb.timestamp,
+        t_kf_from_neighbour: kf.pose_cw * nb.pose_cw.inverse(),
+        matches,
+    })
+}

@@ -1,0 +1,161 @@
+//! Tracking the local map: keyframes sharing points with the frame plus their covisible
+//! neighbours, their points projected into the frame, a second pose optimisation.
+
+use super::Tracker;
+use crate::features::{match_by_projection, ProjectionQuery, ProjectionSearch};
+use crate::map::{KeyFrameId, Map};
+use nalgebra::Point3;
+use std::collections::BTreeMap;
+
+/// Covisible neighbours added per local keyframe (ORB-SLAM: 10).
+const NEIGHBOURS_PER_KEYFRAME: usize = 10;
+
+impl Tracker {
+    /// Builds the local map, matches its points into the frame, re-optimises the pose, and
+    /// updates the points' visible/found counters. Returns the inliers.
+    pub(crate) fn track_local_map(&mut self, map: &mut Map) -> usize {
+        self.update_local_keyframes(map);
+        self.update_local_points(map);
+        self.search_local_points(map);
+        let inliers = self.optimize_current_pose(map);
+        for mp in self.current.map_points.iter().flatten() {
+            if let Some(p) = map.point_mut(*mp) {
+                p.found += 1;
+            }
+        }
+        inliers
+    }
+
+    /// Keyframes observing the frame's points, their best covisible neighbours and the
+    /// reference keyframe (the one sharing the most points).
+    fn update_local_keyframes(&mut self, map: &Map) {
+        let mut counts: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+        for mp in self.current.map_points.iter().flatten() {
+            if let Some(p) = map.point(*mp) {
+                for &kf in p.observations.keys() {
+                    *counts.entry(kf).or_insert(0) += 1;
+                }
+            }
+        }
+        let mut ordered: Vec<(KeyFrameId, usize)> = counts.into_iter().collect();
+        ordered.sort_by(|a, b| b.1.cmp(&a.1).then(b.0.cmp(&a.0)));
+        self.local_kfs.clear();
+        if let Some(&(best, _)) = ordered.first() {
+            self.reference_kf = Some(best);
+        }
+        let limit = self.params.local_map_keyframes;
+        for &(kf, _) in ordered.iter().take(limit) {
+            self.local_kfs.push(kf);
+        }
+        let first = self.local_kfs.clone();
+        for kf in first {
+            if self.local_kfs.len() >= limit {
+                break;
+            }
+            if let Some(k) = map.keyframe(kf) {
+                for n in k.best_covisible(NEIGHBOURS_PER_KEYFRAME) {
+                    if !self.local_kfs.contains(&n) && self.local_kfs.len() < limit {
+                        self.local_kfs.push(n);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Map points of the local keyframes, each once.
+    fn update_local_points(&mut self, map: &Map) {
+        let stamp = 2 * self.current.seq + 1;
+        self.local_points.clear();
+        for &kf in &self.local_kfs {
+            let Some(k) = map.keyframe(kf) else {
+                continue;
+            };
+            for &p in k.map_points.iter().flatten() {
+                if p >= self.point_stamp.len() {
+                    self.point_stamp.resize(p + 1, 0);
+                }
+                if self.point_stamp[p] != stamp && map.point(p).is_some() {
+                    self.point_stamp[p] = stamp;
+                    self.local_points.push(p);
+                }
+            }
+        }
+    }
+
+    /// Projects local points not yet matched; keeps those inside the frustum (image, distance
+    /// range, viewing angle < 60°) and matches them with a level-scaled radius.
+    fn search_local_points(&mut self, map: &mut Map) {
+        let already = 2 * self.current.seq + 2;
+        for mp in self.current.map_points.iter().flatten() {
+            if *mp < self.point_stamp.len() {
+                self.point_stamp[*mp] = already;
+            }
+            if let Some(p) = map.point_mut(*mp) {
+                p.visible += 1;
+            }
+        }
+        self.queries.clear();
+        self.query_kp.clear();
+        let pose = self.current.pose_cw;
+        let center = pose.inverse_transform_point(&Point3::origin()).coords;
+        let (sf, nl) = (map.scale_factor, map.n_levels);
+        for &p in &self.local_points {
+            if self.point_stamp.get(p) == Some(&already) {
+                continue;
+            }
+            let Some(point) = map.point_mut(p) else {
+                continue;
+            };
+            let pc = pose.rotation * point.position + pose.translation.vector;
+            if pc.z <= 0.0 {
+                continue;
+            }
+            let Some(uv) = self.cam.project(&pc.into()) else {
+                continue;
+            };
+            if !self.cam.contains(&uv) {
+                continue;
+            }
+            let dir = point.position - center;
+            let dist = dir.norm();
+            if dist < 0.8 * point.min_distance || dist > 1.2 * point.max_distance {
+                continue;
+            }
+            let view_cos = dir.dot(&point.normal) / dist.max(1e-12);
+            if view_cos < 0.5 {
+                continue;
+            }
+            point.visible += 1;
+            let level = point.predict_level(dist, sf, nl);
+            let r = if view_cos > 0.998 { 2.5 } else { 4.0 };
+            self.queries.push(ProjectionQuery {
+                x: uv.x as f32,
+                y: uv.y as f32,
+                level,
+                radius: r * self.params.local_map_radius,
+                descriptor: point.descriptor,
+                angle: None,
+            });
+            self.query_kp.push(p);
+        }
+        let search = ProjectionSearch::from_params(&self.params.orb.matching);
+        match_by_projection(
+            &self.queries,
+            &self.current.features,
+            &self.current.grid,
+            &self.scale_factors,
+            &search,
+            &mut self.scratch,
+            &mut self.matches,
+        );
+        for (q, m) in self.matches.iter().enumerate() {
+            if let Some(f) = m {
+                let f = *f as usize;
+                if self.current.map_points[f].is_none() {
+                    self.current.map_points[f] = Some(self.query_kp[q]);
+                    self.current.outlier[f] = false;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,315 @@
+//! Tracking: the per-frame state machine of the pseudo RGB-D SLAM.
+//!
+//! [`Tracker::track`] takes a grey image, optionally a depth map (dataset depth or a network's
+//! prediction, any resolution) and a mask (non-zero = do not use), and returns a
+//! [`TrackResult`]. Stages, one file each:
+//! - [`init`]: a map from the first frame with enough valid depth (no two-view start);
+//! - [`motion`]: constant-velocity prediction + search by projection against the last frame,
+//!   falling back to descriptor matching against the reference keyframe, and the motion-only
+//!   BA wrapper shared by all stages;
+//! - [`local_map`]: projection of the local map's points, second pose optimisation;
+//! - [`keyframe`]: the keyframe decision, keyframe creation with new points from depth, and the
+//!   [`KeyframeEvent`] handed to SDD.
+//!
+//! States follow ORB-SLAM: `NotInitialised` → `Ok`; a failed frame is `RecentlyLost` (no pose
+//! is emitted, the map is kept and the next frames try the reference keyframe); after
+//! `lost_after_frames` failures the state is `Lost`, the map is dropped and the next frame with
+//! depth starts a new map at the last good pose (the trajectory continues; the break is
+//! recorded in [`Tracker::breaks`]). A frame without a pose always says so (`pose: None`).
+
+pub mod frame;
+pub mod init;
+pub mod keyframe;
+pub mod local_map;
+pub mod motion;
+pub mod params;
+
+pub use frame::Frame;
+pub use keyframe::{KeyframeEvent, KeyframeMatch};
+pub use params::TrackerParams;
+
+use crate::depth::DepthView;
+use crate::error::SlamError;
+use crate::features::{GrayImageView, MatchScratch, OrbExtractor, ProjectionQuery};
+use crate::map::{KeyFrameId, Map};
+use crate::mapping::LocalMapper;
+use crate::optim::normalized;
+use nalgebra::Isometry3;
+use sol_geometry::PinholeCamera;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
+
+/// Tracking state (mirrors `sol_messages::TrackingState`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackingState {
+    /// No map yet (waiting for a frame with depth).
+    NotInitialised,
+    /// Tracked; the pose is valid.
+    Ok,
+    /// This frame failed; the map is kept and the next frames try to recover.
+    RecentlyLost,
+    /// Failed for too long; the map was dropped and waits for a frame with depth.
+    Lost,
+}
+
+/// What one call of [`Tracker::track`] produced.
+#[derive(Debug, Clone)]
+pub struct TrackResult {
+    /// Frame sequence number.
+    pub seq: u64,
+    /// Camera-to-world pose, `None` when the frame could not be tracked.
+    pub pose: Option<Isometry3<f64>>,
+    /// State after this frame.
+    pub state: TrackingState,
+    /// Set when this frame became a keyframe with a covisible neighbour.
+    pub keyframe_event: Option<KeyframeEvent>,
+    /// True when this frame started a new map (first initialisation or after loss).
+    pub initialised: bool,
+    /// Inlier map points of the final pose optimisation.
+    pub inliers: usize,
+    /// Time spent in tracking (extraction to keyframe decision), seconds.
+    pub tracking_s: f64,
+}
+
+/// A discontinuity of the trajectory: tracking was lost and a new map started.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackBreak {
+    /// Last frame tracked in the old map.
+    pub last_ok_seq: Option<u64>,
+    /// Frame that started the new map.
+    pub reinit_seq: u64,
+}
+
+/// The tracker: owns the feature extractor, the map (shared with the local-mapping thread) and
+/// the last frame.
+pub struct Tracker {
+    pub(crate) cam: PinholeCamera,
+    pub(crate) params: TrackerParams,
+    pub(crate) extractor: OrbExtractor,
+    pub(crate) scale_factors: Vec<f32>,
+    pub(crate) inv_sigma2: Vec<f32>,
+    pub(crate) map: Arc<Mutex<Map>>,
+    pub(crate) mapper: LocalMapper,
+    pub(crate) state: TrackingState,
+    pub(crate) current: Frame,
+    pub(crate) last: Frame,
+    /// T_cur_last of the last successful frame pair (constant-velocity model).
+    pub(crate) velocity: Option<Isometry3<f64>>,
+    pub(crate) reference_kf: Option<KeyFrameId>,
+    pub(crate) last_kf_seq: u64,
+    pub(crate) last_ok: Option<(u64, Isometry3<f64>)>,
+    pub(crate) failed_frames: usize,
+    pub(crate) breaks: Vec<TrackBreak>,
+    pub(crate) scratch: MatchScratch,
+    pub(crate) queries: Vec<ProjectionQuery>,
+    pub(crate) query_kp: Vec<usize>,
+    pub(crate) matches: Vec<Option<u32>>,
+    /// Per map point: seq of the frame that last put it in the local map.
+    pub(crate) point_stamp: Vec<u64>,
+    pub(crate) local_points: Vec<usize>,
+    pub(crate) local_kfs: Vec<KeyFrameId>,
+}
+
+impl Tracker {
+    /// A tracker for images of `cam`'s size; spawns the local-mapping thread.
+    pub fn new(cam: PinholeCamera, params: TrackerParams) -> Result<Self, SlamError> {
+        params.validate()?;
+        let extractor = OrbExtractor::new(params.orb.clone())
+            .map_err(|source| SlamError::Features { seq: 0, source })?;
+        let scale_factors = extractor.scale_factors().to_vec();
+        let inv_sigma2 = extractor.inv_level_sigma2().to_vec();
+        let map = Arc::new(Mutex::new(Map::new(
+            params.orb.scale_factor,
+            params.orb.n_levels,
+        )));
+        let mapper = LocalMapper::spawn(map.clone(), cam, params.clone());
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let cell = params.orb.matching.grid_cell_px;
+        Ok(Self {
+            cam,
+            extractor,
+            scale_factors,
+            inv_sigma2,
+            map,
+            mapper,
+            state: TrackingState::NotInitialised,
+            current: Frame::new(w, h, cell),
+            last: Frame::new(w, h, cell),
+            velocity: None,
+            reference_kf: None,
+            last_kf_seq: 0,
+            last_ok: None,
+            failed_frames: 0,
+            breaks: Vec::new(),
+            scratch: MatchScratch::default(),
+            queries: Vec::new(),
+            query_kp: Vec::new(),
+            matches: Vec::new(),
+            point_stamp: Vec::new(),
+            local_points: Vec::new(),
+            local_kfs: Vec::new(),
+            params,
+        })
+    }
+
+    /// Current state.
+    pub fn state(&self) -> TrackingState {
+        self.state
+    }
+
+    /// True when the next frame can only be used with a depth map (no map yet / map dropped).
+    pub fn needs_depth(&self) -> bool {
+        matches!(
+            self.state,
+            TrackingState::NotInitialised | TrackingState::Lost
+        )
+    }
+
+    /// Trajectory breaks so far (each a loss followed by a new map).
+    pub fn breaks(&self) -> &[TrackBreak] {
+        &self.breaks
+    }
+
+    /// The shared map (locked by the tracker during `track` and by local mapping).
+    pub fn map(&self) -> Arc<Mutex<Map>> {
+        self.map.clone()
+    }
+
+    /// Blocks until local mapping has processed every keyframe handed to it.
+    pub fn wait_for_mapping(&self) -> Result<(), SlamError> {
+        self.mapper.wait_idle()
+    }
+
+    pub(crate) fn lock_map(map: &Mutex<Map>) -> Result<MutexGuard<'_, Map>, SlamError> {
+        map.lock().map_err(|_| SlamError::MapperGone)
+    }
+
+    /// Tracks one frame. `depth` is used only to initialise and for new keyframes; `mask`
+    /// (one byte per pixel, non-zero = excluded) removes features before tracking.
+    pub fn track(
+        &mut self,
+        seq: u64,
+        timestamp: f64,
+        image: &GrayImageView<'_>,
+        depth: Option<&DepthView<'_>>,
+        mask: Option<&[u8]>,
+    ) -> Result<TrackResult, SlamError> {
+        let t0 = Instant::now();
+        let (w, h) = (image.width(), image.height());
+        if w != self.cam.width as usize || h != self.cam.height as usize {
+            return Err(SlamError::ImageSize {
+                seq,
+                width: w,
+                height: h,
+                cam_width: self.cam.width,
+                cam_height: self.cam.height,
+            });
+        }
+        self.extractor
+            .extract(image, mask, &mut self.current.features)
+            .map_err(|source| SlamError::Features { seq, source })?;
+        let range = (self.params.min_depth, self.params.max_depth);
+        self.current.prepare(seq, timestamp, depth, (w, h), range);
+        let mut result = TrackResult {
+            seq,
+            pose: None,
+            state: self.state,
+            keyframe_event: None,
+            initialised: false,
+            inliers: 0,
+            tracking_s: 0.0,
+        };
+        match self.state {
+            TrackingState::NotInitialised | TrackingState::Lost => {
+                if self.initialise()? {
+                    result.initialised = true;
+                    result.inliers = self.current.n_tracked();
+                    result.pose = Some(self.current.pose_cw.inverse());
+                }
+            }
+            TrackingState::Ok | TrackingState::RecentlyLost => {
+                self.track_frame(&mut result)?;
+            }
+        }
+        result.state = self.state;
+        if result.pose.is_some() {
+            self.last_ok = Some((seq, self.current.pose_cw));
+        }
+        std::mem::swap(&mut self.current, &mut self.last);
+        result.tracking_s = t0.elapsed().as_secs_f64();
+        if self.params.lockstep {
+            self.mapper.wait_idle()?;
+        }
+        Ok(result)
+    }
+
+    /// Ok / RecentlyLost: motion model or reference keyframe, then the local map.
+    fn track_frame(&mut self, result: &mut TrackResult) -> Result<(), SlamError> {
+        let map_arc = self.map.clone();
+        let mut map = Self::lock_map(&map_arc)?;
+        let mut ok = false;
+        if self.state == TrackingState::Ok && self.velocity.is_some() {
+            ok = self.track_motion_model(&map);
+        }
+        if !ok {
+            ok = self.track_reference_keyframe(&map);
+        }
+        let mut inliers = 0;
+        if ok {
+            inliers = self.track_local_map(&mut map);
+            ok = inliers >= self.params.min_local_map_inliers;
+        }
+        if ok {
+            self.state = TrackingState::Ok;
+            self.failed_frames = 0;
+            self.velocity = Some(normalized(
+                &(self.current.pose_cw * self.last.pose_cw.inverse()),
+            ));
+            result.pose = Some(self.current.pose_cw.inverse());
+            result.inliers = inliers;
+            if self.need_new_keyframe(&map, inliers) {
+                result.keyframe_event = self.create_keyframe(&mut map);
+            }
+            return Ok(());
+        }
+        self.failed_frames += 1;
+        self.velocity = None;
+        // Keep the last good pose as the prior of the next attempt.
+        self.current.pose_cw = self.last.pose_cw;
+        for m in self.current.map_points.iter_mut() {
+            *m = None;
+        }
+        if self.failed_frames < self.params.lost_after_frames && map.n_keyframes() > 1 {
+            self.state = TrackingState::RecentlyLost;
+            return Ok(());
+        }
+        drop(map);
+        self.lose_map()?;
+        // Start again right away when this frame has depth.
+        if self.initialise()? {
+            result.initialised = true;
+            result.pose = Some(self.current.pose_cw.inverse());
+        }
+        Ok(())
+    }
+
+    /// Drops the map after a loss; the next initialisation continues the trajectory.
+    fn lose_map(&mut self) -> Result<(), SlamError> {
+        self.mapper.wait_idle()?;
+        Self::lock_map(&self.map)?.clear();
+        self.state = TrackingState::Lost;
+        self.reference_kf = None;
+        self.velocity = None;
+        tracing::warn!(seq = self.current.seq, "tracking lost; map dropped");
+        Ok(())
+    }
+}
+
+impl Drop for Tracker {
+    fn drop(&mut self) {
+        self.mapper.shutdown();
+    }
+}
+
+#[cfg(test)]
+mod tests;

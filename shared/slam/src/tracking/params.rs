@@ -1,0 +1,119 @@
+//! Tracker parameters (ORB-SLAM2 RGB-D defaults where they exist).
+
+use crate::error::SlamError;
+use crate::features::OrbParams;
+
+/// Every tunable of tracking and local mapping.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackerParams {
+    /// ORB extraction and matching parameters (stream D1's section).
+    pub orb: OrbParams,
+    /// Wait for local mapping to finish each keyframe before the next frame (bit-exact runs).
+    pub lockstep: bool,
+    /// Depth values outside `[min_depth, max_depth]` (metres) are treated as missing.
+    pub min_depth: f32,
+    /// See `min_depth`.
+    pub max_depth: f32,
+    /// Keypoints with depth needed to initialise a map (ORB-SLAM RGB-D: 500).
+    pub min_init_points: usize,
+    /// Search radius (px at level 0, × level scale) of the motion-model search (ORB-SLAM: 7).
+    pub motion_radius: f32,
+    /// Radius factor of the local-map search (ORB-SLAM RGB-D: 3; × 2.5 or 4 by viewing angle).
+    pub local_map_radius: f32,
+    /// Inliers after the local-map optimisation below which the frame counts as lost (30).
+    pub min_local_map_inliers: usize,
+    /// Insert a keyframe when tracked points fall below this fraction of the reference
+    /// keyframe's (ORB-SLAM RGB-D: 0.75).
+    pub keyframe_ratio: f32,
+    /// Reference-keyframe points count as tracked when seen by at least this many keyframes
+    /// (ORB-SLAM: 3; 2 suits a map without point fusion).
+    pub keyframe_min_observations: usize,
+    /// Insert a keyframe at least this often (frames; ORB-SLAM: fps).
+    pub max_frames_between_keyframes: u64,
+    /// Depth (metres of the depth map) below which a point is "close" (ORB-SLAM: 40 × baseline).
+    pub close_depth: f32,
+    /// Consecutive failed frames (state recently-lost) before the map is dropped.
+    pub lost_after_frames: usize,
+    /// Keyframes taken into the local map (ORB-SLAM: 80).
+    pub local_map_keyframes: usize,
+    /// Covisible keyframes optimised by local BA around a new keyframe.
+    pub local_ba_keyframes: usize,
+    /// Largest number of new depth points per keyframe (closest first; ORB-SLAM: ≥ 100 and
+    /// all close ones).
+    pub max_new_points: usize,
+    /// Redundancy fraction above which a keyframe is culled (ORB-SLAM: 0.9).
+    pub redundant_fraction: f32,
+}
+
+impl Default for TrackerParams {
+    fn default() -> Self {
+        Self {
+            orb: OrbParams::default(),
+            lockstep: true,
+            min_depth: 0.05,
+            max_depth: 80.0,
+            min_init_points: 300,
+            motion_radius: 7.0,
+            local_map_radius: 3.0,
+            min_local_map_inliers: 30,
+            keyframe_ratio: 0.75,
+            keyframe_min_observations: 2,
+            max_frames_between_keyframes: 30,
+            close_depth: 3.5,
+            lost_after_frames: 5,
+            local_map_keyframes: 40,
+            local_ba_keyframes: 10,
+            max_new_points: 600,
+            redundant_fraction: 0.9,
+        }
+    }
+}
+
+impl TrackerParams {
+    /// Rejects values that would make tracking meaningless.
+    pub fn validate(&self) -> Result<(), SlamError> {
+        let bad = |name, value: String, reason| {
+            Err(SlamError::Param {
+                name,
+                value,
+                reason,
+            })
+        };
+        if !(self.min_depth >= 0.0 && self.max_depth > self.min_depth) {
+            return bad(
+                "max_depth",
+                self.max_depth.to_string(),
+                "needs 0 <= min_depth < max_depth",
+            );
+        }
+        if !(self.keyframe_ratio > 0.0 && self.keyframe_ratio <= 1.0) {
+            return bad(
+                "keyframe_ratio",
+                self.keyframe_ratio.to_string(),
+                "must be in (0, 1]",
+            );
+        }
+        if self.motion_radius <= 0.0 || self.local_map_radius <= 0.0 {
+            return bad(
+                "motion_radius",
+                self.motion_radius.to_string(),
+                "radii must be positive",
+            );
+        }
+        if self.local_ba_keyframes == 0 || self.local_map_keyframes == 0 {
+            return bad(
+                "local_ba_keyframes",
+                self.local_ba_keyframes.to_string(),
+                "must be positive",
+            );
+        }
+        if self.min_init_points < 10 {
+            return bad(
+                "min_init_points",
+                self.min_init_points.to_string(),
+                "at least 10",
+            );
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,1 @@
+//! Tracker tests on real data.

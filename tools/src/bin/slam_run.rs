@@ -1,0 +1,245 @@
+//! Offline SLAM runner: one process, no IPC. Reads a TUM or KITTI dataset, tracks every frame
+//! with the chosen depth source, writes the trajectory (TUM; KITTI too for KITTI sources) and
+//! prints ATE against the ground truth plus per-frame tracking time statistics.
+//!
+//! Depth sources: `dataset` (RGB-D mode), `corrupt` (dataset depth × scale, multiplicative
+//! Gaussian noise, random holes; seeded per frame), `constant` (a crude prior: every pixel the
+//! same depth), `none`.
+//!
+//! ```text
+//! slam_run --dataset ../shared/data/7scenes-redkitchen --depth dataset --out /tmp/rgbd.tum
+//! ```
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, ValueEnum};
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use sol_datasets::{open_dataset, Frame, FrameSource, OpenOptions, OutputFormat, Trajectory};
+use sol_metrics::{Alignment, Association, TrajEvalOptions};
+use sol_slam::features::GrayImageView;
+use sol_slam::{DepthView, Tracker, TrackerParams, TrackingState};
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(Debug, Clone, Copy, PartialEq, ValueEnum)]
+enum DepthMode {
+    Dataset,
+    Corrupt,
+    Constant,
+    None,
+}
+
+#[derive(Debug, Parser)]
+#[command(about = "Run the sol SLAM tracker offline on a dataset")]
+struct Args {
+    /// Dataset folder (TUM RGB-D or KITTI odometry layout).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Depth source.
+    #[arg(long, value_enum, default_value = "dataset")]
+    depth: DepthMode,
+    /// Process at most this many frames.
+    #[arg(long)]
+    frames: Option<u64>,
+    /// Output trajectory (TUM format); a `.kitti` sibling is written for KITTI sources.
+    #[arg(long, default_value = "/tmp/slam_run.tum")]
+    out: PathBuf,
+    /// Scale applied by `--depth corrupt`.
+    #[arg(long, default_value_t = 1.3)]
+    corrupt_scale: f32,
+    /// Relative Gaussian noise of `--depth corrupt`.
+    #[arg(long, default_value_t = 0.05)]
+    corrupt_noise: f32,
+    /// Fraction of pixels dropped by `--depth corrupt`.
+    #[arg(long, default_value_t = 0.10)]
+    corrupt_holes: f32,
+    /// Depth of `--depth constant`, metres.
+    #[arg(long, default_value_t = 2.0)]
+    constant_depth: f32,
+    /// Seed of the corruption.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Do not wait for local mapping after each frame (not reproducible bit for bit).
+    #[arg(long)]
+    no_lockstep: bool,
+    /// Keyframe when tracked points fall below this fraction of the reference keyframe's.
+    #[arg(long)]
+    kf_ratio: Option<f32>,
+    /// Run twice and compare the trajectories bit for bit.
+    #[arg(long)]
+    determinism: bool,
+}
+
+/// One run's output.
+struct RunOutput {
+    traj: Trajectory,
+    times_ms: Vec<f64>,
+    lost: usize,
+    breaks: usize,
+    keyframes: usize,
+}
+
+fn corrupt(src: &[f32], dst: &mut Vec<f32>, args: &Args, noise: &Normal<f32>, seq: u64) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed.wrapping_mul(1_000_003) ^ seq);
+    dst.clear();
+    dst.extend(src.iter().map(|&z| {
+        let hole = rng.random::<f32>() < args.corrupt_holes;
+        let n = noise.sample(&mut rng);
+        if z <= 0.0 || hole {
+            0.0
+        } else {
+            z * args.corrupt_scale * (1.0 + n)
+        }
+    }));
+}
+
+fn run_once(args: &Args) -> Result<RunOutput> {
+    let opts = OpenOptions {
+        format: OutputFormat::Gray8,
+        depth: matches!(args.depth, DepthMode::Dataset | DepthMode::Corrupt),
+        ..Default::default()
+    };
+    let mut src = open_dataset(&args.dataset, &opts)
+        .with_context(|| format!("opening {}", args.dataset.display()))?;
+    let cam = src.info().camera.context("dataset has no calibration")?;
+    let mut params = TrackerParams {
+        lockstep: !args.no_lockstep,
+        ..Default::default()
+    };
+    if let Some(r) = args.kf_ratio {
+        params.keyframe_ratio = r;
+    }
+    let mut tracker = Tracker::new(cam, params)?;
+    let mut frame = Frame::default();
+    let mut depth_buf = Vec::new();
+    let noise = Normal::new(0.0f32, args.corrupt_noise.max(1e-9))?;
+    let mut out = RunOutput {
+        traj: Trajectory::default(),
+        times_ms: Vec::new(),
+        lost: 0,
+        breaks: 0,
+        keyframes: 0,
+    };
+    let limit = args.frames.unwrap_or(u64::MAX);
+    let mut file = std::io::BufWriter::new(std::fs::File::create(&args.out)?);
+    while out.times_ms.len() < limit as usize {
+        match src.read_next(&mut frame) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) if e.is_frame_error() => {
+                eprintln!("skipping frame: {e}");
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        }
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let image = GrayImageView::new(&frame.pixels, w, h)?;
+        let depth = match args.depth {
+            DepthMode::Dataset if frame.has_depth() => Some(DepthView::new(&frame.depth, w, h)?),
+            DepthMode::Corrupt if frame.has_depth() => {
+                corrupt(&frame.depth, &mut depth_buf, args, &noise, frame.seq);
+                Some(DepthView::new(&depth_buf, w, h)?)
+            }
+            DepthMode::Constant => {
+                depth_buf.clear();
+                depth_buf.resize(w * h, args.constant_depth);
+                Some(DepthView::new(&depth_buf, w, h)?)
+            }
+            _ => None,
+        };
+        let r = tracker.track(frame.seq, frame.timestamp, &image, depth.as_ref(), None)?;
+        out.times_ms.push(r.tracking_s * 1e3);
+        if r.keyframe_event.is_some() {
+            out.keyframes += 1;
+        }
+        if r.state != TrackingState::Ok {
+            out.lost += 1;
+        }
+        if let Some(p) = r.pose {
+            let t = p.translation.vector;
+            let q = p.rotation;
+            writeln!(
+                file,
+                "{:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+                frame.timestamp, t.x, t.y, t.z, q.i, q.j, q.k, q.w
+            )?;
+            out.traj.push(frame.timestamp, p);
+        }
+    }
+    file.flush()?;
+    tracker.wait_for_mapping()?;
+    out.breaks = tracker.breaks().len();
+    if src.info().kind == sol_datasets::DatasetKind::KittiOdometry {
+        let kitti = args.out.with_extension("kitti");
+        out.traj
+            .write(&kitti, sol_datasets::TrajectoryFormat::Kitti)?;
+    }
+    Ok(out)
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i]
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let out = run_once(&args)?;
+    let mut t = out.times_ms.clone();
+    t.sort_by(|a, b| a.total_cmp(b));
+    println!(
+        "frames {} posed {} not-ok {} breaks {} keyframe-events {}",
+        out.times_ms.len(),
+        out.traj.len(),
+        out.lost,
+        out.breaks,
+        out.keyframes
+    );
+    println!(
+        "tracking ms: median {:.2} p90 {:.2} p99 {:.2} max {:.2} mean {:.2}",
+        percentile(&t, 0.5),
+        percentile(&t, 0.9),
+        percentile(&t, 0.99),
+        t.last().copied().unwrap_or(f64::NAN),
+        t.iter().sum::<f64>() / t.len().max(1) as f64
+    );
+    let src = open_dataset(&args.dataset, &OpenOptions::default())?;
+    if let Some(gt) = src.info().load_ground_truth()? {
+        for alignment in [Alignment::Se3, Alignment::Sim3] {
+            let opts = TrajEvalOptions {
+                association: Association::Time { max_diff: 0.01 },
+                alignment,
+                ..Default::default()
+            };
+            match sol_metrics::evaluate_trajectory(
+                &gt.timestamps,
+                &gt.poses,
+                &out.traj.timestamps,
+                &out.traj.poses,
+                &opts,
+            ) {
+                Ok(r) => println!(
+                    "ATE {:?}: rmse {:.4} m (matched {}, scale {:.4})",
+                    alignment, r.ate_rmse_m, r.matched, r.scale
+                ),
+                Err(e) => println!("ATE {alignment:?}: {e}"),
+            }
+        }
+    }
+    println!("trajectory written to {}", args.out.display());
+    if args.determinism {
+        let again = run_once(&args)?;
+        let same = again.traj == out.traj;
+        println!(
+            "determinism: second run {} bit for bit",
+            if same { "identical" } else { "DIFFERS" }
+        );
+        if !same {
+            bail!("lockstep runs differ");
+        }
+    }
+    Ok(())
+}
