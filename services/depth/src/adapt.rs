@@ -1,0 +1,244 @@
+//! The adaptation half of the depth service (stream E; the service's `main` belongs to C).
+//!
+//! The inference loop calls, per frame: [`AdaptHalf::keep_frame`] after inferring (the
+//! learner needs the network-resolution image and the depth the frame got), then
+//! [`AdaptHalf::between_frames`] before the next inference, which swaps in the newest refiner
+//! weights and returns the loss reports to publish. Keyframe events from the SLAM go to
+//! [`AdaptHalf::on_keyframe`]; the supervisor's stop command to [`AdaptHalf::stop`]. Learning
+//! runs on its own thread ([`sol_adapt::AdaptWorker`]) with its own copy of R-DepthNet, so
+//! inference never waits for a learning step; after a stop the refiners are checkpointed.
+#![allow(dead_code)]
+
+use anyhow::{Context, Result};
+use candle_core::{Tensor, Var};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use sol_adapt::sdd::PixelMatch;
+use sol_adapt::{
+    AdaptEvent, AdaptJob, AdaptWorker, AdapterParams, SampleOptions, SnapshotDepth, TrainableDepth,
+    WorkerParams,
+};
+use sol_config::SolConfig;
+use sol_geometry::camera::PinholeCamera;
+use sol_messages::{FeatureMatch, KeyframeHeader, LossReport};
+use sol_networks::{DepthNet, RefinerState};
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+
+/// The training copy of R-DepthNet as the learner sees it (`[0, 1]` images in, metres out).
+pub struct NetLearner(pub DepthNet);
+
+impl TrainableDepth for NetLearner {
+    fn forward_train(&self, images: &Tensor) -> candle_core::Result<Tensor> {
+        let n = self.0.normalization();
+        let x = images.affine(255.0 * n.scale as f64, -(n.offset as f64) * n.scale as f64)?;
+        self.0
+            .forward(&x)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+    }
+
+    fn trainable_vars(&self) -> Vec<Var> {
+        self.0.refiner_vars()
+    }
+}
+
+impl SnapshotDepth for NetLearner {
+    type Snapshot = RefinerState;
+    fn snapshot(&self) -> candle_core::Result<RefinerState> {
+        self.0
+            .refiner_state()
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+    }
+}
+
+struct Kept {
+    seq: u64,
+    rgb: Vec<u8>,
+    depth: Vec<f32>,
+    classes: Vec<u8>,
+    instances: Vec<u8>,
+}
+
+/// Learner handle, frame buffer and weight swapping of the depth service.
+pub struct AdaptHalf {
+    worker: AdaptWorker<RefinerState>,
+    frames: VecDeque<Kept>,
+    capacity: usize,
+    cam_full: PinholeCamera,
+    cam_net: PinholeCamera,
+    checkpoint: PathBuf,
+    stopped: bool,
+    applied_step: u64,
+}
+
+impl AdaptHalf {
+    /// Starts the learner: loads a second R-DepthNet (same refiner seed, so both copies start
+    /// equal) on the learning thread. `camera` is the full-resolution camera of the frames.
+    pub fn new(
+        cfg: &SolConfig,
+        models_dir: &Path,
+        camera: PinholeCamera,
+        input_hw: (usize, usize),
+        checkpoint: PathBuf,
+    ) -> Result<Self> {
+        let cam_net = camera.resized(input_hw.1 as u32, input_hw.0 as u32);
+        let params = WorkerParams {
+            camera: cam_net,
+            adapter: AdapterParams::from(&cfg.adapt),
+            sample: SampleOptions::from(&cfg.adapt),
+            steps_per_job: 1,
+            queue: 2,
+            min_points: 20,
+        };
+        let (dir, depth_cfg) = (models_dir.to_path_buf(), cfg.depth.clone());
+        let worker = AdaptWorker::spawn(params, move || {
+            DepthNet::load(&dir, &depth_cfg)
+                .map(NetLearner)
+                .map_err(|e| e.to_string())
+        })
+        .context("spawning the learning thread")?;
+        Ok(Self {
+            worker,
+            frames: VecDeque::new(),
+            capacity: 64,
+            cam_full: camera,
+            cam_net,
+            checkpoint,
+            stopped: false,
+            applied_step: 0,
+        })
+    }
+
+    /// Keeps a processed frame for later keyframe pairs: `input` is the network's normalised
+    /// planar input (3×H×W), `depth` the depth it got; labels may be empty.
+    pub fn keep_frame(
+        &mut self,
+        net: &DepthNet,
+        seq: u64,
+        input: &[f32],
+        depth: &[f32],
+        classes: &[u8],
+        instances: &[u8],
+    ) {
+        if self.stopped {
+            return;
+        }
+        let n = depth.len();
+        let norm = net.normalization();
+        let mut rgb = vec![0u8; 3 * n];
+        for i in 0..n.min(input.len() / 3) {
+            for c in 0..3 {
+                let v = input[c * n + i] / norm.scale + norm.offset;
+                rgb[3 * i + c] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        if self.frames.len() == self.capacity {
+            self.frames.pop_front();
+        }
+        self.frames.push_back(Kept {
+            seq,
+            rgb,
+            depth: depth.to_vec(),
+            classes: classes.to_vec(),
+            instances: instances.to_vec(),
+        });
+    }
+
+    /// Offers a keyframe event to the learner; false when a frame is no longer buffered or the
+    /// learner is busy (the event is then skipped, never waited for).
+    pub fn on_keyframe(&mut self, h: &KeyframeHeader, matches: &[FeatureMatch]) -> bool {
+        if self.stopped {
+            return false;
+        }
+        let find = |s: u64| self.frames.iter().find(|k| k.seq == s);
+        let (Some(t), Some(s)) = (find(h.keyframe_seq), find(h.neighbour_seq)) else {
+            return false;
+        };
+        let sx = self.cam_net.width as f32 / self.cam_full.width as f32;
+        let sy = self.cam_net.height as f32 / self.cam_full.height as f32;
+        let m = |u: f32, k: f32| (u + 0.5) * k - 0.5;
+        let job = AdaptJob {
+            seq_t: t.seq,
+            seq_s: s.seq,
+            rgb_t: t.rgb.clone(),
+            rgb_s: s.rgb.clone(),
+            depth_t: t.depth.clone(),
+            depth_s: s.depth.clone(),
+            classes_t: t.classes.clone(),
+            instances_t: t.instances.clone(),
+            instances_s: s.instances.clone(),
+            matches: matches
+                .iter()
+                .map(|f| PixelMatch {
+                    u_kf: m(f.u_kf, sx),
+                    v_kf: m(f.v_kf, sy),
+                    u_nb: m(f.u_nb, sx),
+                    v_nb: m(f.v_nb, sy),
+                })
+                .collect(),
+            t_t_from_s: isometry_3x4(&h.t_kf_from_neighbour),
+        };
+        self.worker.submit(job)
+    }
+
+    /// The supervisor's stop command: no more learning; refiners are checkpointed when the
+    /// learner confirms.
+    pub fn stop(&mut self) {
+        if !self.stopped {
+            self.worker.stop();
+            self.stopped = true;
+        }
+    }
+
+    /// Call between two inferences: applies the newest refiner weights to `net` and returns
+    /// the loss reports of the steps finished since the last call.
+    pub fn between_frames(&mut self, net: &DepthNet) -> Result<Vec<LossReport>> {
+        let mut reports = Vec::new();
+        let mut newest: Option<(u64, RefinerState)> = None;
+        let mut finished = false;
+        for ev in self.worker.poll() {
+            match ev {
+                AdaptEvent::Step {
+                    report,
+                    keyframe_seq,
+                } => reports.push(LossReport {
+                    step: report.step,
+                    total: report.total,
+                    photometric: report.photometric,
+                    smoothness: report.smoothness,
+                    geometric: report.geometric,
+                    depth: report.depth,
+                    lr: report.lr,
+                    step_ms: report.step_ms,
+                    keyframe_seq,
+                    ..Default::default()
+                }),
+                AdaptEvent::Weights { step, snapshot } => newest = Some((step, snapshot)),
+                AdaptEvent::Stopped { .. } => finished = true,
+                AdaptEvent::Error(e) => tracing::warn!(error = %e, "adaptation job failed"),
+            }
+        }
+        if let Some((step, state)) = newest {
+            net.set_refiner_state(&state)
+                .context("swapping adapted refiners")?;
+            self.applied_step = step;
+        }
+        if finished {
+            net.save_refiners(&self.checkpoint, None)
+                .with_context(|| format!("checkpointing {}", self.checkpoint.display()))?;
+            tracing::info!(step = self.applied_step, path = %self.checkpoint.display(), "refiners checkpointed");
+        }
+        Ok(reports)
+    }
+
+    /// Learning steps whose weights the inference network now uses.
+    pub fn applied_step(&self) -> u64 {
+        self.applied_step
+    }
+}
+
+/// 3×4 row-major `[R | t]` → isometry (R re-orthonormalised).
+fn isometry_3x4(m: &[f64; 12]) -> Isometry3<f64> {
+    let r = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
+    Isometry3::from_parts(Translation3::new(m[3], m[7], m[11]), rot)
+}
