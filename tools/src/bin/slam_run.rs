@@ -65,6 +65,9 @@ struct Args {
     /// Keyframe when tracked points fall below this fraction of the reference keyframe's.
     #[arg(long)]
     kf_ratio: Option<f32>,
+    /// Covisible keyframes optimised with a new keyframe by local BA.
+    #[arg(long)]
+    ba_window: Option<usize>,
     /// Run twice and compare the trajectories bit for bit.
     #[arg(long)]
     determinism: bool,
@@ -106,6 +109,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         lockstep: !args.no_lockstep,
         ..Default::default()
     };
+    if let Some(w) = args.ba_window {
+        params.local_ba_keyframes = w;
+    }
     if let Some(r) = args.kf_ratio {
         params.keyframe_ratio = r;
     }

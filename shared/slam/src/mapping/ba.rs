@@ -10,6 +10,8 @@ use sol_geometry::PinholeCamera;
 use std::collections::BTreeMap;
 use std::sync::Mutex;
 
+/// Keyframes held fixed at least (gauge: pose and scale).
+const MIN_FIXED: usize = 2;
 /// Fixed keyframes taken at most (those sharing the most window points).
 const MAX_FIXED: usize = 20;
 
@@ -98,7 +100,6 @@ fn build_window(m: &Map, params: &TrackerParams, kf: KeyFrameId) -> Option<Windo
     let mut kf_ids = local.clone();
     kf_ids.extend(fixed.iter().map(|f| f.0));
     let n_local = local.len();
-    let anchor_in_window = fixed.is_empty();
     let mut kfs: Vec<BaKeyframe> = Vec::with_capacity(kf_ids.len());
     for (i, &k) in kf_ids.iter().enumerate() {
         let is_fixed = i >= n_local || Some(k) == first_kf;
@@ -107,10 +108,16 @@ fn build_window(m: &Map, params: &TrackerParams, kf: KeyFrameId) -> Option<Windo
             fixed: is_fixed,
         });
     }
-    if anchor_in_window && !kfs.iter().any(|k| k.fixed) {
-        // Two keyframes and nothing outside: hold the oldest.
-        let oldest = (0..n_local).min_by_key(|&i| kf_ids[i])?;
-        kfs[oldest].fixed = true;
+    // The plain 2-D residual leaves the scale free: with a single fixed keyframe the window
+    // could shrink or grow about it at no cost. Hold at least two keyframes (the oldest of the
+    // window when the fixed set is too small) so the scale stays the one the depth gave.
+    let mut order: Vec<usize> = (0..n_local).collect();
+    order.sort_by_key(|&i| kf_ids[i]);
+    for i in order {
+        if kfs.iter().filter(|k| k.fixed).count() >= MIN_FIXED {
+            break;
+        }
+        kfs[i].fixed = true;
     }
     if kfs.iter().all(|k| k.fixed) {
         return None;

@@ -23,7 +23,7 @@ pub struct TrackerParams {
     /// Inliers after the local-map optimisation below which the frame counts as lost (30).
     pub min_local_map_inliers: usize,
     /// Insert a keyframe when tracked points fall below this fraction of the reference
-    /// keyframe's (ORB-SLAM RGB-D: 0.75).
+    /// keyframe's (ORB-SLAM RGB-D: 0.75, monocular 0.9; 0.9 measured better on 7-Scenes).
     pub keyframe_ratio: f32,
     /// Reference-keyframe points count as tracked when seen by at least this many keyframes
     /// (ORB-SLAM: 3; 2 suits a map without point fusion).
@@ -36,7 +36,8 @@ pub struct TrackerParams {
     pub lost_after_frames: usize,
     /// Keyframes taken into the local map (ORB-SLAM: 80).
     pub local_map_keyframes: usize,
-    /// Covisible keyframes optimised by local BA around a new keyframe.
+    /// Covisible keyframes optimised by local BA together with a new keyframe (0 = only the new
+    /// keyframe's pose is free; the other keyframes that see its points are held fixed).
     pub local_ba_keyframes: usize,
     /// Largest number of new depth points per keyframe (closest first; ORB-SLAM: ≥ 100 and
     /// all close ones).
@@ -56,13 +57,13 @@ impl Default for TrackerParams {
             motion_radius: 7.0,
             local_map_radius: 3.0,
             min_local_map_inliers: 30,
-            keyframe_ratio: 0.75,
+            keyframe_ratio: 0.9,
             keyframe_min_observations: 2,
             max_frames_between_keyframes: 30,
             close_depth: 3.5,
             lost_after_frames: 5,
             local_map_keyframes: 40,
-            local_ba_keyframes: 10,
+            local_ba_keyframes: 1,
             max_new_points: 600,
             redundant_fraction: 0.9,
         }
@@ -100,10 +101,10 @@ impl TrackerParams {
                 "radii must be positive",
             );
         }
-        if self.local_ba_keyframes == 0 || self.local_map_keyframes == 0 {
+        if self.local_map_keyframes == 0 {
             return bad(
-                "local_ba_keyframes",
-                self.local_ba_keyframes.to_string(),
+                "local_map_keyframes",
+                self.local_map_keyframes.to_string(),
                 "must be positive",
             );
         }
