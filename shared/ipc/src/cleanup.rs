@@ -97,3 +97,51 @@ pub fn remove_run_resources(run_id: &str) -> Result<(u64, usize), IpcError> {
     }
     Ok((cleaned, removed))
 }
+
+/// Run ids that have files in the iceoryx2 directories (from the `sol_<run_id>_` prefix).
+pub fn list_runs() -> Vec<String> {
+    let mut runs = std::collections::BTreeSet::new();
+    for dir in resource_dirs() {
+        let mut files = Vec::new();
+        collect(&dir, "sol_", 0, &mut files);
+        for f in files {
+            let name = f.file_name().map(|n| n.to_string_lossy().into_owned());
+            if let Some(rest) = name.as_deref().and_then(|n| n.strip_prefix("sol_")) {
+                if let Some((id, _)) = rest.split_once('_') {
+                    if crate::node::validate_run_id(id).is_ok() {
+                        runs.insert(id.to_string());
+                    }
+                }
+            }
+        }
+    }
+    runs.into_iter().collect()
+}
+
+/// Removes the leftovers of runs that have no live node any more and whose files are older
+/// than `min_age` (so a run that is just starting is never touched) — e.g. after a supervisor
+/// was killed with SIGKILL. Returns the run ids cleaned.
+pub fn remove_stale_runs(min_age: std::time::Duration) -> Vec<String> {
+    let mut cleaned = Vec::new();
+    for run in list_runs() {
+        let alive = count_nodes(&run).map(|(a, _)| a).unwrap_or(1);
+        if alive > 0 {
+            continue;
+        }
+        let young = list_run_files(&run).iter().any(|p| {
+            std::fs::metadata(p)
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok())
+                .is_none_or(|age| age < min_age)
+        });
+        if young {
+            continue;
+        }
+        if remove_run_resources(&run).is_ok() {
+            tracing::info!(run_id = run, "removed leftovers of a dead run");
+            cleaned.push(run);
+        }
+    }
+    cleaned
+}

@@ -1,0 +1,208 @@
+//! Child service processes: spawn (own process group, killed if the supervisor dies), observe
+//! exits, stop gracefully (SIGTERM then SIGKILL), reap.
+
+use anyhow::Context;
+use sol_messages::ServiceKind;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+/// Exit code a service uses for bad input (missing dataset, …): not restarted.
+pub const EXIT_BAD_INPUT: i32 = 2;
+
+/// The service binary of `kind`: `sol-<name>-service`.
+pub fn binary_name(kind: ServiceKind) -> String {
+    format!("sol-{}-service", kind.name())
+}
+
+/// Where the service binaries are: `$SOL_BIN_DIR`, else next to the running `sol`.
+pub fn bin_dir() -> anyhow::Result<PathBuf> {
+    if let Some(d) = std::env::var_os("SOL_BIN_DIR") {
+        return Ok(PathBuf::from(d));
+    }
+    let exe = std::env::current_exe().context("cannot locate the sol executable")?;
+    Ok(exe
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from(".")))
+}
+
+/// How a child ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Exit {
+    /// Exit code 0.
+    Finished,
+    /// Exit code 2: bad input, do not restart.
+    BadInput,
+    /// Any other code or a signal.
+    Crashed(String),
+}
+
+impl Exit {
+    fn from_status(s: ExitStatus) -> Self {
+        match (s.code(), s.signal()) {
+            (Some(0), _) => Exit::Finished,
+            (Some(EXIT_BAD_INPUT), _) => Exit::BadInput,
+            (Some(c), _) => Exit::Crashed(format!("exit code {c}")),
+            (None, Some(sig)) => Exit::Crashed(format!("killed by signal {sig}")),
+            (None, None) => Exit::Crashed("unknown exit".into()),
+        }
+    }
+}
+
+/// One supervised service.
+pub struct ServiceProc {
+    /// Which service.
+    pub kind: ServiceKind,
+    binary: PathBuf,
+    child: Option<Child>,
+    /// Pid of the running instance (0 if none).
+    pub pid: u32,
+    /// When the current instance was spawned.
+    pub spawned_at: Instant,
+    /// Last heartbeat from the current instance.
+    pub last_heartbeat: Option<Instant>,
+    /// Last sequence number reported by heartbeats.
+    pub last_seq: u64,
+    /// Restarts so far.
+    pub restarts: u32,
+    /// When a pending restart is due.
+    pub restart_at: Option<Instant>,
+    /// How the previous instances ended.
+    pub exits: Vec<String>,
+    /// Final state once not running and not restarting.
+    pub done: Option<Exit>,
+}
+
+impl ServiceProc {
+    /// A service whose binary is looked up in `dir`; fails with a build hint if it is missing.
+    pub fn new(kind: ServiceKind, dir: &Path) -> anyhow::Result<Self> {
+        let binary = dir.join(binary_name(kind));
+        if !binary.is_file() {
+            anyhow::bail!(
+                "service binary {} not found (set SOL_BIN_DIR or run `cargo build --release --workspace --bins`)",
+                binary.display()
+            );
+        }
+        Ok(Self {
+            kind,
+            binary,
+            child: None,
+            pid: 0,
+            spawned_at: Instant::now(),
+            last_heartbeat: None,
+            last_seq: sol_messages::NO_SEQ,
+            restarts: 0,
+            restart_at: None,
+            exits: Vec::new(),
+            done: None,
+        })
+    }
+
+    /// Starts a new instance with `args`. It gets its own process group (a terminal Ctrl-C
+    /// reaches only the supervisor, which stops children in order) and `PR_SET_PDEATHSIG`
+    /// SIGKILL, so no child outlives a killed supervisor.
+    pub fn spawn(&mut self, args: &[String]) -> anyhow::Result<()> {
+        let mut cmd = Command::new(&self.binary);
+        cmd.args(args).process_group(0);
+        let parent = std::process::id() as libc::pid_t;
+        // SAFETY: the closure runs in the forked child before exec and only calls the
+        // async-signal-safe `prctl`, `getppid` and `_exit`.
+        unsafe {
+            cmd.pre_exec(move || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+                if libc::getppid() != parent {
+                    libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("cannot start {}", self.binary.display()))?;
+        self.pid = child.id();
+        self.child = Some(child);
+        self.spawned_at = Instant::now();
+        self.last_heartbeat = None;
+        self.restart_at = None;
+        tracing::info!(service = self.kind.name(), pid = self.pid, "started");
+        Ok(())
+    }
+
+    /// Whether an instance is running.
+    pub fn is_running(&self) -> bool {
+        self.child.is_some()
+    }
+
+    /// Non-blocking: if the instance exited, reaps it and returns how.
+    pub fn poll_exit(&mut self) -> Option<Exit> {
+        let child = self.child.as_mut()?;
+        match child.try_wait() {
+            Ok(Some(status)) => {
+                self.child = None;
+                let exit = Exit::from_status(status);
+                self.exits.push(format!("pid {}: {:?}", self.pid, exit));
+                Some(exit)
+            }
+            Ok(None) => None,
+            Err(e) => {
+                tracing::warn!(service = self.kind.name(), error = %e, "wait failed");
+                None
+            }
+        }
+    }
+
+    /// Sends `sig` to the running instance.
+    pub fn signal(&self, sig: libc::c_int) {
+        if self.child.is_some() && self.pid > 0 {
+            // SAFETY: plain syscall on the pid of our own, not yet reaped child.
+            unsafe {
+                libc::kill(self.pid as libc::pid_t, sig);
+            }
+        }
+    }
+
+    /// Kills (SIGKILL) and reaps the running instance, if any.
+    pub fn kill_and_reap(&mut self) -> Option<Exit> {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let exit = child
+                .wait()
+                .map(Exit::from_status)
+                .unwrap_or(Exit::Crashed("lost".into()));
+            self.exits
+                .push(format!("pid {}: {:?} (killed)", self.pid, exit));
+            return Some(exit);
+        }
+        None
+    }
+}
+
+/// Stops all children: they have already been asked to shut down; wait up to `grace`, then
+/// SIGTERM, wait one more second, then SIGKILL. Every child is reaped.
+pub fn stop_all(procs: &mut [ServiceProc], grace: Duration) {
+    let wait_all = |procs: &mut [ServiceProc], d: Duration| {
+        let t0 = Instant::now();
+        while procs.iter().any(|p| p.is_running()) && t0.elapsed() < d {
+            for p in procs.iter_mut() {
+                if let Some(e) = p.poll_exit() {
+                    p.done.get_or_insert(e);
+                }
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    };
+    wait_all(procs, grace);
+    for p in procs.iter().filter(|p| p.is_running()) {
+        tracing::warn!(service = p.kind.name(), "did not stop in time, SIGTERM");
+        p.signal(libc::SIGTERM);
+    }
+    wait_all(procs, Duration::from_secs(1));
+    for p in procs.iter_mut() {
+        if let Some(e) = p.kill_and_reap() {
+            tracing::warn!(service = p.kind.name(), "killed");
+            p.done.get_or_insert(e);
+        }
+    }
+}

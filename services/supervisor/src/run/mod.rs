@@ -1,0 +1,389 @@
+//! `sol run`: start the configured services as child processes, watch their heartbeats,
+//! restart crashed ones with exponential backoff, stop everything at end of stream or on
+//! SIGINT/SIGTERM, remove the run's shared memory and write `<out>/report.json`.
+
+mod children;
+mod learning;
+mod report;
+
+use anyhow::Context;
+use children::{Exit, ServiceProc};
+use sol_config::run::{RunMode, RunOverrides};
+use sol_config::SolConfig;
+use sol_ipc::service::{init_tracing, install_signal_handlers, last_signal, shutdown_requested};
+use sol_ipc::{topics, IpcNode, MsgPublisher, MsgSubscriber, TopicOptions};
+use sol_messages::{Control, ControlCommand, Heartbeat, ServiceKind, NO_SEQ};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// Arguments of `sol run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Config file (default `config/7scenes.toml`).
+    pub config: Option<PathBuf>,
+    /// Dataset folder (overrides `run.dataset`).
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Output folder (overrides `run.out_dir`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Pacing: realtime | lockstep.
+    #[arg(long, value_parser = sol_ipc::service::parse_mode)]
+    pub mode: Option<RunMode>,
+    /// Stop after N frames.
+    #[arg(long)]
+    pub max_frames: Option<u64>,
+    /// Write predicted depth maps to `<out>/depth/`.
+    #[arg(long)]
+    pub save_depth: bool,
+    /// Disable online adaptation.
+    #[arg(long)]
+    pub no_adapt: bool,
+}
+
+impl RunArgs {
+    fn overrides(&self) -> RunOverrides {
+        RunOverrides {
+            dataset: self.dataset.clone(),
+            out_dir: self.out.clone(),
+            mode: self.mode,
+            max_frames: self.max_frames,
+            save_depth: self.save_depth,
+            no_adapt: self.no_adapt,
+        }
+    }
+}
+
+/// Why the run ended.
+#[derive(Debug, Clone, PartialEq)]
+enum RunEnd {
+    EndOfStream,
+    Signal(i32),
+    Failed(String),
+    BadInput(String),
+}
+
+/// The supervisor's ports.
+struct Ports {
+    heartbeats: MsgSubscriber<Heartbeat>,
+    control_sub: MsgSubscriber<Control>,
+    control_pub: MsgPublisher<Control>,
+}
+
+impl Ports {
+    fn new(node: &IpcNode) -> anyhow::Result<Self> {
+        let ctl = TopicOptions::control();
+        Ok(Self {
+            heartbeats: node.msg_subscriber(topics::HEARTBEAT, &ctl)?,
+            control_sub: node.msg_subscriber(topics::CONTROL, &ctl)?,
+            control_pub: node.msg_publisher(topics::CONTROL, &ctl)?,
+        })
+    }
+
+    fn send(&mut self, command: ControlCommand, target: ServiceKind, arg: u64) {
+        let msg = Control {
+            command,
+            target,
+            sender: ServiceKind::Supervisor,
+            arg,
+            ..Default::default()
+        };
+        if let Err(e) = self.control_pub.send(msg) {
+            tracing::warn!(error = %e, "control send failed");
+        }
+    }
+}
+
+/// Runs `sol run`; the exit code is 0 at end of stream, 128+signal when interrupted, 2 for
+/// bad input, 1 when a service failed beyond its restart limit.
+pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    init_tracing();
+    install_signal_handlers();
+    let config_file = args
+        .config
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("config/7scenes.toml"));
+    let mut cfg = SolConfig::load(&config_file)?;
+    let overrides = args.overrides();
+    overrides.apply(&mut cfg.run);
+    cfg.validate(&config_file)?;
+    let out_dir = cfg.run.out_dir.clone();
+    prepare_out_dir(&out_dir, &cfg)?;
+    // `SOL_RUN_ID` fixes the run id (tests, or attaching tools to a run); else a fresh one.
+    let run_id = match std::env::var("SOL_RUN_ID") {
+        Ok(id) => {
+            sol_ipc::validate_run_id(&id)?;
+            id
+        }
+        Err(_) => sol_ipc::new_run_id(),
+    };
+    for stale in sol_ipc::cleanup::remove_stale_runs(Duration::from_secs(10)) {
+        tracing::info!(
+            run_id = stale,
+            "removed shared memory of a dead earlier run"
+        );
+    }
+    tracing::info!(run_id, config = %config_file.display(), out = %out_dir.display(),
+        mode = cfg.run.mode.name(), "sol run");
+
+    let dir = children::bin_dir()?;
+    let mut procs = cfg
+        .run
+        .services
+        .iter()
+        .map(|s| {
+            let kind = ServiceKind::from_name(s).context("unknown service")?;
+            ServiceProc::new(kind, &dir)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut child_args = vec![
+        "--config".to_string(),
+        config_file.display().to_string(),
+        "--run-id".to_string(),
+        run_id.clone(),
+    ];
+    child_args.extend(
+        RunOverrides {
+            out_dir: Some(out_dir.clone()),
+            ..overrides
+        }
+        .to_args(),
+    );
+
+    let started = Instant::now();
+    let (end, learning_summary) = {
+        let node = IpcNode::new(&run_id, "supervisor")?;
+        let mut ports = Ports::new(&node)?;
+        let mut learning = if cfg.run.adapt {
+            Some(learning::Learning::new(&node, &cfg, &out_dir)?)
+        } else {
+            None
+        };
+        // Consumers first, the camera last, so no early frame meets an absent subscriber.
+        procs.sort_by_key(|p| p.kind == ServiceKind::Camera);
+        for p in procs.iter_mut() {
+            p.spawn(&child_args)?;
+        }
+        let end = supervise(&cfg, &mut procs, &mut ports, learning.as_mut(), &child_args);
+        tracing::info!(?end, "stopping services");
+        ports.send(ControlCommand::Shutdown, ServiceKind::Any, 0);
+        children::stop_all(&mut procs, Duration::from_millis(cfg.run.shutdown_grace_ms));
+        (end, learning.map(|l| l.summary()).unwrap_or_default())
+    }; // supervisor node and ports dropped here, before the cleanup
+    let cleanup = sol_ipc::cleanup::remove_run_resources(&run_id).unwrap_or_else(|e| {
+        tracing::warn!(error = %e, "cleanup failed");
+        (0, 0)
+    });
+    let (reason, detail, code) = match &end {
+        RunEnd::EndOfStream => ("end_of_stream", String::new(), 0u8),
+        RunEnd::Signal(s) => (
+            "signal",
+            format!("signal {s}"),
+            128u8.saturating_add(*s as u8),
+        ),
+        RunEnd::Failed(d) => ("failed", d.clone(), 1),
+        RunEnd::BadInput(d) => ("bad_input", d.clone(), 2),
+    };
+    let summary = report::RunSummary {
+        run_id: &run_id,
+        config_file: &config_file,
+        config: &cfg,
+        exit_reason: reason,
+        exit_detail: detail,
+        duration_s: started.elapsed().as_secs_f64(),
+        procs: &procs,
+        cleanup,
+        learning: learning_summary,
+    };
+    let report = report::build(&summary, &report::read_stats(&out_dir));
+    let path = out_dir.join("report.json");
+    sol_ipc::service::write_json_atomic(&path, &report)?;
+    tracing::info!(report = %path.display(), reason, "run finished");
+    Ok(ExitCode::from(code))
+}
+
+/// Creates the output folder, clears the previous run's `stats/` and `state/` and writes the
+/// effective configuration to `config.toml`.
+fn prepare_out_dir(out_dir: &Path, cfg: &SolConfig) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out_dir)
+        .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
+    for sub in ["stats", "state"] {
+        let d = out_dir.join(sub);
+        if d.exists() {
+            std::fs::remove_dir_all(&d).with_context(|| format!("cannot clear {}", d.display()))?;
+        }
+    }
+    match toml::to_string(cfg) {
+        Ok(text) => std::fs::write(out_dir.join("config.toml"), text)
+            .with_context(|| format!("cannot write {}", out_dir.join("config.toml").display()))?,
+        Err(e) => tracing::warn!(error = %e, "effective config not serialisable"),
+    }
+    Ok(())
+}
+
+/// Restart delay after `restarts` previous restarts: `base · 2^restarts`, capped.
+fn backoff(cfg: &SolConfig, restarts: u32) -> Duration {
+    let ms = cfg
+        .run
+        .restart_backoff_ms
+        .saturating_mul(1u64 << restarts.min(20))
+        .min(cfg.run.restart_backoff_max_ms);
+    Duration::from_millis(ms)
+}
+
+/// The supervision loop; returns why the run ends.
+fn supervise(
+    cfg: &SolConfig,
+    procs: &mut [ServiceProc],
+    ports: &mut Ports,
+    mut learning: Option<&mut learning::Learning>,
+    child_args: &[String],
+) -> RunEnd {
+    let hb_timeout = Duration::from_millis(cfg.run.heartbeat_timeout_ms);
+    let mut eos: Option<(u64, Instant)> = None;
+    loop {
+        if shutdown_requested() {
+            return RunEnd::Signal(last_signal());
+        }
+        // Block on the heartbeat topic's event (heartbeats arrive every interval).
+        match ports.heartbeats.recv_timeout(Duration::from_millis(50)) {
+            Ok(Some(hb)) => on_heartbeat(procs, &hb),
+            Ok(None) => {}
+            Err(e) => tracing::warn!(error = %e, "heartbeat receive failed"),
+        }
+        while let Ok(Some(hb)) = ports.heartbeats.try_recv() {
+            on_heartbeat(procs, &hb);
+        }
+        while let Ok(Some(m)) = ports.control_sub.try_recv() {
+            if m.command == ControlCommand::EndOfStream && eos.is_none() {
+                tracing::info!(last_seq = m.arg, "end of stream");
+                eos = Some((m.arg, Instant::now()));
+            }
+        }
+        if let Some(l) = learning.as_deref_mut() {
+            match l.poll() {
+                Ok(Some(step)) => {
+                    tracing::info!(step, "stop rule fired: StopLearning");
+                    ports.send(ControlCommand::StopLearning, ServiceKind::Depth, step);
+                    ports.send(ControlCommand::StopLearning, ServiceKind::Adapt, step);
+                }
+                Ok(None) => {}
+                Err(e) => tracing::warn!(error = %e, "loss report handling failed"),
+            }
+        }
+        if let Some(end) = check_children(cfg, procs, child_args, hb_timeout, &mut eos) {
+            return end;
+        }
+        if let Some((last_seq, at)) = eos {
+            let caught_up = procs
+                .iter()
+                .filter(|p| p.kind != ServiceKind::Camera && p.is_running())
+                .all(|p| p.last_seq != NO_SEQ && p.last_seq >= last_seq);
+            if caught_up || at.elapsed() > hb_timeout {
+                return RunEnd::EndOfStream;
+            }
+        }
+        if procs
+            .iter()
+            .all(|p| !p.is_running() && p.restart_at.is_none())
+        {
+            return RunEnd::EndOfStream;
+        }
+    }
+}
+
+fn on_heartbeat(procs: &mut [ServiceProc], hb: &Heartbeat) {
+    if let Some(p) = procs
+        .iter_mut()
+        .find(|p| p.kind == hb.service && p.pid == hb.pid)
+    {
+        p.last_heartbeat = Some(Instant::now());
+        p.last_seq = hb.last_seq;
+    }
+}
+
+/// Reaps exited children, kills silent ones, schedules and performs restarts.
+fn check_children(
+    cfg: &SolConfig,
+    procs: &mut [ServiceProc],
+    child_args: &[String],
+    hb_timeout: Duration,
+    eos: &mut Option<(u64, Instant)>,
+) -> Option<RunEnd> {
+    for p in procs.iter_mut() {
+        if p.is_running() {
+            let since = p.last_heartbeat.unwrap_or(p.spawned_at);
+            if since.elapsed() > hb_timeout {
+                tracing::warn!(
+                    service = p.kind.name(),
+                    pid = p.pid,
+                    "heartbeat timeout, killing"
+                );
+                p.kill_and_reap();
+                schedule_restart(cfg, p);
+            } else if let Some(exit) = p.poll_exit() {
+                match exit {
+                    Exit::Finished => {
+                        tracing::info!(service = p.kind.name(), "finished");
+                        if p.kind == ServiceKind::Camera && eos.is_none() {
+                            *eos = Some((p.last_seq, Instant::now()));
+                        }
+                        p.done = Some(Exit::Finished);
+                    }
+                    Exit::BadInput => {
+                        p.done = Some(Exit::BadInput);
+                        return Some(RunEnd::BadInput(format!(
+                            "{} rejected its input (exit code 2)",
+                            p.kind.name()
+                        )));
+                    }
+                    Exit::Crashed(why) => {
+                        tracing::warn!(service = p.kind.name(), pid = p.pid, why, "crashed");
+                        schedule_restart(cfg, p);
+                    }
+                }
+            }
+        }
+        if let Some(at) = p.restart_at {
+            if p.restarts >= cfg.run.max_restarts {
+                p.restart_at = None;
+                p.done = Some(Exit::Crashed("restart limit".into()));
+                return Some(RunEnd::Failed(format!(
+                    "{} crashed {} times (limit {})",
+                    p.kind.name(),
+                    p.restarts + 1,
+                    cfg.run.max_restarts
+                )));
+            }
+            if Instant::now() >= at {
+                p.restarts += 1;
+                tracing::info!(service = p.kind.name(), restart = p.restarts, "restarting");
+                if let Err(e) = p.spawn(child_args) {
+                    return Some(RunEnd::Failed(format!("{e:#}")));
+                }
+            }
+        }
+    }
+    None
+}
+
+fn schedule_restart(cfg: &SolConfig, p: &mut ServiceProc) {
+    let delay = backoff(cfg, p.restarts);
+    tracing::info!(service = p.kind.name(), ?delay, "restart scheduled");
+    p.restart_at = Some(Instant::now() + delay);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_and_caps() {
+        let cfg = SolConfig::default();
+        assert_eq!(backoff(&cfg, 0), Duration::from_millis(100));
+        assert_eq!(backoff(&cfg, 1), Duration::from_millis(200));
+        assert_eq!(backoff(&cfg, 3), Duration::from_millis(800));
+        assert_eq!(backoff(&cfg, 30), Duration::from_millis(5000));
+    }
+}

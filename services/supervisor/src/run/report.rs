@@ -1,0 +1,112 @@
+//! Merges the services' stats files into `report.json`.
+
+use super::children::ServiceProc;
+use serde_json::{json, Map, Value};
+use sol_ipc::service::ServiceStats;
+use sol_ipc::stats::LatencyHistogram;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// All instances' stats of the run, grouped by service name.
+pub fn read_stats(out_dir: &Path) -> BTreeMap<String, Vec<ServiceStats>> {
+    let mut by_service: BTreeMap<String, Vec<ServiceStats>> = BTreeMap::new();
+    let Ok(entries) = std::fs::read_dir(out_dir.join("stats")) else {
+        return by_service;
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        if path.extension().is_none_or(|x| x != "json") {
+            continue;
+        }
+        match sol_ipc::service::read_json::<ServiceStats>(&path) {
+            Ok(Some(s)) => by_service.entry(s.service.clone()).or_default().push(s),
+            Ok(None) => {}
+            Err(e) => tracing::warn!(error = %e, "unreadable stats file"),
+        }
+    }
+    by_service
+}
+
+/// Everything `report.json` needs besides the stats files.
+pub struct RunSummary<'a> {
+    /// Run id.
+    pub run_id: &'a str,
+    /// Config file given.
+    pub config_file: &'a Path,
+    /// Effective config.
+    pub config: &'a sol_config::SolConfig,
+    /// Why the run ended.
+    pub exit_reason: &'a str,
+    /// Details (error text).
+    pub exit_detail: String,
+    /// Wall time, s.
+    pub duration_s: f64,
+    /// Supervised services.
+    pub procs: &'a [ServiceProc],
+    /// `(dead nodes cleaned, files removed)` by the final cleanup.
+    pub cleanup: (u64, usize),
+    /// Learning summary from the stop rule.
+    pub learning: Value,
+}
+
+/// Builds the report from the summary and the stats files.
+pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) -> Value {
+    let mut services = Map::new();
+    let mut latency: BTreeMap<String, Map<String, Value>> = BTreeMap::new();
+    for p in s.procs {
+        let name = p.kind.name();
+        let inst = stats.get(name).map(Vec::as_slice).unwrap_or(&[]);
+        let mut counters: BTreeMap<String, u64> = BTreeMap::new();
+        let mut info: BTreeMap<String, String> = BTreeMap::new();
+        let mut hists: BTreeMap<String, LatencyHistogram> = BTreeMap::new();
+        for st in inst {
+            for (k, v) in &st.counters {
+                *counters.entry(k.clone()).or_insert(0) += v;
+            }
+            info.extend(st.info.clone());
+            for (topic, snap) in &st.latency {
+                hists
+                    .entry(topic.clone())
+                    .or_default()
+                    .merge(&LatencyHistogram::from_snapshot(snap));
+            }
+        }
+        for (topic, h) in hists {
+            latency
+                .entry(topic)
+                .or_default()
+                .insert(name.to_string(), json!(h.summary()));
+        }
+        services.insert(
+            name.to_string(),
+            json!({
+                "restarts": p.restarts,
+                "instances": inst.len(),
+                "exits": p.exits,
+                "final": p.done.as_ref().map(|d| format!("{d:?}")),
+                "counters": counters,
+                "info": info,
+            }),
+        );
+    }
+    let cam = services.get("camera").and_then(|c| c.get("counters"));
+    let counter = |k: &str| cam.and_then(|c| c.get(k)).cloned().unwrap_or(json!(0));
+    json!({
+        "run_id": s.run_id,
+        "config_file": s.config_file.display().to_string(),
+        "dataset": s.config.run.dataset_path().display().to_string(),
+        "mode": s.config.run.mode.name(),
+        "max_frames": s.config.run.max_frames,
+        "exit": { "reason": s.exit_reason, "detail": s.exit_detail },
+        "duration_s": s.duration_s,
+        "frames": {
+            "read": counter("frames_read"),
+            "published": counter("frames_published"),
+            "skipped": counter("frames_skipped"),
+        },
+        "services": services,
+        "latency_us": latency,
+        "learning": s.learning,
+        "ipc_cleanup": { "dead_nodes_cleaned": s.cleanup.0, "files_removed": s.cleanup.1 },
+    })
+}
