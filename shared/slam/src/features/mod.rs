@@ -38,6 +38,22 @@
 //! at most one query, and optionally apply the rotation-consistency histogram (30 bins, keep the
 //! 3 strongest, as ORB-SLAM).
 //!
+//! # Conventions for callers
+//!
+//! - The mask has the input image's size (one byte per pixel, row-major, `width` per row);
+//!   resize a network-resolution mask before passing it.
+//! - Information of a level-`l` reprojection residual: [`OrbExtractor::inv_level_sigma2`]`[l]`
+//!   (`1 / 1.2^(2l)`); predicted level of a map point from its distance: use
+//!   [`OrbExtractor::scale_factors`].
+//! - Keep one [`MatchScratch`] (and the output vectors) per caller and call
+//!   [`MatchScratch::reserve`] once: matching then allocates nothing per frame.
+//! - The rotation check compares `query.angle − feature.angle` across matches; pass `None` as
+//!   a query angle to exempt it.
+//! - [`OrbParams`] mirrors `sol_config::orb::OrbConfig` field by field (this crate does not
+//!   depend on the config crate); `tools/src/bin/orb_bench.rs` has the conversion.
+//! - x86-64: FAST uses SSE2 (baseline); blur, pyramid interpolation and the orientation sums use
+//!   AVX2 when the CPU has it. All paths are integer and give identical results.
+//!
 //! ```no_run
 //! use sol_slam::features::*;
 //! let mut orb = OrbExtractor::new(OrbParams::default()).unwrap();
