@@ -4,19 +4,22 @@ use crate::matching::{epipolar_matches, Gray, MatchParams};
 use crate::net::{infer, to_rgb8, to_unit, Trainable};
 use crate::Args;
 use anyhow::{Context, Result};
-use candle_core::Device;
+use candle_core::{Device, Var};
 use nalgebra::Isometry3;
 use serde::Serialize;
 use sol_adapt::sdd::PixelMatch;
 use sol_adapt::{Adapter, AdapterParams, PairInputs, SampleBuilder, SampleOptions};
-use sol_adapt::{StopParams, StopRule};
+use sol_adapt::{LearningMonitor, LossRow, StopParams};
 use sol_config::SolConfig;
 use sol_datasets::{open_dataset, Frame, FrameSource, OpenOptions, OutputFormat, Trajectory};
+use sol_geometry::camera::PinholeCamera;
 use sol_metrics::depth::{DepthEvaluator, DepthOptions, DepthSummary};
 use sol_metrics::depth_eval::resample_depth;
+use sol_networks::graph::Normalization;
 use sol_networks::{DepthNet, ImageRef, PixelLayout, RefinerInit};
 use std::collections::VecDeque;
-use std::io::Write;
+use std::fs::File;
+use std::io::{BufWriter, Write};
 
 /// What the run measured.
 #[derive(Debug, Serialize)]
@@ -36,9 +39,9 @@ pub struct Report {
     /// The frozen network on the same frames (with `--baseline`).
     pub baseline: Option<DepthSummary>,
     /// Learning-step wall time, median (ms).
-    pub step_ms_median: f64,
+    pub step_ms_median: Option<f64>,
     /// Learning-step wall time, 90th percentile (ms).
-    pub step_ms_p90: f64,
+    pub step_ms_p90: Option<f64>,
     /// Mean epipolar matches per keyframe pair.
     pub matches_mean: f64,
     /// Mean triangulated points per keyframe pair.
@@ -53,241 +56,326 @@ struct Kept {
     pose: Isometry3<f64>,
 }
 
+/// The processed frame handed from inference to the learning part.
+struct Current {
+    seq: u64,
+    unit: Vec<f32>,
+    gray: Vec<f32>,
+    depth: Vec<f32>,
+    pose: Isometry3<f64>,
+    size: (usize, usize),
+}
+
+struct Loop<'a> {
+    args: &'a Args,
+    cam: PinholeCamera,
+    ncam: PinholeCamera,
+    hw: (usize, usize),
+    gt: Trajectory,
+    net: DepthNet,
+    frozen: Option<DepthNet>,
+    vars: Vec<Var>,
+    norm: Normalization,
+    adapter: Adapter,
+    builder: SampleBuilder,
+    monitor: LearningMonitor<BufWriter<File>>,
+    adapt: bool,
+    online: DepthSummary,
+    baseline: DepthSummary,
+    eval: DepthEvaluator,
+    ring: VecDeque<Kept>,
+    up: Vec<f32>,
+    frames_csv: BufWriter<File>,
+    counts: (usize, usize, usize),
+}
+
 fn nearest_pose(gt: &Trajectory, t: f64) -> Option<Isometry3<f64>> {
     let i = gt.timestamps.partition_point(|&x| x < t);
-    let cands = [i.checked_sub(1), Some(i)];
-    cands
-        .iter()
+    [i.checked_sub(1), Some(i)]
+        .into_iter()
         .flatten()
-        .filter(|&&j| j < gt.timestamps.len())
-        .min_by(|&&a, &&b| {
-            (gt.timestamps[a] - t)
-                .abs()
-                .total_cmp(&(gt.timestamps[b] - t).abs())
+        .filter(|&j| j < gt.timestamps.len())
+        .min_by(|&a, &b| {
+            let (da, db) = (gt.timestamps[a] - t, gt.timestamps[b] - t);
+            da.abs().total_cmp(&db.abs())
         })
-        .filter(|&&j| (gt.timestamps[j] - t).abs() < 0.02)
-        .map(|&j| gt.poses[j])
+        .filter(|&j| (gt.timestamps[j] - t).abs() < 0.02)
+        .map(|j| gt.poses[j])
 }
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
-}
-
-/// Runs the loop and writes `loss.csv` into `args.out`.
+/// Runs the loop and writes `loss.csv` and `frames.csv` into `args.out`.
 pub fn run(args: &Args) -> Result<Report> {
-    let cfg = match &args.config {
-        Some(p) => SolConfig::load(p)?,
-        None => SolConfig::default(),
-    };
-    std::fs::create_dir_all(&args.out)?;
-    let mut csv = std::fs::File::create(args.out.join("loss.csv"))?;
-    writeln!(csv, "step,total,photometric,smoothness,geometric,depth,lr,ema,variance,stopped,step_ms,keyframe_seq")?;
     let opts = OpenOptions {
         format: OutputFormat::Rgb8,
         depth: true,
         ..Default::default()
     };
     let mut src = open_dataset(&args.dataset, &opts)?;
-    let info = src.info().clone();
-    let cam = info.camera.context("dataset has no calibration")?;
-    let gt = info
-        .load_ground_truth()?
-        .context("dataset has no ground truth")?;
-    let r = &cfg.depth.refiner;
-    let init = RefinerInit {
-        rank: r.rank,
-        alpha: r.alpha,
-        seed: r.seed,
-    };
-    let mut net = DepthNet::load_dir(&args.model, Some(init), args.threads)?;
-    let mut frozen = if args.baseline {
-        Some(DepthNet::load_dir(&args.model, None, args.threads)?)
-    } else {
-        None
-    };
-    let (h, w) = net.input_size();
-    let ncam = cam.resized(w as u32, h as u32);
-    let vars = net.refiner_vars();
-    anyhow::ensure!(!vars.is_empty(), "network has no refiner tensors");
-    let intr = [ncam.fx, ncam.fy, ncam.cx, ncam.cy];
-    let mut adapter = Adapter::new(
-        AdapterParams::from(&cfg.adapt),
-        intr,
-        w,
-        h,
-        vars.clone(),
-        &Device::Cpu,
-    )?;
-    let mut builder = SampleBuilder::new(SampleOptions::from(&cfg.adapt))?;
-    let mut stop = StopRule::new(StopParams::from(&cfg.adapt.stop));
-    let adapt = !args.no_adapt && cfg.adapt.enabled;
-    let norm = net.normalization();
-
-    let (mut online, mut baseline) = (DepthSummary::default(), DepthSummary::default());
-    let mut eval = DepthEvaluator::default();
-    let mut ring: VecDeque<Kept> = VecDeque::new();
-    let (mut frame, mut up, mut rgb_t, mut rgb_s) =
-        (Frame::default(), Vec::new(), Vec::new(), Vec::new());
-    let (mut step_ms, mut n_match, mut n_tri) = (Vec::new(), 0usize, 0usize);
-    let (mut keyframes, mut frames, mut stopped_at) = (0usize, 0usize, None);
-    let mp = MatchParams::default();
+    let mut lp = Loop::new(args, src.info())?;
+    let mut frame = Frame::default();
+    let mut frames = 0;
     while frames < args.frames && src.read_next(&mut frame)? {
         frames += 1;
+        let cur = lp.infer_and_evaluate(&frame)?;
+        lp.maybe_learn(&cur)?;
+        lp.keep(cur);
+    }
+    Ok(lp.report(frames))
+}
+
+impl<'a> Loop<'a> {
+    fn new(args: &'a Args, info: &sol_datasets::SourceInfo) -> Result<Self> {
+        let cfg = match &args.config {
+            Some(p) => SolConfig::load(p)?,
+            None => SolConfig::default(),
+        };
+        std::fs::create_dir_all(&args.out)?;
+        let cam = info.camera.context("dataset has no calibration")?;
+        let gt = info
+            .load_ground_truth()?
+            .context("dataset has no ground truth")?;
+        let r = &cfg.depth.refiner;
+        let init = RefinerInit {
+            rank: r.rank,
+            alpha: r.alpha,
+            seed: r.seed,
+        };
+        let net = DepthNet::load_dir(&args.model, Some(init), args.threads)?;
+        let frozen = match args.baseline {
+            true => Some(DepthNet::load_dir(&args.model, None, args.threads)?),
+            false => None,
+        };
+        let (h, w) = net.input_size();
+        let ncam = cam.resized(w as u32, h as u32);
+        let vars = net.refiner_vars();
+        anyhow::ensure!(!vars.is_empty(), "network has no refiner tensors");
+        let intr = [ncam.fx, ncam.fy, ncam.cx, ncam.cy];
+        let params = AdapterParams::from(&cfg.adapt);
+        let adapter = Adapter::new(params, intr, w, h, vars.clone(), &Device::Cpu)?;
+        let mut frames_csv = BufWriter::new(File::create(args.out.join("frames.csv"))?);
+        writeln!(
+            frames_csv,
+            "seq,online_abs_rel,online_delta1,baseline_abs_rel,baseline_delta1,steps"
+        )?;
+        Ok(Self {
+            args,
+            cam,
+            ncam,
+            hw: (h, w),
+            gt,
+            norm: net.normalization(),
+            net,
+            frozen,
+            vars,
+            adapter,
+            builder: SampleBuilder::new(SampleOptions::from(&cfg.adapt))?,
+            monitor: LearningMonitor::create(
+                &args.out.join("loss.csv"),
+                StopParams::from(&cfg.adapt.stop),
+            )?,
+            adapt: !args.no_adapt && cfg.adapt.enabled,
+            online: DepthSummary::default(),
+            baseline: DepthSummary::default(),
+            eval: DepthEvaluator::default(),
+            ring: VecDeque::new(),
+            up: Vec::new(),
+            frames_csv,
+            counts: (0, 0, 0),
+        })
+    }
+
+    /// Depth for the frame with the current network (online protocol), evaluated against
+    /// the dataset depth; the frozen network too with `--baseline`.
+    fn infer_and_evaluate(&mut self, frame: &Frame) -> Result<Current> {
+        let (h, w) = self.hw;
         let (fw, fh) = (frame.width as usize, frame.height as usize);
         let img = ImageRef::packed(fw, fh, PixelLayout::Rgb8, &frame.pixels);
-        let x: Vec<f32> = net.input_tensor(&img)?.flatten_all()?.to_vec1()?;
+        let x: Vec<f32> = self.net.input_tensor(&img)?.flatten_all()?.to_vec1()?;
         let mut unit = Vec::new();
-        to_unit(&x, norm, &mut unit);
+        to_unit(&x, self.norm, &mut unit);
         let trainable = Trainable {
-            net: &net,
-            vars: vars.clone(),
+            net: &self.net,
+            vars: self.vars.clone(),
         };
         let depth = infer(&trainable, &unit, h, w)?;
+        let opts = DepthOptions::default();
+        let (mut on, mut base) = (None, None);
         if frame.has_depth() {
-            resample_depth(&depth, w, h, &mut up, fw, fh);
-            if let Some(r) = eval.evaluate(&frame.depth, &up, fw, fh, &DepthOptions::default()) {
-                online.add(&r);
-            }
-            if let Some(fnet) = frozen.as_mut() {
+            resample_depth(&depth, w, h, &mut self.up, fw, fh);
+            on = self.eval.evaluate(&frame.depth, &self.up, fw, fh, &opts);
+            if let Some(fnet) = self.frozen.as_mut() {
                 let d = fnet.predict(&img)?;
-                resample_depth(&d.data, w, h, &mut up, fw, fh);
-                if let Some(r) = eval.evaluate(&frame.depth, &up, fw, fh, &DepthOptions::default())
-                {
-                    baseline.add(&r);
-                }
+                resample_depth(&d.data, w, h, &mut self.up, fw, fh);
+                base = self.eval.evaluate(&frame.depth, &self.up, fw, fh, &opts);
             }
         }
-        let pose = nearest_pose(&gt, frame.timestamp)
+        on.iter().for_each(|r| self.online.add(r));
+        base.iter().for_each(|r| self.baseline.add(r));
+        let f = |r: Option<sol_metrics::depth::ImageDepthResult>| {
+            r.map_or((String::new(), String::new()), |r| {
+                (
+                    format!("{:.5}", r.metrics.abs_rel),
+                    format!("{:.5}", r.metrics.delta1),
+                )
+            })
+        };
+        let ((oa, od), (ba, bd)) = (f(on), f(base));
+        let steps = self.adapter.steps();
+        writeln!(self.frames_csv, "{},{oa},{od},{ba},{bd},{steps}", frame.seq)?;
+        self.frames_csv.flush()?;
+        let pose = nearest_pose(&self.gt, frame.timestamp)
             .with_context(|| format!("no ground-truth pose for frame {}", frame.seq))?;
-        let gray: Vec<f32> = frame
+        let gray = frame
             .pixels
             .chunks_exact(3)
             .map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
             .collect();
-        let seq = frame.seq;
-        let is_kf = seq > 0 && (seq as usize).is_multiple_of(args.every.max(1));
-        if adapt && stopped_at.is_none() && adapter.steps() < args.max_steps && is_kf {
-            // Neighbour: the newest kept frame at least `min_baseline` away (else the oldest).
-            let far = |k: &&Kept| {
-                (k.pose.translation.vector - pose.translation.vector).norm() >= args.min_baseline
-            };
-            let pick = ring.iter().rev().find(far).or(ring.front());
-            if let Some(s) = pick {
-                let t_s_from_t = s.pose.inverse() * pose;
-                let tg = Gray {
-                    data: &gray,
-                    w: fw,
-                    h: fh,
-                };
-                let sg = Gray {
-                    data: &s.gray,
-                    w: fw,
-                    h: fh,
-                };
-                let full = epipolar_matches(&cam, &tg, &sg, &t_s_from_t, &mp);
-                let (sx, sy) = (w as f32 / fw as f32, h as f32 / fh as f32);
-                let m = |u: f32, s: f32| (u + 0.5) * s - 0.5;
-                let matches: Vec<PixelMatch> = full
-                    .iter()
-                    .map(|p| PixelMatch {
-                        u_kf: m(p.u_kf, sx),
-                        v_kf: m(p.v_kf, sy),
-                        u_nb: m(p.u_nb, sx),
-                        v_nb: m(p.v_nb, sy),
-                    })
-                    .collect();
-                to_rgb8(&unit, w * h, &mut rgb_t);
-                to_rgb8(&s.unit, w * h, &mut rgb_s);
-                let t_t_from_s = t_s_from_t.inverse();
-                let sample = builder.build(&PairInputs {
-                    seq_t: seq,
-                    seq_s: s.seq,
-                    camera: &ncam,
-                    rgb_t: &rgb_t,
-                    rgb_s: &rgb_s,
-                    depth_t: &depth,
-                    depth_s: &s.depth,
-                    classes_t: None,
-                    instances_t: None,
-                    instances_s: None,
-                    matches: &matches,
-                    t_t_from_s: &t_t_from_s,
-                })?;
-                tracing_stats(seq, matches.len(), &sample.triangulation);
-                n_match += matches.len();
-                n_tri += sample.triangulation.accepted;
-                keyframes += 1;
-                if sample.triangulation.accepted >= 20 {
-                    adapter.push(sample)?;
-                }
-                for _ in 0..args.steps_per_keyframe {
-                    let Some(rep) = net.install(|| adapter.step(&trainable))? else {
-                        break;
-                    };
-                    let d = stop.push(rep.total);
-                    step_ms.push(rep.step_ms);
-                    writeln!(
-                        csv,
-                        "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:e},{:.6},{},{},{:.1},{}",
-                        rep.step,
-                        rep.total,
-                        rep.photometric,
-                        rep.smoothness,
-                        rep.geometric,
-                        rep.depth,
-                        rep.lr,
-                        d.ema,
-                        d.variance.map_or(String::new(), |v| format!("{v:.3e}")),
-                        d.stop as u8,
-                        rep.step_ms,
-                        seq
-                    )?;
-                    if rep.step % 10 == 0 {
-                        eprintln!(
-                            "step {} frame {} loss {:.4} (p {:.4} s {:.4} g {:.4} d {:.4}) {:.0} ms online AbsRel {:.4}",
-                            rep.step, seq, rep.total, rep.photometric, rep.smoothness,
-                            rep.geometric, rep.depth, rep.step_ms, online.mean.abs_rel
-                        );
-                    }
-                    if d.stop {
-                        stopped_at = d.stopped_at;
-                        break;
-                    }
-                }
-            }
-        }
-        ring.push_back(Kept {
-            seq,
+        Ok(Current {
+            seq: frame.seq,
             unit,
             gray,
             depth,
             pose,
+            size: (fw, fh),
+        })
+    }
+
+    /// On keyframes: pick a neighbour, match, build a sample, learn.
+    fn maybe_learn(&mut self, cur: &Current) -> Result<()> {
+        let a = self.args;
+        let is_kf = cur.seq > 0 && (cur.seq as usize).is_multiple_of(a.every.max(1));
+        let busy = self.monitor.stopped_at().is_some() || self.adapter.steps() >= a.max_steps;
+        if !self.adapt || busy || !is_kf {
+            return Ok(());
+        }
+        // Neighbour: the newest kept frame at least `min_baseline` away (else the oldest).
+        let here = cur.pose.translation.vector;
+        let far = |k: &&Kept| (k.pose.translation.vector - here).norm() >= a.min_baseline;
+        let Some(s) = self.ring.iter().rev().find(far).or(self.ring.front()) else {
+            return Ok(());
+        };
+        let t_s_from_t = s.pose.inverse() * cur.pose;
+        let matches = self.matches(cur, s, &t_s_from_t);
+        let (h, w) = self.hw;
+        let (mut rgb_t, mut rgb_s) = (Vec::new(), Vec::new());
+        to_rgb8(&cur.unit, w * h, &mut rgb_t);
+        to_rgb8(&s.unit, w * h, &mut rgb_s);
+        let t_t_from_s = t_s_from_t.inverse();
+        let sample = self.builder.build(&PairInputs {
+            seq_t: cur.seq,
+            seq_s: s.seq,
+            camera: &self.ncam,
+            rgb_t: &rgb_t,
+            rgb_s: &rgb_s,
+            depth_t: &cur.depth,
+            depth_s: &s.depth,
+            classes_t: None,
+            instances_t: None,
+            instances_s: None,
+            matches: &matches,
+            t_t_from_s: &t_t_from_s,
+        })?;
+        if std::env::var_os("ADAPT_DEBUG").is_some() {
+            eprintln!(
+                "kf {}: {} matches, {:?}",
+                cur.seq,
+                matches.len(),
+                sample.triangulation
+            );
+        }
+        self.counts.0 += 1;
+        self.counts.1 += matches.len();
+        self.counts.2 += sample.triangulation.accepted;
+        if sample.triangulation.accepted >= 20 {
+            self.adapter.push(sample)?;
+        }
+        self.learn(cur.seq)
+    }
+
+    /// Epipolar matches at full resolution, returned in network pixels.
+    fn matches(&self, cur: &Current, s: &Kept, t_s_from_t: &Isometry3<f64>) -> Vec<PixelMatch> {
+        let ((fw, fh), (h, w)) = (cur.size, self.hw);
+        let tg = Gray {
+            data: &cur.gray,
+            w: fw,
+            h: fh,
+        };
+        let sg = Gray {
+            data: &s.gray,
+            w: fw,
+            h: fh,
+        };
+        let full = epipolar_matches(&self.cam, &tg, &sg, t_s_from_t, &MatchParams::default());
+        let (sx, sy) = (w as f32 / fw as f32, h as f32 / fh as f32);
+        let m = |u: f32, s: f32| (u + 0.5) * s - 0.5;
+        full.iter()
+            .map(|p| PixelMatch {
+                u_kf: m(p.u_kf, sx),
+                v_kf: m(p.v_kf, sy),
+                u_nb: m(p.u_nb, sx),
+                v_nb: m(p.v_nb, sy),
+            })
+            .collect()
+    }
+
+    fn learn(&mut self, seq: u64) -> Result<()> {
+        let trainable = Trainable {
+            net: &self.net,
+            vars: self.vars.clone(),
+        };
+        for _ in 0..self.args.steps_per_keyframe {
+            let adapter = &mut self.adapter;
+            let Some(rep) = self.net.install(|| adapter.step(&trainable))? else {
+                break;
+            };
+            let row = LossRow {
+                keyframe_seq: seq,
+                ..LossRow::from(&rep)
+            };
+            let d = self.monitor.on_loss(&row)?;
+            if rep.step % 10 == 0 {
+                eprintln!(
+                    "step {} frame {seq} loss {:.4} (p {:.4} s {:.4} g {:.4} d {:.4}) {:.0} ms online AbsRel {:.4} baseline {:.4}",
+                    rep.step, rep.total, rep.photometric, rep.smoothness, rep.geometric,
+                    rep.depth, rep.step_ms, self.online.mean.abs_rel, self.baseline.mean.abs_rel
+                );
+            }
+            if d.stop {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    fn keep(&mut self, cur: Current) {
+        self.ring.push_back(Kept {
+            seq: cur.seq,
+            unit: cur.unit,
+            gray: cur.gray,
+            depth: cur.depth,
+            pose: cur.pose,
         });
-        while ring.len() > args.gap + 1 {
-            ring.pop_front();
+        while self.ring.len() > self.args.gap + 1 {
+            self.ring.pop_front();
         }
     }
-    Ok(Report {
-        supervision: "dataset ground-truth poses + epipolar NCC matches (no SLAM, no segmenter, no dataset depth in training)",
-        frames,
-        keyframes,
-        steps: adapter.steps(),
-        stopped_at,
-        online,
-        baseline: args.baseline.then_some(baseline),
-        step_ms_median: percentile(&mut step_ms.clone(), 0.5),
-        step_ms_p90: percentile(&mut step_ms, 0.9),
-        matches_mean: n_match as f64 / keyframes.max(1) as f64,
-        triangulated_mean: n_tri as f64 / keyframes.max(1) as f64,
-    })
-}
 
-fn tracing_stats(seq: u64, matches: usize, t: &sol_adapt::sdd::TriangulationStats) {
-    if std::env::var_os("ADAPT_DEBUG").is_some() {
-        eprintln!("kf {seq}: {matches} matches, {t:?}");
+    fn report(mut self, frames: usize) -> Report {
+        let _ = self.frames_csv.flush();
+        let (kf, nm, nt) = self.counts;
+        let times = self.monitor.step_time_ms();
+        Report {
+            supervision: "dataset ground-truth poses + epipolar NCC matches (no SLAM, no segmenter, no dataset depth in training)",
+            frames,
+            keyframes: kf,
+            steps: self.adapter.steps(),
+            stopped_at: self.monitor.stopped_at(),
+            online: self.online,
+            baseline: self.args.baseline.then_some(self.baseline),
+            step_ms_median: times.map(|t| t.0),
+            step_ms_p90: times.map(|t| t.1),
+            matches_mean: nm as f64 / kf.max(1) as f64,
+            triangulated_mean: nt as f64 / kf.max(1) as f64,
+        }
     }
 }
