@@ -200,7 +200,10 @@ impl OrbExtractor {
         let stride = self.pyramid.stride();
         if self.steered.as_ref().map(|s| s.stride()) != Some(stride) {
             self.steered = Some(SteeredPattern::new(&self.pairs, p.steer_bins, stride));
-            self.scores = vec![0u8; self.pyramid.image(0).len()];
+        }
+        let n = self.pyramid.image(0).len();
+        if self.scores.len() != n {
+            self.scores = vec![0u8; n];
         }
         Ok(())
     }

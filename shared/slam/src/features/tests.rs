@@ -491,3 +491,27 @@ fn ratio_test_and_uniqueness() {
     assert_eq!(m.iter().filter(|m| m.train == 0).count(), 1);
     assert_eq!(m.iter().find(|m| m.train == 0).map(|m| m.query), Some(0));
 }
+
+#[test]
+fn image_size_may_change_between_frames() {
+    let (img, w, h) = frame(0);
+    let mut orb = OrbExtractor::new(OrbParams::default()).unwrap();
+    let mut f = Features::default();
+    let full = extract(&img, w, h, None);
+    // Same width, fewer rows; then a taller image; then the original again.
+    let short = &img[..w * 360];
+    let mut tall = img.clone();
+    tall.extend_from_slice(&img[..w * 120]);
+    for (data, rows) in [
+        (&img[..], h),
+        (short, 360),
+        (&tall[..], h + 120),
+        (&img[..], h),
+    ] {
+        orb.extract(&GrayImageView::new(data, w, rows).unwrap(), None, &mut f)
+            .unwrap();
+        assert!(f.len() > 900, "{} features at {w}x{rows}", f.len());
+        assert!(f.keypoints.iter().all(|k| k.y < rows as f32));
+    }
+    assert_eq!(f, full, "back to the first size gives the first result");
+}
