@@ -40,6 +40,10 @@ pub struct AdapterParams {
     pub buffer_size: usize,
     /// Loss weights and switches.
     pub loss: LossParams,
+    /// Bring the network depth to SLAM units with a per-sample detached median factor before
+    /// the loss (see `loss` docs). False: the depth is taken to be in SLAM units already, so
+    /// the loss also anchors the network's scale to the SLAM's (the paper's direct L_d).
+    pub align_scale: bool,
 }
 
 impl Default for AdapterParams {
@@ -53,6 +57,7 @@ impl Default for AdapterParams {
             batch_size: 4,
             buffer_size: 16,
             loss: LossParams::default(),
+            align_scale: false,
         }
     }
 }
@@ -75,6 +80,7 @@ impl From<&sol_config::adapt::AdaptConfig> for AdapterParams {
                 lambda_depth: if ab.sdd { c.loss.lambda_depth } else { 0.0 },
                 use_weight: ab.dce,
             },
+            align_scale: c.loss.align_scale,
         }
     }
 }
@@ -272,7 +278,11 @@ impl Adapter {
         let depth_t = depth.narrow(0, 0, b).map_err(terr("split"))?;
         let depth_s = depth.narrow(0, b, b).map_err(terr("split"))?;
         let hints: Vec<f64> = picks.iter().map(|&i| self.buffer[i].scale_hint).collect();
-        let scale = median_scale(&depth_t, &dense, &hints)?;
+        let scale = if self.params.align_scale {
+            median_scale(&depth_t, &dense, &hints)?
+        } else {
+            Tensor::ones((b, 1, 1, 1), DType::F32, &self.device).map_err(terr("scale"))?
+        };
         let batch = PairBatch {
             image_t: &img_t,
             image_s: &img_s,

@@ -97,6 +97,11 @@ pub struct LossConfig {
     pub lambda_geometric: f64,
     /// λ3, densified-depth consistency (paper: 0.1).
     pub lambda_depth: f64,
+    /// Align the network depth to the SLAM scale per sample (detached median ratio) before
+    /// the loss. Default false: the network depth is supervised in SLAM units directly (the
+    /// paper's L_d), which also keeps the network's scale tied to the SLAM map; with
+    /// alignment the loss is scale-invariant and the network's scale drifts freely.
+    pub align_scale: bool,
 }
 
 impl Default for LossConfig {
@@ -106,6 +111,7 @@ impl Default for LossConfig {
             lambda_smooth: 0.1,
             lambda_geometric: 0.1,
             lambda_depth: 0.1,
+            align_scale: false,
         }
     }
 }

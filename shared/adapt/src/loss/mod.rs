@@ -11,6 +11,7 @@
 //! * `L_d = |1/D_t − 1/D_d|` over pixels where the densified depth is valid and `M = 1`.
 //!
 //! ## Scale
+//! (`AdapterParams::align_scale`, config `adapt.loss.align_scale`, default **off**.)
 //! The SLAM's poses and `D_d` share one (arbitrary monocular) scale, the network's depth has its
 //! own. Every depth entering the loss is first multiplied by a **per-sample, detached** factor
 //! `scale = median(D_d) / median(D_t)` over the valid SDD pixels ([`median_scale`]), which
