@@ -1,1 +1,332 @@
-fn main() {}
+//! sol-slam-service: the pseudo RGB-D SLAM as a process — a thin loop around
+//! [`sol_slam::Tracker`].
+//!
+//! - Subscribes to frames, depth maps (the camera's dataset depth when `camera.publish_depth`,
+//!   otherwise the depth service's predictions) and masks (labels of kind `DynamicMask`).
+//! - Publishes a `PoseMsg` per frame (a frame without a pose says so: state ≠ Ok and an
+//!   all-zero pose) and a keyframe bundle (`KeyframeHeader` + `[FeatureMatch]`) per keyframe.
+//! - Writes `<out>/trajectory.tum` (and `trajectory.kitti` for KITTI sources) line by line,
+//!   flushed; only posed frames are written.
+//! - Depth: tracking never waits for depth it does not need. Realtime mode uses the newest depth
+//!   map at most `slam.max_depth_age_frames` frames old (depth is only used to initialise and
+//!   for new keyframes). Lockstep mode waits (up to `slam.lockstep_depth_timeout_ms`) for the
+//!   exact frame's depth, then acknowledges the frame.
+//! - Resume after restart: the map is lost, but the trajectory written so far is kept; the new
+//!   map starts from the next frame with depth, placed at the last written pose (so the
+//!   trajectory continues, with a possible jump recorded in the log and the stats).
+
+mod params;
+mod trajectory;
+
+use anyhow::Context;
+use clap::Parser;
+use sol_config::run::RunMode;
+use sol_datasets::{open_dataset, DatasetKind, FrameSource, OpenOptions};
+use sol_ipc::lockstep::Acker;
+use sol_ipc::service::{init_tracing, ServiceArgs, ServiceContext};
+use sol_ipc::{topics, MsgPublisher, Publisher, Subscriber, TopicOptions};
+use sol_messages::{
+    DepthHeader, FeatureMatch, FrameHeader, KeyframeHeader, LabelKind, LabelsHeader, PixelFormat,
+    PoseMsg, ServiceKind, TrackingState as MsgState,
+};
+use sol_slam::features::{rgb_to_gray, GrayImageView};
+use sol_slam::{DepthView, KeyframeEvent, Tracker, TrackingState};
+use std::collections::VecDeque;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// Depth maps kept for late frames.
+const DEPTH_RING: usize = 8;
+
+#[derive(Parser, Debug)]
+#[command(name = "sol-slam-service")]
+struct Args {
+    #[command(flatten)]
+    service: ServiceArgs,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    init_tracing();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("slam: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// A depth map copied out of shared memory.
+struct DepthMap {
+    seq: u64,
+    width: usize,
+    height: usize,
+    data: Vec<f32>,
+}
+
+/// Depth maps received so far (newest last).
+#[derive(Default)]
+struct DepthRing {
+    maps: VecDeque<DepthMap>,
+}
+
+impl DepthRing {
+    fn drain(&mut self, sub: &mut Subscriber<DepthHeader, f32>) -> anyhow::Result<()> {
+        while let Some(d) = sub.try_recv()? {
+            self.push(d.header(), d.payload());
+        }
+        Ok(())
+    }
+
+    fn push(&mut self, h: &DepthHeader, payload: &[f32]) {
+        let mut m = if self.maps.len() >= DEPTH_RING {
+            self.maps.pop_front().unwrap_or_else(empty_map)
+        } else {
+            empty_map()
+        };
+        m.seq = h.frame_seq;
+        m.width = h.width as usize;
+        m.height = h.height as usize;
+        m.data.clear();
+        m.data.extend_from_slice(payload);
+        self.maps.push_back(m);
+    }
+
+    /// The exact frame's map, or the newest one at most `max_age` frames older.
+    fn for_frame(&self, seq: u64, max_age: u64) -> Option<&DepthMap> {
+        if let Some(m) = self.maps.iter().find(|m| m.seq == seq) {
+            return Some(m);
+        }
+        self.maps
+            .iter()
+            .filter(|m| m.seq <= seq && seq - m.seq <= max_age)
+            .max_by_key(|m| m.seq)
+    }
+}
+
+fn empty_map() -> DepthMap {
+    DepthMap {
+        seq: 0,
+        width: 0,
+        height: 0,
+        data: Vec::new(),
+    }
+}
+
+fn msg_state(s: TrackingState) -> MsgState {
+    match s {
+        TrackingState::NotInitialised => MsgState::NotInitialised,
+        TrackingState::Ok => MsgState::Ok,
+        TrackingState::RecentlyLost => MsgState::RecentlyLost,
+        TrackingState::Lost => MsgState::Lost,
+    }
+}
+
+fn pose_3x4(p: &nalgebra::Isometry3<f64>) -> [f64; 12] {
+    let m = p.to_homogeneous();
+    let mut out = [0.0; 12];
+    for r in 0..3 {
+        for c in 0..4 {
+            out[r * 4 + c] = m[(r, c)];
+        }
+    }
+    out
+}
+
+/// Publishes one keyframe bundle.
+fn publish_keyframe(
+    publisher: &Publisher<KeyframeHeader, FeatureMatch>,
+    ev: &KeyframeEvent,
+) -> anyhow::Result<()> {
+    let mut loan = publisher.loan(ev.matches.len())?;
+    *loan.header_mut() = KeyframeHeader {
+        keyframe_seq: ev.keyframe_seq,
+        neighbour_seq: ev.neighbour_seq,
+        keyframe_time_s: ev.keyframe_time_s,
+        neighbour_time_s: ev.neighbour_time_s,
+        t_kf_from_neighbour: pose_3x4(&ev.t_kf_from_neighbour),
+        publish_ns: 0,
+        origin: 0,
+        n_matches: ev.matches.len() as u32,
+        ..*loan.header_mut()
+    };
+    let matches: Vec<FeatureMatch> = ev
+        .matches
+        .iter()
+        .map(|m| FeatureMatch {
+            u_kf: m.u_kf,
+            v_kf: m.v_kf,
+            depth_kf: m.depth_kf,
+            u_nb: m.u_nb,
+            v_nb: m.v_nb,
+            depth_nb: m.depth_nb,
+        })
+        .collect();
+    loan.write_from_slice(&matches);
+    loan.send()?;
+    Ok(())
+}
+
+/// Ports of the service.
+struct Ports {
+    frames: Subscriber<FrameHeader, u8>,
+    depth: Subscriber<DepthHeader, f32>,
+    labels: Subscriber<LabelsHeader, u8>,
+    pose: MsgPublisher<PoseMsg>,
+    keyframes: Publisher<KeyframeHeader, FeatureMatch>,
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let mut ctx = ServiceContext::start(ServiceKind::Slam, args.service.clone())?;
+    let cfg = ctx.config.clone();
+    let dataset = cfg.run.dataset_path();
+    let src = open_dataset(&dataset, &OpenOptions::default())
+        .with_context(|| format!("opening {} for its calibration", dataset.display()))?;
+    let cam = src
+        .info()
+        .camera
+        .context("the dataset has no calibration")?;
+    let kitti = src.info().kind == DatasetKind::KittiOdometry;
+    let lockstep = cfg.run.mode == RunMode::Lockstep;
+    let mut tracker = Tracker::new(cam, params::tracker_params(&cfg, lockstep))?;
+
+    let topt = TopicOptions::from_config(&cfg);
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let depth_topic = if cfg.camera.publish_depth {
+        topics::SENSOR_DEPTH
+    } else {
+        topics::DEPTH
+    };
+    let mut ports = Ports {
+        frames: ctx.node.subscriber(topics::FRAMES, &topt)?,
+        depth: ctx.node.subscriber(depth_topic, &topt)?,
+        labels: ctx.node.subscriber(topics::LABELS, &topt)?,
+        pose: ctx.node.msg_publisher(topics::POSE, &topt)?,
+        keyframes: ctx
+            .node
+            .publisher(topics::KEYFRAMES, &topt.with_max_slice_len(4096))?,
+    };
+    let mut acker = if lockstep {
+        Some(Acker::new(&ctx.node, ServiceKind::Slam)?)
+    } else {
+        None
+    };
+
+    // Resume: keep the trajectory written so far, start the new map at its last pose.
+    let out = ctx.out_dir.clone();
+    let tum_path = out.join("trajectory.tum");
+    if let Some((t, pose)) = trajectory::last_pose(&tum_path) {
+        tracing::warn!(
+            last_time = t,
+            "resuming: map lost, trajectory continues from its last pose"
+        );
+        tracker.set_initial_pose(0, pose);
+        ctx.stats.info.insert("resumed".into(), "true".into());
+    }
+    let mut writer = trajectory::TrajectoryWriter::open(&out, kitti)?;
+    let mut ring = DepthRing::default();
+    let mut gray = vec![0u8; w * h];
+    let mut mask: Vec<u8> = Vec::new();
+    let max_age = cfg.slam.max_depth_age_frames;
+    let depth_timeout = Duration::from_millis(cfg.slam.lockstep_depth_timeout_ms);
+    let mut breaks_seen = 0;
+    while ctx.running() {
+        let Some(frame) = ports.frames.recv_timeout(ctx.poll_interval())? else {
+            continue;
+        };
+        let hdr = *frame.header();
+        let (fw, fh) = (hdr.width as usize, hdr.height as usize);
+        let pixels = frame.payload();
+        let image = match hdr.format {
+            PixelFormat::Gray8 => GrayImageView::with_stride(pixels, fw, fh, hdr.stride as usize)?,
+            PixelFormat::Rgb8 => {
+                gray.resize(fw * fh, 0);
+                rgb_to_gray(pixels, fw, fh, &mut gray)?;
+                GrayImageView::new(&gray, fw, fh)?
+            }
+        };
+        // Depth: in lockstep wait for this frame's map; otherwise take what is there.
+        ring.drain(&mut ports.depth)?;
+        if lockstep && ring.maps.iter().all(|m| m.seq != hdr.seq) {
+            let deadline = Instant::now() + depth_timeout;
+            while Instant::now() < deadline && ctx.running() {
+                if let Some(d) = ports.depth.recv_timeout(ctx.poll_interval())? {
+                    let found = d.header().frame_seq == hdr.seq;
+                    ring.push(d.header(), d.payload());
+                    if found {
+                        break;
+                    }
+                }
+            }
+        }
+        let depth = ring
+            .for_frame(hdr.seq, if lockstep { 0 } else { max_age })
+            .filter(|m| m.width > 0 && m.height > 0 && m.data.len() == m.width * m.height);
+        let depth_view = match depth {
+            Some(m) => Some(DepthView::new(&m.data, m.width, m.height)?),
+            None => None,
+        };
+        // Masks: only the exact frame's dynamic mask at the image size.
+        let mut use_mask = false;
+        if cfg.slam.use_masks {
+            while let Some(l) = ports.labels.try_recv()? {
+                let lh = l.header();
+                if lh.kind == LabelKind::DynamicMask
+                    && lh.frame_seq == hdr.seq
+                    && lh.width as usize == fw
+                    && lh.height as usize == fh
+                {
+                    mask.clear();
+                    mask.extend_from_slice(l.payload());
+                    use_mask = true;
+                }
+            }
+        }
+        let r = tracker.track(
+            hdr.seq,
+            hdr.dataset_time_s,
+            &image,
+            depth_view.as_ref(),
+            use_mask.then_some(mask.as_slice()),
+        )?;
+        drop(frame);
+        ctx.stats.add("frames_tracked", 1);
+        if r.pose.is_none() {
+            ctx.stats.add("frames_without_pose", 1);
+        }
+        let pose = r.pose.map(|p| pose_3x4(&p)).unwrap_or([0.0; 12]);
+        ports.pose.send(PoseMsg {
+            frame_seq: hdr.seq,
+            dataset_time_s: hdr.dataset_time_s,
+            camera_to_world: pose,
+            publish_ns: 0,
+            origin: 0,
+            state: msg_state(r.state),
+            reserved: 0,
+        })?;
+        if let Some(p) = r.pose {
+            writer.write(hdr.dataset_time_s, &p)?;
+        }
+        if let Some(ev) = &r.keyframe_event {
+            publish_keyframe(&ports.keyframes, ev)?;
+            ctx.stats.add("keyframes", 1);
+        }
+        if tracker.breaks().len() > breaks_seen {
+            breaks_seen = tracker.breaks().len();
+            ctx.stats.add("trajectory_breaks", 1);
+            tracing::warn!(
+                seq = hdr.seq,
+                "tracking lost; new map started, trajectory continues"
+            );
+        }
+        ctx.set_last_seq(hdr.seq);
+        if let Some(a) = acker.as_mut() {
+            a.ack(hdr.seq)?;
+        }
+    }
+    tracker.wait_for_mapping()?;
+    tracing::info!(path = %writer.tum_path.display(), "trajectory written");
+    ctx.finish()?;
+    Ok(())
+}

@@ -4,17 +4,57 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// Settings of the `[slam]` section; `Default` holds the documented defaults.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct SlamConfig {
     /// ORB extraction and matching parameters.
     pub orb: crate::orb::OrbConfig,
+    /// Newest depth map accepted for a frame, in frames behind it (realtime mode; tracking never
+    /// waits for depth it does not need — only initialisation and keyframes use depth).
+    pub max_depth_age_frames: u64,
+    /// Lockstep mode: how long to wait for the exact frame's depth map before going on without.
+    pub lockstep_depth_timeout_ms: u64,
+    /// Keyframe when tracked points fall below this fraction of the reference keyframe's.
+    pub keyframe_ratio: f32,
+    /// Covisible keyframes optimised with a new keyframe by local BA.
+    pub local_ba_keyframes: usize,
+    /// Use dynamic masks (labels topic, kind DynamicMask) to exclude features.
+    pub use_masks: bool,
+}
+
+impl Default for SlamConfig {
+    fn default() -> Self {
+        Self {
+            orb: Default::default(),
+            max_depth_age_frames: 3,
+            lockstep_depth_timeout_ms: 5000,
+            keyframe_ratio: 0.9,
+            local_ba_keyframes: 1,
+            use_masks: true,
+        }
+    }
 }
 
 impl SlamConfig {
     /// Checks value ranges; `origin` names the file in errors.
     pub fn validate(&self, origin: &Path) -> Result<(), crate::ConfigError> {
         self.orb.validate(origin)?;
+        if !(self.keyframe_ratio > 0.0 && self.keyframe_ratio <= 1.0) {
+            return Err(crate::invalid(
+                origin,
+                "slam.keyframe_ratio",
+                self.keyframe_ratio,
+                "must be in (0, 1]",
+            ));
+        }
+        if self.lockstep_depth_timeout_ms == 0 {
+            return Err(crate::invalid(
+                origin,
+                "slam.lockstep_depth_timeout_ms",
+                0,
+                "must be positive",
+            ));
+        }
         Ok(())
     }
 }

@@ -22,7 +22,7 @@ impl Tracker {
             .last_ok
             .map(|(_, p)| p)
             .unwrap_or_else(nalgebra::Isometry3::identity);
-        if self.state == TrackingState::Lost || self.last_ok.is_some() {
+        if self.state == TrackingState::Lost {
             self.breaks.push(TrackBreak {
                 last_ok_seq: self.last_ok.map(|(s, _)| s),
                 reinit_seq: self.current.seq,

@@ -152,6 +152,13 @@ impl Tracker {
         })
     }
 
+    /// Places the next map at `camera_to_world` (used when a restarted service resumes a
+    /// trajectory: the old map is gone, the new one starts where the trajectory ended).
+    /// Only meaningful before the first initialisation; it records no break.
+    pub fn set_initial_pose(&mut self, seq: u64, camera_to_world: Isometry3<f64>) {
+        self.last_ok = Some((seq, normalized(&camera_to_world.inverse())));
+    }
+
     /// Current state.
     pub fn state(&self) -> TrackingState {
         self.state
