@@ -4,7 +4,7 @@
 use crate::error::{NetError, Result};
 use crate::graph::{GraphReader, Normalization};
 use crate::layers::Conv;
-use crate::ops::NearestOp;
+use crate::ops::{NearestOp, UpsampleAddOp};
 use crate::preprocess::{ImageRef, Preprocessor};
 use crate::refiner::{RefinedConv, RefinerInit};
 use crate::weights::WeightFile;
@@ -132,6 +132,9 @@ impl DepthNet {
                     .ok_or_else(|| g.err("skip input is not an encoder block output"))?;
                 g.check_inputs(&add, &[other, rz.output])
                     .or_else(|_| g.check_inputs(&add, &[rz.output, other]))?;
+                if g.shape(other)?[..2] != [uh, uw] {
+                    return Err(g.err("skip tensor size differs from the resize output"));
+                }
                 skip = Some(k);
                 prev = add.output;
             }
@@ -221,13 +224,13 @@ impl DepthNet {
         }
         for d in &self.decoder {
             y = d.pw.forward(&d.dw.forward(&y)?)?;
-            y = y.apply_op1(NearestOp {
-                ho: d.up.0,
-                wo: d.up.1,
-            })?;
-            if let Some(k) = d.skip {
-                y = (&feats[k] + y)?;
-            }
+            y = match d.skip {
+                Some(k) => y.apply_op2(&feats[k], UpsampleAddOp)?,
+                None => y.apply_op1(NearestOp {
+                    ho: d.up.0,
+                    wo: d.up.1,
+                })?,
+            };
         }
         self.head.forward(&y)
     }
@@ -248,6 +251,12 @@ impl DepthNet {
         out.data.clear();
         out.data.extend(y.flatten_all()?.to_vec1::<f32>()?);
         Ok(())
+    }
+
+    /// The normalised planar `3 × H × W` input of the last [`Self::predict_into`] /
+    /// [`Self::input_tensor`] call (what the adaptation keeps of a frame).
+    pub fn last_input(&self) -> &[f32] {
+        self.pre.buffer()
     }
 
     /// Predicts depth for one image.

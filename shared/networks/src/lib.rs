@@ -1,7 +1,59 @@
 //! sol-networks: the networks of sol in candle on the CPU — R-DepthNet (FastDepth with
-//! low-rank refiners) and the DeepLab segmenters — with fast custom kernels.
+//! low-rank refiners) and the two DeepLab segmenters — with fast custom kernels.
 //!
-//! See the README section at the end of this doc for the public API.
+//! # Models
+//! Each model folder (`<models_dir>/<name>/`, default `../shared/models`) holds
+//! `weights.safetensors` and `graph.json`. The architectures are typed Rust ([`fastdepth`]:
+//! `DwSeparable` encoder blocks and `NnConv5` decoder blocks; [`segmenter`]: inverted-bottleneck
+//! blocks and an image-pooling ASPP head). A [`graph::GraphReader`] walks `graph.json` in
+//! execution order while the typed code builds its layers, so a graph that does not match the
+//! architecture, or a missing / mis-shaped tensor, fails at load with the file, op index and
+//! tensor name. TensorFlow `SAME` padding (asymmetric at stride 2), explicit `PAD` ops,
+//! dilation, fused activations, the nearest / bilinear (align-corners) resize modes and the
+//! input normalisation are taken from the graph.
+//!
+//! Reference outputs are reproduced (tests in the default suite): FastDepth max abs error
+//! 6e-6 m on both reference images; both segmenters 100 % of pixels.
+//!
+//! # Kernels
+//! Frozen convolutions are candle custom ops ([`ops`]) over raw kernels ([`kernels`]):
+//! pointwise and dense (im2col) convs call `gemm` directly (AVX-512/AVX2 runtime-detected),
+//! depthwise convs use a register-blocked AVX2+FMA kernel. Their backward passes return only
+//! the input gradient — no weight gradient is ever computed for pre-trained weights.
+//!
+//! # Refiners
+//! See [`refiner`]: LoRA `h = W0 x + (α/r)·B(A x)` on every dense / pointwise conv (B zero,
+//! A Gaussian, seeded), a per-channel scale-and-shift on depthwise convs (why: see the module
+//! docs). A refined layer is one fused op ([`refined_ops`]) whose refiner is merged into the
+//! frozen weights, so a fresh refiner reproduces the frozen network bit for bit.
+//!
+//! # API
+//! ```no_run
+//! use sol_networks::{Adam, AdamParams, DepthNet, ImageRef, PixelLayout, Segmenter};
+//! # fn main() -> sol_networks::Result<()> {
+//! let cfg = sol_config::depth::DepthConfig::default();
+//! let models = std::path::Path::new("../shared/models");
+//! let mut net = DepthNet::load(models, &cfg)?;           // refiners per cfg.refiner
+//! let px = vec![0u8; 640 * 480 * 3];
+//! let img = ImageRef::packed(640, 480, PixelLayout::Rgb8, &px);
+//! let depth = net.predict(&img)?;                          // metres, 224×224
+//! // Training: N×3×224×224 input normalised as net.normalization() → N×1×224×224 metres.
+//! let x = net.input_tensor(&img)?;
+//! let mut adam = Adam::new(net.named_refiner_vars(), AdamParams::default())?; // β 0.9/0.99
+//! let loss = net.forward(&x)?.mean_all()?;
+//! let grads = net.install(|| loss.backward())?;          // run backward in the net's pool
+//! adam.step(&grads)?;
+//! adam.set_lr(1e-5);
+//! net.save_refiners(std::path::Path::new("refiners.safetensors"), Some(&adam))?;
+//! let state = net.refiner_state()?;                        // swap between two inferences:
+//! net.set_refiner_state(&state)?;
+//! let mut seg = Segmenter::load(models, &cfg.segmenter, 1)?;
+//! let s = seg.segment(&img)?;   // classes, confidence, instance_map, instances at 640×480
+//! # let _ = (depth, s); Ok(()) }
+//! ```
+//! Camera intrinsics at the network resolution: `camera.resized(224, 224)`
+//! (`sol_geometry::camera::PinholeCamera`); depth back to the image:
+//! [`preprocess::upsample_map`].
 #![warn(missing_docs)]
 
 pub mod adam;

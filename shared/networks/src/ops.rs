@@ -14,6 +14,12 @@ use std::sync::Arc;
 
 type CResult<T> = candle_core::Result<T>;
 
+/// A zeroed vector of `n` floats for a kernel output (one place to change the allocation
+/// strategy of every op).
+pub(crate) fn output_buffer(n: usize) -> Vec<f32> {
+    vec![0.0; n]
+}
+
 /// The contiguous `f32` data of a storage/layout pair and its 4-D dims.
 fn slice4<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> CResult<(&'a [f32], [usize; 4])> {
     let data = s.as_slice::<f32>()?;
@@ -69,7 +75,7 @@ impl CustomOp1 for DepthwiseOp {
             w,
             win: self.win,
         };
-        let mut out = vec![0.0f32; n * c * ho * wo];
+        let mut out = output_buffer(n * c * ho * wo);
         depthwise::forward(&shape, x, &self.w.weight, &self.w.bias, self.act, &mut out);
         Ok((CpuStorage::F32(out), Shape::from((n, c, ho, wo))))
     }
@@ -104,7 +110,7 @@ impl CustomOp1 for DepthwiseBackOp {
             w,
             win: self.fwd.win,
         };
-        let mut out = vec![0.0f32; n * c * h * w];
+        let mut out = output_buffer(n * c * h * w);
         depthwise::backward_input(&shape, g, &self.fwd.w.weight, &mut out);
         Ok((CpuStorage::F32(out), Shape::from((n, c, h, w))))
     }
@@ -138,7 +144,7 @@ impl CustomOp1 for PointwiseOp {
             cout: self.cout,
             hw: h * w,
         };
-        let mut out = vec![0.0f32; n * self.cout * h * w];
+        let mut out = output_buffer(n * self.cout * h * w);
         if !pointwise::forward(&shape, x, &self.w.weight, &self.w.bias, self.act, &mut out) {
             bail!("sol-pointwise: operand size mismatch")
         }
@@ -165,7 +171,7 @@ impl CustomOp1 for PointwiseBackOp {
             cout: self.0.cout,
             hw: h * w,
         };
-        let mut out = vec![0.0f32; n * self.0.cin * h * w];
+        let mut out = output_buffer(n * self.0.cin * h * w);
         if !pointwise::backward_input(&shape, g, &self.0.w.weight, &mut out) {
             bail!("sol-pointwise-bwd: operand size mismatch")
         }
@@ -213,8 +219,8 @@ impl CustomOp1 for DenseOp {
         }
         let sh = self.shape(n, h, w);
         let (ho, wo) = self.win.output_size(h, w);
-        let mut cols = vec![0.0f32; sh.col_rows() * ho * wo];
-        let mut out = vec![0.0f32; n * self.cout * ho * wo];
+        let mut cols = output_buffer(sh.col_rows() * ho * wo);
+        let mut out = output_buffer(n * self.cout * ho * wo);
         let (wt, b) = (&self.w.weight, &self.w.bias);
         if !im2col::forward(&sh, x, wt, b, self.act, &mut cols, &mut out) {
             bail!("sol-dense-conv: operand size mismatch")
@@ -248,8 +254,8 @@ impl CustomOp1 for DenseBackOp {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> CResult<(CpuStorage, Shape)> {
         let (g, [n, _, ho, wo]) = slice4(s, l, self.name())?;
         let sh = self.fwd.shape(self.n, self.h, self.w);
-        let mut cols = vec![0.0f32; sh.col_rows() * ho * wo];
-        let mut out = vec![0.0f32; n * self.fwd.cin * self.h * self.w];
+        let mut cols = output_buffer(sh.col_rows() * ho * wo);
+        let mut out = output_buffer(n * self.fwd.cin * self.h * self.w);
         if !im2col::backward_input(&sh, g, &self.fwd.w.weight, &mut cols, &mut out) {
             bail!("sol-dense-conv-bwd: operand size mismatch")
         }
@@ -283,7 +289,7 @@ impl CustomOp1 for Im2colOp {
         };
         let (ho, wo) = self.win.output_size(h, w);
         let per = sh.col_rows() * ho * wo;
-        let mut out = vec![0.0f32; n * per];
+        let mut out = output_buffer(n * per);
         for b in 0..n {
             let img = &x[b * c * h * w..(b + 1) * c * h * w];
             im2col::im2col(&sh, img, &mut out[b * per..(b + 1) * per]);
@@ -367,7 +373,7 @@ impl CustomOp1 for NearestOp {
     }
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> CResult<(CpuStorage, Shape)> {
         let (x, [n, c, h, w]) = slice4(s, l, self.name())?;
-        let mut out = vec![0.0f32; n * c * self.ho * self.wo];
+        let mut out = output_buffer(n * c * self.ho * self.wo);
         resize::nearest_forward(n * c, (h, w), (self.ho, self.wo), x, &mut out);
         Ok((CpuStorage::F32(out), Shape::from((n, c, self.ho, self.wo))))
     }
@@ -392,8 +398,48 @@ impl CustomOp1 for NearestBackOp {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> CResult<(CpuStorage, Shape)> {
         let (g, [_, _, ho, wo]) = slice4(s, l, self.name())?;
         let [n, c, h, w] = self.in_dims;
-        let mut out = vec![0.0f32; n * c * h * w];
+        let mut out = output_buffer(n * c * h * w);
         resize::nearest_backward(n * c, (h, w), (ho, wo), g, &mut out);
         Ok((CpuStorage::F32(out), Shape::from((n, c, h, w))))
+    }
+}
+
+/// `nearest(x) + skip` in one pass (FastDepth's decoder: resize then additive skip).
+pub struct UpsampleAddOp;
+
+impl CustomOp2 for UpsampleAddOp {
+    fn name(&self) -> &'static str {
+        "sol-upsample-add"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let (x, [n, c, h, w]) = slice4(s1, l1, self.name())?;
+        let (skip, [n2, c2, ho, wo]) = slice4(s2, l2, self.name())?;
+        if n != n2 || c != c2 {
+            bail!("sol-upsample-add: {:?} vs {:?}", l1.dims(), l2.dims())
+        }
+        let mut out = output_buffer(n * c * ho * wo);
+        resize::nearest_forward(n * c, (h, w), (ho, wo), x, &mut out);
+        out.iter_mut().zip(skip).for_each(|(o, &s)| *o += s);
+        Ok((CpuStorage::F32(out), Shape::from((n, c, ho, wo))))
+    }
+    fn bwd(
+        &self,
+        x: &Tensor,
+        _skip: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
+        let (n, c, h, w) = x.dims4()?;
+        let g = grad.contiguous()?;
+        let gx = g.apply_op1_no_bwd(&NearestBackOp {
+            in_dims: [n, c, h, w],
+        })?;
+        Ok((Some(gx), Some(g)))
     }
 }

@@ -98,6 +98,11 @@ impl Preprocessor {
         }
     }
 
+    /// The buffer written by the last [`Self::run`].
+    pub fn buffer(&self) -> &[f32] {
+        &self.buffer
+    }
+
     /// Resizes and normalises `img` into the internal `3 × H × W` planar buffer and returns it.
     pub fn run(&mut self, img: &ImageRef<'_>) -> Result<&[f32]> {
         img.validate()?;

@@ -16,7 +16,7 @@ use crate::kernels::{
     pointwise::{self, sgemm, MatRef, PwShape},
     Window,
 };
-use crate::ops::FrozenWeights;
+use crate::ops::{output_buffer, FrozenWeights};
 use candle_core::{bail, CpuStorage, CustomOp3, Device, Layout, Shape, Storage, Tensor};
 use std::sync::Arc;
 
@@ -136,7 +136,7 @@ impl CustomOp3 for LoraConvOp {
         }
         let wm = self.merged(data(s2, l2, self.name())?, data(s3, l3, self.name())?)?;
         let (ho, wo) = self.out_hw(h, w);
-        let mut out = vec![0.0f32; n * self.cout * ho * wo];
+        let mut out = output_buffer(n * self.cout * ho * wo);
         let ok = match self.shape {
             LoraShape::Pointwise => {
                 let sh = PwShape {
@@ -156,7 +156,7 @@ impl CustomOp3 for LoraConvOp {
                     w,
                     win,
                 };
-                let mut cols = vec![0.0f32; sh.col_rows() * ho * wo];
+                let mut cols = output_buffer(sh.col_rows() * ho * wo);
                 im2col::forward(&sh, x, &wm, &self.w.bias, self.act, &mut cols, &mut out)
             }
         };
@@ -301,7 +301,7 @@ impl CustomOp3 for LoraConvOp {
                     w,
                     win,
                 };
-                let mut cols = vec![0.0f32; k * hw];
+                let mut cols = output_buffer(k * hw);
                 im2col::backward_input(&sh, &g, &wm, &mut cols, &mut dx)
             }
         };
@@ -395,7 +395,7 @@ impl CustomOp3 for ScaleShiftDwOp {
             w,
             win: self.win,
         };
-        let mut out = vec![0.0f32; n * c * ho * wo];
+        let mut out = output_buffer(n * c * ho * wo);
         depthwise::forward(&sh, x, &wm, &bm, self.act, &mut out);
         Ok((CpuStorage::F32(out), Shape::from((n, c, ho, wo))))
     }

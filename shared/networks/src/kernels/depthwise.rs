@@ -61,8 +61,12 @@ fn plane_forward<const FMA: bool>(
     // (plus LANES of slack so a full lane block never reads past the end).
     let cols = pw.div_ceil(st) + LANES;
     let plane_len = st * ph * cols;
-    scratch.buf.clear();
-    scratch.buf.resize(plane_len, 0.0);
+    // Every plane of a layer writes the same interior positions, so the zero borders survive
+    // from one plane to the next: zero only when the geometry changes.
+    if scratch.buf.len() != plane_len {
+        scratch.buf.clear();
+        scratch.buf.resize(plane_len, 0.0);
+    }
     let buf = &mut scratch.buf;
     for y in 0..h {
         let py = y + win.pad.top;

@@ -113,9 +113,6 @@ pub fn forward(
             cols,
         );
         let o = &mut out[b * s.cout * hw..(b + 1) * s.cout * hw];
-        for (row, &bv) in o.chunks_mut(hw).zip(bias) {
-            row.fill(bv);
-        }
         let ok = sgemm(
             s.cout,
             hw,
@@ -131,12 +128,12 @@ pub fn forward(
                 rs: hw,
                 cs: 1,
             },
-            true,
+            false,
         );
         if !ok {
             return false;
         }
-        act.apply(o);
+        super::pointwise::bias_act(o, hw, bias, act);
     }
     true
 }

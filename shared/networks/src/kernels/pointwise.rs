@@ -102,9 +102,6 @@ pub fn forward(
 ) -> bool {
     for b in 0..s.n {
         let o = &mut out[b * s.cout * s.hw..(b + 1) * s.cout * s.hw];
-        for (row, &bv) in o.chunks_mut(s.hw).zip(bias) {
-            row.fill(bv);
-        }
         let x = &input[b * s.cin * s.hw..(b + 1) * s.cin * s.hw];
         let ok = sgemm(
             s.cout,
@@ -121,14 +118,46 @@ pub fn forward(
                 rs: s.hw,
                 cs: 1,
             },
-            true,
+            false,
         );
         if !ok {
             return false;
         }
-        act.apply(o);
+        bias_act(o, s.hw, bias, act);
     }
     true
+}
+
+/// `v = act(v + bias[row])` over `rows × hw` values, in one pass.
+pub fn bias_act(o: &mut [f32], hw: usize, bias: &[f32], act: Activation) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 is available (checked at runtime just above).
+        unsafe { bias_act_avx2(o, hw, bias, act) };
+        return;
+    }
+    bias_act_generic(o, hw, bias, act);
+}
+
+#[inline(always)]
+fn bias_act_generic(o: &mut [f32], hw: usize, bias: &[f32], act: Activation) {
+    let (lo, hi) = match act {
+        Activation::None => (f32::NEG_INFINITY, f32::INFINITY),
+        Activation::Relu => (0.0, f32::INFINITY),
+        Activation::Relu6 => (0.0, 6.0),
+    };
+    for (row, &b) in o.chunks_mut(hw).zip(bias) {
+        for v in row {
+            *v = (*v + b).max(lo).min(hi);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+/// AVX2 build of [`bias_act_generic`].
+unsafe fn bias_act_avx2(o: &mut [f32], hw: usize, bias: &[f32], act: Activation) {
+    bias_act_generic(o, hw, bias, act)
 }
 
 /// Input gradient `grad_in = Wᵀ · grad_out` for every image (overwrites `grad_in`).

@@ -107,7 +107,9 @@ pub fn bilinear_taps(in_len: usize, out_len: usize, align_corners: bool) -> Vec<
 }
 
 /// Bilinearly upsamples `[C, h, w]` logits to the taps' resolution and writes, per output
-/// pixel, the arg-max class and its softmax probability.
+/// pixel, the arg-max class and its confidence: the softmax probability of that class,
+/// computed at the logits' resolution and interpolated like the logits (one `exp` per
+/// low-resolution value instead of C per output pixel).
 pub fn upsample_argmax(
     logits: &[f32],
     classes: usize,
@@ -118,33 +120,58 @@ pub fn upsample_argmax(
     conf_out: &mut [f32],
 ) {
     let wo = xs.len();
-    let mut row0 = vec![0.0f32; classes * w];
-    let mut vals = vec![0.0f32; classes];
-    for (oy, ty) in ys.iter().enumerate() {
-        // Interpolate the two source rows once per output row for every class.
+    let plane = h * w;
+    let mut prob = vec![0.0f32; classes * plane];
+    for p in 0..plane {
+        let m = (0..classes)
+            .map(|c| logits[c * plane + p])
+            .fold(f32::NEG_INFINITY, f32::max);
+        let mut sum = 0.0;
         for c in 0..classes {
-            let plane = &logits[c * h * w..(c + 1) * h * w];
-            let r0 = &plane[ty.i0 * w..(ty.i0 + 1) * w];
-            let r1 = &plane[ty.i1 * w..(ty.i1 + 1) * w];
+            let e = (logits[c * plane + p] - m).exp();
+            prob[c * plane + p] = e;
+            sum += e;
+        }
+        for c in 0..classes {
+            prob[c * plane + p] /= sum;
+        }
+    }
+    // Interpolated along y once per output row, pixel-major ([w][C]) so that the per-pixel
+    // arg-max reads contiguous memory.
+    let mut row = vec![0.0f32; w * classes];
+    let mut prow = vec![0.0f32; w * classes];
+    for (oy, ty) in ys.iter().enumerate() {
+        for c in 0..classes {
+            let (l0, l1) = (
+                &logits[c * plane + ty.i0 * w..],
+                &logits[c * plane + ty.i1 * w..],
+            );
+            let (p0, p1) = (
+                &prob[c * plane + ty.i0 * w..],
+                &prob[c * plane + ty.i1 * w..],
+            );
             for x in 0..w {
-                row0[c * w + x] = r0[x] + ty.f * (r1[x] - r0[x]);
+                row[x * classes + c] = l0[x] + ty.f * (l1[x] - l0[x]);
+                prow[x * classes + c] = p0[x] + ty.f * (p1[x] - p0[x]);
             }
         }
         for (ox, tx) in xs.iter().enumerate() {
+            let (a, b) = (
+                &row[tx.i0 * classes..][..classes],
+                &row[tx.i1 * classes..][..classes],
+            );
             let mut best = 0usize;
             let mut best_v = f32::NEG_INFINITY;
-            for (c, v) in vals.iter_mut().enumerate() {
-                let a = row0[c * w + tx.i0];
-                let b = row0[c * w + tx.i1];
-                *v = a + tx.f * (b - a);
-                if *v > best_v {
-                    best_v = *v;
+            for c in 0..classes {
+                let v = a[c] + tx.f * (b[c] - a[c]);
+                if v > best_v {
+                    best_v = v;
                     best = c;
                 }
             }
-            let denom: f32 = vals.iter().map(|&v| (v - best_v).exp()).sum();
+            let (pa, pb) = (prow[tx.i0 * classes + best], prow[tx.i1 * classes + best]);
             class_out[oy * wo + ox] = best as u8;
-            conf_out[oy * wo + ox] = 1.0 / denom;
+            conf_out[oy * wo + ox] = pa + tx.f * (pb - pa);
         }
     }
 }
