@@ -1,0 +1,347 @@
+//! The inference half of the depth service: frame in → depth (and labels) out.
+//!
+//! The seam for adaptation: [`crate::adapt::AdaptHalf::between_frames`] is called before every
+//! inference and may swap new refiner weights into the network (`DepthNet::set_refiner_state`);
+//! nothing else in this file knows about learning.
+
+use crate::adapt::AdaptHalf;
+use anyhow::{Context, Result};
+use sol_config::run::RunMode;
+use sol_datasets::{open_dataset, FrameSource, OpenOptions};
+use sol_ipc::lockstep::Acker;
+use sol_ipc::service::ServiceContext;
+use sol_ipc::{topics, DeliveryMode, MsgPublisher, Publisher, Subscriber, TopicOptions};
+use sol_messages::{
+    DepthHeader, FeatureMatch, FrameHeader, KeyframeHeader, LabelKind, LabelsHeader, LossReport,
+    PixelFormat,
+};
+use sol_networks::preprocess::upsample_map;
+use sol_networks::{DepthMap, DepthNet, ImageRef, PixelLayout, Segmentation, Segmenter};
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// A recent frame kept so that a keyframe announced later can still be segmented.
+struct Cached {
+    seq: u64,
+    time: f64,
+    width: usize,
+    height: usize,
+    layout: PixelLayout,
+    pixels: Vec<u8>,
+}
+
+/// Ports, networks and reusable buffers of the depth service.
+pub struct DepthService {
+    net: DepthNet,
+    seg: Option<Segmenter>,
+    frames: Subscriber<FrameHeader, u8>,
+    keyframes: Subscriber<KeyframeHeader, FeatureMatch>,
+    depth_pub: Publisher<DepthHeader, f32>,
+    labels_pub: Publisher<LabelsHeader, u8>,
+    loss_pub: MsgPublisher<LossReport>,
+    acker: Option<Acker>,
+    latest: bool,
+    save_dir: Option<PathBuf>,
+    labels_every: u64,
+    labels_on_keyframes: bool,
+    adapt: Option<AdaptHalf>,
+    cache: VecDeque<Cached>,
+    depth: DepthMap,
+    full: Vec<f32>,
+    png: Vec<u8>,
+    segmentation: Segmentation,
+    small_classes: Vec<u8>,
+    small_instances: Vec<u8>,
+    processed: u64,
+}
+
+const CACHE_FRAMES: usize = 32;
+
+impl DepthService {
+    /// Loads the networks and opens the ports.
+    pub fn new(ctx: &ServiceContext) -> Result<Self> {
+        let cfg = &ctx.config;
+        let models = cfg.depth.models_dir(&cfg.run.shared_dir);
+        let net = DepthNet::load(&models, &cfg.depth).context("loading the depth network")?;
+        let wants_labels =
+            cfg.depth.labels_every > 0 || cfg.depth.labels_on_keyframes || cfg.run.adapt;
+        let seg = if wants_labels {
+            Some(
+                Segmenter::load(&models, &cfg.depth.segmenter, cfg.depth.threads)
+                    .context("loading the segmenter")?,
+            )
+        } else {
+            None
+        };
+        let opts = TopicOptions::from_config(cfg);
+        let latest = matches!(opts.mode, DeliveryMode::Latest);
+        let node = &ctx.node;
+        let acker = (cfg.run.mode == RunMode::Lockstep)
+            .then(|| Acker::new(node, ctx.kind))
+            .transpose()?;
+        let save_dir = cfg.run.save_depth.then(|| ctx.out_dir.join("depth"));
+        if let Some(d) = &save_dir {
+            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+        }
+        let adapt = if cfg.run.adapt {
+            let src = open_dataset(&cfg.run.dataset_path(), &OpenOptions::default())
+                .context("opening the dataset for its calibration")?;
+            let camera = src
+                .info()
+                .camera
+                .context("the dataset has no intrinsics; adaptation needs them")?;
+            let checkpoint = ctx.out_dir.join("refiners.safetensors");
+            Some(AdaptHalf::new(
+                cfg,
+                &models,
+                camera,
+                net.input_size(),
+                checkpoint,
+            )?)
+        } else {
+            None
+        };
+        Ok(Self {
+            frames: node.subscriber(topics::FRAMES, &opts)?,
+            keyframes: node.subscriber(topics::KEYFRAMES, &opts)?,
+            depth_pub: node.publisher(topics::DEPTH, &opts.with_max_slice_len(640 * 480))?,
+            labels_pub: node.publisher(topics::LABELS, &opts.with_max_slice_len(640 * 480))?,
+            loss_pub: node.msg_publisher(topics::LOSS, &TopicOptions::control())?,
+            net,
+            seg,
+            acker,
+            latest,
+            save_dir,
+            labels_every: u64::from(cfg.depth.labels_every),
+            labels_on_keyframes: cfg.depth.labels_on_keyframes,
+            adapt,
+            cache: VecDeque::with_capacity(CACHE_FRAMES),
+            depth: DepthMap::default(),
+            full: Vec::new(),
+            png: Vec::new(),
+            segmentation: Segmentation::default(),
+            small_classes: Vec::new(),
+            small_instances: Vec::new(),
+            processed: 0,
+        })
+    }
+
+    /// One iteration: keyframe events, weight swap, then at most one frame.
+    pub fn step(&mut self, ctx: &mut ServiceContext) -> Result<()> {
+        self.handle_keyframes(ctx)?;
+        if let Some(a) = &mut self.adapt {
+            for r in a.between_frames(&self.net)? {
+                self.loss_pub.send(r)?;
+            }
+        }
+        let Some(mut frame) = self.frames.recv_timeout(Duration::from_millis(100))? else {
+            return Ok(());
+        };
+        if self.latest {
+            while let Some(newer) = self.frames.try_recv()? {
+                ctx.stats.add("frames_skipped", 1);
+                frame = newer;
+            }
+        }
+        let h = *frame.header();
+        let layout = match h.format {
+            PixelFormat::Rgb8 => PixelLayout::Rgb8,
+            PixelFormat::Gray8 => PixelLayout::Gray8,
+        };
+        let img = ImageRef {
+            width: h.width as usize,
+            height: h.height as usize,
+            stride: h.stride as usize,
+            layout,
+            data: frame.payload(),
+        };
+        self.process(ctx, &h, &img)?;
+        self.cache_frame(&h, &img);
+        drop(frame);
+        if let Some(a) = &mut self.acker {
+            a.ack(h.seq)?;
+        }
+        ctx.set_last_seq(h.seq);
+        Ok(())
+    }
+
+    fn process(
+        &mut self,
+        ctx: &mut ServiceContext,
+        h: &FrameHeader,
+        img: &ImageRef<'_>,
+    ) -> Result<()> {
+        self.net.predict_into(img, &mut self.depth)?;
+        upsample_map(
+            &self.depth.data,
+            (self.depth.width, self.depth.height),
+            (img.width, img.height),
+            &mut self.full,
+        );
+        let header = DepthHeader {
+            frame_seq: h.seq,
+            dataset_time_s: h.dataset_time_s,
+            width: h.width,
+            height: h.height,
+            model_version: self.adapt.as_ref().map_or(0, |a| a.applied_step() as u32),
+            ..Default::default()
+        };
+        self.depth_pub.publish_copy(header, &self.full)?;
+        ctx.stats.add("depth_published", 1);
+        if let Some(dir) = &self.save_dir {
+            let path = sol_datasets::depth_png_path(dir, h.dataset_time_s);
+            sol_datasets::write_depth_png(
+                &path,
+                h.width,
+                h.height,
+                &self.full,
+                sol_datasets::PRED_DEPTH_SCALE,
+                &mut self.png,
+            )?;
+        }
+        let labelled = self.labels_every > 0 && self.processed.is_multiple_of(self.labels_every);
+        self.processed += 1;
+        if labelled {
+            self.segment_and_publish(ctx, h.seq, h.dataset_time_s, img)?;
+        }
+        if let Some(a) = &mut self.adapt {
+            let (nh, nw) = self.net.input_size();
+            if labelled {
+                downsample_labels(
+                    &self.segmentation,
+                    (nw, nh),
+                    &mut self.small_classes,
+                    &mut self.small_instances,
+                );
+            } else {
+                self.small_classes.clear();
+                self.small_instances.clear();
+            }
+            a.keep_frame(
+                &self.net,
+                h.seq,
+                self.net.last_input(),
+                &self.depth.data,
+                &self.small_classes,
+                &self.small_instances,
+            );
+        }
+        Ok(())
+    }
+
+    fn segment_and_publish(
+        &mut self,
+        ctx: &mut ServiceContext,
+        seq: u64,
+        time: f64,
+        img: &ImageRef<'_>,
+    ) -> Result<()> {
+        let Some(seg) = &mut self.seg else {
+            return Ok(());
+        };
+        seg.segment_into(img, &mut self.segmentation)?;
+        let s = &self.segmentation;
+        let mut header = LabelsHeader {
+            frame_seq: seq,
+            dataset_time_s: time,
+            width: s.width as u32,
+            height: s.height as u32,
+            kind: LabelKind::SemanticClasses,
+            ..Default::default()
+        };
+        self.labels_pub.publish_copy(header, &s.classes)?;
+        header.kind = LabelKind::Instances;
+        let mut loan = self.labels_pub.loan(s.instance_map.len())?;
+        *loan.header_mut() = header;
+        let map = &s.instance_map;
+        loan.write_from_fn(|i| map[i].min(255) as u8);
+        loan.send()?;
+        ctx.stats.add("labels_published", 1);
+        Ok(())
+    }
+
+    fn handle_keyframes(&mut self, ctx: &mut ServiceContext) -> Result<()> {
+        while let Some(kf) = self.keyframes.try_recv()? {
+            let h = *kf.header();
+            if let Some(a) = &mut self.adapt {
+                if !a.on_keyframe(&h, kf.payload()) {
+                    ctx.stats.add("keyframes_not_learned", 1);
+                }
+            }
+            if self.labels_on_keyframes {
+                let Some(i) = self.cache.iter().position(|c| c.seq == h.keyframe_seq) else {
+                    ctx.stats.add("keyframe_labels_missed", 1);
+                    continue;
+                };
+                let c = self.cache.remove(i).context("cached frame vanished")?;
+                let img = ImageRef::packed(c.width, c.height, c.layout, &c.pixels);
+                self.segment_and_publish(ctx, c.seq, c.time, &img)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn cache_frame(&mut self, h: &FrameHeader, img: &ImageRef<'_>) {
+        if !self.labels_on_keyframes {
+            return;
+        }
+        let mut c = if self.cache.len() == CACHE_FRAMES {
+            self.cache.pop_front().unwrap_or_else(empty_cached)
+        } else {
+            empty_cached()
+        };
+        let ch = img.channels();
+        c.pixels.clear();
+        for y in 0..img.height {
+            c.pixels
+                .extend_from_slice(&img.data[y * img.stride..y * img.stride + img.width * ch]);
+        }
+        (c.seq, c.time, c.width, c.height, c.layout) =
+            (h.seq, h.dataset_time_s, img.width, img.height, img.layout);
+        self.cache.push_back(c);
+    }
+
+    /// Stops learning (checkpointing the refiners) and writes the final counters.
+    pub fn finish(&mut self, ctx: &mut ServiceContext) -> Result<()> {
+        if let Some(a) = &mut self.adapt {
+            a.stop();
+            for r in a.between_frames(&self.net)? {
+                self.loss_pub.send(r)?;
+            }
+        }
+        ctx.stats.add("frames_processed", self.processed);
+        Ok(())
+    }
+}
+
+fn empty_cached() -> Cached {
+    Cached {
+        seq: 0,
+        time: 0.0,
+        width: 0,
+        height: 0,
+        layout: PixelLayout::Gray8,
+        pixels: Vec::new(),
+    }
+}
+
+/// Nearest-neighbour labels at the network resolution (what the adaptation keeps).
+fn downsample_labels(
+    s: &Segmentation,
+    (w, h): (usize, usize),
+    classes: &mut Vec<u8>,
+    instances: &mut Vec<u8>,
+) {
+    classes.clear();
+    instances.clear();
+    for y in 0..h {
+        let sy = ((y as f64 + 0.5) * s.height as f64 / h as f64) as usize;
+        for x in 0..w {
+            let sx = ((x as f64 + 0.5) * s.width as f64 / w as f64) as usize;
+            let i = sy.min(s.height - 1) * s.width + sx.min(s.width - 1);
+            classes.push(s.classes[i]);
+            instances.push(s.instance_map[i].min(255) as u8);
+        }
+    }
+}
