@@ -26,6 +26,9 @@ enum DepthMode {
     Dataset,
     Corrupt,
     Constant,
+    /// Depth PNGs (metres × 5000, named by timestamp) from `--depth-dir`, e.g. FastDepth output
+    /// of `net_predict_dataset` (pseudo RGB-D mode).
+    Predicted,
     None,
 }
 
@@ -56,6 +59,9 @@ struct Args {
     /// Depth of `--depth constant`, metres.
     #[arg(long, default_value_t = 2.0)]
     constant_depth: f32,
+    /// Folder of predicted depth PNGs for `--depth predicted`.
+    #[arg(long)]
+    depth_dir: Option<PathBuf>,
     /// Seed of the corruption.
     #[arg(long, default_value_t = 7)]
     seed: u64,
@@ -65,6 +71,9 @@ struct Args {
     /// Keyframe when tracked points fall below this fraction of the reference keyframe's.
     #[arg(long)]
     kf_ratio: Option<f32>,
+    /// Insert a keyframe at least every this many frames.
+    #[arg(long)]
+    max_kf_gap: Option<u64>,
     /// Covisible keyframes optimised with a new keyframe by local BA.
     #[arg(long)]
     ba_window: Option<usize>,
@@ -109,6 +118,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         lockstep: !args.no_lockstep,
         ..Default::default()
     };
+    if let Some(g) = args.max_kf_gap {
+        params.max_frames_between_keyframes = g;
+    }
     if let Some(w) = args.ba_window {
         params.local_ba_keyframes = w;
     }
@@ -118,6 +130,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     let mut tracker = Tracker::new(cam, params)?;
     let mut frame = Frame::default();
     let mut depth_buf = Vec::new();
+    let mut decoder = sol_datasets::Decoder::default();
     let noise = Normal::new(0.0f32, args.corrupt_noise.max(1e-9))?;
     let mut out = RunOutput {
         traj: Trajectory::default(),
@@ -145,6 +158,20 @@ fn run_once(args: &Args) -> Result<RunOutput> {
             DepthMode::Corrupt if frame.has_depth() => {
                 corrupt(&frame.depth, &mut depth_buf, args, &noise, frame.seq);
                 Some(DepthView::new(&depth_buf, w, h)?)
+            }
+            DepthMode::Predicted => {
+                let dir = args
+                    .depth_dir
+                    .as_ref()
+                    .context("--depth predicted needs --depth-dir")?;
+                let path = sol_datasets::depth_png_path(dir, frame.timestamp);
+                let (dw, dh) = sol_datasets::read_depth_png(
+                    &mut decoder,
+                    &path,
+                    sol_datasets::PRED_DEPTH_SCALE,
+                    &mut depth_buf,
+                )?;
+                Some(DepthView::new(&depth_buf, dw as usize, dh as usize)?)
             }
             DepthMode::Constant => {
                 depth_buf.clear();
