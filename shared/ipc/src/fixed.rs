@@ -117,7 +117,7 @@ pub struct MsgSubscriber<M: Header> {
     port: MsgPort<M>,
     waiter: Waiter,
     tracker: OriginTracker,
-    latency: LatencyHistogram,
+    latency: crate::stats::registry::Shared,
 }
 
 impl<M: Header> MsgSubscriber<M> {
@@ -137,12 +137,13 @@ impl<M: Header> MsgSubscriber<M> {
                 message: format!("{e:?}"),
             })?;
         let waiter = Waiter::new(node, topic, opts)?;
+        let latency = crate::stats::registry::register(&full);
         Ok(Self {
             topic: full,
             port,
             waiter,
             tracker: OriginTracker::default(),
-            latency: LatencyHistogram::new(),
+            latency,
         })
     }
 
@@ -153,12 +154,7 @@ impl<M: Header> MsgSubscriber<M> {
 
     /// Takes the next message if one is there, with its origin observation.
     pub fn try_recv_observed(&mut self) -> Result<Option<(M, Observation)>, IpcError> {
-        take_msg(
-            &self.port,
-            &self.topic,
-            &mut self.tracker,
-            &mut self.latency,
-        )
+        take_msg(&self.port, &self.topic, &mut self.tracker, &self.latency)
     }
 
     /// Takes the next message if one is there.
@@ -181,8 +177,8 @@ impl<M: Header> MsgSubscriber<M> {
     }
 
     /// publish→receive latency of the messages received so far.
-    pub fn latency(&self) -> &LatencyHistogram {
-        &self.latency
+    pub fn latency(&self) -> LatencyHistogram {
+        self.latency.lock().map(|h| h.clone()).unwrap_or_default()
     }
 }
 
@@ -192,7 +188,7 @@ fn take_msg<M: Header>(
     port: &MsgPort<M>,
     topic: &str,
     tracker: &mut OriginTracker,
-    latency: &mut LatencyHistogram,
+    latency: &crate::stats::registry::Shared,
 ) -> Result<Option<(M, Observation)>, IpcError> {
     let sample = port.receive().map_err(|e| IpcError::Receive {
         topic: topic.to_string(),
@@ -200,7 +196,9 @@ fn take_msg<M: Header>(
     })?;
     Ok(sample.map(|s| {
         let m = *s.payload();
-        latency.record(crate::clock::monotonic_ns().saturating_sub(m.publish_ns()));
+        if let Ok(mut l) = latency.lock() {
+            l.record(crate::clock::monotonic_ns().saturating_sub(m.publish_ns()));
+        }
         let obs = tracker.observe(m.origin(), m.seq());
         (m, obs)
     }))

@@ -361,11 +361,16 @@ impl ServiceContext {
         self.hb_interval
     }
 
-    /// Writes `<out>/stats/<service>-<pid>.json`.
+    /// Writes `<out>/stats/<service>-<pid>.json`, with the publish→receive latency of every
+    /// topic this process subscribes to (collected automatically from its subscribers).
     pub fn write_stats(&self) -> Result<(), ServiceError> {
+        let mut stats = self.stats.clone();
+        for (topic, h) in crate::stats::registry::snapshot() {
+            stats.latency.entry(topic).or_insert_with(|| h.snapshot());
+        }
         write_json_atomic(
             &stats_path(&self.out_dir, self.kind, self.stats.pid),
-            &self.stats,
+            &stats,
         )
     }
 

@@ -253,3 +253,41 @@ mod tests {
         assert_eq!(LatencyHistogram::new().quantile_ns(0.5), 0);
     }
 }
+
+/// Process-wide registry of the subscribers' latency histograms, so the service runtime can
+/// report per-topic publish→receive latency without each service wiring it.
+pub(crate) mod registry {
+    use super::LatencyHistogram;
+    use std::collections::BTreeMap;
+    use std::sync::{Arc, Mutex};
+
+    /// A histogram shared between a subscriber and the registry.
+    pub(crate) type Shared = Arc<Mutex<LatencyHistogram>>;
+
+    static REGISTRY: Mutex<Vec<(String, Shared)>> = Mutex::new(Vec::new());
+
+    /// Registers a new histogram for `topic` (full service name) and returns it.
+    pub(crate) fn register(topic: &str) -> Shared {
+        let h: Shared = Arc::new(Mutex::new(LatencyHistogram::new()));
+        if let Ok(mut r) = REGISTRY.lock() {
+            r.push((topic.to_string(), h.clone()));
+        }
+        h
+    }
+
+    /// Merged histograms per topic, the topic shortened to the part after `sol/<run_id>/`.
+    pub(crate) fn snapshot() -> BTreeMap<String, LatencyHistogram> {
+        let mut out: BTreeMap<String, LatencyHistogram> = BTreeMap::new();
+        if let Ok(r) = REGISTRY.lock() {
+            for (topic, h) in r.iter() {
+                let short = topic.splitn(3, '/').nth(2).unwrap_or(topic).to_string();
+                if let Ok(h) = h.lock() {
+                    if h.count() > 0 {
+                        out.entry(short).or_default().merge(&h);
+                    }
+                }
+            }
+        }
+        out
+    }
+}

@@ -91,7 +91,7 @@ pub struct Subscriber<H: Header, T: ZeroCopySend + Copy + Debug + 'static> {
     port: Port<H, T>,
     waiter: Waiter,
     tracker: OriginTracker,
-    latency: LatencyHistogram,
+    latency: crate::stats::registry::Shared,
     received: u64,
 }
 
@@ -112,12 +112,13 @@ impl<H: Header, T: ZeroCopySend + Copy + Debug + 'static> Subscriber<H, T> {
                 message: format!("{e:?}"),
             })?;
         let waiter = Waiter::new(node, topic, opts)?;
+        let latency = crate::stats::registry::register(&full);
         Ok(Self {
             topic: full,
             port,
             waiter,
             tracker: OriginTracker::default(),
-            latency: LatencyHistogram::new(),
+            latency,
             received: 0,
         })
     }
@@ -133,7 +134,7 @@ impl<H: Header, T: ZeroCopySend + Copy + Debug + 'static> Subscriber<H, T> {
             &self.port,
             &self.topic,
             &mut self.tracker,
-            &mut self.latency,
+            &self.latency,
             &mut self.received,
         )
     }
@@ -164,8 +165,8 @@ impl<H: Header, T: ZeroCopySend + Copy + Debug + 'static> Subscriber<H, T> {
     }
 
     /// publish→receive latency of every sample received so far.
-    pub fn latency(&self) -> &LatencyHistogram {
-        &self.latency
+    pub fn latency(&self) -> LatencyHistogram {
+        self.latency.lock().map(|h| h.clone()).unwrap_or_default()
     }
 
     /// Samples received so far.
@@ -185,7 +186,7 @@ fn take<H: Header, T: ZeroCopySend + Copy + Debug + 'static>(
     port: &Port<H, T>,
     topic: &str,
     tracker: &mut OriginTracker,
-    latency: &mut LatencyHistogram,
+    latency: &crate::stats::registry::Shared,
     received: &mut u64,
 ) -> Result<Option<Received<H, T>>, IpcError> {
     let sample = port.receive().map_err(|e| IpcError::Receive {
@@ -196,7 +197,9 @@ fn take<H: Header, T: ZeroCopySend + Copy + Debug + 'static>(
         let now = crate::clock::monotonic_ns();
         let h = *sample.user_header();
         let latency_ns = now.saturating_sub(h.publish_ns());
-        latency.record(latency_ns);
+        if let Ok(mut l) = latency.lock() {
+            l.record(latency_ns);
+        }
         *received += 1;
         let observation = tracker.observe(h.origin(), h.seq());
         Received {
