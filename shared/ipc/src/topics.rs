@@ -1,4 +1,9 @@
 //! Topic names (the part after `sol/<run_id>/`) shared by all services.
+//!
+//! Every side of a topic must open it with the same options: data topics ([`FRAMES`],
+//! [`SENSOR_DEPTH`], [`DEPTH`], [`LABELS`], [`POSE`], [`KEYFRAMES`]) with
+//! `TopicOptions::from_config(&cfg)` (the payload's `with_max_slice_len` may differ per
+//! publisher); [`HEARTBEAT`], [`CONTROL`], [`ACK`] and [`LOSS`] with `TopicOptions::control()`.
 
 /// Camera frames: `FrameHeader` + `[u8]`.
 pub const FRAMES: &str = "camera/frames";
