@@ -46,7 +46,11 @@ fn main() -> anyhow::Result<()> {
         ..Default::default()
     };
     let mut src = open_dataset(&a.dataset, &opts)?;
-    let n = if a.frames == 0 { src.info().frames } else { a.frames.min(src.info().frames) };
+    let n = if a.frames == 0 {
+        src.info().frames
+    } else {
+        a.frames.min(src.info().frames)
+    };
     let mut frame = Frame::default();
     let mut times = Vec::with_capacity(n as usize);
     let mut skipped = 0;

@@ -37,7 +37,10 @@ struct Args {
 
 fn main() -> Result<()> {
     let a = Args::parse();
-    let models = a.models_dir.clone().unwrap_or_else(|| sol_config::default_shared_dir().join("models"));
+    let models = a
+        .models_dir
+        .clone()
+        .unwrap_or_else(|| sol_config::default_shared_dir().join("models"));
     let dir = a.out.join("depth");
     if !a.eval_only {
         predict(&a, &models, &dir)?;
@@ -51,10 +54,19 @@ fn main() -> Result<()> {
 
 fn predict(a: &Args, models: &std::path::Path, dir: &std::path::Path) -> Result<()> {
     let mut net = DepthNet::load_dir(&models.join(&a.model), None, a.threads)?;
-    let opts = OpenOptions { format: OutputFormat::Rgb8, ..Default::default() };
-    let mut src = open_dataset(&a.dataset, &opts).with_context(|| format!("open {}", a.dataset.display()))?;
+    let opts = OpenOptions {
+        format: OutputFormat::Rgb8,
+        ..Default::default()
+    };
+    let mut src =
+        open_dataset(&a.dataset, &opts).with_context(|| format!("open {}", a.dataset.display()))?;
     std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
-    let (mut frame, mut depth, mut full, mut scratch) = (Frame::default(), DepthMap::default(), Vec::new(), Vec::new());
+    let (mut frame, mut depth, mut full, mut scratch) = (
+        Frame::default(),
+        DepthMap::default(),
+        Vec::new(),
+        Vec::new(),
+    );
     let (mut n, mut skipped, t0) = (0usize, 0usize, Instant::now());
     loop {
         match src.read_next(&mut frame) {
@@ -71,17 +83,39 @@ fn predict(a: &Args, models: &std::path::Path, dir: &std::path::Path) -> Result<
             sol_datasets::PixelFormat::Rgb8 => PixelLayout::Rgb8,
             sol_datasets::PixelFormat::Gray8 => PixelLayout::Gray8,
         };
-        let img = ImageRef { width: frame.width as usize, height: frame.height as usize, stride: frame.stride(), layout, data: &frame.pixels };
+        let img = ImageRef {
+            width: frame.width as usize,
+            height: frame.height as usize,
+            stride: frame.stride(),
+            layout,
+            data: &frame.pixels,
+        };
         net.predict_into(&img, &mut depth)?;
-        upsample_map(&depth.data, (depth.width, depth.height), (img.width, img.height), &mut full);
+        upsample_map(
+            &depth.data,
+            (depth.width, depth.height),
+            (img.width, img.height),
+            &mut full,
+        );
         let path = sol_datasets::depth_png_path(dir, frame.timestamp);
-        sol_datasets::write_depth_png(&path, frame.width, frame.height, &full, sol_datasets::PRED_DEPTH_SCALE, &mut scratch)?;
+        sol_datasets::write_depth_png(
+            &path,
+            frame.width,
+            frame.height,
+            &full,
+            sol_datasets::PRED_DEPTH_SCALE,
+            &mut scratch,
+        )?;
         n += 1;
         if a.max_frames > 0 && n >= a.max_frames {
             break;
         }
     }
     let secs = t0.elapsed().as_secs_f64();
-    println!("wrote {n} depth maps to {} ({skipped} frames skipped) in {secs:.1} s ({:.1} ms/frame)", dir.display(), 1e3 * secs / n.max(1) as f64);
+    println!(
+        "wrote {n} depth maps to {} ({skipped} frames skipped) in {secs:.1} s ({:.1} ms/frame)",
+        dir.display(),
+        1e3 * secs / n.max(1) as f64
+    );
     Ok(())
 }
