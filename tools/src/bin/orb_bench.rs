@@ -13,7 +13,7 @@ use sol_slam::features::{
     rgb_to_gray, Features, GrayImageView, MatchParams, OrbExtractor, OrbParams,
 };
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Parser)]
@@ -62,7 +62,7 @@ fn orb_params(c: &sol_config::orb::OrbConfig) -> OrbParams {
     }
 }
 
-fn load_gray(dir: &PathBuf, n: usize) -> Result<(Vec<Vec<u8>>, usize, usize)> {
+fn load_gray(dir: &Path, n: usize) -> Result<(Vec<Vec<u8>>, usize, usize)> {
     let rgb_dir = dir.join("rgb");
     let mut names: Vec<PathBuf> = std::fs::read_dir(&rgb_dir)
         .with_context(|| format!("reading {}", rgb_dir.display()))?
