@@ -5,8 +5,25 @@ use sol_messages::{FrameHeader, Header, PixelFormat};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn run_id(tag: &str) -> String {
-    format!("t{tag}{}", std::process::id())
+/// A test run id that removes the run's iceoryx2 files when dropped (declare it before the
+/// nodes so it drops after them), so the suite leaves nothing in /dev/shm.
+struct TestRun(String);
+
+impl std::ops::Deref for TestRun {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl Drop for TestRun {
+    fn drop(&mut self) {
+        let _ = cleanup::remove_run_resources(&self.0);
+    }
+}
+
+fn run_id(tag: &str) -> TestRun {
+    TestRun(format!("t{tag}{}", std::process::id()))
 }
 
 fn frame(seq: u64) -> FrameHeader {
@@ -66,7 +83,7 @@ fn recv_timeout_blocks_on_event_and_wakes_on_send() {
         t0.elapsed() >= Duration::from_millis(95),
         "timeout honoured"
     );
-    let run2 = run.clone();
+    let run2 = run.0.clone();
     let h = std::thread::spawn(move || {
         let a = IpcNode::new(&run2, "pub").unwrap();
         let p = a.publisher::<FrameHeader, u8>("frames", &opts).unwrap();
@@ -140,8 +157,9 @@ fn restarted_publisher_is_detected_by_origin() {
 #[test]
 fn runs_are_isolated_by_run_id() {
     let opts = TopicOptions::new(DeliveryMode::Latest).with_max_slice_len(16);
-    let a = IpcNode::new(&run_id("isoA"), "pub").unwrap();
-    let b = IpcNode::new(&run_id("isoB"), "sub").unwrap();
+    let (run_a, run_b) = (run_id("isoA"), run_id("isoB"));
+    let a = IpcNode::new(&run_a, "pub").unwrap();
+    let b = IpcNode::new(&run_b, "sub").unwrap();
     let p = a.publisher::<FrameHeader, u8>("frames", &opts).unwrap();
     let mut s = b.subscriber::<FrameHeader, u8>("frames", &opts).unwrap();
     send(&p, 1);
@@ -222,7 +240,7 @@ fn lossless_publisher_is_not_blocked_forever_by_killed_subscriber() {
         child_subscriber(&run);
     }
     let run = run_id("dead");
-    let report = std::env::temp_dir().join(format!("{run}.child"));
+    let report = std::env::temp_dir().join(format!("{}.child", run.0));
     let _ = std::fs::remove_file(&report);
     let mut child = ChildGuard(
         Command::new(std::env::current_exe().unwrap())
@@ -232,7 +250,7 @@ fn lossless_publisher_is_not_blocked_forever_by_killed_subscriber() {
                 "--nocapture",
                 "--test-threads=1",
             ])
-            .env(CHILD_ENV, &run)
+            .env(CHILD_ENV, &run.0)
             .env("SOL_IPC_TEST_CHILD_FILE", &report)
             .stdout(Stdio::null())
             .stderr(if std::env::var("SOL_IPC_TEST_DEBUG").is_ok() {
@@ -245,7 +263,7 @@ fn lossless_publisher_is_not_blocked_forever_by_killed_subscriber() {
     );
     let (tx, rx) = std::sync::mpsc::channel();
     let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
-    let run2 = run.clone();
+    let run2 = run.0.clone();
     let sender = std::thread::spawn(move || {
         let opts = TopicOptions::new(DeliveryMode::Lossless { buffer: 2 }).with_max_slice_len(16);
         let a = IpcNode::new(&run2, "pub").unwrap();
