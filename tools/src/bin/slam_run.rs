@@ -45,7 +45,7 @@ struct Args {
     #[arg(long)]
     frames: Option<u64>,
     /// Output trajectory (TUM format); a `.kitti` sibling is written for KITTI sources.
-    #[arg(long, default_value = "/tmp/slam_run.tum")]
+    #[arg(long, default_value = "out/slam_run.tum")]
     out: PathBuf,
     /// Scale applied by `--depth corrupt`.
     #[arg(long, default_value_t = 1.3)]
@@ -140,6 +140,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         keyframes: 0,
     };
     let limit = args.frames.unwrap_or(u64::MAX);
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
     let mut file = std::io::BufWriter::new(std::fs::File::create(&args.out)?);
     while out.times_ms.len() < limit as usize {
         match src.read_next(&mut frame) {

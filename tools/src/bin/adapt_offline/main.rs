@@ -60,7 +60,7 @@ pub struct Args {
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
     /// Output folder for loss.csv and report.json.
-    #[arg(long, default_value = "/tmp/adapt_offline")]
+    #[arg(long, default_value = "out/adapt_offline")]
     pub out: PathBuf,
 }
 
