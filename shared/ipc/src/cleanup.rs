@@ -46,11 +46,19 @@ pub fn count_nodes(run_id: &str) -> Result<(usize, usize), IpcError> {
     Ok((alive, dead))
 }
 
-/// Directories iceoryx2 writes to with the default config: `/dev/shm` (segments) and
-/// `/tmp/iceoryx2` (service, node and connection files).
+/// Directories iceoryx2 writes to: the POSIX shared-memory mount (segments) and the root path
+/// of iceoryx2's config (service, node and connection files), taken from iceoryx2 itself so a
+/// changed root path is followed.
 pub fn resource_dirs() -> [PathBuf; 2] {
-    [PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")]
+    let root = iceoryx2::config::Config::default();
+    [
+        PathBuf::from(POSIX_SHM_DIR),
+        PathBuf::from(root.global.root_path().as_str()),
+    ]
 }
+
+/// Where Linux exposes POSIX shared-memory objects (`shm_open` names).
+const POSIX_SHM_DIR: &str = "/dev/shm";
 
 /// Every file or directory below the iceoryx2 directories whose name carries the run prefix.
 pub fn list_run_files(run_id: &str) -> Vec<PathBuf> {
