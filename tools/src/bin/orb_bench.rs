@@ -9,9 +9,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use sol_datasets::{Decoder, OutputFormat};
-use sol_slam::features::{
-    rgb_to_gray, Features, GrayImageView, MatchParams, OrbExtractor, OrbParams,
-};
+use sol_slam::features::{rgb_to_gray, Features, GrayImageView, OrbExtractor, OrbParams};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -34,32 +32,6 @@ struct Args {
     /// Run config whose `[slam.orb]` section sets the extractor (default: built-in defaults).
     #[arg(long)]
     config: Option<PathBuf>,
-}
-
-/// `[slam.orb]` → extractor parameters (the two structs mirror each other field by field).
-fn orb_params(c: &sol_config::orb::OrbConfig) -> OrbParams {
-    let m = &c.matching;
-    OrbParams {
-        n_features: c.n_features,
-        scale_factor: c.scale_factor,
-        n_levels: c.n_levels,
-        fast_threshold: c.fast_threshold,
-        fast_min_threshold: c.fast_min_threshold,
-        fast_cell_size: c.fast_cell_size,
-        fast_min_cell_corners: c.fast_min_cell_corners,
-        blur_sigma: c.blur_sigma,
-        pattern_seed: c.pattern_seed,
-        steer_bins: c.steer_bins,
-        matching: MatchParams {
-            max_distance_high: m.max_distance_high,
-            max_distance_low: m.max_distance_low,
-            projection_ratio: m.projection_ratio,
-            brute_force_ratio: m.brute_force_ratio,
-            rotation_bins: m.rotation_bins,
-            rotation_keep: m.rotation_keep,
-            grid_cell_px: m.grid_cell_px,
-        },
-    }
 }
 
 fn load_gray(dir: &Path, n: usize) -> Result<(Vec<Vec<u8>>, usize, usize)> {
@@ -115,8 +87,8 @@ fn main() -> Result<()> {
         dump(p, &frames, w, h)?;
     }
     let params = match &args.config {
-        Some(p) => orb_params(&sol_config::SolConfig::load(p)?.slam.orb),
-        None => orb_params(&sol_config::orb::OrbConfig::default()),
+        Some(p) => OrbParams::from(&sol_config::SolConfig::load(p)?.slam.orb),
+        None => OrbParams::from(&sol_config::orb::OrbConfig::default()),
     };
     anyhow::ensure!(
         args.config.is_some() || params == OrbParams::default(),

@@ -157,3 +157,43 @@ impl MatchParams {
         Ok(())
     }
 }
+
+/// The `[slam.orb]` config section as extractor parameters; the two structs mirror each other
+/// field by field, so this is the one place that maps them.
+impl From<&sol_config::orb::OrbConfig> for OrbParams {
+    fn from(c: &sol_config::orb::OrbConfig) -> Self {
+        let m = &c.matching;
+        OrbParams {
+            n_features: c.n_features,
+            scale_factor: c.scale_factor,
+            n_levels: c.n_levels,
+            fast_threshold: c.fast_threshold,
+            fast_min_threshold: c.fast_min_threshold,
+            fast_cell_size: c.fast_cell_size,
+            fast_min_cell_corners: c.fast_min_cell_corners,
+            blur_sigma: c.blur_sigma,
+            pattern_seed: c.pattern_seed,
+            steer_bins: c.steer_bins,
+            matching: MatchParams {
+                max_distance_high: m.max_distance_high,
+                max_distance_low: m.max_distance_low,
+                projection_ratio: m.projection_ratio,
+                brute_force_ratio: m.brute_force_ratio,
+                rotation_bins: m.rotation_bins,
+                rotation_keep: m.rotation_keep,
+                grid_cell_px: m.grid_cell_px,
+            },
+        }
+    }
+}
+
+#[cfg(test)]
+mod config_tests {
+    use super::OrbParams;
+
+    #[test]
+    fn config_defaults_map_to_extractor_defaults() {
+        let from_config = OrbParams::from(&sol_config::orb::OrbConfig::default());
+        assert_eq!(from_config, OrbParams::default());
+    }
+}
