@@ -1,0 +1,178 @@
+//! `kill -9` of the SLAM service mid-run (RGB-D mode, realtime): the supervisor restarts it,
+//! every trajectory line written before the kill is still there, unchanged, and the restarted
+//! service continues the trajectory from its last pose (not from the origin), so the whole
+//! trajectory still fits the ground truth.
+
+use sol_integration_tests as it;
+use std::time::{Duration, Instant};
+
+/// One TUM trajectory line: time, position, quaternion (x, y, z, w).
+#[derive(Debug, Clone, Copy)]
+struct Pose {
+    t: f64,
+    p: [f64; 3],
+    q: [f64; 4],
+}
+
+fn parse_tum(text: &str) -> Vec<Pose> {
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| {
+            let v: Vec<f64> = l
+                .split_whitespace()
+                .map(|x| x.parse().expect("number in trajectory"))
+                .collect();
+            assert_eq!(v.len(), 8, "TUM line with 8 fields: {l:?}");
+            Pose {
+                t: v[0],
+                p: [v[1], v[2], v[3]],
+                q: [v[4], v[5], v[6], v[7]],
+            }
+        })
+        .collect()
+}
+
+/// Complete lines of a file that may be mid-write.
+fn complete_lines(text: &str) -> &str {
+    match text.rfind('\n') {
+        Some(i) => &text[..=i],
+        None => "",
+    }
+}
+
+/// Angle in degrees between two unit quaternions.
+fn angle_deg(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    let dot = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]).abs();
+    2.0 * dot.min(1.0).acos().to_degrees()
+}
+
+fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// ATE (SE(3)-aligned RMSE, metres) of a TUM trajectory against the 7-Scenes ground truth,
+/// through `sol eval traj`.
+fn ate_se3(est: &std::path::Path) -> f64 {
+    let eval = std::process::Command::new(it::bin_dir().join("sol"))
+        .args([
+            "eval", "traj", "--format", "tum", "--align", "se3", "--json", "--gt",
+        ])
+        .arg(it::shared_dir().join("data/7scenes-redkitchen/groundtruth.txt"))
+        .arg("--est")
+        .arg(est)
+        .output()
+        .expect("run sol eval traj");
+    assert!(eval.status.success(), "sol eval traj failed: {eval:?}");
+    let eval: serde_json::Value = serde_json::from_slice(&eval.stdout).expect("eval JSON");
+    eval["ate_rmse_m"].as_f64().expect("ate_rmse_m")
+}
+
+#[test]
+fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg_path = it::write_config(
+        tmp.path(),
+        &["camera", "slam"],
+        "[camera]\npublish_depth = true\n",
+    );
+    let run_id = it::test_run_id("slam");
+    let max_frames = 200u64;
+    let mut run = it::SolRun::start(
+        &cfg_path,
+        &run_id,
+        &["--max-frames", &max_frames.to_string()],
+    );
+    let traj = run.out.join("trajectory.tum");
+
+    // Kill once ~100 poses are written: the camera is then ~0.5 m and ~17° away from the
+    // first frame, so a restart from the origin would be plain to see.
+    let mut before = String::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(30) {
+        let text = std::fs::read_to_string(&traj).unwrap_or_default();
+        if parse_tum(complete_lines(&text)).len() >= 100 {
+            before = complete_lines(&text).to_string();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(!before.is_empty(), "the SLAM never wrote 100 poses");
+    let pid = it::service_pid(&run_id, "slam").expect("slam running");
+    it::kill9(pid);
+
+    let code = run.wait(Duration::from_secs(40));
+    assert_eq!(code, Some(0), "sol run should end normally");
+    let report = run.report();
+    assert_eq!(report["services"]["slam"]["restarts"], 1, "{report}");
+
+    let after_text = std::fs::read_to_string(&traj).expect("trajectory after the run");
+    // Nothing written before the kill is lost or rewritten (the kill may have landed after
+    // a few more lines were flushed: those come after the prefix).
+    assert!(
+        after_text.contains(before.as_str()) && after_text.find(before.as_str()) == Some(0),
+        "the trajectory written before the kill is not a prefix of the final trajectory"
+    );
+    let poses = parse_tum(&after_text);
+    let n_before = parse_tum(&before).len();
+    assert!(
+        poses.len() >= n_before + 30,
+        "the restarted SLAM wrote only {} poses after the {n_before} before the kill",
+        poses.len() - n_before
+    );
+    assert!(
+        poses.windows(2).all(|w| w[1].t > w[0].t),
+        "timestamps strictly increase (no frame written twice after the restart)"
+    );
+
+    // Find the restart: the largest gap in time after the kill point.
+    let (gap_at, _) = poses[n_before - 1..]
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| (n_before - 1 + i, w[1].t - w[0].t))
+        .fold((n_before - 1, 0.0), |b, x| if x.1 > b.1 { x } else { b });
+    let (last, next) = (poses[gap_at], poses[gap_at + 1]);
+    let first = poses[0];
+    let jump = dist(&last.p, &next.p);
+    let turn = angle_deg(&last.q, &next.q);
+    let from_origin = dist(&last.p, &first.p);
+    eprintln!(
+        "restart after pose {gap_at}: gap {:.2} s, jump {jump:.3} m / {turn:.1}°, camera {from_origin:.3} m from the first pose",
+        next.t - last.t
+    );
+    assert!(
+        from_origin > 0.2,
+        "test premise: the camera moved {from_origin:.3} m before the kill"
+    );
+    assert!(
+        jump < 0.5 * from_origin && turn < 8.0,
+        "after the restart the trajectory jumps {jump:.3} m / {turn:.1}° (camera was \
+         {from_origin:.3} m from the first pose): it did not continue from its last pose"
+    );
+
+    // Tracking after the restart is as good as before it. The map dies with the process, so
+    // the new map starts at the last pose written and the camera's motion during the outage
+    // (~0.3 s, a few cm) stays in the trajectory as an offset; each side is therefore scored
+    // with its own SE(3) alignment.
+    let lines: Vec<&str> = after_text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .collect();
+    for (name, part) in [
+        ("before", &lines[..=gap_at]),
+        ("after", &lines[gap_at + 1..]),
+    ] {
+        let path = tmp.path().join(format!("{name}.tum"));
+        std::fs::write(&path, part.join("\n") + "\n").unwrap();
+        let ate = ate_se3(&path);
+        eprintln!(
+            "ATE(SE3) {name} the restart: {:.2} cm over {} poses",
+            ate * 100.0,
+            part.len()
+        );
+        // A fault test, not an accuracy test: realtime mode drops frames while the SLAM is busy.
+        assert!(ate < 0.08, "ATE(SE3) {name} the restart {ate:.3} m");
+    }
+
+    it::assert_no_processes(&run_id);
+    it::assert_no_shm(&run_id);
+}
