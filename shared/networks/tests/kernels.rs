@@ -47,8 +47,14 @@ fn depthwise_matches_naive_reference() {
         win(5, 1, 1, [2, 2, 2, 2]),
         win(3, 1, 2, [2, 2, 2, 2]),
     ];
-    for (i, w) in cases.iter().enumerate() {
-        let (c, h, wd) = (5, 11, 9);
+    // Small planes, then planes wider than one and two SIMD blocks (full blocks + tails).
+    let sizes = [(11, 9), (13, 37), (9, 70), (12, 64), (6, 33)];
+    for (i, (w, &(h, wd))) in cases
+        .iter()
+        .flat_map(|w| sizes.iter().map(move |s| (w, s)))
+        .enumerate()
+    {
+        let c = 5;
         let s = DwShape {
             planes: 2 * c,
             channels: c,
@@ -69,6 +75,13 @@ fn depthwise_matches_naive_reference() {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f32::max);
         assert!(err < 1e-5, "case {i}: {err}");
+        depthwise::forward(&s, &x, &k, &b, Activation::Relu6, &mut out);
+        let err = out
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b.clamp(0.0, 6.0)).abs())
+            .fold(0.0, f32::max);
+        assert!(err < 1e-5, "case {i} relu6: {err}");
     }
 }
 

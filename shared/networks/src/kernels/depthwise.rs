@@ -30,131 +30,27 @@ fn axpy<const FMA: bool>(d: &mut [f32], s: &[f32], w: f32) {
     }
 }
 
-/// Lanes of the register-blocked forward kernel.
-const LANES: usize = 8;
+/// Column slack after each padded row, so that a full block of SIMD lanes (two 16-lane
+/// vectors) never reads past the end of a row.
+const SLACK: usize = 32;
 
-/// Scratch of one forward plane: the zero-padded input (split into column phases for
-/// strides > 1) so that the inner loop has no bounds logic.
+/// Scratch of the forward pass: one zero-padded input plane (split into column phases for
+/// strides > 1) so that the inner loop has no bounds logic. Every plane of a layer writes the
+/// same interior positions, so the zero borders survive from one plane (and one call) to the
+/// next: the buffer is re-zeroed only when the geometry changes.
 #[derive(Default)]
 struct PadScratch {
+    key: Option<(usize, usize, Window)>,
     buf: Vec<f32>,
 }
 
-/// Forward pass over one plane: pads the plane once, then for each block of `LANES` output
-/// columns accumulates all taps in registers and stores once.
-#[inline(always)]
-fn plane_forward<const FMA: bool>(
-    s: &DwShape,
-    x: &[f32],
-    wt: &[f32],
-    bias: f32,
-    act: Activation,
-    o: &mut [f32],
-    scratch: &mut PadScratch,
-) {
-    let (ho, wo) = s.win.output_size(s.h, s.w);
-    let (h, w, win) = (s.h, s.w, s.win);
-    let st = win.stride;
-    let ph = h + win.pad.top + win.pad.bottom;
-    let pw = w + win.pad.left + win.pad.right;
-    // Column phase q holds padded columns q, q+st, q+2st, ...; each phase row is `cols` long
-    // (plus LANES of slack so a full lane block never reads past the end).
-    let cols = pw.div_ceil(st) + LANES;
-    let plane_len = st * ph * cols;
-    // Every plane of a layer writes the same interior positions, so the zero borders survive
-    // from one plane to the next: zero only when the geometry changes.
-    if scratch.buf.len() != plane_len {
-        scratch.buf.clear();
-        scratch.buf.resize(plane_len, 0.0);
-    }
-    let buf = &mut scratch.buf;
-    for y in 0..h {
-        let py = y + win.pad.top;
-        let src = &x[y * w..(y + 1) * w];
-        if st == 1 {
-            let start = py * cols + win.pad.left;
-            buf[start..start + w].copy_from_slice(src);
-            continue;
-        }
-        let (mut q, mut c) = (win.pad.left % st, win.pad.left / st);
-        for &v in src {
-            buf[(q * ph + py) * cols + c] = v;
-            q += 1;
-            if q == st {
-                q = 0;
-                c += 1;
-            }
-        }
-    }
-    let buf = &scratch.buf;
-    // Per kernel column: (phase, column offset within the phase row).
-    let mut taps = [(0usize, 0usize); 32];
-    let kw = win.kw.min(taps.len());
-    for (kx, t) in taps.iter_mut().enumerate().take(kw) {
-        let off = kx * win.dilation;
-        *t = (off % st, off / st);
-    }
-    #[cfg(target_arch = "x86_64")]
-    if FMA {
-        let geo = BlockGeo {
-            cols,
-            ph,
-            st,
-            dil: win.dilation,
-            kh: win.kh,
-            kw,
-            wo,
-            ho,
-            act,
-        };
-        let max_idx = ((st - 1) * ph + ph - 1) * cols + cols;
-        if max_idx <= buf.len() && (ho - 1) * st + (win.kh - 1) * win.dilation < ph {
-            let mut oy = 0;
-            while oy < ho {
-                // SAFETY: this build runs only on CPUs with AVX2 + FMA (FMA is true only in
-                // `plane_forward_avx2`), and every load stays inside `buf`: rows are below `ph`
-                // (checked above) and columns below `cols` (LANES of slack).
-                unsafe {
-                    if oy + 4 <= ho {
-                        row_block_avx2::<4>(buf, &geo, &taps[..kw], wt, bias, oy, o);
-                        oy += 4;
-                    } else {
-                        row_block_avx2::<1>(buf, &geo, &taps[..kw], wt, bias, oy, o);
-                        oy += 1;
-                    }
-                }
-            }
-            return;
-        }
-    }
-    for oy in 0..ho {
-        let orow = &mut o[oy * wo..(oy + 1) * wo];
-        let mut ox0 = 0;
-        while ox0 < wo {
-            let n = LANES.min(wo - ox0);
-            let mut acc = [bias; LANES];
-            for ky in 0..win.kh {
-                let py = oy * st + ky * win.dilation;
-                for (kx, &(q, c)) in taps.iter().enumerate().take(kw) {
-                    let row = &buf[(q * ph + py) * cols + ox0 + c..][..LANES];
-                    let wv = wt[ky * win.kw + kx];
-                    for j in 0..LANES {
-                        acc[j] = if FMA {
-                            row[j].mul_add(wv, acc[j])
-                        } else {
-                            acc[j] + wv * row[j]
-                        };
-                    }
-                }
-            }
-            orow[ox0..ox0 + n].copy_from_slice(&acc[..n]);
-            ox0 += LANES;
-        }
-    }
-    act.apply(o);
+thread_local! {
+    /// Per-thread forward scratch, reused across calls (no allocation per frame).
+    static SCRATCH: std::cell::RefCell<PadScratch> = std::cell::RefCell::new(PadScratch::default());
 }
 
-/// Geometry of the padded plane used by the AVX2 block kernel.
+/// Geometry of the padded plane used by the block kernels.
+#[derive(Clone, Copy)]
 struct BlockGeo {
     cols: usize,
     ph: usize,
@@ -167,11 +63,219 @@ struct BlockGeo {
     act: Activation,
 }
 
-/// Computes `R` consecutive output rows starting at `oy0`, 8 columns at a time, with `R`
-/// independent accumulators; applies the activation before storing.
+impl BlockGeo {
+    fn new(s: &DwShape, act: Activation) -> Self {
+        let (ho, wo) = s.win.output_size(s.h, s.w);
+        let win = s.win;
+        let st = win.stride;
+        let ph = s.h + win.pad.top + win.pad.bottom;
+        let pw = s.w + win.pad.left + win.pad.right;
+        Self {
+            cols: pw.div_ceil(st) + SLACK,
+            ph,
+            st,
+            dil: win.dilation,
+            kh: win.kh,
+            kw: win.kw,
+            wo,
+            ho,
+            act,
+        }
+    }
+
+    fn plane_len(&self) -> usize {
+        self.st * self.ph * self.cols
+    }
+
+    fn clamp(&self) -> (f32, f32) {
+        match self.act {
+            Activation::None => (f32::NEG_INFINITY, f32::INFINITY),
+            Activation::Relu => (0.0, f32::INFINITY),
+            Activation::Relu6 => (0.0, 6.0),
+        }
+    }
+}
+
+/// Copies one plane into the padded (phase-split) scratch.
+fn fill_padded(s: &DwShape, g: &BlockGeo, x: &[f32], scratch: &mut PadScratch, avx512: bool) {
+    let key = (s.h, s.w, s.win);
+    if scratch.key != Some(key) || scratch.buf.len() != g.plane_len() {
+        scratch.buf.clear();
+        scratch.buf.resize(g.plane_len(), 0.0);
+        scratch.key = Some(key);
+    }
+    let (h, w, win, st) = (s.h, s.w, s.win, g.st);
+    let buf = &mut scratch.buf;
+    for y in 0..h {
+        let py = y + win.pad.top;
+        let src = &x[y * w..(y + 1) * w];
+        if st == 1 {
+            let start = py * g.cols + win.pad.left;
+            buf[start..start + w].copy_from_slice(src);
+        } else if st == 2 {
+            // Even input columns land in phase (left % 2), odd ones in the other phase.
+            let left = win.pad.left;
+            let (qe, ce) = (left % 2, left / 2);
+            let (qo, co) = ((left + 1) % 2, left.div_ceil(2));
+            let e0 = (qe * g.ph + py) * g.cols + ce;
+            let o0 = (qo * g.ph + py) * g.cols + co;
+            let (ne, no) = (w.div_ceil(2), w / 2);
+            debug_assert!(e0 + ne <= buf.len() && o0 + no <= buf.len());
+            #[cfg(target_arch = "x86_64")]
+            if avx512 {
+                // SAFETY: AVX-512F is available (checked by the caller); both destination
+                // ranges lie inside `buf` (each phase row holds ceil(pw / 2) + SLACK columns).
+                unsafe { deinterleave2_avx512(src, buf.as_mut_ptr(), e0, o0) };
+                continue;
+            }
+            let _ = avx512;
+            for j in 0..ne {
+                buf[e0 + j] = src[2 * j];
+            }
+            for j in 0..no {
+                buf[o0 + j] = src[2 * j + 1];
+            }
+        } else {
+            let (mut q, mut c) = (win.pad.left % st, win.pad.left / st);
+            for &v in src {
+                buf[(q * g.ph + py) * g.cols + c] = v;
+                q += 1;
+                if q == st {
+                    q = 0;
+                    c += 1;
+                }
+            }
+        }
+    }
+}
+
+/// `dst[e0 + j] = src[2j]`, `dst[o0 + j] = src[2j + 1]`.
+///
+/// # Safety
+/// AVX-512F must be available; `dst[e0..e0 + ceil(n/2)]` and `dst[o0..o0 + n/2]` must be valid.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn row_block_avx2<const R: usize>(
+#[target_feature(enable = "avx512f")]
+unsafe fn deinterleave2_avx512(src: &[f32], dst: *mut f32, e0: usize, o0: usize) {
+    use std::arch::x86_64::*;
+    let n = src.len();
+    let ie = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let io = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    let p = src.as_ptr();
+    let mut j = 0;
+    while 2 * j + 32 <= n {
+        let a = _mm512_loadu_ps(p.add(2 * j));
+        let b = _mm512_loadu_ps(p.add(2 * j + 16));
+        _mm512_storeu_ps(dst.add(e0 + j), _mm512_permutex2var_ps(a, ie, b));
+        _mm512_storeu_ps(dst.add(o0 + j), _mm512_permutex2var_ps(a, io, b));
+        j += 16;
+    }
+    while 2 * j < n {
+        *dst.add(e0 + j) = src[2 * j];
+        if 2 * j + 1 < n {
+            *dst.add(o0 + j) = src[2 * j + 1];
+        }
+        j += 1;
+    }
+}
+
+/// Per kernel column: (phase, column offset within the phase row).
+fn tap_offsets(win: &Window) -> [(usize, usize); 32] {
+    let mut taps = [(0usize, 0usize); 32];
+    for (kx, t) in taps.iter_mut().enumerate().take(win.kw.min(32)) {
+        let off = kx * win.dilation;
+        *t = (off % win.stride, off / win.stride);
+    }
+    taps
+}
+
+/// Which SIMD build of the forward kernel runs on this CPU.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Simd {
+    Avx512,
+    Avx2,
+    Scalar,
+}
+
+fn simd_level() -> Simd {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx512f") {
+            return Simd::Avx512;
+        }
+        if has_avx2_fma() {
+            return Simd::Avx2;
+        }
+    }
+    Simd::Scalar
+}
+
+/// Forward pass over one plane: pads the plane, then computes blocks of output rows × SIMD
+/// lanes with all taps accumulated in registers and the activation applied before the store.
+#[allow(clippy::too_many_arguments)]
+fn plane_forward(
+    s: &DwShape,
+    g: &BlockGeo,
+    x: &[f32],
+    wt: &[f32],
+    bias: f32,
+    o: &mut [f32],
+    scratch: &mut PadScratch,
+    simd: Simd,
+) {
+    fill_padded(s, g, x, scratch, simd == Simd::Avx512);
+    let buf = &scratch.buf;
+    let taps = tap_offsets(&s.win);
+    let taps = &taps[..g.kw.min(32)];
+    let fits = g.kw <= 32
+        && g.ho > 0
+        && (g.ho - 1) * g.st + (g.kh - 1) * g.dil < g.ph
+        && wt.len() >= g.kh * g.kw
+        && o.len() >= g.ho * g.wo;
+    #[cfg(target_arch = "x86_64")]
+    if fits && simd != Simd::Scalar {
+        let mut oy = 0;
+        while oy < g.ho {
+            let r = if oy + 4 <= g.ho { 4 } else { 1 };
+            // SAFETY: the SIMD level was detected at runtime; every load stays inside `buf`:
+            // rows are below `ph` (checked in `fits`) and a block reads at most `wo + c + 31 <
+            // cols` columns of a phase row (SLACK); stores are masked to the `wo` columns of
+            // rows `< ho` of `o` (length checked in `fits`).
+            unsafe {
+                match (simd, r) {
+                    (Simd::Avx512, 4) => rows_avx512::<4>(buf, g, taps, wt, bias, oy, o),
+                    (Simd::Avx512, _) => rows_avx512::<1>(buf, g, taps, wt, bias, oy, o),
+                    (_, 4) => rows_avx2::<4>(buf, g, taps, wt, bias, oy, o),
+                    _ => rows_avx2::<1>(buf, g, taps, wt, bias, oy, o),
+                }
+            }
+            oy += r;
+        }
+        return;
+    }
+    let _ = fits;
+    let (lo, hi) = g.clamp();
+    for oy in 0..g.ho {
+        for ox in 0..g.wo {
+            let mut acc = bias;
+            for ky in 0..g.kh {
+                let py = oy * g.st + ky * g.dil;
+                for (kx, &(q, c)) in taps.iter().enumerate() {
+                    acc += wt[ky * g.kw + kx] * buf[(q * g.ph + py) * g.cols + ox + c];
+                }
+            }
+            o[oy * g.wo + ox] = acc.max(lo).min(hi);
+        }
+    }
+}
+
+/// `R` consecutive output rows from `oy0`, 32 columns (two 16-lane vectors, masked at the
+/// right edge) per step, `2R` independent accumulators.
+///
+/// # Safety
+/// AVX-512F must be available; see the bounds argument at the call site.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn rows_avx512<const R: usize>(
     buf: &[f32],
     g: &BlockGeo,
     taps: &[(usize, usize)],
@@ -181,11 +285,67 @@ unsafe fn row_block_avx2<const R: usize>(
     o: &mut [f32],
 ) {
     use std::arch::x86_64::*;
-    let (lo, hi) = match g.act {
-        Activation::None => (f32::NEG_INFINITY, f32::INFINITY),
-        Activation::Relu => (0.0, f32::INFINITY),
-        Activation::Relu6 => (0.0, 6.0),
+    let (lo, hi) = g.clamp();
+    let (vlo, vhi) = (_mm512_set1_ps(lo), _mm512_set1_ps(hi));
+    let p = buf.as_ptr();
+    let op = o.as_mut_ptr();
+    let mask = |n: usize| -> __mmask16 {
+        if n >= 16 {
+            0xFFFF
+        } else {
+            ((1u32 << n) - 1) as __mmask16
+        }
     };
+    let mut ox0 = 0;
+    while ox0 < g.wo {
+        let rem = g.wo - ox0;
+        let (m0, m1) = (mask(rem), mask(rem.saturating_sub(16)));
+        let mut a0 = [_mm512_set1_ps(bias); R];
+        let mut a1 = [_mm512_set1_ps(bias); R];
+        for ky in 0..g.kh {
+            for (kx, &(q, c)) in taps.iter().enumerate() {
+                let wv = _mm512_set1_ps(*wt.get_unchecked(ky * g.kw + kx));
+                let base = q * g.ph * g.cols + ox0 + c;
+                for r in 0..R {
+                    let py = (oy0 + r) * g.st + ky * g.dil;
+                    let src = p.add(base + py * g.cols);
+                    a0[r] = _mm512_fmadd_ps(_mm512_loadu_ps(src), wv, a0[r]);
+                    if m1 != 0 {
+                        a1[r] = _mm512_fmadd_ps(_mm512_loadu_ps(src.add(16)), wv, a1[r]);
+                    }
+                }
+            }
+        }
+        for r in 0..R {
+            let dst = op.add((oy0 + r) * g.wo + ox0);
+            let v0 = _mm512_min_ps(_mm512_max_ps(a0[r], vlo), vhi);
+            _mm512_mask_storeu_ps(dst, m0, v0);
+            if m1 != 0 {
+                let v1 = _mm512_min_ps(_mm512_max_ps(a1[r], vlo), vhi);
+                _mm512_mask_storeu_ps(dst.add(16), m1, v1);
+            }
+        }
+        ox0 += 32;
+    }
+}
+
+/// AVX2 + FMA version of [`rows_avx512`] (8 lanes per step, tail through a stack copy).
+///
+/// # Safety
+/// AVX2 and FMA must be available; see the bounds argument at the call site.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rows_avx2<const R: usize>(
+    buf: &[f32],
+    g: &BlockGeo,
+    taps: &[(usize, usize)],
+    wt: &[f32],
+    bias: f32,
+    oy0: usize,
+    o: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let (lo, hi) = g.clamp();
     let (vlo, vhi) = (_mm256_set1_ps(lo), _mm256_set1_ps(hi));
     let p = buf.as_ptr();
     let mut ox0 = 0;
@@ -193,26 +353,23 @@ unsafe fn row_block_avx2<const R: usize>(
         let mut acc = [_mm256_set1_ps(bias); R];
         for ky in 0..g.kh {
             for (kx, &(q, c)) in taps.iter().enumerate() {
-                let wv = _mm256_set1_ps(wt[ky * g.kw + kx]);
+                let wv = _mm256_set1_ps(*wt.get_unchecked(ky * g.kw + kx));
                 for (r, a) in acc.iter_mut().enumerate() {
                     let py = (oy0 + r) * g.st + ky * g.dil;
-                    let idx = (q * g.ph + py) * g.cols + ox0 + c;
-                    // SAFETY: see the caller: idx + 8 <= buf.len().
-                    let v = _mm256_loadu_ps(p.add(idx));
+                    let v = _mm256_loadu_ps(p.add((q * g.ph + py) * g.cols + ox0 + c));
                     *a = _mm256_fmadd_ps(v, wv, *a);
                 }
             }
         }
-        let n = LANES.min(g.wo - ox0);
+        let n = 8.min(g.wo - ox0);
         for (r, a) in acc.iter().enumerate() {
             let v = _mm256_min_ps(_mm256_max_ps(*a, vlo), vhi);
-            let mut tmp = [0.0f32; LANES];
+            let mut tmp = [0.0f32; 8];
             _mm256_storeu_ps(tmp.as_mut_ptr(), v);
-            let oy = oy0 + r;
-            debug_assert!(oy < g.ho);
-            o[oy * g.wo + ox0..oy * g.wo + ox0 + n].copy_from_slice(&tmp[..n]);
+            let row = (oy0 + r) * g.wo + ox0;
+            o[row..row + n].copy_from_slice(&tmp[..n]);
         }
-        ox0 += LANES;
+        ox0 += 8;
     }
 }
 
@@ -252,21 +409,6 @@ fn plane_backward<const FMA: bool>(s: &DwShape, go: &[f32], wt: &[f32], gi: &mut
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-/// AVX2 + FMA build of [`plane_forward`].
-unsafe fn plane_forward_avx2(
-    s: &DwShape,
-    x: &[f32],
-    wt: &[f32],
-    bias: f32,
-    act: Activation,
-    o: &mut [f32],
-    scratch: &mut PadScratch,
-) {
-    plane_forward::<true>(s, x, wt, bias, act, o, scratch)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
 /// AVX2 + FMA build of [`plane_backward`].
 unsafe fn plane_backward_avx2(s: &DwShape, go: &[f32], wt: &[f32], gi: &mut [f32]) {
     plane_backward::<true>(s, go, wt, gi)
@@ -285,6 +427,9 @@ fn has_avx2_fma() -> bool {
 }
 
 /// `out = act(dwconv(input, weight) + bias)`; `weight` is `[C, kh*kw]`, `out` is `planes × ho × wo`.
+///
+/// Planes are split into one contiguous run per worker thread; each thread reuses its own
+/// padded scratch across calls, so no memory is allocated per call once warm.
 pub fn forward(
     s: &DwShape,
     input: &[f32],
@@ -293,24 +438,33 @@ pub fn forward(
     act: Activation,
     out: &mut [f32],
 ) {
-    let (ho, wo) = s.win.output_size(s.h, s.w);
+    let g = BlockGeo::new(s, act);
+    let (plane_in, plane_out) = (s.h * s.w, g.ho * g.wo);
+    if plane_out == 0 || s.planes == 0 {
+        return;
+    }
     let kk = s.win.kh * s.win.kw;
-    let simd = has_avx2_fma();
-    out.par_chunks_mut(ho * wo)
-        .zip(input.par_chunks(s.h * s.w))
-        .enumerate()
-        .for_each_init(PadScratch::default, |scratch, (p, (o, x))| {
-            let c = p % s.channels;
-            let wt = &weight[c * kk..(c + 1) * kk];
-            #[cfg(target_arch = "x86_64")]
-            if simd {
-                // SAFETY: the CPU supports AVX2 and FMA (checked at runtime just above).
-                unsafe { plane_forward_avx2(s, x, wt, bias[c], act, o, scratch) };
-                return;
+    let simd = simd_level();
+    let run = |p0: usize, o: &mut [f32], x: &[f32]| {
+        SCRATCH.with(|cell| {
+            let mut scratch = cell.borrow_mut();
+            for (i, (o, x)) in o.chunks_mut(plane_out).zip(x.chunks(plane_in)).enumerate() {
+                let c = (p0 + i) % s.channels;
+                let wt = &weight[c * kk..(c + 1) * kk];
+                plane_forward(s, &g, x, wt, bias[c], o, &mut scratch, simd);
             }
-            let _ = simd;
-            plane_forward::<false>(s, x, wt, bias[c], act, o, scratch);
-        });
+        })
+    };
+    let threads = super::threads().min(s.planes);
+    if threads <= 1 {
+        run(0, out, input);
+        return;
+    }
+    let per = s.planes.div_ceil(threads);
+    out.par_chunks_mut(per * plane_out)
+        .zip(input.par_chunks(per * plane_in))
+        .enumerate()
+        .for_each(|(i, (o, x))| run(i * per, o, x));
 }
 
 /// Input gradient: `grad_in = dwconv^T(grad_out)`; `grad_in` is overwritten.
