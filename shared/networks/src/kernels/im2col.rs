@@ -112,28 +112,12 @@ pub fn forward(
             &input[b * s.cin * s.h * s.w..(b + 1) * s.cin * s.h * s.w],
             cols,
         );
-        let o = &mut out[b * s.cout * hw..(b + 1) * s.cout * hw];
-        let ok = sgemm(
-            s.cout,
-            hw,
-            k,
-            o,
-            MatRef {
-                data: weight,
-                rs: k,
-                cs: 1,
-            },
-            MatRef {
-                data: cols,
-                rs: hw,
-                cs: 1,
-            },
-            false,
-        );
-        if !ok {
+        let Some(o) = out.get_mut(b * s.cout * hw..(b + 1) * s.cout * hw) else {
+            return false;
+        };
+        if !super::pointwise::conv_gemm(s.cout, k, hw, weight, cols, bias, act, None, o) {
             return false;
         }
-        super::pointwise::bias_act(o, hw, bias, act);
     }
     true
 }

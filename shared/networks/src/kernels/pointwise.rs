@@ -100,32 +100,156 @@ pub fn forward(
     act: Activation,
     out: &mut [f32],
 ) -> bool {
+    if out.len() < s.n * s.cout * s.hw || input.len() < s.n * s.cin * s.hw {
+        return false;
+    }
     for b in 0..s.n {
         let o = &mut out[b * s.cout * s.hw..(b + 1) * s.cout * s.hw];
         let x = &input[b * s.cin * s.hw..(b + 1) * s.cin * s.hw];
-        let ok = sgemm(
-            s.cout,
-            s.hw,
-            s.cin,
-            o,
-            MatRef {
-                data: weight,
-                rs: s.cin,
-                cs: 1,
-            },
-            MatRef {
-                data: x,
-                rs: s.hw,
-                cs: 1,
-            },
-            false,
-        );
-        if !ok {
+        if !conv_gemm(s.cout, s.cin, s.hw, weight, x, bias, act, None, o) {
             return false;
         }
-        bias_act(o, s.hw, bias, act);
     }
     true
+}
+
+/// Bytes of one column block's operands (input and output columns) that should stay in L2
+/// while the epilogue runs on it.
+const BLOCK_BYTES: usize = 1 << 20;
+
+/// A raw output pointer shared by the column-block workers.
+#[derive(Clone, Copy)]
+struct OutPtr(*mut f32);
+// SAFETY: workers write disjoint column ranges of the output (see `conv_gemm`).
+unsafe impl Send for OutPtr {}
+// SAFETY: as above; the pointer itself is only copied.
+unsafe impl Sync for OutPtr {}
+
+/// `out[cout × hw] = act(W[cout × k] · X[k × hw] + b) (+ residual)`, all row-major.
+///
+/// The product runs in column blocks sized to stay in L2, and the epilogue (bias, activation,
+/// optional residual add) runs on each block while it is still hot, instead of in a separate
+/// pass over the whole output. Blocks are spread over the current rayon pool. Returns `false`
+/// (and writes nothing) when an operand is too short.
+#[allow(clippy::too_many_arguments)]
+pub fn conv_gemm(
+    cout: usize,
+    k: usize,
+    hw: usize,
+    weight: &[f32],
+    x: &[f32],
+    bias: &[f32],
+    act: Activation,
+    residual: Option<&[f32]>,
+    out: &mut [f32],
+) -> bool {
+    if weight.len() < cout * k
+        || x.len() < k * hw
+        || bias.len() < cout
+        || out.len() < cout * hw
+        || residual.is_some_and(|r| r.len() < cout * hw)
+    {
+        return false;
+    }
+    if cout == 0 || hw == 0 {
+        return true;
+    }
+    let threads = super::threads();
+    let fit = (BLOCK_BYTES / (4 * (k + cout).max(1))).max(64);
+    let mut nb = fit.min(hw);
+    if threads > 1 {
+        nb = nb.min(hw.div_ceil(threads)).max(16.min(hw));
+    }
+    let blocks = hw.div_ceil(nb);
+    let dst = OutPtr(out.as_mut_ptr());
+    let block = |j: usize| {
+        let j0 = j * nb;
+        let n = nb.min(hw - j0);
+        let d = dst;
+        if k == 0 {
+            // SAFETY: as below (disjoint, in-bounds columns).
+            unsafe {
+                for r in 0..cout {
+                    std::ptr::write_bytes(d.0.add(r * hw + j0), 0, n);
+                }
+            }
+        } else {
+            // SAFETY: the extent checks above cover every addressed element: rows < cout with
+            // stride hw and columns j0..j0+n <= hw of `out`; `x` rows < k, same columns; `weight`
+            // cout × k. Each block writes only its own columns, so concurrent blocks never
+            // alias; `out` does not alias the inputs (it is exclusively borrowed).
+            unsafe {
+                gemm::gemm(
+                    cout,
+                    n,
+                    k,
+                    d.0.add(j0),
+                    1,
+                    hw as isize,
+                    false,
+                    weight.as_ptr(),
+                    1,
+                    k as isize,
+                    x.as_ptr().add(j0),
+                    1,
+                    hw as isize,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+            }
+        }
+        for r in 0..cout {
+            // SAFETY: row r, columns j0..j0+n of `out`: in bounds and owned by this block.
+            let row = unsafe { std::slice::from_raw_parts_mut(d.0.add(r * hw + j0), n) };
+            let res = residual.map(|s| &s[r * hw + j0..r * hw + j0 + n]);
+            epilogue(row, bias[r], act, res);
+        }
+    };
+    if blocks == 1 || threads <= 1 {
+        (0..blocks).for_each(block);
+    } else {
+        use rayon::prelude::*;
+        (0..blocks).into_par_iter().for_each(block);
+    }
+    true
+}
+
+/// `row = act(row + b) (+ res)`.
+fn epilogue(row: &mut [f32], b: f32, act: Activation, res: Option<&[f32]>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512F is available (checked at runtime just above).
+        unsafe { epilogue_avx512(row, b, act, res) };
+        return;
+    }
+    epilogue_generic(row, b, act, res);
+}
+
+#[inline(always)]
+fn epilogue_generic(row: &mut [f32], b: f32, act: Activation, res: Option<&[f32]>) {
+    let (lo, hi) = match act {
+        Activation::None => (f32::NEG_INFINITY, f32::INFINITY),
+        Activation::Relu => (0.0, f32::INFINITY),
+        Activation::Relu6 => (0.0, 6.0),
+    };
+    match res {
+        None => row.iter_mut().for_each(|v| *v = (*v + b).max(lo).min(hi)),
+        Some(res) => row
+            .iter_mut()
+            .zip(res)
+            .for_each(|(v, &r)| *v = (*v + b).max(lo).min(hi) + r),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+/// AVX-512 build of [`epilogue_generic`].
+unsafe fn epilogue_avx512(row: &mut [f32], b: f32, act: Activation, res: Option<&[f32]>) {
+    epilogue_generic(row, b, act, res)
 }
 
 /// `v = act(v + bias[row])` over `rows × hw` values, in one pass.
