@@ -16,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use sol_datasets::{open_dataset, Frame, FrameSource, OpenOptions, OutputFormat, Trajectory};
 use sol_metrics::{Alignment, Association, TrajEvalOptions};
-use sol_slam::features::GrayImageView;
+use sol_slam::features::{rgb_to_gray, GrayImageView};
 use sol_slam::{DepthView, Tracker, TrackerParams, TrackingState};
 use std::io::Write;
 use std::path::PathBuf;
@@ -107,7 +107,9 @@ fn corrupt(src: &[f32], dst: &mut Vec<f32>, args: &Args, noise: &Normal<f32>, se
 
 fn run_once(args: &Args) -> Result<RunOutput> {
     let opts = OpenOptions {
-        format: OutputFormat::Gray8,
+        // Decode colour and convert with the SLAM service's `rgb_to_gray` (the camera service
+        // publishes RGB8), so this runner reproduces the service's trajectory exactly.
+        format: OutputFormat::Rgb8,
         depth: matches!(args.depth, DepthMode::Dataset | DepthMode::Corrupt),
         ..Default::default()
     };
@@ -130,6 +132,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     let mut tracker = Tracker::new(cam, params)?;
     let mut frame = Frame::default();
     let mut depth_buf = Vec::new();
+    let mut gray = Vec::new();
     let mut decoder = sol_datasets::Decoder::default();
     let noise = Normal::new(0.0f32, args.corrupt_noise.max(1e-9))?;
     let mut out = RunOutput {
@@ -155,7 +158,14 @@ fn run_once(args: &Args) -> Result<RunOutput> {
             Err(e) => return Err(e.into()),
         }
         let (w, h) = (frame.width as usize, frame.height as usize);
-        let image = GrayImageView::new(&frame.pixels, w, h)?;
+        let image = match frame.format {
+            sol_datasets::PixelFormat::Gray8 => GrayImageView::new(&frame.pixels, w, h)?,
+            sol_datasets::PixelFormat::Rgb8 => {
+                gray.resize(w * h, 0);
+                rgb_to_gray(&frame.pixels, w, h, &mut gray)?;
+                GrayImageView::new(&gray, w, h)?
+            }
+        };
         let depth = match args.depth {
             DepthMode::Dataset if frame.has_depth() => Some(DepthView::new(&frame.depth, w, h)?),
             DepthMode::Corrupt if frame.has_depth() => {
