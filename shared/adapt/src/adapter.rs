@@ -106,6 +106,12 @@ pub struct StepReport {
     pub step_ms: f64,
     /// Samples in the batch.
     pub batch: usize,
+    /// Of `step_ms`: batch assembly and network forward pass (ms).
+    pub forward_ms: f64,
+    /// Of `step_ms`: loss construction (warp, SSIM, terms) (ms).
+    pub loss_ms: f64,
+    /// Of `step_ms`: backward pass and Adam update (ms).
+    pub backward_ms: f64,
 }
 
 /// The online learner: owns the sample buffer and the optimiser; borrows the network per step.
@@ -274,6 +280,7 @@ impl Adapter {
             .collect();
         let pose = Tensor::from_vec(pose, (b, 3, 4), &self.device).map_err(terr("pose"))?;
         let both = Tensor::cat(&[&img_t, &img_s], 0).map_err(terr("cat"))?;
+        let t0 = Instant::now();
         let depth = net.forward_train(&both).map_err(terr("forward"))?;
         let depth_t = depth.narrow(0, 0, b).map_err(terr("split"))?;
         let depth_s = depth.narrow(0, b, b).map_err(terr("split"))?;
@@ -293,12 +300,14 @@ impl Adapter {
             mask: &mask,
             scale: &scale,
         };
+        let t1 = Instant::now();
         let out = self_supervised_loss(&self.grid, &batch, &self.params.loss)?;
         let total = out
             .total
             .to_dtype(DType::F64)
             .and_then(|t| t.to_scalar::<f64>())
             .map_err(terr("total"))?;
+        let t2 = Instant::now();
         if total.is_finite() {
             self.optimizer
                 .backward_step(&out.total)
@@ -314,8 +323,15 @@ impl Adapter {
             lr: 0.0,
             step_ms: 0.0,
             batch: b,
+            forward_ms: ms(t1 - t0),
+            loss_ms: ms(t2 - t1),
+            backward_ms: ms(t2.elapsed()),
         })
     }
+}
+
+fn ms(d: std::time::Duration) -> f64 {
+    d.as_secs_f64() * 1e3
 }
 
 #[cfg(test)]

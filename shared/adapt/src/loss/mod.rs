@@ -21,6 +21,7 @@
 //! has no valid SDD pixel, the factor falls back to the map-point/network ratio the caller
 //! gives, or 1.
 
+pub mod fused;
 pub mod ssim;
 pub mod warp;
 
@@ -111,15 +112,38 @@ pub fn self_supervised_loss(
     batch: &PairBatch<'_>,
     params: &LossParams,
 ) -> Result<LossOutput> {
-    compute(grid, batch, params).map_err(tensor_err("self_supervised_loss"))
+    compute(grid, batch, params, true).map_err(tensor_err("self_supervised_loss"))
 }
 
-fn compute(grid: &PixelGrid, b: &PairBatch<'_>, p: &LossParams) -> candle_core::Result<LossOutput> {
+/// The same loss composed of plain candle ops (no fused kernels): the reference the fused
+/// path is tested against.
+pub fn self_supervised_loss_reference(
+    grid: &PixelGrid,
+    batch: &PairBatch<'_>,
+    params: &LossParams,
+) -> Result<LossOutput> {
+    compute(grid, batch, params, false).map_err(tensor_err("self_supervised_loss_reference"))
+}
+
+fn compute(
+    grid: &PixelGrid,
+    b: &PairBatch<'_>,
+    p: &LossParams,
+    fused: bool,
+) -> candle_core::Result<LossOutput> {
     let d_t = b.depth_t.broadcast_mul(b.scale)?;
     let d_s = b.depth_s.broadcast_mul(b.scale)?;
-    let proj = project(grid, &d_t, b.pose_s_from_t)?;
-    let warped = bilinear_sample(b.image_s, &proj.u, &proj.v)?;
-    let d_s_at = bilinear_sample(&d_s, &proj.u, &proj.v)?;
+    let (proj, warped, d_s_at) = if fused {
+        let (u, v, depth, valid) = fused::project_fused(grid.intrinsics, &d_t, b.pose_s_from_t)?;
+        let warped = fused::bilinear_fused(b.image_s, &u, &v)?;
+        let d_s_at = fused::bilinear_fused(&d_s, &u, &v)?;
+        (Projection { u, v, depth, valid }, warped, d_s_at)
+    } else {
+        let proj = project(grid, &d_t, b.pose_s_from_t)?;
+        let warped = bilinear_sample(b.image_s, &proj.u, &proj.v)?;
+        let d_s_at = bilinear_sample(&d_s, &proj.u, &proj.v)?;
+        (proj, warped, d_s_at)
+    };
     let valid = proj
         .valid
         .mul(&d_s_at.detach().gt(0.0)?.to_dtype(d_t.dtype())?)?;
@@ -137,12 +161,15 @@ fn compute(grid: &PixelGrid, b: &PairBatch<'_>, p: &LossParams) -> candle_core::
     };
 
     // Photometric term.
-    let l1 = b.image_t.sub(&warped)?.abs()?.clamp(0.0, 1.0)?;
-    let ssim = ssim::ssim_dissimilarity(b.image_t, &warped)?;
-    let photo = ssim
-        .affine(p.alpha, 0.0)?
-        .add(&l1.affine(1.0 - p.alpha, 0.0)?)?
-        .mean_keepdim(1)?;
+    let photo = if fused {
+        fused::photometric_fused(b.image_t, &warped, p.alpha)?
+    } else {
+        let l1 = b.image_t.sub(&warped)?.abs()?.clamp(0.0, 1.0)?;
+        let ssim = ssim::ssim_dissimilarity(b.image_t, &warped)?;
+        ssim.affine(p.alpha, 0.0)?
+            .add(&l1.affine(1.0 - p.alpha, 0.0)?)?
+            .mean_keepdim(1)?
+    };
     let l_p = masked_mean(&photo.mul(&weight)?, &valid)?;
 
     let l_s = ssim::edge_aware_smoothness(b.depth_t, b.image_t)?;

@@ -180,3 +180,140 @@ fn median_scale_aligns_and_falls_back() {
         .unwrap();
     assert_eq!(s, vec![2.0, 0.5]);
 }
+
+/// Timing of the loss alone (forward + backward) at the service's size: B = 4, 224×224.
+/// `cargo test --release -p sol-adapt loss_timing -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn loss_timing() {
+    let (b, h, w) = (4usize, 224usize, 224usize);
+    let dev = Device::Cpu;
+    let g = PixelGrid::new([200.0, 200.0, 112.0, 112.0], w, h, DType::F32, &dev).unwrap();
+    let img_t = Tensor::rand(0f32, 1f32, (b, 3, h, w), &dev).unwrap();
+    let img_s = Tensor::rand(0f32, 1f32, (b, 3, h, w), &dev).unwrap();
+    let dt = Var::from_tensor(&Tensor::rand(1.5f32, 2.5f32, (b, 1, h, w), &dev).unwrap()).unwrap();
+    let ds = Var::from_tensor(&Tensor::rand(1.5f32, 2.5f32, (b, 1, h, w), &dev).unwrap()).unwrap();
+    let p: Vec<f32> = (0..b)
+        .flat_map(|_| [1.0, 0.0, 0.0, 0.05, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.01])
+        .collect();
+    let pose = Tensor::from_vec(p, (b, 3, 4), &dev).unwrap();
+    let dense = Tensor::rand(0f32, 3f32, (b, 1, h, w), &dev).unwrap();
+    let mask = Tensor::ones((b, 1, h, w), DType::F32, &dev).unwrap();
+    let scale = Tensor::ones((b, 1, 1, 1), DType::F32, &dev).unwrap();
+    for _ in 0..3 {
+        let t0 = std::time::Instant::now();
+        let batch = PairBatch {
+            image_t: &img_t,
+            image_s: &img_s,
+            depth_t: dt.as_tensor(),
+            depth_s: ds.as_tensor(),
+            pose_s_from_t: &pose,
+            dense: &dense,
+            mask: &mask,
+            scale: &scale,
+        };
+        let out = self_supervised_loss(&g, &batch, &LossParams::default()).unwrap();
+        let t1 = std::time::Instant::now();
+        let grads = out.total.backward().unwrap();
+        let t2 = std::time::Instant::now();
+        assert!(grads.get(dt.as_tensor()).is_some());
+        eprintln!(
+            "loss forward {:.0} ms, backward {:.0} ms",
+            (t1 - t0).as_secs_f64() * 1e3,
+            (t2 - t1).as_secs_f64() * 1e3
+        );
+    }
+}
+
+/// The fused kernels give the composed reference's loss terms and gradients (w.r.t. both
+/// depths) on a textured scene with out-of-view pixels, with and without the W_s weight.
+#[test]
+fn fused_loss_matches_the_reference() {
+    let (img_s, img_t) = (render(0.0, 2.0), render(0.35, 2.0));
+    let dt: Vec<f64> = (0..H * W)
+        .map(|i| 2.0 + 0.4 * (i as f64 * 0.77).sin())
+        .collect();
+    let ds: Vec<f64> = (0..H * W)
+        .map(|i| 2.1 + 0.3 * (i as f64 * 0.31).cos())
+        .collect();
+    let dense: Vec<f64> = (0..H * W)
+        .map(|i| {
+            if i % 3 == 0 {
+                1.9 + 0.01 * i as f64
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let mask: Vec<f64> = (0..H * W).map(|i| (i % 7 != 0) as u8 as f64).collect();
+    let t = |v: &[f64]| Tensor::from_vec(v.to_vec(), (1, 1, H, W), &Device::Cpu).unwrap();
+    let (dense, mask) = (t(&dense), t(&mask));
+    let scale = Tensor::full(1.1f64, (1, 1, 1, 1), &Device::Cpu).unwrap();
+    let pose = Tensor::from_vec(
+        vec![
+            0.999, -0.02, 0.03, 0.35, 0.02, 0.999, 0.01, -0.05, -0.03, -0.01, 0.999, 0.1,
+        ],
+        (1, 3, 4),
+        &Device::Cpu,
+    )
+    .unwrap();
+    for use_weight in [true, false] {
+        let params = LossParams {
+            use_weight,
+            ..Default::default()
+        };
+        let run = |fused: bool| {
+            let vt = Var::from_vec(dt.clone(), (1, 1, H, W), &Device::Cpu).unwrap();
+            let vs = Var::from_vec(ds.clone(), (1, 1, H, W), &Device::Cpu).unwrap();
+            let b = PairBatch {
+                image_t: &img_t,
+                image_s: &img_s,
+                depth_t: vt.as_tensor(),
+                depth_s: vs.as_tensor(),
+                pose_s_from_t: &pose,
+                dense: &dense,
+                mask: &mask,
+                scale: &scale,
+            };
+            let out = if fused {
+                self_supervised_loss(&grid(), &b, &params).unwrap()
+            } else {
+                self_supervised_loss_reference(&grid(), &b, &params).unwrap()
+            };
+            let grads = out.total.backward().unwrap();
+            let g = |v: &Var| -> Vec<f64> {
+                grads
+                    .get(v.as_tensor())
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap()
+            };
+            (
+                out.total.to_scalar::<f64>().unwrap(),
+                out.photometric,
+                g(&vt),
+                g(&vs),
+            )
+        };
+        let (fused, reference) = (run(true), run(false));
+        assert!(
+            (fused.0 - reference.0).abs() < 1e-9,
+            "{} {}",
+            fused.0,
+            reference.0
+        );
+        assert!((fused.1 - reference.1).abs() < 1e-9);
+        for (a, b) in fused
+            .2
+            .iter()
+            .zip(&reference.2)
+            .chain(fused.3.iter().zip(&reference.3))
+        {
+            assert!((a - b).abs() < 1e-7 * b.abs().max(1e-2), "grad {a} vs {b}");
+        }
+        assert!(fused.2.iter().filter(|g| g.abs() > 1e-6).count() > H * W / 2);
+        assert!(fused.3.iter().filter(|g| g.abs() > 1e-6).count() > H * W / 4);
+    }
+}

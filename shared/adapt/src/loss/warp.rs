@@ -19,6 +19,8 @@ pub struct PixelGrid {
     pub k: Tensor,
     /// Unit-depth rays, 3×(H·W).
     pub rays: Tensor,
+    /// `(fx, fy, cx, cy)` (for the fused ops).
+    pub intrinsics: [f64; 4],
 }
 
 impl PixelGrid {
@@ -53,6 +55,7 @@ impl PixelGrid {
             height,
             k,
             rays,
+            intrinsics,
         })
     }
 }

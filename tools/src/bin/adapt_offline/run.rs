@@ -333,11 +333,11 @@ impl<'a> Loop<'a> {
                 ..LossRow::from(&rep)
             };
             let d = self.monitor.on_loss(&row)?;
-            if rep.step % 10 == 0 {
+            if rep.step % 10 == 0 || rep.step <= 3 {
                 eprintln!(
-                    "step {} frame {seq} loss {:.4} (p {:.4} s {:.4} g {:.4} d {:.4}) {:.0} ms online AbsRel {:.4} baseline {:.4}",
+                    "step {} frame {seq} loss {:.4} (p {:.4} s {:.4} g {:.4} d {:.4}) {:.0} ms (fwd {:.0} loss {:.0} bwd {:.0}) online AbsRel {:.4} baseline {:.4}",
                     rep.step, rep.total, rep.photometric, rep.smoothness, rep.geometric,
-                    rep.depth, rep.step_ms, self.online.mean.abs_rel, self.baseline.mean.abs_rel
+                    rep.depth, rep.step_ms, rep.forward_ms, rep.loss_ms, rep.backward_ms, self.online.mean.abs_rel, self.baseline.mean.abs_rel
                 );
             }
             if d.stop {
