@@ -11,13 +11,20 @@ export RAYON_NUM_THREADS=$THREADS
 cargo build --release -q -p sol-tools --bin net_bench
 BIN=${CARGO_TARGET_DIR:-target}/release/net_bench
 field() { sed -n "s/.* $1=\([0-9.]*\).*/\1/p"; }
+# Timed like the peer: the network on a prepared input. The full per-frame calls (with the
+# image resize + normalisation) are printed after the table.
+EXTRA=$(mktemp)
+trap 'rm -f "$EXTRA"' EXIT
 printf '%-11s %7s %9s %11s %7s %9s %11s %7s\n' model threads sol_ms tflite_ms ratio sol_cpu tflite_cpu ratio
 for m in fastdepth pascal cityscapes; do
   S=$("$BIN" --models-dir "$SHARED/models" --threads "$THREADS" --runs "$RUNS" --models "$m")
   P=$(python3 tools/peers/tflite_bench.py --models-dir "$SHARED/models" --threads "$THREADS" --runs "$RUNS" --models "$m" 2>/dev/null)
-  sw=$(echo "$S" | field median_ms); pw=$(echo "$P" | field median_ms)
-  sc=$(echo "$S" | field cpu_median_ms); pc=$(echo "$P" | field cpu_median_ms)
+  N=$(echo "$S" | grep "^SOL $m ")
+  sw=$(echo "$N" | field median_ms); pw=$(echo "$P" | field median_ms)
+  sc=$(echo "$N" | field cpu_median_ms); pc=$(echo "$P" | field cpu_median_ms)
+  echo "$S" | grep -v "^SOL $m " >>"$EXTRA" || true
   printf '%-11s %7s %9s %11s %7s %9s %11s %7s\n' "$m" "$THREADS" "$sw" "$pw" \
     "$(python3 -c "print(f'{$sw/$pw:.2f}')")" "$sc" "$pc" "$(python3 -c "print(f'{$sc/$pc:.2f}')")"
 done
+cat "$EXTRA"
 RAYON_NUM_THREADS=2 "$BIN" --models-dir "$SHARED/models" --runs "$RUNS" --models train --train-threads 2 --batch 4

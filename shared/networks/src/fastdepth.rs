@@ -12,6 +12,8 @@ use candle_core::{Device, Tensor, Var};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+mod infer;
+
 /// Encoder block: depthwise 3×3 then pointwise, both ReLU6.
 pub struct DwSeparable {
     /// Depthwise conv (stride 1 or 2).
@@ -56,6 +58,7 @@ pub struct DepthNet {
     init: Option<RefinerInit>,
     pre: Preprocessor,
     pool: Arc<rayon::ThreadPool>,
+    plan: infer::DepthPlan,
 }
 
 const ENCODER_BLOCKS: usize = 13;
@@ -154,7 +157,7 @@ impl DepthNet {
             .build()
             .map_err(|e| NetError::Config(format!("thread pool: {e}")))?;
         tracing::info!(model = %dir.display(), refiners = init.is_some(), "depth network loaded");
-        Ok(Self {
+        let mut net = Self {
             model_dir: dir.to_path_buf(),
             fingerprint: wf.fingerprint(),
             stem,
@@ -166,7 +169,10 @@ impl DepthNet {
             init,
             pre: Preprocessor::new(input_hw.1, input_hw.0, norm),
             pool: Arc::new(pool),
-        })
+            plan: infer::DepthPlan::empty(),
+        };
+        net.plan = infer::DepthPlan::new(&net);
+        Ok(net)
     }
 
     /// Network input size `(H, W)`.
@@ -243,14 +249,25 @@ impl DepthNet {
     }
 
     /// Predicts depth (metres, network resolution) for one image into `out`.
+    ///
+    /// Runs the allocation-free inference path: the current refiner values are folded into the
+    /// weights (re-folded only when they changed since the last call), and the result equals
+    /// [`Self::forward`] on the same input up to float rounding (bit for bit without refiners
+    /// or with identity refiners).
     pub fn predict_into(&mut self, img: &ImageRef<'_>, out: &mut DepthMap) -> Result<()> {
-        let x = self.input_tensor(img)?;
-        let y = self.forward(&x)?;
-        out.height = self.input_hw.0;
-        out.width = self.input_hw.1;
-        out.data.clear();
-        out.data.extend(y.flatten_all()?.to_vec1::<f32>()?);
-        Ok(())
+        self.pre.run(img)?;
+        // Moved out for the call so that the plan can borrow the input (no allocation: an
+        // empty preprocessor holds an empty buffer).
+        let pre = std::mem::replace(&mut self.pre, Preprocessor::new(0, 0, self.norm));
+        let res = self.run_plan(pre.buffer(), out);
+        self.pre = pre;
+        res
+    }
+
+    /// Predicts depth from an already normalised planar `3 × H × W` input (as
+    /// [`Self::last_input`] or a row of a training batch) into `out`, on the inference path.
+    pub fn predict_normalized_into(&mut self, x: &[f32], out: &mut DepthMap) -> Result<()> {
+        self.run_plan(x, out)
     }
 
     /// The normalised planar `3 × H × W` input of the last [`Self::predict_into`] /

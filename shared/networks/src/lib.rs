@@ -60,6 +60,7 @@ pub mod adam;
 pub mod checkpoint;
 pub mod error;
 pub mod fastdepth;
+mod folded;
 pub mod graph;
 pub mod instances;
 pub mod kernels;

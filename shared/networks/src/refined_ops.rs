@@ -22,6 +22,59 @@ use std::sync::Arc;
 
 type CResult<T> = candle_core::Result<T>;
 
+/// Folds a LoRA refiner into weights in place: `w[cout × k] += scale · B[cout × r] · A[r × k]`
+/// (exactly unchanged when `B = 0`). Used by the fused training op and by the inference path,
+/// so both run on identical weights. Returns `false` when the shapes do not match.
+pub(crate) fn fold_lora(
+    w: &mut [f32],
+    cout: usize,
+    k: usize,
+    rank: usize,
+    scale: f32,
+    a: &[f32],
+    b: &[f32],
+) -> bool {
+    if b.len() != cout * rank || a.len() != rank * k {
+        return false;
+    }
+    let bs: Vec<f32> = b.iter().map(|v| v * scale).collect();
+    sgemm(
+        cout,
+        k,
+        rank,
+        w,
+        MatRef {
+            data: &bs,
+            rs: rank,
+            cs: 1,
+        },
+        MatRef {
+            data: a,
+            rs: k,
+            cs: 1,
+        },
+        true,
+    )
+}
+
+/// Folds a per-channel scale-and-shift into depthwise weights `[C, kk]` and bias `[C]`:
+/// weights `s·w`, bias `s·b + t` (exactly unchanged at `s = 1, t = 0`).
+pub(crate) fn fold_scale_shift(
+    w0: &[f32],
+    b0: &[f32],
+    kk: usize,
+    s: &[f32],
+    t: &[f32],
+) -> (Vec<f32>, Vec<f32>) {
+    let w = w0.iter().enumerate().map(|(i, &v)| s[i / kk] * v).collect();
+    let b = b0
+        .iter()
+        .zip(s.iter().zip(t))
+        .map(|(&b, (&s, &t))| s * b + t)
+        .collect();
+    (w, b)
+}
+
 /// Contiguous f32 data of a storage / layout pair.
 fn data<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> CResult<&'a [f32]> {
     let d = s.as_slice::<f32>()?;
@@ -79,27 +132,8 @@ impl LoraConvOp {
 
     /// `W0 + s·B·A` (exactly `W0` when `B = 0`).
     fn merged(&self, a: &[f32], b: &[f32]) -> CResult<Vec<f32>> {
-        let (k, r) = (self.k(), self.rank);
         let mut w = self.w.weight.clone();
-        let bs: Vec<f32> = b.iter().map(|v| v * self.scale).collect();
-        let ok = sgemm(
-            self.cout,
-            k,
-            r,
-            &mut w,
-            MatRef {
-                data: &bs,
-                rs: r,
-                cs: 1,
-            },
-            MatRef {
-                data: a,
-                rs: k,
-                cs: 1,
-            },
-            true,
-        );
-        if !ok {
+        if !fold_lora(&mut w, self.cout, self.k(), self.rank, self.scale, a, b) {
             bail!("lora: refiner shapes do not match the layer")
         }
         Ok(w)
@@ -344,20 +378,7 @@ impl ScaleShiftDwOp {
             )
         }
         let kk = self.win.kh * self.win.kw;
-        let w = self
-            .w
-            .weight
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| s[i / kk] * v)
-            .collect();
-        let b = self
-            .w
-            .bias
-            .iter()
-            .zip(s.iter().zip(t))
-            .map(|(&b, (&s, &t))| s * b + t)
-            .collect();
+        let (w, b) = fold_scale_shift(&self.w.weight, &self.w.bias, kk, s, t);
         Ok((w, b))
     }
 }

@@ -1,13 +1,18 @@
 //! Network speed benchmark: FastDepth / DeepLab inference and one refiner training step.
 //!
-//! Prints `SOL <name> threads=<n> median_ms=<m> min_ms=<m> runs=<r>` per model; see
-//! `tools/net_bench.sh` for the side-by-side comparison with the TFLite peer.
+//! Prints `SOL <name> threads=<n> median_ms=<m> min_ms=<m> cpu_median_ms=<m> runs=<r>` per
+//! model; see `tools/net_bench.sh` for the side-by-side comparison with the TFLite peer.
+//! `<name>` times the network on an already normalised input, as the peer times `invoke()` on
+//! an input tensor set beforehand; `<name>_with_preprocess` adds the per-frame u8 image resize
+//! and normalisation (the full `predict` / `segment` call).
 
 use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use clap::Parser;
 use sol_config::depth::{SegmenterConfig, SegmenterKind};
-use sol_networks::{Adam, AdamParams, DepthNet, ImageRef, PixelLayout, RefinerInit, Segmenter};
+use sol_networks::{
+    Adam, AdamParams, DepthMap, DepthNet, ImageRef, PixelLayout, RefinerInit, Segmenter,
+};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -88,8 +93,16 @@ fn main() -> Result<()> {
                     DepthNet::load_dir(&models.join("fastdepth-nyu-224"), None, a.threads)?;
                 let px = noise(224 * 224 * 3);
                 let img = ImageRef::packed(224, 224, PixelLayout::Rgb8, &px);
-                let r = time_runs(a.runs, || Ok(net.predict(&img).map(|_| ())?))?;
+                let mut out = DepthMap::default();
+                net.predict_into(&img, &mut out)?;
+                // The network alone on a prepared input: what the peer times (its invoke() on
+                // an input tensor set beforehand).
+                let x = net.last_input().to_vec();
+                let r = time_runs(a.runs, || Ok(net.predict_normalized_into(&x, &mut out)?))?;
                 report(name, a.threads, a.runs, r);
+                // The whole per-frame call, including the u8 image resize + normalisation.
+                let r = time_runs(a.runs, || Ok(net.predict_into(&img, &mut out)?))?;
+                report(&format!("{name}_with_preprocess"), a.threads, a.runs, r);
             }
             "pascal" | "cityscapes" => {
                 let kind = if name == "pascal" {

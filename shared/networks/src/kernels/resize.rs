@@ -46,6 +46,56 @@ pub fn nearest_forward(
     }
 }
 
+/// `out = nearest(x) + skip` (or just `nearest(x)` without a skip) in one pass and without
+/// allocating: FastDepth's decoder resize followed by its additive skip.
+pub fn nearest_add(
+    planes: usize,
+    (h, w): (usize, usize),
+    (ho, wo): (usize, usize),
+    input: &[f32],
+    skip: Option<&[f32]>,
+    out: &mut [f32],
+) {
+    for p in 0..planes {
+        let src = &input[p * h * w..(p + 1) * h * w];
+        let dst = &mut out[p * ho * wo..(p + 1) * ho * wo];
+        let sk = skip.map(|s| &s[p * ho * wo..(p + 1) * ho * wo]);
+        for oy in 0..ho {
+            let iy = (oy * h / ho).min(h - 1);
+            let srow = &src[iy * w..(iy + 1) * w];
+            let drow = &mut dst[oy * wo..(oy + 1) * wo];
+            if wo == 2 * w {
+                match sk {
+                    Some(sk) => {
+                        let krow = &sk[oy * wo..(oy + 1) * wo];
+                        for ((pair, kp), &v) in
+                            drow.chunks_exact_mut(2).zip(krow.chunks_exact(2)).zip(srow)
+                        {
+                            pair[0] = v + kp[0];
+                            pair[1] = v + kp[1];
+                        }
+                    }
+                    None => {
+                        for (pair, &v) in drow.chunks_exact_mut(2).zip(srow) {
+                            pair[0] = v;
+                            pair[1] = v;
+                        }
+                    }
+                }
+                continue;
+            }
+            for (ox, d) in drow.iter_mut().enumerate() {
+                *d = srow[(ox * w / wo).min(w - 1)];
+            }
+            if let Some(sk) = sk {
+                for (d, &k) in drow.iter_mut().zip(&sk[oy * wo..(oy + 1) * wo]) {
+                    *d += k;
+                }
+            }
+        }
+    }
+}
+
 /// Backward of [`nearest_forward`]: each input pixel receives the sum of the gradients of
 /// the output pixels that copied it (`grad_in` is overwritten).
 pub fn nearest_backward(
