@@ -98,6 +98,11 @@ impl Preprocessor {
         }
     }
 
+    /// The input normalisation this applies.
+    pub fn normalization(&self) -> Normalization {
+        self.norm
+    }
+
     /// The buffer written by the last [`Self::run`].
     pub fn buffer(&self) -> &[f32] {
         &self.buffer

@@ -5,14 +5,15 @@
 use crate::error::{NetError, Result};
 use crate::graph::{ConvSpec, GraphReader};
 use crate::instances::{connected_instances, Instance};
-use crate::kernels::resize::{bilinear_taps, upsample_argmax};
 use crate::layers::Conv;
 use crate::preprocess::{ImageRef, Preprocessor};
 use crate::weights::WeightFile;
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use sol_config::depth::{SegmenterConfig, SegmenterKind};
 use std::path::Path;
 use std::sync::Arc;
+
+mod infer;
 
 /// Pascal VOC class names (DeepLabV3 MobileNetV2).
 pub const PASCAL_CLASSES: [&str; 21] = [
@@ -116,6 +117,7 @@ pub struct Segmenter {
     num_classes: usize,
     pre: Preprocessor,
     pool: Arc<rayon::ThreadPool>,
+    plan: Option<infer::SegPlan>,
 }
 
 impl Segmenter {
@@ -175,7 +177,7 @@ impl Segmenter {
             .num_threads(threads.max(1))
             .build()
             .map_err(|e| NetError::Config(format!("thread pool: {e}")))?;
-        Ok(Self {
+        let mut seg = Self {
             kind: cfg.kind,
             cfg: cfg.clone(),
             stem,
@@ -186,7 +188,10 @@ impl Segmenter {
             num_classes,
             pre: Preprocessor::new(input_hw.1, input_hw.0, norm),
             pool: Arc::new(pool),
-        })
+            plan: None,
+        };
+        seg.plan = Some(infer::SegPlan::new(&seg)?);
+        Ok(seg)
     }
 
     /// Which network this is.
@@ -250,28 +255,18 @@ impl Segmenter {
     }
 
     /// Like [`Self::segment`], reusing the buffers of `out`.
+    ///
+    /// Runs the allocation-free inference path ([`Self::classify_normalized_into`]) on the
+    /// resized, normalised image, then finds the connected instances.
     pub fn segment_into(&mut self, img: &ImageRef<'_>, out: &mut Segmentation) -> Result<()> {
-        let (h, w) = self.input_hw;
-        let buf = self.pre.run(img)?;
-        let x = Tensor::from_slice(buf, (1, 3, h, w), &Device::Cpu)?;
-        let logits = self.logits(&x)?;
-        let (_, c, lh, lw) = logits.dims4()?;
-        let data: Vec<f32> = logits.flatten_all()?.to_vec1()?;
-        let ys = bilinear_taps(lh, img.height, self.align_corners);
-        let xs = bilinear_taps(lw, img.width, self.align_corners);
-        out.width = img.width;
-        out.height = img.height;
-        out.classes.resize(img.width * img.height, 0);
-        out.confidence.resize(img.width * img.height, 0.0);
-        upsample_argmax(
-            &data,
-            c,
-            (lh, lw),
-            &ys,
-            &xs,
-            &mut out.classes,
-            &mut out.confidence,
-        );
+        self.pre.run(img)?;
+        // Moved out for the call so that the plan can borrow the input (an empty
+        // preprocessor holds an empty buffer: no allocation).
+        let norm = self.pre.normalization();
+        let pre = std::mem::replace(&mut self.pre, Preprocessor::new(0, 0, norm));
+        let res = self.classify_normalized_into(pre.buffer(), (img.width, img.height), out);
+        self.pre = pre;
+        res?;
         let ignore = (self.kind == SegmenterKind::Pascal).then_some(0u8);
         out.instances = connected_instances(
             &out.classes,
@@ -282,6 +277,11 @@ impl Segmenter {
             &mut out.instance_map,
         );
         Ok(())
+    }
+
+    /// The normalised planar `3 × H × W` input of the last [`Self::segment_into`] call.
+    pub fn last_input(&self) -> &[f32] {
+        self.pre.buffer()
     }
 }
 

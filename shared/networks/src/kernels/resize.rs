@@ -156,6 +156,14 @@ pub fn bilinear_taps(in_len: usize, out_len: usize, align_corners: bool) -> Vec<
         .collect()
 }
 
+/// Reusable buffers of [`upsample_argmax_with`].
+#[derive(Debug, Default)]
+pub struct ArgmaxScratch {
+    prob: Vec<f32>,
+    row: Vec<f32>,
+    prow: Vec<f32>,
+}
+
 /// Bilinearly upsamples `[C, h, w]` logits to the taps' resolution and writes, per output
 /// pixel, the arg-max class and its confidence: the softmax probability of that class,
 /// computed at the logits' resolution and interpolated like the logits (one `exp` per
@@ -163,15 +171,42 @@ pub fn bilinear_taps(in_len: usize, out_len: usize, align_corners: bool) -> Vec<
 pub fn upsample_argmax(
     logits: &[f32],
     classes: usize,
-    (h, w): (usize, usize),
+    hw: (usize, usize),
     ys: &[Tap],
     xs: &[Tap],
     class_out: &mut [u8],
     conf_out: &mut [f32],
 ) {
+    let mut scratch = ArgmaxScratch::default();
+    upsample_argmax_with(
+        logits,
+        classes,
+        hw,
+        ys,
+        xs,
+        class_out,
+        conf_out,
+        &mut scratch,
+    );
+}
+
+/// [`upsample_argmax`] on caller-owned scratch (no allocation once warm).
+#[allow(clippy::too_many_arguments)]
+pub fn upsample_argmax_with(
+    logits: &[f32],
+    classes: usize,
+    (h, w): (usize, usize),
+    ys: &[Tap],
+    xs: &[Tap],
+    class_out: &mut [u8],
+    conf_out: &mut [f32],
+    scratch: &mut ArgmaxScratch,
+) {
     let wo = xs.len();
     let plane = h * w;
-    let mut prob = vec![0.0f32; classes * plane];
+    let prob = &mut scratch.prob;
+    prob.clear();
+    prob.resize(classes * plane, 0.0);
     for p in 0..plane {
         let m = (0..classes)
             .map(|c| logits[c * plane + p])
@@ -188,8 +223,11 @@ pub fn upsample_argmax(
     }
     // Interpolated along y once per output row, pixel-major ([w][C]) so that the per-pixel
     // arg-max reads contiguous memory.
-    let mut row = vec![0.0f32; w * classes];
-    let mut prow = vec![0.0f32; w * classes];
+    let (row, prow) = (&mut scratch.row, &mut scratch.prow);
+    row.clear();
+    row.resize(w * classes, 0.0);
+    prow.clear();
+    prow.resize(w * classes, 0.0);
     for (oy, ty) in ys.iter().enumerate() {
         for c in 0..classes {
             let (l0, l1) = (
