@@ -11,7 +11,8 @@ use candle_core::{Device, Tensor};
 use clap::Parser;
 use sol_config::depth::{SegmenterConfig, SegmenterKind};
 use sol_networks::{
-    Adam, AdamParams, DepthMap, DepthNet, ImageRef, PixelLayout, RefinerInit, Segmenter,
+    Adam, AdamParams, DepthMap, DepthNet, ImageRef, PixelLayout, RefinerInit, Segmentation,
+    Segmenter,
 };
 use std::path::PathBuf;
 use std::time::Instant;
@@ -117,8 +118,18 @@ fn main() -> Result<()> {
                 let mut seg = Segmenter::load(&models, &cfg, a.threads)?;
                 let px = noise(513 * 513 * 3);
                 let img = ImageRef::packed(513, 513, PixelLayout::Rgb8, &px);
-                let r = time_runs(a.runs, || Ok(seg.segment(&img).map(|_| ())?))?;
+                let mut out = Segmentation::default();
+                seg.segment_into(&img, &mut out)?;
+                // What the peer's graph computes on a prepared input: network, bilinear
+                // resize to 513×513 and arg-max (plus the confidence).
+                let x = seg.last_input().to_vec();
+                let r = time_runs(a.runs, || {
+                    Ok(seg.classify_normalized_into(&x, (513, 513), &mut out)?)
+                })?;
                 report(name, a.threads, a.runs, r);
+                // The whole per-frame call: image resize + normalisation, network, instances.
+                let r = time_runs(a.runs, || Ok(seg.segment_into(&img, &mut out)?))?;
+                report(&format!("{name}_with_preprocess"), a.threads, a.runs, r);
             }
             "train" => {
                 let init = RefinerInit {
