@@ -77,6 +77,9 @@ struct Args {
     /// Covisible keyframes optimised with a new keyframe by local BA.
     #[arg(long)]
     ba_window: Option<usize>,
+    /// Per-frame log: `seq inliers keyframe tracking_ms` per line.
+    #[arg(long)]
+    frame_log: Option<PathBuf>,
     /// Run twice and compare the trajectories bit for bit.
     #[arg(long)]
     determinism: bool,
@@ -147,6 +150,10 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         std::fs::create_dir_all(dir)?;
     }
     let mut file = std::io::BufWriter::new(std::fs::File::create(&args.out)?);
+    let mut frame_log = match &args.frame_log {
+        Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p)?)),
+        None => None,
+    };
     while out.times_ms.len() < limit as usize {
         match src.read_next(&mut frame) {
             Ok(true) => {}
@@ -195,6 +202,16 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         };
         let r = tracker.track(frame.seq, frame.timestamp, &image, depth.as_ref(), None)?;
         out.times_ms.push(r.tracking_s * 1e3);
+        if let Some(log) = frame_log.as_mut() {
+            writeln!(
+                log,
+                "{} {} {} {:.3}",
+                frame.seq,
+                r.inliers,
+                u8::from(r.keyframe_event.is_some()),
+                r.tracking_s * 1e3
+            )?;
+        }
         if r.keyframe_event.is_some() {
             out.keyframes += 1;
         }

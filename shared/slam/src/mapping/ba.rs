@@ -15,6 +15,43 @@ const MIN_FIXED: usize = 2;
 /// Fixed keyframes taken at most (those sharing the most window points).
 const MAX_FIXED: usize = 20;
 
+/// Smallest spread of the fixed keyframes' centres, as a fraction of the scene depth, that
+/// counts as pinning the scale.
+const MIN_FIXED_BASELINE: f64 = 0.03;
+
+/// Largest distance between two fixed keyframe centres.
+fn fixed_span(kfs: &[BaKeyframe], centers: &[Vector3<f64>]) -> f64 {
+    let fixed: Vec<&Vector3<f64>> = kfs
+        .iter()
+        .zip(centers)
+        .filter(|(k, _)| k.fixed)
+        .map(|(_, c)| c)
+        .collect();
+    let mut span = 0.0f64;
+    for (i, a) in fixed.iter().enumerate() {
+        for b in &fixed[i + 1..] {
+            span = span.max((*a - *b).norm());
+        }
+    }
+    span
+}
+
+/// Median depth of a keyframe's map points in its camera (0 without points).
+fn median_depth(m: &Map, kf: &crate::map::KeyFrame) -> f64 {
+    let mut z: Vec<f64> = kf
+        .map_points
+        .iter()
+        .flatten()
+        .filter_map(|p| m.point(*p))
+        .map(|p| (kf.pose_cw * nalgebra::Point3::from(p.position)).z)
+        .collect();
+    if z.is_empty() {
+        return 0.0;
+    }
+    z.sort_by(|a, b| a.total_cmp(b));
+    z[z.len() / 2]
+}
+
 /// A copied local-BA problem and the ids to write the result back to.
 struct Window {
     kf_ids: Vec<KeyFrameId>,
@@ -51,6 +88,18 @@ pub(crate) fn local_ba(
     let Ok(mut m) = map.lock() else {
         return;
     };
+    tracing::debug!(
+        kf,
+        fixed = w.kfs.iter().filter(|k| k.fixed).count(),
+        keyframes = w.kfs.len(),
+        points = w.points.len(),
+        observations = w.obs.len(),
+        initial_cost = report.initial_cost,
+        final_cost = report.final_cost,
+        outliers = report.outliers.len(),
+        steps = report.accepted_steps,
+        "local BA"
+    );
     for (id, k) in w.kf_ids.iter().zip(&w.kfs) {
         if !k.fixed {
             if let Some(kf) = m.keyframe_mut(*id) {
@@ -108,15 +157,25 @@ fn build_window(m: &Map, params: &TrackerParams, kf: KeyFrameId) -> Option<Windo
             fixed: is_fixed,
         });
     }
-    // The plain 2-D residual leaves the scale free: with a single fixed keyframe the window
-    // could shrink or grow about it at no cost. Hold at least two keyframes (the oldest of the
-    // window when the fixed set is too small) so the scale stays the one the depth gave.
+    // The plain 2-D residual leaves the scale free: the fixed keyframes must pin it, which
+    // they only do when their centres are apart (two fixed keyframes at the same place — the
+    // first keyframes of a map often are — let the window shrink or grow at no cost). Fix the
+    // oldest window keyframes until at least MIN_FIXED are fixed and their centres span
+    // MIN_FIXED_BASELINE × the new keyframe's median depth; skip BA when nothing is left free.
+    let centers: Vec<Vector3<f64>> = kf_ids
+        .iter()
+        .map(|&k| m.keyframe(k).map(|f| f.center()))
+        .collect::<Option<_>>()?;
+    let min_span = MIN_FIXED_BASELINE * median_depth(m, new_kf);
     let mut order: Vec<usize> = (0..n_local).collect();
     order.sort_by_key(|&i| kf_ids[i]);
-    for i in order {
-        if kfs.iter().filter(|k| k.fixed).count() >= MIN_FIXED {
+    let mut order = order.into_iter();
+    while kfs.iter().filter(|k| k.fixed).count() < MIN_FIXED
+        || fixed_span(&kfs, &centers) < min_span
+    {
+        let Some(i) = order.next() else {
             break;
-        }
+        };
         kfs[i].fixed = true;
     }
     if kfs.iter().all(|k| k.fixed) {
@@ -155,4 +214,84 @@ fn build_window(m: &Map, params: &TrackerParams, kf: KeyFrameId) -> Option<Windo
         obs,
         obs_ids,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::{Descriptor, Keypoint};
+    use crate::map::KeyFrame;
+    use nalgebra::Isometry3;
+
+    fn keyframe(seq: u64, n: usize, tx: f64) -> KeyFrame {
+        let kp = |i: usize| Keypoint {
+            x: 20.0 + (i % 30) as f32 * 20.0,
+            y: 20.0 + (i / 30) as f32 * 20.0,
+            level: 0,
+            angle: 0.0,
+            response: 1.0,
+            size: 31.0,
+        };
+        KeyFrame {
+            id: 0,
+            frame_seq: seq,
+            timestamp: seq as f64,
+            pose_cw: Isometry3::translation(-tx, 0.0, 0.0),
+            keypoints: (0..n).map(kp).collect(),
+            descriptors: (0..n).map(|i| Descriptor([i as u64, 0, 0, 0])).collect(),
+            depth: vec![2.0; n],
+            map_points: vec![None; n],
+            covisibility: BTreeMap::new(),
+            parent: None,
+        }
+    }
+
+    /// The first two keyframes of a map are often at the same place; fixing just those two
+    /// would leave the scale free. The window must fix keyframes whose centres are apart.
+    #[test]
+    fn fixed_keyframes_span_a_baseline() {
+        let n = 60;
+        let mut m = Map::new(1.2, 8);
+        let ids: Vec<KeyFrameId> = [0.0, 0.0005, 0.2, 0.3]
+            .iter()
+            .enumerate()
+            .map(|(s, &tx)| m.add_keyframe(keyframe(s as u64, n, tx)))
+            .collect();
+        // The newest keyframe shares most points with keyframe 2, so keyframe 2 joins the
+        // window and only the two co-located first keyframes are left to fix.
+        for i in 0..n {
+            let pw = Vector3::new(i as f64 * 0.01, 0.0, 2.0);
+            let p = m.add_point(pw, ids[2], i);
+            m.add_observation(p, ids[3], i);
+            if i < 2 * n / 3 {
+                m.add_observation(p, ids[0], i);
+                m.add_observation(p, ids[1], i);
+            }
+        }
+        for &k in &ids {
+            m.update_connections(k);
+        }
+        let params = TrackerParams {
+            local_ba_keyframes: 1,
+            ..Default::default()
+        };
+        let w = build_window(&m, &params, ids[3]).expect("a window");
+        let centers: Vec<Vector3<f64>> = w
+            .kf_ids
+            .iter()
+            .map(|&k| m.keyframe(k).unwrap().center())
+            .collect();
+        assert!(
+            fixed_span(&w.kfs, &centers) >= MIN_FIXED_BASELINE * 2.0,
+            "fixed keyframes {:?} do not pin the scale",
+            w.kf_ids
+                .iter()
+                .zip(&w.kfs)
+                .filter(|(_, k)| k.fixed)
+                .map(|(i, _)| *i)
+                .collect::<Vec<_>>()
+        );
+        let newest = w.kf_ids.iter().position(|&k| k == ids[3]).unwrap();
+        assert!(!w.kfs[newest].fixed, "the new keyframe stays free");
+    }
 }
