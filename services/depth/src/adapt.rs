@@ -61,6 +61,10 @@ struct Kept {
 /// Learner handle, frame buffer and weight swapping of the depth service.
 pub struct AdaptHalf {
     worker: AdaptWorker<RefinerState>,
+    /// Events received while waiting for a job (handled by the next `between_frames`).
+    pending: Vec<AdaptEvent<RefinerState>>,
+    /// `adapt.lockstep_wait_for_learning` in lockstep mode.
+    wait_for_learning: bool,
     frames: VecDeque<Kept>,
     capacity: usize,
     cam_full: PinholeCamera,
@@ -72,23 +76,34 @@ pub struct AdaptHalf {
 
 impl AdaptHalf {
     /// Starts the learner: loads a second R-DepthNet (same refiner seed, so both copies start
-    /// equal) on the learning thread. `camera` is the full-resolution camera of the frames.
+    /// equal) on the learning thread. `camera` is the full-resolution camera of the frames;
+    /// `lockstep` says whether the run is paced by acks (then
+    /// `adapt.lockstep_wait_for_learning` applies).
     pub fn new(
         cfg: &SolConfig,
         models_dir: &Path,
         camera: PinholeCamera,
         input_hw: (usize, usize),
         checkpoint: PathBuf,
+        lockstep: bool,
     ) -> Result<Self> {
         let cam_net = camera.resized(input_hw.1 as u32, input_hw.0 as u32);
+        let wait_for_learning = lockstep && cfg.adapt.lockstep_wait_for_learning;
         let params = WorkerParams {
             camera: cam_net,
             adapter: AdapterParams::from(&cfg.adapt),
             sample: SampleOptions::from(&cfg.adapt),
-            steps_per_job: 1,
+            steps_per_job: cfg.adapt.steps_per_keyframe as usize,
             queue: 2,
             min_points: 20,
+            replay_when_idle: cfg.adapt.replay_when_idle && !wait_for_learning,
         };
+        tracing::info!(
+            steps_per_keyframe = params.steps_per_job,
+            replay = params.replay_when_idle,
+            wait_for_learning,
+            "adaptation learner"
+        );
         let (dir, depth_cfg) = (models_dir.to_path_buf(), cfg.depth.clone());
         let worker = AdaptWorker::spawn(params, move || {
             DepthNet::load(&dir, &depth_cfg)
@@ -98,6 +113,8 @@ impl AdaptHalf {
         .context("spawning the learning thread")?;
         Ok(Self {
             worker,
+            pending: Vec::new(),
+            wait_for_learning,
             frames: VecDeque::new(),
             capacity: 64,
             cam_full: camera,
@@ -143,9 +160,100 @@ impl AdaptHalf {
         });
     }
 
+    /// True when frame `seq` is buffered with segmentation labels.
+    pub fn has_labels(&self, seq: u64) -> bool {
+        self.frames
+            .iter()
+            .any(|k| k.seq == seq && !k.classes.is_empty())
+    }
+
+    /// True when frame `seq` is buffered (labels can still be attached).
+    pub fn has_frame(&self, seq: u64) -> bool {
+        self.frames.iter().any(|k| k.seq == seq)
+    }
+
+    /// Attaches segmentation labels (network resolution) to buffered frame `seq` — for
+    /// keyframes segmented after they were kept; false when the frame is no longer buffered.
+    pub fn set_labels(&mut self, seq: u64, classes: &[u8], instances: &[u8]) -> bool {
+        let Some(k) = self.frames.iter_mut().find(|k| k.seq == seq) else {
+            return false;
+        };
+        k.classes.clear();
+        k.classes.extend_from_slice(classes);
+        k.instances.clear();
+        k.instances.extend_from_slice(instances);
+        true
+    }
+
     /// Offers a keyframe event to the learner; false when a frame is no longer buffered or the
-    /// learner is busy (the event is then skipped, never waited for).
-    pub fn on_keyframe(&mut self, h: &KeyframeHeader, matches: &[FeatureMatch]) -> bool {
+    /// learner is busy (the event is then skipped). With `wait_for_learning`, an accepted
+    /// job is waited for (its steps done) before returning; meanwhile `keep_alive` gets the
+    /// loss reports of finished steps (to publish them at once, so the stop rule sees them)
+    /// and says whether to go on waiting ([`Waiting`]).
+    pub fn on_keyframe(
+        &mut self,
+        h: &KeyframeHeader,
+        matches: &[FeatureMatch],
+        keep_alive: &mut dyn FnMut(&[LossReport]) -> Waiting,
+    ) -> bool {
+        let accepted = self.submit_keyframe(h, matches);
+        if accepted && self.wait_for_learning && !self.stopped {
+            self.wait_job(h.keyframe_seq, keep_alive);
+        }
+        accepted
+    }
+
+    /// Collects learner events until the job of `keyframe_seq` is done (or learning stops,
+    /// or 120 s pass, so a stalled learner can never hang the run).
+    fn wait_job(
+        &mut self,
+        keyframe_seq: u64,
+        keep_alive: &mut dyn FnMut(&[LossReport]) -> Waiting,
+    ) {
+        let start = std::time::Instant::now();
+        let mut reports = Vec::new();
+        while start.elapsed() < std::time::Duration::from_secs(120) {
+            match keep_alive(&reports) {
+                Waiting::Continue => {}
+                Waiting::StopLearning => {
+                    self.stop();
+                    return;
+                }
+                Waiting::Shutdown => return,
+            }
+            reports.clear();
+            let Some(ev) = self
+                .worker
+                .recv_timeout(std::time::Duration::from_millis(100))
+            else {
+                continue;
+            };
+            let done = match &ev {
+                AdaptEvent::JobDone {
+                    keyframe_seq: s, ..
+                } => *s == keyframe_seq,
+                AdaptEvent::Stopped { .. } => true,
+                AdaptEvent::Step {
+                    report,
+                    keyframe_seq,
+                } => {
+                    reports.push(loss_report(report, *keyframe_seq));
+                    false
+                }
+                _ => false,
+            };
+            if !matches!(ev, AdaptEvent::Step { .. }) {
+                self.pending.push(ev);
+            }
+            if done {
+                keep_alive(&reports);
+                return;
+            }
+        }
+        tracing::warn!(keyframe_seq, "stopped waiting for the learner");
+    }
+
+    fn submit_keyframe(&mut self, h: &KeyframeHeader, matches: &[FeatureMatch]) -> bool {
         if self.stopped {
             return false;
         }
@@ -195,26 +303,18 @@ impl AdaptHalf {
         let mut reports = Vec::new();
         let mut newest: Option<(u64, RefinerState)> = None;
         let mut finished = false;
-        for ev in self.worker.poll() {
+        let mut events = std::mem::take(&mut self.pending);
+        events.extend(self.worker.poll());
+        for ev in events {
             match ev {
                 AdaptEvent::Step {
                     report,
                     keyframe_seq,
-                } => reports.push(LossReport {
-                    step: report.step,
-                    total: report.total,
-                    photometric: report.photometric,
-                    smoothness: report.smoothness,
-                    geometric: report.geometric,
-                    depth: report.depth,
-                    lr: report.lr,
-                    step_ms: report.step_ms,
-                    keyframe_seq,
-                    ..Default::default()
-                }),
+                } => reports.push(loss_report(&report, keyframe_seq)),
                 AdaptEvent::Weights { step, snapshot } => newest = Some((step, snapshot)),
                 AdaptEvent::Stopped { .. } => finished = true,
                 AdaptEvent::Error(e) => tracing::warn!(error = %e, "adaptation job failed"),
+                AdaptEvent::JobDone { .. } => {}
             }
         }
         if let Some((step, state)) = newest {
@@ -233,6 +333,38 @@ impl AdaptHalf {
     /// Learning steps whose weights the inference network now uses.
     pub fn applied_step(&self) -> u64 {
         self.applied_step
+    }
+
+    /// True once learning was stopped (stop rule or end of run).
+    pub fn stopped(&self) -> bool {
+        self.stopped
+    }
+}
+
+/// What [`AdaptHalf::on_keyframe`]'s caller wants while it waits for learning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Waiting {
+    /// Keep waiting.
+    Continue,
+    /// The supervisor sent StopLearning: stop the learner now (within one step).
+    StopLearning,
+    /// The service is shutting down: stop waiting.
+    Shutdown,
+}
+
+/// The loss-report message of one learning step.
+fn loss_report(r: &sol_adapt::StepReport, keyframe_seq: u64) -> LossReport {
+    LossReport {
+        step: r.step,
+        total: r.total,
+        photometric: r.photometric,
+        smoothness: r.smoothness,
+        geometric: r.geometric,
+        depth: r.depth,
+        lr: r.lr,
+        step_ms: r.step_ms,
+        keyframe_seq,
+        ..Default::default()
     }
 }
 

@@ -4,7 +4,7 @@
 //! inference and may swap new refiner weights into the network (`DepthNet::set_refiner_state`);
 //! nothing else in this file knows about learning.
 
-use crate::adapt::AdaptHalf;
+use crate::adapt::{AdaptHalf, Waiting};
 use anyhow::{Context, Result};
 use sol_config::run::RunMode;
 use sol_datasets::{open_dataset, FrameSource, OpenOptions};
@@ -46,6 +46,7 @@ pub struct DepthService {
     labels_every: u64,
     labels_on_keyframes: bool,
     adapt: Option<AdaptHalf>,
+    keep_cache: bool,
     cache: VecDeque<Cached>,
     depth: DepthMap,
     full: Vec<f32>,
@@ -54,6 +55,7 @@ pub struct DepthService {
     small_classes: Vec<u8>,
     small_instances: Vec<u8>,
     processed: u64,
+    last_seq: Option<u64>,
 }
 
 const CACHE_FRAMES: usize = 32;
@@ -98,6 +100,7 @@ impl DepthService {
                 camera,
                 net.input_size(),
                 checkpoint,
+                cfg.run.mode == RunMode::Lockstep,
             )?)
         } else {
             None
@@ -115,6 +118,7 @@ impl DepthService {
             save_dir,
             labels_every: u64::from(cfg.depth.labels_every),
             labels_on_keyframes: cfg.depth.labels_on_keyframes,
+            keep_cache: cfg.depth.labels_on_keyframes || adapt.is_some(),
             adapt,
             cache: VecDeque::with_capacity(CACHE_FRAMES),
             depth: DepthMap::default(),
@@ -124,6 +128,7 @@ impl DepthService {
             small_classes: Vec::new(),
             small_instances: Vec::new(),
             processed: 0,
+            last_seq: None,
         })
     }
 
@@ -131,6 +136,10 @@ impl DepthService {
     pub fn step(&mut self, ctx: &mut ServiceContext) -> Result<()> {
         self.handle_keyframes(ctx)?;
         if let Some(a) = &mut self.adapt {
+            if ctx.stop_learning_requested() && !a.stopped() {
+                tracing::info!(step = a.applied_step(), "stop learning requested");
+                a.stop();
+            }
             for r in a.between_frames(&self.net)? {
                 self.loss_pub.send(r)?;
             }
@@ -145,6 +154,16 @@ impl DepthService {
             }
         }
         let h = *frame.header();
+        if let (Some(a), Some(last)) = (&mut self.acker, self.last_seq) {
+            // The camera re-publishes a frame whose acks are late (ipc.lockstep_resend_ms),
+            // e.g. while this service waits for learning: acknowledge it again, don't redo it.
+            if h.seq <= last {
+                drop(frame);
+                a.ack(h.seq)?;
+                ctx.stats.add("frames_resent_skipped", 1);
+                return Ok(());
+            }
+        }
         let layout = match h.format {
             PixelFormat::Rgb8 => PixelLayout::Rgb8,
             PixelFormat::Gray8 => PixelLayout::Gray8,
@@ -163,6 +182,7 @@ impl DepthService {
             a.ack(h.seq)?;
         }
         ctx.set_last_seq(h.seq);
+        self.last_seq = Some(h.seq);
         Ok(())
     }
 
@@ -241,6 +261,11 @@ impl DepthService {
             return Ok(());
         };
         seg.segment_into(img, &mut self.segmentation)?;
+        self.publish_labels(ctx, seq, time)
+    }
+
+    /// Publishes `self.segmentation` (classes, then instances) for frame `seq`.
+    fn publish_labels(&mut self, ctx: &mut ServiceContext, seq: u64, time: f64) -> Result<()> {
         let s = &self.segmentation;
         let mut header = LabelsHeader {
             frame_seq: seq,
@@ -261,29 +286,94 @@ impl DepthService {
         Ok(())
     }
 
+    /// Segments cached frame `seq` into `self.segmentation`; false when it is not cached or
+    /// there is no segmenter. `take` removes it from the cache.
+    fn segment_cached(&mut self, seq: u64, take: bool) -> Result<Option<f64>> {
+        let (Some(seg), Some(i)) = (&mut self.seg, self.cache.iter().position(|c| c.seq == seq))
+        else {
+            return Ok(None);
+        };
+        let c = &self.cache[i];
+        let img = ImageRef::packed(c.width, c.height, c.layout, &c.pixels);
+        seg.segment_into(&img, &mut self.segmentation)?;
+        let time = c.time;
+        if take {
+            self.cache.remove(i);
+        }
+        Ok(Some(time))
+    }
+
+    /// Gives the adaptation half the labels of frame `seq` if it buffers the frame without
+    /// them (segmenting the cached frame); returns whether `self.segmentation` now holds
+    /// that frame's labels.
+    fn label_for_adapt(&mut self, ctx: &mut ServiceContext, seq: u64) -> Result<bool> {
+        let Some(a) = &self.adapt else {
+            return Ok(false);
+        };
+        if !a.has_frame(seq) || a.has_labels(seq) {
+            return Ok(false);
+        }
+        if self.segment_cached(seq, false)?.is_none() {
+            ctx.stats.add("adapt_labels_missed", 1);
+            return Ok(false);
+        }
+        let (nh, nw) = self.net.input_size();
+        downsample_labels(
+            &self.segmentation,
+            (nw, nh),
+            &mut self.small_classes,
+            &mut self.small_instances,
+        );
+        if let Some(a) = &mut self.adapt {
+            a.set_labels(seq, &self.small_classes, &self.small_instances);
+            ctx.stats.add("adapt_frames_labelled", 1);
+        }
+        Ok(true)
+    }
+
     fn handle_keyframes(&mut self, ctx: &mut ServiceContext) -> Result<()> {
         while let Some(kf) = self.keyframes.try_recv()? {
             let h = *kf.header();
-            if let Some(a) = &mut self.adapt {
-                if !a.on_keyframe(&h, kf.payload()) {
-                    ctx.stats.add("keyframes_not_learned", 1);
+            // Labels first: the learner's sample needs the keyframe's classes (SDD) and both
+            // frames' instances (DCE); the neighbour is an earlier keyframe, normally
+            // labelled already.
+            let kf_segmented = self.label_for_adapt(ctx, h.keyframe_seq)?;
+            if self.labels_on_keyframes {
+                if kf_segmented {
+                    self.publish_labels(ctx, h.keyframe_seq, h.keyframe_time_s)?;
+                } else if let Some(time) = self.segment_cached(h.keyframe_seq, true)? {
+                    self.publish_labels(ctx, h.keyframe_seq, time)?;
+                } else {
+                    ctx.stats.add("keyframe_labels_missed", 1);
                 }
             }
-            if self.labels_on_keyframes {
-                let Some(i) = self.cache.iter().position(|c| c.seq == h.keyframe_seq) else {
-                    ctx.stats.add("keyframe_labels_missed", 1);
-                    continue;
+            self.label_for_adapt(ctx, h.neighbour_seq)?;
+            if let Some(a) = &mut self.adapt {
+                let loss_pub = &mut self.loss_pub;
+                let mut keep_alive = |reports: &[LossReport]| {
+                    for r in reports {
+                        if let Err(e) = loss_pub.send(*r) {
+                            tracing::warn!(error = %e, "loss report not sent");
+                        }
+                    }
+                    if !ctx.running() {
+                        Waiting::Shutdown
+                    } else if ctx.stop_learning_requested() {
+                        Waiting::StopLearning
+                    } else {
+                        Waiting::Continue
+                    }
                 };
-                let c = self.cache.remove(i).context("cached frame vanished")?;
-                let img = ImageRef::packed(c.width, c.height, c.layout, &c.pixels);
-                self.segment_and_publish(ctx, c.seq, c.time, &img)?;
+                if !a.on_keyframe(&h, kf.payload(), &mut keep_alive) {
+                    ctx.stats.add("keyframes_not_learned", 1);
+                }
             }
         }
         Ok(())
     }
 
     fn cache_frame(&mut self, h: &FrameHeader, img: &ImageRef<'_>) {
-        if !self.labels_on_keyframes {
+        if !self.keep_cache {
             return;
         }
         let mut c = if self.cache.len() == CACHE_FRAMES {

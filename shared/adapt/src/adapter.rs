@@ -44,6 +44,12 @@ pub struct AdapterParams {
     /// the loss (see `loss` docs). False: the depth is taken to be in SLAM units already, so
     /// the loss also anchors the network's scale to the SLAM's (the paper's direct L_d).
     pub align_scale: bool,
+    /// Let gradients flow into the source frames' depth too (through `L_g`). False: the
+    /// source depth is predicted by the same network but detached, so the backward pass runs
+    /// over the B targets only instead of 2B images (about half the network backward on the
+    /// CPU); the photometric and depth terms depend on the target depth only, so only the
+    /// source side of the (λ2 = 0.1) geometry term loses its gradient.
+    pub source_depth_grad: bool,
 }
 
 impl Default for AdapterParams {
@@ -58,6 +64,7 @@ impl Default for AdapterParams {
             buffer_size: 16,
             loss: LossParams::default(),
             align_scale: false,
+            source_depth_grad: false,
         }
     }
 }
@@ -81,6 +88,7 @@ impl From<&sol_config::adapt::AdaptConfig> for AdapterParams {
                 use_weight: ab.dce,
             },
             align_scale: c.loss.align_scale,
+            source_depth_grad: c.loss.source_depth_grad,
         }
     }
 }
@@ -204,6 +212,11 @@ impl Adapter {
         Ok(())
     }
 
+    /// Keyframe sequence number of the newest buffered sample.
+    pub fn newest_seq(&self) -> Option<u64> {
+        self.buffer.back().map(|s| s.seq_t)
+    }
+
     /// Samples buffered.
     pub fn buffered(&self) -> usize {
         self.buffer.len()
@@ -260,6 +273,26 @@ impl Adapter {
         picks
     }
 
+    /// Depth of the targets (in the graph) and of the sources (in the graph or detached).
+    fn forward(
+        &self,
+        net: &dyn TrainableDepth,
+        img_t: &Tensor,
+        img_s: &Tensor,
+    ) -> Result<(Tensor, Tensor)> {
+        let b = img_t.dim(0).map_err(terr("batch"))?;
+        if self.params.source_depth_grad {
+            let both = Tensor::cat(&[img_t, img_s], 0).map_err(terr("cat"))?;
+            let depth = net.forward_train(&both).map_err(terr("forward"))?;
+            let t = depth.narrow(0, 0, b).map_err(terr("split"))?;
+            let s = depth.narrow(0, b, b).map_err(terr("split"))?;
+            return Ok((t, s));
+        }
+        let t = net.forward_train(img_t).map_err(terr("forward"))?;
+        let s = net.forward_train(img_s).map_err(terr("forward"))?.detach();
+        Ok((t, s))
+    }
+
     fn train_on(&mut self, net: &dyn TrainableDepth, picks: &[usize]) -> Result<StepReport> {
         let (h, w) = (self.height, self.width);
         let b = picks.len();
@@ -279,11 +312,8 @@ impl Adapter {
             .flat_map(|&i| self.buffer[i].pose_s_from_t.map(|x| x as f32))
             .collect();
         let pose = Tensor::from_vec(pose, (b, 3, 4), &self.device).map_err(terr("pose"))?;
-        let both = Tensor::cat(&[&img_t, &img_s], 0).map_err(terr("cat"))?;
         let t0 = Instant::now();
-        let depth = net.forward_train(&both).map_err(terr("forward"))?;
-        let depth_t = depth.narrow(0, 0, b).map_err(terr("split"))?;
-        let depth_s = depth.narrow(0, b, b).map_err(terr("split"))?;
+        let (depth_t, depth_s) = self.forward(net, &img_t, &img_s)?;
         let hints: Vec<f64> = picks.iter().map(|&i| self.buffer[i].scale_hint).collect();
         let scale = if self.params.align_scale {
             median_scale(&depth_t, &dense, &hints)?

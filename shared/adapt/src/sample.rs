@@ -235,6 +235,8 @@ impl From<&sol_config::adapt::AdaptConfig> for SampleOptions {
             triangulation: TriangulationParams {
                 min_parallax_deg: c.sdd.min_parallax_deg,
                 min_depth: c.sdd.min_depth,
+                max_reproj_px: c.sdd.max_reproj_px,
+                max_depth_ratio: c.sdd.max_depth_ratio,
             },
             densify: DensifyParams {
                 grid: c.sdd.grid,

@@ -10,7 +10,9 @@ use crate::sdd::PixelMatch;
 use candle_core::Device;
 use nalgebra::Isometry3;
 use sol_geometry::camera::PinholeCamera;
-use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError, TrySendError};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 
 /// A network whose refiner weights can be exported for the inference copy.
@@ -73,6 +75,15 @@ pub enum AdaptEvent<S> {
     },
     /// A job failed (bad input); learning continues with the next job.
     Error(String),
+    /// A job was handled (sample buffered or rejected, its steps run): what a caller that
+    /// waits for learning (`adapt.lockstep_wait_for_learning`) waits for.
+    JobDone {
+        /// The job's keyframe.
+        keyframe_seq: u64,
+        /// Steps run for this job (0 while the buffer holds less than a batch or the pair
+        /// had too few triangulated points).
+        steps: usize,
+    },
 }
 
 /// Settings of the learner.
@@ -90,6 +101,9 @@ pub struct WorkerParams {
     pub queue: usize,
     /// Jobs with fewer triangulated points are not added to the buffer.
     pub min_points: usize,
+    /// Between jobs, keep taking steps on the buffered samples (experience replay) instead of
+    /// idling; the learner then uses whatever CPU time it gets.
+    pub replay_when_idle: bool,
 }
 
 enum Command {
@@ -103,6 +117,9 @@ pub struct AdaptWorker<S> {
     rx: Receiver<AdaptEvent<S>>,
     handle: Option<JoinHandle<()>>,
     dropped: u64,
+    /// Set by [`AdaptWorker::stop`]; the learner checks it before every step, so a stop
+    /// lands within one step even in the middle of a job's steps.
+    stop_flag: Arc<AtomicBool>,
 }
 
 impl<S: Send + 'static> AdaptWorker<S> {
@@ -114,14 +131,17 @@ impl<S: Send + 'static> AdaptWorker<S> {
     {
         let (tx, job_rx) = mpsc::sync_channel(params.queue.max(1));
         let (ev_tx, rx) = mpsc::channel();
+        let stop_flag = Arc::new(AtomicBool::new(false));
+        let flag = stop_flag.clone();
         let handle = std::thread::Builder::new()
             .name("sol-adapt".into())
-            .spawn(move || learner(params, make_net, job_rx, ev_tx))?;
+            .spawn(move || learner(params, make_net, job_rx, ev_tx, flag))?;
         Ok(Self {
             tx: Some(tx),
             rx,
             handle: Some(handle),
             dropped: 0,
+            stop_flag,
         })
     }
 
@@ -145,6 +165,7 @@ impl<S: Send + 'static> AdaptWorker<S> {
 
     /// Asks the learner to stop learning (after its current step).
     pub fn stop(&self) {
+        self.stop_flag.store(true, Ordering::SeqCst);
         if let Some(tx) = &self.tx {
             // A full queue is fine: Stop is sent blocking so it is never lost.
             let _ = tx.send(Command::Stop);
@@ -181,6 +202,7 @@ fn learner<N, F, S>(
     make_net: F,
     jobs: Receiver<Command>,
     events: mpsc::Sender<AdaptEvent<S>>,
+    stop_flag: Arc<AtomicBool>,
 ) where
     N: SnapshotDepth<Snapshot = S>,
     F: FnOnce() -> Result<N, String>,
@@ -207,20 +229,66 @@ fn learner<N, F, S>(
             return;
         }
     };
-    while let Ok(cmd) = jobs.recv() {
-        let job = match cmd {
-            Command::Job(j) => j,
-            Command::Stop => {
+    let mut lp = LearnerLoop {
+        params: &params,
+        net: &net,
+        adapter: &mut adapter,
+        builder: &mut builder,
+        events: &events,
+        stop_flag: &stop_flag,
+    };
+    loop {
+        let replay = params.replay_when_idle && !stop_flag.load(Ordering::SeqCst);
+        let cmd = if replay && lp.adapter.ready() {
+            match jobs.try_recv() {
+                Ok(c) => Some(c),
+                Err(TryRecvError::Empty) => None,
+                Err(TryRecvError::Disconnected) => return,
+            }
+        } else {
+            match jobs.recv() {
+                Ok(c) => Some(c),
+                Err(_) => return,
+            }
+        };
+        match cmd {
+            None => {
+                let seq = lp.adapter.newest_seq().unwrap_or(0);
+                if lp.step(seq) {
+                    lp.send_weights();
+                } else {
+                    // A failing replay step must not spin; the next job may fix the batch.
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                }
+            }
+            Some(Command::Stop) => {
                 let _ = events.send(AdaptEvent::Stopped {
-                    steps: adapter.steps(),
+                    steps: lp.adapter.steps(),
                 });
                 return;
             }
-        };
+            Some(Command::Job(job)) => lp.job(&job),
+        }
+    }
+}
+
+/// The learner's state while it runs (one job or one replay step at a time).
+struct LearnerLoop<'a, N: SnapshotDepth> {
+    params: &'a WorkerParams,
+    net: &'a N,
+    adapter: &'a mut Adapter,
+    builder: &'a mut SampleBuilder,
+    events: &'a mpsc::Sender<AdaptEvent<N::Snapshot>>,
+    stop_flag: &'a AtomicBool,
+}
+
+impl<N: SnapshotDepth> LearnerLoop<'_, N> {
+    /// Builds the job's sample, buffers it, runs `steps_per_job` steps, reports `JobDone`.
+    fn job(&mut self, job: &AdaptJob) {
         let inputs = PairInputs {
             seq_t: job.seq_t,
             seq_s: job.seq_s,
-            camera: &params.camera,
+            camera: &self.params.camera,
             rgb_t: &job.rgb_t,
             rgb_s: &job.rgb_s,
             depth_t: &job.depth_t,
@@ -231,44 +299,66 @@ fn learner<N, F, S>(
             matches: &job.matches,
             t_t_from_s: &job.t_t_from_s,
         };
-        let result = builder.build(&inputs).and_then(|s| {
-            if s.triangulation.accepted >= params.min_points {
-                adapter.push(s)?;
+        let min_points = self.params.min_points;
+        let result = self.builder.build(&inputs).and_then(|s| {
+            let accepted = s.triangulation.accepted >= min_points;
+            if accepted {
+                self.adapter.push(s)?;
             }
-            Ok(())
+            Ok(accepted)
         });
-        if let Err(e) = result {
-            let _ = events.send(AdaptEvent::Error(format!("keyframe {}: {e}", job.seq_t)));
-            continue;
-        }
-        for _ in 0..params.steps_per_job {
-            match adapter.step(&net) {
-                Ok(Some(report)) => {
-                    let _ = events.send(AdaptEvent::Step {
-                        report,
-                        keyframe_seq: job.seq_t,
-                    });
+        let mut steps = 0;
+        match result {
+            Err(e) => {
+                let _ = self
+                    .events
+                    .send(AdaptEvent::Error(format!("keyframe {}: {e}", job.seq_t)));
+            }
+            Ok(accepted) => {
+                while accepted && steps < self.params.steps_per_job && self.step(job.seq_t) {
+                    steps += 1;
                 }
-                Ok(None) => break,
-                Err(e) => {
-                    let _ = events.send(AdaptEvent::Error(format!("step: {e}")));
-                    break;
+                if steps > 0 {
+                    self.send_weights();
                 }
             }
         }
-        if adapter.steps() > 0 {
-            match net.snapshot() {
-                Ok(snapshot) => {
-                    let _ = events.send(AdaptEvent::Weights {
-                        step: adapter.steps(),
-                        snapshot,
-                    });
-                }
-                Err(e) => {
-                    let _ = events.send(AdaptEvent::Error(format!("snapshot: {e}")));
-                }
+        let _ = self.events.send(AdaptEvent::JobDone {
+            keyframe_seq: job.seq_t,
+            steps,
+        });
+    }
+
+    /// One learning step; false when none ran (buffer not ready, or an error, reported).
+    fn step(&mut self, keyframe_seq: u64) -> bool {
+        if self.stop_flag.load(Ordering::SeqCst) {
+            return false;
+        }
+        match self.adapter.step(self.net) {
+            Ok(Some(report)) => {
+                let _ = self.events.send(AdaptEvent::Step {
+                    report,
+                    keyframe_seq,
+                });
+                true
+            }
+            Ok(None) => false,
+            Err(e) => {
+                let _ = self.events.send(AdaptEvent::Error(format!("step: {e}")));
+                false
             }
         }
+    }
+
+    fn send_weights(&mut self) {
+        let ev = match self.net.snapshot() {
+            Ok(snapshot) => AdaptEvent::Weights {
+                step: self.adapter.steps(),
+                snapshot,
+            },
+            Err(e) => AdaptEvent::Error(format!("snapshot: {e}")),
+        };
+        let _ = self.events.send(ev);
     }
 }
 

@@ -25,12 +25,28 @@ pub struct AdaptConfig {
     pub stop: StopConfig,
     /// Ablation switches (paper Table "Ablation study").
     pub ablation: AblationConfig,
+    /// Learning steps run for each keyframe the learner accepts (the batch always holds the
+    /// newest pair plus older buffered ones).
+    pub steps_per_keyframe: u32,
+    /// Between keyframes, the learner keeps stepping on its buffered pairs (experience replay)
+    /// with whatever CPU time it gets, instead of idling. Ignored while
+    /// `lockstep_wait_for_learning` is active (learning is then paced per keyframe).
+    pub replay_when_idle: bool,
+    /// In `--mode lockstep` only: after handing a keyframe to the learner, the depth service
+    /// waits until its `steps_per_keyframe` steps are done (and their weights swapped in)
+    /// before the next frame, so the camera is paced by the learner too. This simulates a
+    /// learner as fast as the paper's GPU (learning finishes within the keyframe's frame
+    /// time). Never active in realtime mode, where inference must not wait for learning.
+    pub lockstep_wait_for_learning: bool,
 }
 
 impl Default for AdaptConfig {
     fn default() -> Self {
         Self {
             enabled: true,
+            steps_per_keyframe: 4,
+            replay_when_idle: true,
+            lockstep_wait_for_learning: false,
             sdd: SddConfig::default(),
             dce: DceConfig::default(),
             loss: LossConfig::default(),
@@ -53,6 +69,13 @@ pub struct SddConfig {
     pub min_parallax_deg: f64,
     /// Triangulated points nearer than this (SLAM units) are rejected.
     pub min_depth: f64,
+    /// Triangulated points reprojecting farther than this from either matched pixel (network
+    /// resolution, pixels) are rejected; 0 = off. Not a paper constant: outlier rejection.
+    pub max_reproj_px: f64,
+    /// Triangulated points deeper than `median · r` or nearer than `median / r` of the pair's
+    /// points are rejected; 0 = off. Not a paper constant: one near-zero depth otherwise
+    /// dominates L_d = |1/D − 1/D_d| (observed live: L_d ≈ 490 on one batch).
+    pub max_depth_ratio: f64,
 }
 
 impl Default for SddConfig {
@@ -62,6 +85,8 @@ impl Default for SddConfig {
             k_nearest: 5,
             min_parallax_deg: 1.0,
             min_depth: 1e-3,
+            max_reproj_px: 2.0,
+            max_depth_ratio: 4.0,
         }
     }
 }
@@ -102,6 +127,11 @@ pub struct LossConfig {
     /// paper's L_d), which also keeps the network's scale tied to the SLAM map; with
     /// alignment the loss is scale-invariant and the network's scale drifts freely.
     pub align_scale: bool,
+    /// Back-propagate into the source frames' depth too (the geometry term's second path).
+    /// Default false: the source depth is predicted and detached, which halves the network
+    /// backward on the CPU (a deviation from the paper's GPU training; only the λ2-weighted
+    /// L_g loses the source-side gradient, L_p and L_d depend on the target depth only).
+    pub source_depth_grad: bool,
 }
 
 impl Default for LossConfig {
@@ -112,6 +142,7 @@ impl Default for LossConfig {
             lambda_geometric: 0.1,
             lambda_depth: 0.1,
             align_scale: false,
+            source_depth_grad: false,
         }
     }
 }
@@ -234,6 +265,8 @@ impl AdaptConfig {
         pos_int("adapt.sdd.k_nearest", self.sdd.k_nearest)?;
         nonneg("adapt.sdd.min_parallax_deg", self.sdd.min_parallax_deg)?;
         nonneg("adapt.sdd.min_depth", self.sdd.min_depth)?;
+        nonneg("adapt.sdd.max_reproj_px", self.sdd.max_reproj_px)?;
+        nonneg("adapt.sdd.max_depth_ratio", self.sdd.max_depth_ratio)?;
         unit("adapt.dce.iou_threshold", self.dce.iou_threshold, false)?;
         unit(
             "adapt.dce.gc_lowest_fraction",
@@ -259,6 +292,7 @@ impl AdaptConfig {
         pos_int("adapt.optim.batch_size", self.optim.batch_size)?;
         pos_int("adapt.optim.buffer_size", self.optim.buffer_size)?;
         pos_int("adapt.stop.window", self.stop.window)?;
+        pos_int("adapt.steps_per_keyframe", self.steps_per_keyframe)?;
         nonneg("adapt.stop.tau", self.stop.tau)?;
         let s = self.stop.ema_smoothing;
         if !(s.is_finite() && (0.0..1.0).contains(&s)) {

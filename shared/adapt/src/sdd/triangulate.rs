@@ -38,6 +38,12 @@ pub struct TriangulationParams {
     pub min_parallax_deg: f64,
     /// Minimum accepted depth in both views.
     pub min_depth: f64,
+    /// Largest reprojection error of the midpoint in either view, pixels (0 = no check).
+    pub max_reproj_px: f64,
+    /// Points whose depth is below `median / r` or above `median · r` of the pair's accepted
+    /// points are dropped (0 = no check): a near-degenerate baseline or a wrong match can put
+    /// a point at a tiny depth, whose inverse then dominates `L_d` (seen live: L_d ≈ 490).
+    pub max_depth_ratio: f64,
 }
 
 impl Default for TriangulationParams {
@@ -45,6 +51,8 @@ impl Default for TriangulationParams {
         Self {
             min_parallax_deg: 1.0,
             min_depth: 1e-3,
+            max_reproj_px: 2.0,
+            max_depth_ratio: 4.0,
         }
     }
 }
@@ -60,6 +68,10 @@ pub struct TriangulationStats {
     pub bad_depth: usize,
     /// Rejected: keyframe pixel outside the image or non-finite input.
     pub outside: usize,
+    /// Rejected: reprojection error above `max_reproj_px`.
+    pub reprojection: usize,
+    /// Rejected: depth too far from the pair's median (`max_depth_ratio`).
+    pub depth_outlier: usize,
 }
 
 /// Triangulates `matches` with the relative pose `t_kf_from_nb` (maps neighbour-camera points
@@ -98,6 +110,13 @@ pub fn triangulate(
                     && x.z >= params.min_depth
                     && depth_in_nb(t_kf_from_nb, &x) >= params.min_depth =>
             {
+                if params.max_reproj_px > 0.0
+                    && reprojection_px(camera, t_kf_from_nb, &x, (u1, v1), (u2, v2))
+                        > params.max_reproj_px
+                {
+                    stats.reprojection += 1;
+                    continue;
+                }
                 out.push(SparsePoint {
                     u: m.u_kf,
                     v: m.v_kf,
@@ -108,7 +127,36 @@ pub fn triangulate(
             _ => stats.bad_depth += 1,
         }
     }
+    if params.max_depth_ratio > 0.0 && !out.is_empty() {
+        let mut z: Vec<f32> = out.iter().map(|p| p.depth).collect();
+        let mid = z.len() / 2;
+        let med = *z.select_nth_unstable_by(mid, f32::total_cmp).1 as f64;
+        let (lo, hi) = (med / params.max_depth_ratio, med * params.max_depth_ratio);
+        let before = out.len();
+        out.retain(|p| (lo..=hi).contains(&(p.depth as f64)));
+        stats.depth_outlier = before - out.len();
+        stats.accepted = out.len();
+    }
     stats
+}
+
+/// Largest pixel distance between the midpoint's projections and the two matched pixels.
+fn reprojection_px(
+    camera: &PinholeCamera,
+    t_kf_from_nb: &Isometry3<f64>,
+    x: &Vector3<f64>,
+    kf: (f64, f64),
+    nb: (f64, f64),
+) -> f64 {
+    let err = |p: nalgebra::Point3<f64>, (u, v): (f64, f64)| {
+        let (pu, pv) = (
+            camera.fx * p.x / p.z + camera.cx,
+            camera.fy * p.y / p.z + camera.cy,
+        );
+        ((pu - u).powi(2) + (pv - v).powi(2)).sqrt()
+    };
+    let p_kf = nalgebra::Point3::from(*x);
+    err(p_kf, kf).max(err(t_kf_from_nb.inverse() * p_kf, nb))
 }
 
 /// Depth of a keyframe-frame point in the neighbour camera.
@@ -203,5 +251,63 @@ mod tests {
         for (p, z) in out.iter().zip(truth) {
             assert!((p.depth as f64 - z).abs() < 1e-3 * z, "{} vs {z}", p.depth);
         }
+    }
+
+    /// A wrong match that triangulates far off the rays (reprojection) and an exact point at a
+    /// depth far below the others (depth ratio) are both rejected; the rest are kept.
+    #[test]
+    fn rejects_reprojection_and_depth_outliers() {
+        let cam = cam();
+        let t_kf_from_nb =
+            Isometry3::from_parts(Translation3::new(0.3, 0.0, 0.0), UnitQuaternion::identity());
+        let t_nb_from_kf = t_kf_from_nb.inverse();
+        let mut matches = Vec::new();
+        let pts = [
+            (0.1, 0.2, 2.0),
+            (-0.5, 0.1, 3.0),
+            (0.4, -0.3, 2.5),
+            (0.0, 0.1, 2.2),
+            (0.01, 0.0, 0.3),
+        ];
+        for (x, y, z) in pts {
+            let p = Point3::new(x, y, z);
+            let (a, b) = (
+                cam.project(&p).unwrap(),
+                cam.project(&(t_nb_from_kf * p)).unwrap(),
+            );
+            matches.push(PixelMatch {
+                u_kf: a.x as f32,
+                v_kf: a.y as f32,
+                u_nb: b.x as f32,
+                v_nb: b.y as f32,
+            });
+        }
+        // Vertical disparity: the rays miss each other by many pixels.
+        let mut bad = matches[0];
+        bad.v_nb += 30.0;
+        matches.push(bad);
+        let mut out = Vec::new();
+        let s = triangulate(
+            &cam,
+            &t_kf_from_nb,
+            &matches,
+            &TriangulationParams::default(),
+            &mut out,
+        );
+        assert_eq!(
+            (s.accepted, s.reprojection, s.depth_outlier),
+            (4, 1, 1),
+            "{s:?}"
+        );
+        assert!(out.iter().all(|p| p.depth > 1.0));
+        let off = TriangulationParams {
+            max_reproj_px: 0.0,
+            max_depth_ratio: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(
+            triangulate(&cam, &t_kf_from_nb, &matches, &off, &mut out).accepted,
+            6
+        );
     }
 }

@@ -34,6 +34,7 @@ fn learner_thread_reports_steps_weights_and_stops() {
         steps_per_job: 2,
         queue: 16,
         min_points: 10,
+        replay_when_idle: false,
     };
     let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
     let mut bad = job(&cam, 0);
@@ -55,6 +56,7 @@ fn learner_thread_reports_steps_weights_and_stops() {
             AdaptEvent::Weights { step, snapshot } => last_weights = Some((step, snapshot)),
             AdaptEvent::Error(_) => errors += 1,
             AdaptEvent::Stopped { .. } => panic!("not stopped yet"),
+            AdaptEvent::JobDone { .. } => {}
         }
     }
     w.stop();
@@ -72,4 +74,61 @@ fn learner_thread_reports_steps_weights_and_stops() {
         .unwrap();
     assert!(step >= 6);
     assert!(c[1] < 0.4, "the slant moved towards 0: {c:?}");
+}
+
+/// Each job ends with `JobDone` (with its step count); without replay the learner runs
+/// exactly `steps_per_job` per job, with replay it keeps stepping on its buffer between jobs.
+#[test]
+fn job_done_counts_steps_and_replay_keeps_learning() {
+    let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
+    for replay in [false, true] {
+        let params = WorkerParams {
+            camera: cam,
+            adapter: AdapterParams {
+                lr: 2e-2,
+                buffer_size: 8,
+                ..Default::default()
+            },
+            sample: SampleOptions::default(),
+            steps_per_job: 3,
+            queue: 16,
+            min_points: 10,
+            replay_when_idle: replay,
+        };
+        let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
+        let mut done = Vec::new();
+        for k in 0..5 {
+            assert!(w.submit(job(&cam, k)));
+            loop {
+                match w
+                    .recv_timeout(Duration::from_secs(30))
+                    .expect("learner stalled")
+                {
+                    AdaptEvent::JobDone {
+                        keyframe_seq,
+                        steps,
+                    } => {
+                        done.push((keyframe_seq, steps));
+                        break;
+                    }
+                    AdaptEvent::Error(e) => panic!("{e}"),
+                    _ => {}
+                }
+            }
+        }
+        // The batch (4) is complete from the 4th job on.
+        assert_eq!(done, vec![(1, 0), (2, 0), (3, 0), (4, 3), (5, 3)]);
+        std::thread::sleep(Duration::from_millis(300));
+        w.stop();
+        let steps = w
+            .shutdown()
+            .iter()
+            .filter(|e| matches!(e, AdaptEvent::Step { .. }))
+            .count();
+        if replay {
+            assert!(steps > 0, "replay steps while idle");
+        } else {
+            assert_eq!(steps, 0, "no steps without jobs");
+        }
+    }
 }
