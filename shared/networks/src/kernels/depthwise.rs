@@ -61,6 +61,11 @@ struct BlockGeo {
     wo: usize,
     ho: usize,
     act: Activation,
+    /// Offset of each tap `ky·kw + kx` in the padded plane, relative to the output position
+    /// (valid for the first `min(kh·kw, MAX_TAPS)` taps).
+    offs: [usize; MAX_TAPS],
+    /// Per kernel column: (phase, column offset within the phase row).
+    taps: [(usize, usize); 32],
 }
 
 impl BlockGeo {
@@ -70,8 +75,18 @@ impl BlockGeo {
         let st = win.stride;
         let ph = s.h + win.pad.top + win.pad.bottom;
         let pw = s.w + win.pad.left + win.pad.right;
+        let cols = pw.div_ceil(st) + SLACK;
+        let mut offs = [0usize; MAX_TAPS];
+        for ky in 0..win.kh {
+            for kx in 0..win.kw {
+                let (t, off) = (ky * win.kw + kx, kx * win.dilation);
+                if t < MAX_TAPS {
+                    offs[t] = ((off % st) * ph + ky * win.dilation) * cols + off / st;
+                }
+            }
+        }
         Self {
-            cols: pw.div_ceil(st) + SLACK,
+            cols,
             ph,
             st,
             dil: win.dilation,
@@ -80,6 +95,8 @@ impl BlockGeo {
             wo,
             ho,
             act,
+            offs,
+            taps: tap_offsets(&win),
         }
     }
 
@@ -97,6 +114,7 @@ impl BlockGeo {
 }
 
 /// Copies one plane into the padded (phase-split) scratch.
+#[inline(always)]
 fn fill_padded(s: &DwShape, g: &BlockGeo, x: &[f32], scratch: &mut PadScratch, avx512: bool) {
     let key = (s.h, s.w, s.win);
     if scratch.key != Some(key) || scratch.buf.len() != g.plane_len() {
@@ -111,7 +129,15 @@ fn fill_padded(s: &DwShape, g: &BlockGeo, x: &[f32], scratch: &mut PadScratch, a
         let src = &x[y * w..(y + 1) * w];
         if st == 1 {
             let start = py * g.cols + win.pad.left;
-            buf[start..start + w].copy_from_slice(src);
+            let dst = &mut buf[start..start + w];
+            #[cfg(target_arch = "x86_64")]
+            if avx512 {
+                // SAFETY: AVX-512F is available (checked by the caller); both slices have `w`
+                // elements.
+                unsafe { copy_avx512(src, dst) };
+                continue;
+            }
+            dst.copy_from_slice(src);
         } else if st == 2 {
             // Even input columns land in phase (left % 2), odd ones in the other phase.
             let left = win.pad.left;
@@ -146,6 +172,27 @@ fn fill_padded(s: &DwShape, g: &BlockGeo, x: &[f32], scratch: &mut PadScratch, a
                 }
             }
         }
+    }
+}
+
+/// `dst.copy_from_slice(src)` inline (short rows: no `memcpy` call per row).
+///
+/// # Safety
+/// AVX-512F must be available; `src` and `dst` must have the same length.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn copy_avx512(src: &[f32], dst: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let n = src.len().min(dst.len());
+    let (s, d) = (src.as_ptr(), dst.as_mut_ptr());
+    let mut i = 0;
+    while i + 16 <= n {
+        _mm512_storeu_ps(d.add(i), _mm512_loadu_ps(s.add(i)));
+        i += 16;
+    }
+    if i < n {
+        let m = ((1u32 << (n - i)) - 1) as __mmask16;
+        _mm512_mask_storeu_ps(d.add(i), m, _mm512_maskz_loadu_ps(m, s.add(i)));
     }
 }
 
@@ -212,6 +259,7 @@ fn simd_level() -> Simd {
 /// Forward pass over one plane: pads the plane, then computes blocks of output rows × SIMD
 /// lanes with all taps accumulated in registers and the activation applied before the store.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn plane_forward(
     s: &DwShape,
     g: &BlockGeo,
@@ -224,8 +272,7 @@ fn plane_forward(
 ) {
     fill_padded(s, g, x, scratch, simd == Simd::Avx512);
     let buf = &scratch.buf;
-    let taps = tap_offsets(&s.win);
-    let taps = &taps[..g.kw.min(32)];
+    let taps = &g.taps[..g.kw.min(32)];
     let fits = g.kw <= 32
         && g.ho > 0
         && (g.ho - 1) * g.st + (g.kh - 1) * g.dil < g.ph
@@ -235,20 +282,39 @@ fn plane_forward(
     if fits && simd != Simd::Scalar {
         let mut oy = 0;
         while oy < g.ho {
-            let r = if oy + 4 <= g.ho { 4 } else { 1 };
+            let left = g.ho - oy;
+            // Enough independent accumulators to hide the FMA latency: up to 8 rows when a row
+            // is one vector wide, else up to 4 rows of two vectors.
+            let r = match left {
+                8.. if g.wo <= 16 => 8,
+                4.. => 4,
+                l => l,
+            };
             // SAFETY: the SIMD level was detected at runtime; every load stays inside `buf`:
             // rows are below `ph` (checked in `fits`) and a block reads at most `wo + c + 31 <
             // cols` columns of a phase row (SLACK); stores are masked to the `wo` columns of
             // rows `< ho` of `o` (length checked in `fits`).
             unsafe {
                 match (simd, r) {
+                    (Simd::Avx512, _) if g.kh * g.kw > MAX_TAPS => {
+                        rows_avx2::<1>(buf, g, taps, wt, bias, oy, o)
+                    }
+                    (Simd::Avx512, 8) => rows_avx512::<8>(buf, g, taps, wt, bias, oy, o),
                     (Simd::Avx512, 4) => rows_avx512::<4>(buf, g, taps, wt, bias, oy, o),
+                    (Simd::Avx512, 3) => rows_avx512::<3>(buf, g, taps, wt, bias, oy, o),
+                    (Simd::Avx512, 2) => rows_avx512::<2>(buf, g, taps, wt, bias, oy, o),
                     (Simd::Avx512, _) => rows_avx512::<1>(buf, g, taps, wt, bias, oy, o),
-                    (_, 4) => rows_avx2::<4>(buf, g, taps, wt, bias, oy, o),
+                    (_, 4 | 8) => {
+                        rows_avx2::<4>(buf, g, taps, wt, bias, oy, o);
+                    }
                     _ => rows_avx2::<1>(buf, g, taps, wt, bias, oy, o),
                 }
             }
-            oy += r;
+            oy += match (simd, r) {
+                (Simd::Avx512, _) if g.kh * g.kw <= MAX_TAPS => r,
+                (_, 4 | 8) => 4,
+                _ => 1,
+            };
         }
         return;
     }
@@ -268,11 +334,35 @@ fn plane_forward(
     }
 }
 
-/// `R` consecutive output rows from `oy0`, 32 columns (two 16-lane vectors, masked at the
-/// right edge) per step, `2R` independent accumulators.
+/// Most kernel taps (kh·kw) the AVX-512 kernel handles; larger windows take the AVX2 path.
+const MAX_TAPS: usize = 64;
+
+/// [`plane_forward`] compiled for AVX-512, so that its row copies and block kernels inline.
 ///
 /// # Safety
-/// AVX-512F must be available; see the bounds argument at the call site.
+/// AVX-512F must be available.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn plane_forward_avx512(
+    s: &DwShape,
+    g: &BlockGeo,
+    x: &[f32],
+    wt: &[f32],
+    bias: f32,
+    o: &mut [f32],
+    scratch: &mut PadScratch,
+) {
+    plane_forward(s, g, x, wt, bias, o, scratch, Simd::Avx512)
+}
+
+/// `R` consecutive output rows from `oy0`: 32 columns (two 16-lane vectors) per step, the
+/// right edge masked; `2R` accumulators kept in registers, every tap one broadcast and `2R`
+/// loads + FMAs at precomputed offsets.
+///
+/// # Safety
+/// AVX-512F must be available and `kh·kw <= MAX_TAPS`; see the bounds argument at the call
+/// site.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn rows_avx512<const R: usize>(
@@ -285,47 +375,80 @@ unsafe fn rows_avx512<const R: usize>(
     o: &mut [f32],
 ) {
     use std::arch::x86_64::*;
+    let _ = taps;
+    let nt = g.kh * g.kw;
+    let offs = &g.offs;
+    let rows: [usize; R] = std::array::from_fn(|r| (oy0 + r) * g.st * g.cols);
+    let orows: [usize; R] = std::array::from_fn(|r| (oy0 + r) * g.wo);
     let (lo, hi) = g.clamp();
-    let (vlo, vhi) = (_mm512_set1_ps(lo), _mm512_set1_ps(hi));
-    let p = buf.as_ptr();
-    let op = o.as_mut_ptr();
-    let mask = |n: usize| -> __mmask16 {
-        if n >= 16 {
-            0xFFFF
-        } else {
-            ((1u32 << n) - 1) as __mmask16
-        }
+    let k = BlockArgs {
+        p: buf.as_ptr(),
+        offs: &offs[..nt],
+        wt,
+        bias,
+        lo: _mm512_set1_ps(lo),
+        hi: _mm512_set1_ps(hi),
+        op: o.as_mut_ptr(),
     };
+    let mask = |n: usize| -> __mmask16 { ((1u32 << n.min(16)) - 1) as __mmask16 };
     let mut ox0 = 0;
-    while ox0 < g.wo {
-        let rem = g.wo - ox0;
-        let (m0, m1) = (mask(rem), mask(rem.saturating_sub(16)));
-        let mut a0 = [_mm512_set1_ps(bias); R];
-        let mut a1 = [_mm512_set1_ps(bias); R];
-        for ky in 0..g.kh {
-            for (kx, &(q, c)) in taps.iter().enumerate() {
-                let wv = _mm512_set1_ps(*wt.get_unchecked(ky * g.kw + kx));
-                let base = q * g.ph * g.cols + ox0 + c;
-                for r in 0..R {
-                    let py = (oy0 + r) * g.st + ky * g.dil;
-                    let src = p.add(base + py * g.cols);
-                    a0[r] = _mm512_fmadd_ps(_mm512_loadu_ps(src), wv, a0[r]);
-                    if m1 != 0 {
-                        a1[r] = _mm512_fmadd_ps(_mm512_loadu_ps(src.add(16)), wv, a1[r]);
-                    }
-                }
-            }
-        }
-        for r in 0..R {
-            let dst = op.add((oy0 + r) * g.wo + ox0);
-            let v0 = _mm512_min_ps(_mm512_max_ps(a0[r], vlo), vhi);
-            _mm512_mask_storeu_ps(dst, m0, v0);
-            if m1 != 0 {
-                let v1 = _mm512_min_ps(_mm512_max_ps(a1[r], vlo), vhi);
-                _mm512_mask_storeu_ps(dst.add(16), m1, v1);
-            }
-        }
+    while ox0 + 32 <= g.wo {
+        block_avx512::<R, 2>(&k, &rows, &orows, ox0, [0xFFFF, 0xFFFF]);
         ox0 += 32;
+    }
+    let rem = g.wo - ox0;
+    if rem > 16 {
+        block_avx512::<R, 2>(&k, &rows, &orows, ox0, [0xFFFF, mask(rem - 16)]);
+    } else if rem > 0 {
+        block_avx512::<R, 1>(&k, &rows, &orows, ox0, [mask(rem)]);
+    }
+}
+
+/// Shared arguments of [`block_avx512`].
+#[cfg(target_arch = "x86_64")]
+struct BlockArgs<'a> {
+    p: *const f32,
+    offs: &'a [usize],
+    wt: &'a [f32],
+    bias: f32,
+    lo: std::arch::x86_64::__m512,
+    hi: std::arch::x86_64::__m512,
+    op: *mut f32,
+}
+
+/// One block of `R` rows × `B` vectors of output columns starting at `ox0`.
+///
+/// # Safety
+/// AVX-512F must be available; `p + rows[r] + offs[t] + ox0 + 16·B` must stay inside the
+/// padded plane and the masked stores inside the output (see [`rows_avx512`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn block_avx512<const R: usize, const B: usize>(
+    k: &BlockArgs<'_>,
+    rows: &[usize; R],
+    orows: &[usize; R],
+    ox0: usize,
+    masks: [std::arch::x86_64::__mmask16; B],
+) {
+    use std::arch::x86_64::*;
+    let mut acc = [[_mm512_set1_ps(k.bias); B]; R];
+    for (t, &off) in k.offs.iter().enumerate() {
+        let wv = _mm512_set1_ps(*k.wt.get_unchecked(t));
+        let base = k.p.add(off + ox0);
+        for r in 0..R {
+            let src = base.add(rows[r]);
+            for (b, a) in acc[r].iter_mut().enumerate() {
+                *a = _mm512_fmadd_ps(_mm512_loadu_ps(src.add(16 * b)), wv, *a);
+            }
+        }
+    }
+    for r in 0..R {
+        let dst = k.op.add(orows[r] + ox0);
+        for (b, a) in acc[r].iter().enumerate() {
+            let v = _mm512_min_ps(_mm512_max_ps(*a, k.lo), k.hi);
+            _mm512_mask_storeu_ps(dst.add(16 * b), masks[b], v);
+        }
     }
 }
 
@@ -451,6 +574,12 @@ pub fn forward(
             for (i, (o, x)) in o.chunks_mut(plane_out).zip(x.chunks(plane_in)).enumerate() {
                 let c = (p0 + i) % s.channels;
                 let wt = &weight[c * kk..(c + 1) * kk];
+                #[cfg(target_arch = "x86_64")]
+                if simd == Simd::Avx512 {
+                    // SAFETY: AVX-512F was detected at runtime (`simd_level`).
+                    unsafe { plane_forward_avx512(s, &g, x, wt, bias[c], o, &mut scratch) };
+                    continue;
+                }
                 plane_forward(s, &g, x, wt, bias[c], o, &mut scratch, simd);
             }
         })
