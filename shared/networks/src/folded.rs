@@ -216,6 +216,13 @@ impl FoldedConv {
                 );
                 true
             }
+            ConvKind::Dense
+                if residual.is_none() && depthwise::dense_small_supported(self.cin, &self.win) =>
+            {
+                depthwise::dense_small_forward(
+                    self.cin, self.cout, hw, self.win, x, &wt.weight, &wt.bias, self.act, o,
+                )
+            }
             ConvKind::Dense => {
                 let s = DenseShape {
                     n: 1,

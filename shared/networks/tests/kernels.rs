@@ -3,6 +3,7 @@
 use candle_core::{Device, Tensor, Var};
 use sol_networks::kernels::activation::Activation;
 use sol_networks::kernels::depthwise::{self, DwShape};
+use sol_networks::kernels::im2col::{self, DenseShape};
 use sol_networks::kernels::{Pad2d, Window};
 use sol_networks::layers::{Conv, ConvKind};
 use sol_networks::ops::NearestOp;
@@ -270,6 +271,87 @@ fn refiner_gradients_match_finite_differences() {
                     g[idx]
                 );
             }
+        }
+    }
+}
+
+/// Naive dense convolution (bounds-checked per tap).
+fn dense_reference(s: &DenseShape, x: &[f32], wt: &[f32], b: &[f32]) -> Vec<f32> {
+    let win = s.win;
+    let (ho, wo) = win.output_size(s.h, s.w);
+    let mut out = vec![0.0; s.cout * ho * wo];
+    for co in 0..s.cout {
+        for oy in 0..ho {
+            for ox in 0..wo {
+                let mut acc = b[co];
+                for ci in 0..s.cin {
+                    for ky in 0..win.kh {
+                        for kx in 0..win.kw {
+                            let iy = (oy * win.stride + ky * win.dilation) as isize
+                                - win.pad.top as isize;
+                            let ix = (ox * win.stride + kx * win.dilation) as isize
+                                - win.pad.left as isize;
+                            if iy >= 0 && ix >= 0 && (iy as usize) < s.h && (ix as usize) < s.w {
+                                let wi = ((co * s.cin + ci) * win.kh + ky) * win.kw + kx;
+                                acc += wt[wi] * x[(ci * s.h + iy as usize) * s.w + ix as usize];
+                            }
+                        }
+                    }
+                }
+                out[(co * ho + oy) * wo + ox] = acc;
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn dense_conv_matches_naive_reference() {
+    // RGB-stem shapes (direct kernel where the CPU has AVX-512) and a wider one (im2col + GEMM).
+    for (i, (cin, w, h, wd)) in [
+        (3, win(3, 2, 1, [0, 1, 0, 1]), 17, 40),
+        (3, win(3, 2, 1, [1, 1, 1, 1]), 12, 9),
+        (3, win(3, 1, 1, [1, 1, 1, 1]), 10, 37),
+        (8, win(3, 1, 1, [1, 1, 1, 1]), 9, 20),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let cout = 5;
+        let s = DenseShape {
+            n: 2,
+            cin,
+            cout,
+            h,
+            w: wd,
+            win: w,
+        };
+        let x = rand_vec(2 * cin * h * wd, 300 + i as u64);
+        let k = rand_vec(cout * cin * 9, 400 + i as u64);
+        let b = rand_vec(cout, 500 + i as u64);
+        let (ho, wo) = w.output_size(h, wd);
+        let mut out = vec![0.0; 2 * cout * ho * wo];
+        let mut cols = vec![0.0; s.col_rows() * ho * wo];
+        assert!(im2col::forward(
+            &s,
+            &x,
+            &k,
+            &b,
+            Activation::Relu6,
+            &mut cols,
+            &mut out
+        ));
+        for img in 0..2 {
+            let one = DenseShape { n: 1, ..s };
+            let xi = &x[img * cin * h * wd..(img + 1) * cin * h * wd];
+            let want = dense_reference(&one, xi, &k, &b);
+            let got = &out[img * cout * ho * wo..(img + 1) * cout * ho * wo];
+            let err = got
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b.clamp(0.0, 6.0)).abs())
+                .fold(0.0, f32::max);
+            assert!(err < 1e-5, "case {i} image {img}: {err}");
         }
     }
 }

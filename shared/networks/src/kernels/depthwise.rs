@@ -66,6 +66,8 @@ struct BlockGeo {
     offs: [usize; MAX_TAPS],
     /// Per kernel column: (phase, column offset within the phase row).
     taps: [(usize, usize); 32],
+    /// Taps summed per output (kh·kw; cin·kh·kw for the small dense conv).
+    nt: usize,
 }
 
 impl BlockGeo {
@@ -97,6 +99,7 @@ impl BlockGeo {
             act,
             offs,
             taps: tap_offsets(&win),
+            nt: win.kh * win.kw,
         }
     }
 
@@ -116,14 +119,25 @@ impl BlockGeo {
 /// Copies one plane into the padded (phase-split) scratch.
 #[inline(always)]
 fn fill_padded(s: &DwShape, g: &BlockGeo, x: &[f32], scratch: &mut PadScratch, avx512: bool) {
+    prepare(s, g.plane_len(), scratch);
+    fill_plane(s, g, x, &mut scratch.buf, avx512);
+}
+
+/// Sizes `scratch` to `len` values for the geometry of `s`, zeroing it when that changed.
+#[inline(always)]
+fn prepare(s: &DwShape, len: usize, scratch: &mut PadScratch) {
     let key = (s.h, s.w, s.win);
-    if scratch.key != Some(key) || scratch.buf.len() != g.plane_len() {
+    if scratch.key != Some(key) || scratch.buf.len() != len {
         scratch.buf.clear();
-        scratch.buf.resize(g.plane_len(), 0.0);
+        scratch.buf.resize(len, 0.0);
         scratch.key = Some(key);
     }
+}
+
+/// Writes the interior of one padded plane `buf` (`plane_len` values) from `x`.
+#[inline(always)]
+fn fill_plane(s: &DwShape, g: &BlockGeo, x: &[f32], buf: &mut [f32], avx512: bool) {
     let (h, w, win, st) = (s.h, s.w, s.win, g.st);
-    let buf = &mut scratch.buf;
     for y in 0..h {
         let py = y + win.pad.top;
         let src = &x[y * w..(y + 1) * w];
@@ -376,7 +390,7 @@ unsafe fn rows_avx512<const R: usize>(
 ) {
     use std::arch::x86_64::*;
     let _ = taps;
-    let nt = g.kh * g.kw;
+    let nt = g.nt.min(MAX_TAPS);
     let offs = &g.offs;
     let rows: [usize; R] = std::array::from_fn(|r| (oy0 + r) * g.st * g.cols);
     let orows: [usize; R] = std::array::from_fn(|r| (oy0 + r) * g.wo);
@@ -594,6 +608,106 @@ pub fn forward(
         .zip(input.par_chunks(per * plane_in))
         .enumerate()
         .for_each(|(i, (o, x))| run(i * per, o, x));
+}
+
+/// Whether [`dense_small_forward`] runs a dense conv of `cin` input channels with window
+/// `win` on this CPU (AVX-512 and `cin·kh·kw <= 64`).
+pub fn dense_small_supported(cin: usize, win: &Window) -> bool {
+    simd_level() == Simd::Avx512 && cin * win.kh * win.kw <= MAX_TAPS && win.kw <= 32
+}
+
+/// Dense convolution with few input channels (an RGB stem: `cin·kh·kw <= 64`), computed
+/// directly instead of through im2col + GEMM: the `cin` input planes are padded once (split
+/// into column phases for strides > 1) and every output plane sums its `cin·kh·kw` taps in
+/// registers with the depthwise block kernel. `weight` is `[cout, cin·kh·kw]`; `input` one
+/// image `cin × h × w`; `out` `cout × ho × wo`. Returns `false` (nothing written) when
+/// unsupported ([`dense_small_supported`]) or an operand is too short.
+#[allow(clippy::too_many_arguments)]
+pub fn dense_small_forward(
+    cin: usize,
+    cout: usize,
+    (h, w): (usize, usize),
+    win: Window,
+    input: &[f32],
+    weight: &[f32],
+    bias: &[f32],
+    act: Activation,
+    out: &mut [f32],
+) -> bool {
+    let s = DwShape {
+        planes: cin,
+        channels: cin,
+        h,
+        w,
+        win,
+    };
+    let mut g = BlockGeo::new(&s, act);
+    let kk = win.kh * win.kw;
+    let nt = cin * kk;
+    let plane_out = g.ho * g.wo;
+    if !dense_small_supported(cin, &win)
+        || g.ho == 0
+        || (g.ho - 1) * g.st + (g.kh - 1) * g.dil >= g.ph
+        || input.len() < cin * h * w
+        || weight.len() < cout * nt
+        || bias.len() < cout
+        || out.len() < cout * plane_out
+    {
+        return false;
+    }
+    let pl = g.plane_len();
+    let base = g.offs;
+    for ci in 0..cin {
+        for t in 0..kk {
+            g.offs[ci * kk + t] = ci * pl + base[t];
+        }
+    }
+    g.nt = nt;
+    SCRATCH.with(|cell| {
+        let mut sc = cell.borrow_mut();
+        prepare(&s, cin * pl, &mut sc);
+        for ci in 0..cin {
+            let x = &input[ci * h * w..(ci + 1) * h * w];
+            fill_plane(&s, &g, x, &mut sc.buf[ci * pl..(ci + 1) * pl], true);
+        }
+        let buf: &[f32] = &sc.buf;
+        let one = |co: usize, o: &mut [f32]| {
+            let wt = &weight[co * nt..(co + 1) * nt];
+            let mut oy = 0;
+            while oy < g.ho {
+                let r = match g.ho - oy {
+                    8.. if g.wo <= 16 => 8,
+                    4.. => 4,
+                    l => l,
+                };
+                // SAFETY: AVX-512F is available (`dense_small_supported`); the tap offsets
+                // address the `cin` padded planes of `buf` exactly as the depthwise kernel
+                // addresses one (rows below `ph` checked above, columns within SLACK), and the
+                // stores stay inside this output plane (`o` has `ho · wo` values).
+                unsafe {
+                    match r {
+                        8 => rows_avx512::<8>(buf, &g, &[], wt, bias[co], oy, o),
+                        4 => rows_avx512::<4>(buf, &g, &[], wt, bias[co], oy, o),
+                        3 => rows_avx512::<3>(buf, &g, &[], wt, bias[co], oy, o),
+                        2 => rows_avx512::<2>(buf, &g, &[], wt, bias[co], oy, o),
+                        _ => rows_avx512::<1>(buf, &g, &[], wt, bias[co], oy, o),
+                    }
+                }
+                oy += r;
+            }
+        };
+        let out = &mut out[..cout * plane_out];
+        if super::threads() > 1 {
+            out.par_chunks_mut(plane_out)
+                .enumerate()
+                .for_each(|(co, o)| one(co, o));
+        } else {
+            out.chunks_mut(plane_out)
+                .enumerate()
+                .for_each(|(co, o)| one(co, o));
+        }
+    });
+    true
 }
 
 /// Input gradient: `grad_in = dwconv^T(grad_out)`; `grad_in` is overwritten.

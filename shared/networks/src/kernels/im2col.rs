@@ -106,7 +106,30 @@ pub fn forward(
     let (ho, wo) = s.win.output_size(s.h, s.w);
     let hw = ho * wo;
     let k = s.col_rows();
+    let direct = super::depthwise::dense_small_supported(s.cin, &s.win);
     for b in 0..s.n {
+        let x = &input[b * s.cin * s.h * s.w..(b + 1) * s.cin * s.h * s.w];
+        if direct {
+            let Some(o) = out.get_mut(b * s.cout * hw..(b + 1) * s.cout * hw) else {
+                return false;
+            };
+            let (hh, ww) = (s.h, s.w);
+            let (wt, bs) = (weight, bias);
+            if !super::depthwise::dense_small_forward(
+                s.cin,
+                s.cout,
+                (hh, ww),
+                s.win,
+                x,
+                wt,
+                bs,
+                act,
+                o,
+            ) {
+                return false;
+            }
+            continue;
+        }
         im2col(
             s,
             &input[b * s.cin * s.h * s.w..(b + 1) * s.cin * s.h * s.w],
