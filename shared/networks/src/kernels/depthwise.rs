@@ -658,8 +658,8 @@ pub fn dense_small_forward(
     let pl = g.plane_len();
     let base = g.offs;
     for ci in 0..cin {
-        for t in 0..kk {
-            g.offs[ci * kk + t] = ci * pl + base[t];
+        for (t, &b) in base.iter().enumerate().take(kk) {
+            g.offs[ci * kk + t] = ci * pl + b;
         }
     }
     g.nt = nt;
