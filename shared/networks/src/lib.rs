@@ -16,16 +16,24 @@
 //! 6e-6 m on both reference images; both segmenters 100 % of pixels.
 //!
 //! # Kernels
-//! Frozen convolutions are candle custom ops ([`ops`]) over raw kernels ([`kernels`]):
-//! pointwise and dense (im2col) convs call `gemm` directly (AVX-512/AVX2 runtime-detected),
-//! depthwise convs use a register-blocked AVX2+FMA kernel. Their backward passes return only
-//! the input gradient — no weight gradient is ever computed for pre-trained weights.
+//! Raw kernels on caller-owned slices ([`kernels`]): pointwise convs as `gemm` products in
+//! L2-sized column blocks with the bias / activation / residual epilogue fused
+//! ([`kernels::pointwise::conv_gemm`]; AVX-512/AVX2 runtime-detected); depthwise convs with an
+//! AVX-512 register-blocked kernel over a padded, stride-phase-split plane (AVX2 fallback);
+//! RGB stems as a direct conv on the same block kernel; other dense convs through im2col.
 //!
-//! # Refiners
-//! See [`refiner`]: LoRA `h = W0 x + (α/r)·B(A x)` on every dense / pointwise conv (B zero,
-//! A Gaussian, seeded), a per-channel scale-and-shift on depthwise convs (why: see the module
-//! docs). A refined layer is one fused op ([`refined_ops`]) whose refiner is merged into the
-//! frozen weights, so a fresh refiner reproduces the frozen network bit for bit.
+//! # Two paths over the same kernels
+//! * **Inference** ([`DepthNet::predict_into`], [`Segmenter::segment_into`]): the layers run
+//!   straight on reused buffers, without candle tensors or autograd, and allocate nothing of
+//!   their own once warm (the `gemm` crate still allocates its packing buffers per call). The
+//!   refiners are folded into the weights (`W0 + (α/r)·B·A`, `s·w` / `s·b + t`) and re-folded
+//!   only when their values change, e.g. after a refiner swap or an optimiser step; identity
+//!   refiners are not folded, so a fresh refiner is bit for bit the frozen network.
+//!   Exact graph rewrites: fused nearest-resize + skip-add, FastDepth's per-pixel head before
+//!   the last ×2 resize, and DeepLab's image-pooling branch folded into the ASPP projection bias.
+//! * **Training** ([`DepthNet::forward`]): candle custom ops ([`ops`], [`refined_ops`]) over
+//!   the same kernels and the same folded weights; their backward passes return only the input
+//!   and refiner gradients — no weight gradient is ever computed for pre-trained weights.
 //!
 //! # API
 //! ```no_run
@@ -37,6 +45,8 @@
 //! let px = vec![0u8; 640 * 480 * 3];
 //! let img = ImageRef::packed(640, 480, PixelLayout::Rgb8, &px);
 //! let depth = net.predict(&img)?;                          // metres, 224×224
+//! let mut out = sol_networks::DepthMap::default();         // per frame, buffers reused:
+//! net.predict_into(&img, &mut out)?;
 //! // Training: N×3×224×224 input normalised as net.normalization() → N×1×224×224 metres.
 //! let x = net.input_tensor(&img)?;
 //! let mut adam = Adam::new(net.named_refiner_vars(), AdamParams::default())?; // β 0.9/0.99
