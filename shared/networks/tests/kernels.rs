@@ -355,3 +355,59 @@ fn dense_conv_matches_naive_reference() {
         }
     }
 }
+
+#[test]
+fn depthwise_input_gradient_matches_naive_transpose() {
+    for (i, w) in [
+        win(3, 1, 1, [1, 1, 1, 1]),
+        win(5, 1, 1, [2, 2, 2, 2]),
+        win(3, 1, 2, [2, 2, 2, 2]),
+        win(3, 2, 1, [0, 1, 0, 1]),
+        win(3, 1, 1, [0, 2, 1, 1]),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        for (h, wd) in [(9, 7), (13, 40)] {
+            let c = 3;
+            let s = DwShape {
+                planes: 2 * c,
+                channels: c,
+                h,
+                w: wd,
+                win: w,
+            };
+            let (ho, wo) = w.output_size(h, wd);
+            let g = rand_vec(2 * c * ho * wo, 600 + i as u64);
+            let k = rand_vec(c * w.kh * w.kw, 700 + i as u64);
+            let mut got = vec![0.0; 2 * c * h * wd];
+            depthwise::backward_input(&s, &g, &k, &mut got);
+            let mut want = vec![0.0f32; 2 * c * h * wd];
+            for p in 0..2 * c {
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        for ky in 0..w.kh {
+                            for kx in 0..w.kw {
+                                let iy =
+                                    (oy * w.stride + ky * w.dilation) as isize - w.pad.top as isize;
+                                let ix = (ox * w.stride + kx * w.dilation) as isize
+                                    - w.pad.left as isize;
+                                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < wd {
+                                    want[(p * h + iy as usize) * wd + ix as usize] += k
+                                        [(p % c) * w.kh * w.kw + ky * w.kw + kx]
+                                        * g[(p * ho + oy) * wo + ox];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            let err = got
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
+            assert!(err < 1e-5, "case {i} {h}x{wd}: {err}");
+        }
+    }
+}

@@ -711,7 +711,13 @@ pub fn dense_small_forward(
 }
 
 /// Input gradient: `grad_in = dwconv^T(grad_out)`; `grad_in` is overwritten.
+///
+/// At stride 1 this is a forward depthwise conv of `grad_out` with the flipped kernel and the
+/// complementary padding, so it runs on the fast forward kernel.
 pub fn backward_input(s: &DwShape, grad_out: &[f32], weight: &[f32], grad_in: &mut [f32]) {
+    if backward_as_forward(s, grad_out, weight, grad_in) {
+        return;
+    }
     let (ho, wo) = s.win.output_size(s.h, s.w);
     let kk = s.win.kh * s.win.kw;
     let simd = has_avx2_fma();
@@ -731,6 +737,49 @@ pub fn backward_input(s: &DwShape, grad_out: &[f32], weight: &[f32], grad_in: &m
             let _ = simd;
             plane_backward::<false>(s, go, wt, gi);
         });
+}
+
+/// Stride-1 input gradient through [`forward`]; `false` when the geometry does not allow it.
+fn backward_as_forward(s: &DwShape, grad_out: &[f32], weight: &[f32], grad_in: &mut [f32]) -> bool {
+    let win = s.win;
+    let (ey, ex) = ((win.kh - 1) * win.dilation, (win.kw - 1) * win.dilation);
+    let p = win.pad;
+    if win.stride != 1 || p.top > ey || p.bottom > ey || p.left > ex || p.right > ex {
+        return false;
+    }
+    let (ho, wo) = win.output_size(s.h, s.w);
+    let flipped = Window {
+        pad: super::Pad2d {
+            top: ey - p.top,
+            bottom: ey - p.bottom,
+            left: ex - p.left,
+            right: ex - p.right,
+        },
+        ..win
+    };
+    let kk = win.kh * win.kw;
+    if flipped.output_size(ho, wo) != (s.h, s.w)
+        || weight.len() < s.channels * kk
+        || grad_out.len() < s.planes * ho * wo
+        || grad_in.len() < s.planes * s.h * s.w
+    {
+        return false;
+    }
+    let mut wf = vec![0.0f32; s.channels * kk];
+    for (dst, src) in wf.chunks_mut(kk).zip(weight.chunks(kk)) {
+        for (t, d) in dst.iter_mut().enumerate() {
+            *d = src[kk - 1 - t];
+        }
+    }
+    let zero = vec![0.0f32; s.channels];
+    let sh = DwShape {
+        h: ho,
+        w: wo,
+        win: flipped,
+        ..*s
+    };
+    forward(&sh, grad_out, &wf, &zero, Activation::None, grad_in);
+    true
 }
 
 /// Naive reference (direct definition, bounds-checked per tap), for tests.
