@@ -89,14 +89,21 @@ impl AdaptHalf {
     ) -> Result<Self> {
         let cam_net = camera.resized(input_hw.1 as u32, input_hw.0 as u32);
         let wait_for_learning = lockstep && cfg.adapt.lockstep_wait_for_learning;
+        let replay = cfg.adapt.replay_when_idle && !wait_for_learning;
         let params = WorkerParams {
             camera: cam_net,
             adapter: AdapterParams::from(&cfg.adapt),
             sample: SampleOptions::from(&cfg.adapt),
-            steps_per_job: cfg.adapt.steps_per_keyframe as usize,
+            // Free-running with replay: one step per new keyframe, then replay steps that end
+            // as soon as the next keyframe is queued, so new keyframes are never starved.
+            steps_per_job: if replay {
+                1
+            } else {
+                cfg.adapt.steps_per_keyframe as usize
+            },
             queue: 2,
             min_points: 20,
-            replay_when_idle: cfg.adapt.replay_when_idle && !wait_for_learning,
+            replay_when_idle: replay,
         };
         tracing::info!(
             steps_per_keyframe = params.steps_per_job,

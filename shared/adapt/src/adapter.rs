@@ -44,11 +44,11 @@ pub struct AdapterParams {
     /// the loss (see `loss` docs). False: the depth is taken to be in SLAM units already, so
     /// the loss also anchors the network's scale to the SLAM's (the paper's direct L_d).
     pub align_scale: bool,
-    /// Let gradients flow into the source frames' depth too (through `L_g`). False: the
-    /// source depth is predicted by the same network but detached, so the backward pass runs
-    /// over the B targets only instead of 2B images (about half the network backward on the
-    /// CPU); the photometric and depth terms depend on the target depth only, so only the
-    /// source side of the (λ2 = 0.1) geometry term loses its gradient.
+    /// Let gradients flow into the source frames' depth too (through `L_g`), as the paper's
+    /// loss does (default). False: the source depth is predicted by the same network but
+    /// detached, so the backward pass runs over the B targets only instead of 2B images (about
+    /// half the network backward on the CPU); only the source side of the λ2-weighted
+    /// geometry term then loses its gradient.
     pub source_depth_grad: bool,
 }
 
@@ -64,7 +64,7 @@ impl Default for AdapterParams {
             buffer_size: 16,
             loss: LossParams::default(),
             align_scale: false,
-            source_depth_grad: false,
+            source_depth_grad: true,
         }
     }
 }

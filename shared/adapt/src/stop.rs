@@ -14,6 +14,12 @@
 //!   `< τ`, and stays stopped afterwards (later pushes return the same decision).
 //! * Non-finite losses are not averaged in: they reset nothing, are counted as steps, and the
 //!   decision for that step is `Continue` (a NaN loss must never stop learning as "converged").
+//!
+//! **What the paper's constants amount to here.** Our total loss is ≈ 0.07–0.2 per step, so
+//! the EMA moves by a few 0.01 and the variance of 50 EMA values is ~1e-4 — always far below
+//! τ = 0.1. With the defaults the rule therefore fires at exactly step N = 300 (measured on
+//! 7-Scenes: `stopped_at_step` = 300 in `report.json`); it only tests convergence with a τ
+//! matched to the loss magnitude (e.g. ~1e-4). The defaults stay the paper's constants.
 
 use serde::{Deserialize, Serialize};
 

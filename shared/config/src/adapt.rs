@@ -26,11 +26,14 @@ pub struct AdaptConfig {
     /// Ablation switches (paper Table "Ablation study").
     pub ablation: AblationConfig,
     /// Learning steps run for each keyframe the learner accepts (the batch always holds the
-    /// newest pair plus older buffered ones).
+    /// newest pair plus older buffered ones). Applies when learning is paced per keyframe
+    /// (`lockstep_wait_for_learning`, or `replay_when_idle = false`); a free-running learner
+    /// with replay takes one step per new keyframe and replays in between.
     pub steps_per_keyframe: u32,
     /// Between keyframes, the learner keeps stepping on its buffered pairs (experience replay)
-    /// with whatever CPU time it gets, instead of idling. Ignored while
-    /// `lockstep_wait_for_learning` is active (learning is then paced per keyframe).
+    /// with whatever CPU time it gets, instead of idling; a queued keyframe is taken before the
+    /// next replay step. Ignored while `lockstep_wait_for_learning` is active (learning is then
+    /// paced per keyframe).
     pub replay_when_idle: bool,
     /// In `--mode lockstep` only: after handing a keyframe to the learner, the depth service
     /// waits until its `steps_per_keyframe` steps are done (and their weights swapped in)
@@ -127,10 +130,10 @@ pub struct LossConfig {
     /// paper's L_d), which also keeps the network's scale tied to the SLAM map; with
     /// alignment the loss is scale-invariant and the network's scale drifts freely.
     pub align_scale: bool,
-    /// Back-propagate into the source frames' depth too (the geometry term's second path).
-    /// Default false: the source depth is predicted and detached, which halves the network
-    /// backward on the CPU (a deviation from the paper's GPU training; only the λ2-weighted
-    /// L_g loses the source-side gradient, L_p and L_d depend on the target depth only).
+    /// Back-propagate into the source frames' depth too (the geometry term's second path), as
+    /// the paper's loss does. Default true. False predicts the source depth detached, which
+    /// halves the network backward on the CPU; measured on 7-Scenes (learner-paced lockstep,
+    /// single runs): AbsRel 0.1698 with the gradient vs 0.1774 without.
     pub source_depth_grad: bool,
 }
 
@@ -142,7 +145,7 @@ impl Default for LossConfig {
             lambda_geometric: 0.1,
             lambda_depth: 0.1,
             align_scale: false,
-            source_depth_grad: false,
+            source_depth_grad: true,
         }
     }
 }
