@@ -11,6 +11,7 @@ pub fn tracker_params(cfg: &SolConfig, lockstep: bool) -> TrackerParams {
         lockstep,
         keyframe_ratio: cfg.slam.keyframe_ratio,
         local_ba_keyframes: cfg.slam.local_ba_keyframes,
+        depth_scale_align: cfg.slam.depth_scale_align,
         ..Default::default()
     }
 }

@@ -18,6 +18,9 @@ pub struct SlamConfig {
     pub keyframe_ratio: f32,
     /// Covisible keyframes optimised with a new keyframe by local BA.
     pub local_ba_keyframes: usize,
+    /// How far a new keyframe's depth is rescaled to the map before points are made from it
+    /// (1 = fully: pseudo depth whose scale varies between frames; 0 = depth as given).
+    pub depth_scale_align: f32,
     /// Use dynamic masks (labels topic, kind DynamicMask) to exclude features.
     pub use_masks: bool,
 }
@@ -29,7 +32,8 @@ impl Default for SlamConfig {
             max_depth_age_frames: 3,
             lockstep_depth_timeout_ms: 5000,
             keyframe_ratio: 0.9,
-            local_ba_keyframes: 1,
+            local_ba_keyframes: 4,
+            depth_scale_align: 1.0,
             use_masks: true,
         }
     }
@@ -45,6 +49,14 @@ impl SlamConfig {
                 "slam.keyframe_ratio",
                 self.keyframe_ratio,
                 "must be in (0, 1]",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.depth_scale_align) {
+            return Err(crate::invalid(
+                origin,
+                "slam.depth_scale_align",
+                self.depth_scale_align,
+                "must be in [0, 1]",
             ));
         }
         if self.lockstep_depth_timeout_ms == 0 {

@@ -77,9 +77,17 @@ struct Args {
     /// Covisible keyframes optimised with a new keyframe by local BA.
     #[arg(long)]
     ba_window: Option<usize>,
+    /// Take grey from sol-datasets' decoder (its own luma weights) instead of decoding colour
+    /// and converting like the SLAM service; a second, slightly different input for checking
+    /// how sensitive a result is.
+    #[arg(long)]
+    dataset_gray: bool,
     /// Per-frame log: `seq inliers keyframe tracking_ms` per line.
     #[arg(long)]
     frame_log: Option<PathBuf>,
+    /// How far new keyframe depth is rescaled to the map (0..=1).
+    #[arg(long)]
+    scale_align: Option<f32>,
     /// Run twice and compare the trajectories bit for bit.
     #[arg(long)]
     determinism: bool,
@@ -112,7 +120,11 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     let opts = OpenOptions {
         // Decode colour and convert with the SLAM service's `rgb_to_gray` (the camera service
         // publishes RGB8), so this runner reproduces the service's trajectory exactly.
-        format: OutputFormat::Rgb8,
+        format: if args.dataset_gray {
+            OutputFormat::Gray8
+        } else {
+            OutputFormat::Rgb8
+        },
         depth: matches!(args.depth, DepthMode::Dataset | DepthMode::Corrupt),
         ..Default::default()
     };
@@ -128,6 +140,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     }
     if let Some(w) = args.ba_window {
         params.local_ba_keyframes = w;
+    }
+    if let Some(a) = args.scale_align {
+        params.depth_scale_align = a;
     }
     if let Some(r) = args.kf_ratio {
         params.keyframe_ratio = r;

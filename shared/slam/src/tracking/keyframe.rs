@@ -99,6 +99,9 @@ impl Tracker {
                 }
             }
         }
+        // The depth map's scale relative to the map (pseudo depth: its scale varies from frame
+        // to frame; new points would otherwise mix scales with the points already tracked).
+        let depth_scale = depth_scale_to_map(map, f).powf(self.params.depth_scale_align as f64);
         // New points from depth for untracked keypoints, closest first.
         let mut cand: Vec<(f32, usize)> = f
             .depth
@@ -114,7 +117,8 @@ impl Tracker {
                 break;
             }
             let k = &f.features.keypoints[i];
-            let pw = pose_wc * self.cam.unproject(k.x as f64, k.y as f64, z as f64);
+            let zs = z as f64 * depth_scale;
+            let pw = pose_wc * self.cam.unproject(k.x as f64, k.y as f64, zs);
             let p = map.add_point(pw.coords, id, i);
             f.map_points[i] = Some(p);
             f.outlier[i] = false;
@@ -128,6 +132,33 @@ impl Tracker {
         }
         event
     }
+}
+
+/// Fewest tracked points with depth for a depth-to-map scale estimate.
+const MIN_SCALE_SAMPLES: usize = 20;
+
+/// Median of (map-point depth in the frame's camera / depth-map value) over the frame's tracked
+/// inlier keypoints that have depth; 1 when there are too few.
+fn depth_scale_to_map(map: &Map, f: &super::Frame) -> f64 {
+    let mut ratios: Vec<f64> = f
+        .map_points
+        .iter()
+        .zip(&f.outlier)
+        .zip(&f.depth)
+        .filter_map(|((mp, &out), &z)| {
+            let p = map.point((*mp)?)?;
+            if out || z <= 0.0 {
+                return None;
+            }
+            let zc = (f.pose_cw * nalgebra::Point3::from(p.position)).z;
+            (zc > 0.0).then(|| zc / z as f64)
+        })
+        .collect();
+    if ratios.len() < MIN_SCALE_SAMPLES {
+        return 1.0;
+    }
+    ratios.sort_by(|a, b| a.total_cmp(b));
+    ratios[ratios.len() / 2]
 }
 
 /// The event of keyframe `id` against its best covisible neighbour.

@@ -44,6 +44,11 @@ pub struct TrackerParams {
     pub max_new_points: usize,
     /// Redundancy fraction above which a keyframe is culled (ORB-SLAM: 0.9).
     pub redundant_fraction: f32,
+    /// How far each new keyframe's depth map is rescaled to the map before points are made
+    /// from it: the depth is multiplied by `r^a`, where r is the median ratio of tracked
+    /// map-point depths to the depth map at the same keypoints. 1 = fully in the map's scale
+    /// (pseudo depth whose scale varies from frame to frame), 0 = the depth as given.
+    pub depth_scale_align: f32,
 }
 
 impl Default for TrackerParams {
@@ -63,9 +68,10 @@ impl Default for TrackerParams {
             close_depth: 3.5,
             lost_after_frames: 5,
             local_map_keyframes: 40,
-            local_ba_keyframes: 1,
+            local_ba_keyframes: 4,
             max_new_points: 600,
             redundant_fraction: 0.9,
+            depth_scale_align: 1.0,
         }
     }
 }
@@ -99,6 +105,13 @@ impl TrackerParams {
                 "motion_radius",
                 self.motion_radius.to_string(),
                 "radii must be positive",
+            );
+        }
+        if !(0.0..=1.0).contains(&self.depth_scale_align) {
+            return bad(
+                "depth_scale_align",
+                self.depth_scale_align.to_string(),
+                "must be in [0, 1]",
             );
         }
         if self.local_map_keyframes == 0 {
