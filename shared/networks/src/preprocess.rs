@@ -82,6 +82,7 @@ pub struct Preprocessor {
     xs: Vec<Tap>,
     ys: Vec<Tap>,
     buffer: Vec<f32>,
+    rows: Vec<f32>,
 }
 
 impl Preprocessor {
@@ -95,6 +96,7 @@ impl Preprocessor {
             xs: Vec::new(),
             ys: Vec::new(),
             buffer: vec![0.0; 3 * out_w * out_h],
+            rows: Vec::new(),
         }
     }
 
@@ -117,23 +119,53 @@ impl Preprocessor {
             self.cached_in = (img.width, img.height);
         }
         let ch = img.channels();
-        let plane = self.out_w * self.out_h;
+        let (ow, plane) = (self.out_w, self.out_w * self.out_h);
         let (off, sc) = (self.norm.offset, self.norm.scale);
+        // Separable: each source row a tap needs is resampled horizontally once (the same
+        // arithmetic as a per-pixel bilinear blend: top/bottom lerps, then the vertical one).
+        self.rows.resize(2 * 3 * ow, 0.0);
+        let (top, bot) = self.rows.split_at_mut(3 * ow);
+        let mut cached = [usize::MAX; 2];
         for (oy, ty) in self.ys.iter().enumerate() {
-            let r0 = &img.data[ty.i0 * img.stride..];
-            let r1 = &img.data[ty.i1 * img.stride..];
-            for (ox, tx) in self.xs.iter().enumerate() {
-                for c in 0..3 {
-                    let cc = if ch == 1 { 0 } else { c };
-                    let p = |row: &[u8], x: usize| f32::from(row[x * ch + cc]);
-                    let top = p(r0, tx.i0) + tx.f * (p(r0, tx.i1) - p(r0, tx.i0));
-                    let bot = p(r1, tx.i0) + tx.f * (p(r1, tx.i1) - p(r1, tx.i0));
-                    let v = top + ty.f * (bot - top);
-                    self.buffer[c * plane + oy * self.out_w + ox] = (v - off) * sc;
+            let src = |i: usize| &img.data[i * img.stride..];
+            if cached[0] != ty.i0 {
+                if cached[1] == ty.i0 {
+                    top.copy_from_slice(bot);
+                } else {
+                    horizontal(src(ty.i0), ch, &self.xs, ow, top);
+                }
+                cached[0] = ty.i0;
+            }
+            if cached[1] != ty.i1 {
+                if cached[0] == ty.i1 {
+                    bot.copy_from_slice(top);
+                } else {
+                    horizontal(src(ty.i1), ch, &self.xs, ow, bot);
+                }
+                cached[1] = ty.i1;
+            }
+            for c in 0..3 {
+                let (t, b) = (&top[c * ow..(c + 1) * ow], &bot[c * ow..(c + 1) * ow]);
+                let dst = &mut self.buffer[c * plane + oy * ow..c * plane + (oy + 1) * ow];
+                for ((d, &t), &b) in dst.iter_mut().zip(t).zip(b) {
+                    *d = (t + ty.f * (b - t) - off) * sc;
                 }
             }
         }
         Ok(&self.buffer)
+    }
+}
+
+/// Horizontal bilinear resample of one 8-bit row (`ch` = 1 or 3 bytes per pixel) into three
+/// planar rows of `ow` values (greyscale replicated).
+fn horizontal(row: &[u8], ch: usize, xs: &[Tap], ow: usize, out: &mut [f32]) {
+    for c in 0..3 {
+        let cc = if ch == 1 { 0 } else { c };
+        for (d, tx) in out[c * ow..(c + 1) * ow].iter_mut().zip(xs) {
+            let a = f32::from(row[tx.i0 * ch + cc]);
+            let b = f32::from(row[tx.i1 * ch + cc]);
+            *d = a + tx.f * (b - a);
+        }
     }
 }
 
@@ -164,6 +196,64 @@ pub fn upsample_map(
                 let xx = if tx.f < 0.5 { tx.i0 } else { tx.i1 };
                 src[yy * w + xx]
             };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The per-pixel definition: bilinear blend of the four taps, then normalisation.
+    fn naive(img: &ImageRef<'_>, ow: usize, oh: usize, norm: Normalization) -> Vec<f32> {
+        let xs = bilinear_taps(img.width, ow, false);
+        let ys = bilinear_taps(img.height, oh, false);
+        let ch = img.channels();
+        let mut out = vec![0.0; 3 * ow * oh];
+        for (oy, ty) in ys.iter().enumerate() {
+            for (ox, tx) in xs.iter().enumerate() {
+                for c in 0..3 {
+                    let cc = if ch == 1 { 0 } else { c };
+                    let p = |y: usize, x: usize| f32::from(img.data[y * img.stride + x * ch + cc]);
+                    let top = p(ty.i0, tx.i0) + tx.f * (p(ty.i0, tx.i1) - p(ty.i0, tx.i0));
+                    let bot = p(ty.i1, tx.i0) + tx.f * (p(ty.i1, tx.i1) - p(ty.i1, tx.i0));
+                    let v = top + ty.f * (bot - top);
+                    out[c * ow * oh + oy * ow + ox] = (v - norm.offset) * norm.scale;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn separable_resize_equals_per_pixel_blend_bit_for_bit() {
+        let norm = Normalization {
+            offset: 128.0,
+            scale: 1.0 / 128.0,
+        };
+        for (layout, ch) in [(PixelLayout::Rgb8, 3), (PixelLayout::Gray8, 1)] {
+            let (w, h, stride) = (37, 23, 37 * ch + 5);
+            let data: Vec<u8> = (0..stride * h)
+                .map(|i: usize| (i.wrapping_mul(2654435761) >> 11) as u8)
+                .collect();
+            let img = ImageRef {
+                width: w,
+                height: h,
+                stride,
+                layout,
+                data: &data,
+            };
+            for (ow, oh) in [(16, 11), (50, 40), (37, 23)] {
+                let mut pre = Preprocessor::new(ow, oh, norm);
+                let got = pre.run(&img).unwrap().to_vec();
+                let want = naive(&img, ow, oh, norm);
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{layout:?} {ow}x{oh}"
+                );
+            }
         }
     }
 }
