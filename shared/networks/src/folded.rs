@@ -110,6 +110,8 @@ impl FoldedConv {
                 self.fold(refiner, p, q)
             })
         })??;
+        // A failed fold leaves the layer marked unfolded, so the next call retries it.
+        self.folded_once = false;
         self.merged = fold?;
         self.folded_once = true;
         Ok(())
