@@ -28,3 +28,7 @@ for m in fastdepth pascal cityscapes; do
 done
 cat "$EXTRA"
 RAYON_NUM_THREADS=2 "$BIN" --models-dir "$SHARED/models" --runs "$RUNS" --models train --train-threads 2 --batch 4
+# The same step with candle's own element-wise thread pool off (our kernels keep their 2
+# threads): candle's pool spin-waits, which costs CPU and, on a loaded machine, wall time.
+echo "# CANDLE_NUM_THREADS=1:"
+CANDLE_NUM_THREADS=1 RAYON_NUM_THREADS=2 "$BIN" --models-dir "$SHARED/models" --runs "$RUNS" --models train --train-threads 2 --batch 4
