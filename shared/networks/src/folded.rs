@@ -162,6 +162,45 @@ impl FoldedConv {
         }
     }
 
+    /// Runs this depthwise layer on `nearest×2(low) + skip` without forming the sum
+    /// (`low_hw` is the size of `low`); `false` when the layer or sizes do not allow it (the
+    /// caller then materialises the sum and calls [`Self::run`]).
+    pub fn run_upsampled_add(
+        &self,
+        low: &[f32],
+        low_hw: (usize, usize),
+        skip: &[f32],
+        out: &mut Vec<f32>,
+    ) -> Result<Option<(usize, usize)>> {
+        if self.kind != ConvKind::Depthwise || self.win.stride != 1 {
+            return Ok(None);
+        }
+        let hw = (2 * low_hw.0, 2 * low_hw.1);
+        let (ho, wo) = self.out_hw(hw);
+        let n_out = self.cout * ho * wo;
+        if out.len() < n_out {
+            out.resize(n_out, 0.0);
+        }
+        let s = DwShape {
+            planes: self.cin,
+            channels: self.cin,
+            h: hw.0,
+            w: hw.1,
+            win: self.win,
+        };
+        let wt = self.weights();
+        let ok = depthwise::forward_upsampled_add(
+            &s,
+            low,
+            skip,
+            &wt.weight,
+            &wt.bias,
+            self.act,
+            &mut out[..n_out],
+        );
+        Ok(ok.then_some((ho, wo)))
+    }
+
     /// Runs the layer on one image `x` (`cin × h × w`) into `out` (`cout × ho × wo`, resized
     /// when short), adding `residual` after the activation when given. `cols` is the im2col
     /// scratch of dense layers. Returns the output size.

@@ -411,3 +411,50 @@ fn depthwise_input_gradient_matches_naive_transpose() {
         }
     }
 }
+
+#[test]
+fn depthwise_on_upsampled_sum_equals_resize_add_then_depthwise() {
+    use sol_networks::kernels::resize::nearest_add;
+    for (i, (w, lh, lw)) in [
+        (win(5, 1, 1, [2, 2, 2, 2]), 7, 7),
+        (win(3, 1, 1, [1, 1, 1, 1]), 5, 20),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let c = 4;
+        let (h, wd) = (2 * lh, 2 * lw);
+        let low = rand_vec(c * lh * lw, 800 + i as u64);
+        let skip = rand_vec(c * h * wd, 900 + i as u64);
+        let k = rand_vec(c * w.kh * w.kw, 1000 + i as u64);
+        let b = rand_vec(c, 1100 + i as u64);
+        let s = DwShape {
+            planes: c,
+            channels: c,
+            h,
+            w: wd,
+            win: w,
+        };
+        let mut sum = vec![0.0; c * h * wd];
+        nearest_add(c, (lh, lw), (h, wd), &low, Some(&skip), &mut sum);
+        let (ho, wo) = w.output_size(h, wd);
+        let mut want = vec![0.0; c * ho * wo];
+        depthwise::forward(&s, &sum, &k, &b, Activation::Relu, &mut want);
+        let mut got = vec![0.0; c * ho * wo];
+        assert!(depthwise::forward_upsampled_add(
+            &s,
+            &low,
+            &skip,
+            &k,
+            &b,
+            Activation::Relu,
+            &mut got
+        ));
+        assert!(
+            got.iter()
+                .zip(&want)
+                .all(|(p, q)| p.to_bits() == q.to_bits()),
+            "case {i}"
+        );
+    }
+}

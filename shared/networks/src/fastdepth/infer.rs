@@ -173,13 +173,23 @@ fn forward(
         }
     }
     let head = &layers[layers.len() - 1];
+    // A decoder block's resize + skip-add, left for the next block's depthwise conv to form
+    // while padding its input: (skip block, size of `low`).
+    let mut pending: Option<(usize, (usize, usize))> = None;
     for (j, d) in decoder.iter().enumerate() {
-        let input: &[f32] = match cur {
-            Cur::A => a,
-            Cur::Skip(k) => &skips[k],
-        };
         let (dw, pw) = (&layers[1 + 2 * enc + 2 * j], &layers[2 + 2 * enc + 2 * j]);
-        let hd = dw.run(input, hw, b, cols, None)?;
+        let hd = match pending.take() {
+            Some((k, lhw)) => dw
+                .run_upsampled_add(low, lhw, &skips[k], b)?
+                .ok_or_else(|| NetError::Input("decoder resize + skip-add not fusable".into()))?,
+            None => {
+                let input: &[f32] = match cur {
+                    Cur::A => a,
+                    Cur::Skip(k) => &skips[k],
+                };
+                dw.run(input, hw, b, cols, None)?
+            }
+        };
         let hp = pw.run(b, hd, low, cols, None)?;
         let last = j + 1 == decoder.len();
         if last && d.skip.is_none() && head.kind == ConvKind::Pointwise && head.cout == 1 {
@@ -190,6 +200,15 @@ fn forward(
             }
             nearest_add(1, hh, d.up, b, None, out);
             return Ok(());
+        }
+        let next_fusable = decoder.get(j + 1).is_some() && {
+            let ndw = &layers[1 + 2 * enc + 2 * (j + 1)];
+            ndw.kind == ConvKind::Depthwise && ndw.win.stride == 1
+        };
+        if let (Some(k), true, true) = (d.skip, next_fusable, d.up == (2 * hp.0, 2 * hp.1)) {
+            pending = Some((k, hp));
+            hw = d.up;
+            continue;
         }
         let skip = d.skip.map(|k| &skips[k][..pw.cout * d.up.0 * d.up.1]);
         let dst = sized(a, pw.cout * d.up.0 * d.up.1);

@@ -116,9 +116,17 @@ impl BlockGeo {
     }
 }
 
+/// The input of one plane: the plane itself, or FastDepth's decoder input `nearest×2(low) +
+/// skip`, formed while padding (the full-resolution sum is never stored).
+#[derive(Clone, Copy)]
+enum Src<'a> {
+    Plain(&'a [f32]),
+    UpAdd(&'a [f32], &'a [f32]),
+}
+
 /// Copies one plane into the padded (phase-split) scratch.
 #[inline(always)]
-fn fill_padded(s: &DwShape, g: &BlockGeo, x: &[f32], scratch: &mut PadScratch, avx512: bool) {
+fn fill_padded(s: &DwShape, g: &BlockGeo, x: Src<'_>, scratch: &mut PadScratch, avx512: bool) {
     prepare(s, g.plane_len(), scratch);
     fill_plane(s, g, x, &mut scratch.buf, avx512);
 }
@@ -136,8 +144,28 @@ fn prepare(s: &DwShape, len: usize, scratch: &mut PadScratch) {
 
 /// Writes the interior of one padded plane `buf` (`plane_len` values) from `x`.
 #[inline(always)]
-fn fill_plane(s: &DwShape, g: &BlockGeo, x: &[f32], buf: &mut [f32], avx512: bool) {
+fn fill_plane(s: &DwShape, g: &BlockGeo, x: Src<'_>, buf: &mut [f32], avx512: bool) {
     let (h, w, win, st) = (s.h, s.w, s.win, g.st);
+    let x = match x {
+        Src::Plain(x) => x,
+        Src::UpAdd(low, skip) => {
+            // Stride 1, exact ×2 (checked by `forward_upsampled_add`): the arithmetic of
+            // `resize::nearest_add`.
+            let lw = w / 2;
+            for y in 0..h {
+                let start = (y + win.pad.top) * g.cols + win.pad.left;
+                let dst = &mut buf[start..start + w];
+                let lrow = &low[(y / 2) * lw..(y / 2 + 1) * lw];
+                let krow = &skip[y * w..(y + 1) * w];
+                for ((pair, kp), &v) in dst.chunks_exact_mut(2).zip(krow.chunks_exact(2)).zip(lrow)
+                {
+                    pair[0] = v + kp[0];
+                    pair[1] = v + kp[1];
+                }
+            }
+            return;
+        }
+    };
     for y in 0..h {
         let py = y + win.pad.top;
         let src = &x[y * w..(y + 1) * w];
@@ -277,7 +305,7 @@ fn simd_level() -> Simd {
 fn plane_forward(
     s: &DwShape,
     g: &BlockGeo,
-    x: &[f32],
+    x: Src<'_>,
     wt: &[f32],
     bias: f32,
     o: &mut [f32],
@@ -361,7 +389,7 @@ const MAX_TAPS: usize = 64;
 unsafe fn plane_forward_avx512(
     s: &DwShape,
     g: &BlockGeo,
-    x: &[f32],
+    x: Src<'_>,
     wt: &[f32],
     bias: f32,
     o: &mut [f32],
@@ -575,39 +603,99 @@ pub fn forward(
     act: Activation,
     out: &mut [f32],
 ) {
+    forward_impl(s, input, None, weight, bias, act, out);
+}
+
+/// [`forward`] on the input `nearest×2(low) + skip` (FastDepth's decoder: resize, additive
+/// skip, then this depthwise conv), formed plane by plane while padding, so the
+/// full-resolution sum is never written out. `s` describes the full-resolution input; `low` is
+/// `planes × h/2 × w/2`, `skip` `planes × h × w`. Bit for bit [`crate::kernels::resize::nearest_add`]
+/// followed by [`forward`]. Returns `false` (nothing written) unless the stride is 1, `h` and
+/// `w` are even and the operands are long enough.
+#[allow(clippy::too_many_arguments)]
+pub fn forward_upsampled_add(
+    s: &DwShape,
+    low: &[f32],
+    skip: &[f32],
+    weight: &[f32],
+    bias: &[f32],
+    act: Activation,
+    out: &mut [f32],
+) -> bool {
+    let (ho, wo) = s.win.output_size(s.h, s.w);
+    let n = s.planes * s.h * s.w;
+    if s.win.stride != 1
+        || !s.h.is_multiple_of(2)
+        || !s.w.is_multiple_of(2)
+        || low.len() < n / 4
+        || skip.len() < n
+        || out.len() < s.planes * ho * wo
+    {
+        return false;
+    }
+    forward_impl(s, low, Some(skip), weight, bias, act, out);
+    true
+}
+
+/// Shared body of [`forward`] (`skip = None`) and [`forward_upsampled_add`].
+fn forward_impl(
+    s: &DwShape,
+    input: &[f32],
+    skip: Option<&[f32]>,
+    weight: &[f32],
+    bias: &[f32],
+    act: Activation,
+    out: &mut [f32],
+) {
     let g = BlockGeo::new(s, act);
-    let (plane_in, plane_out) = (s.h * s.w, g.ho * g.wo);
-    if plane_out == 0 || s.planes == 0 {
+    let plane_out = g.ho * g.wo;
+    let plane_in = if skip.is_some() {
+        (s.h / 2) * (s.w / 2)
+    } else {
+        s.h * s.w
+    };
+    let kk = s.win.kh * s.win.kw;
+    let short = input.len() < s.planes * plane_in
+        || out.len() < s.planes * plane_out
+        || weight.len() < s.channels * kk
+        || bias.len() < s.channels
+        || skip.is_some_and(|k| k.len() < s.planes * s.h * s.w);
+    if plane_out == 0 || s.planes == 0 || s.channels == 0 || short {
         return;
     }
-    let kk = s.win.kh * s.win.kw;
     let simd = simd_level();
-    let run = |p0: usize, o: &mut [f32], x: &[f32]| {
+    let run = |p0: usize, o: &mut [f32]| {
         SCRATCH.with(|cell| {
             let mut scratch = cell.borrow_mut();
-            for (i, (o, x)) in o.chunks_mut(plane_out).zip(x.chunks(plane_in)).enumerate() {
-                let c = (p0 + i) % s.channels;
+            for (i, o) in o.chunks_mut(plane_out).enumerate() {
+                let p = p0 + i;
+                let c = p % s.channels;
                 let wt = &weight[c * kk..(c + 1) * kk];
+                let x = &input[p * plane_in..(p + 1) * plane_in];
+                let src = match skip {
+                    Some(k) => Src::UpAdd(x, &k[p * s.h * s.w..(p + 1) * s.h * s.w]),
+                    None => Src::Plain(x),
+                };
                 #[cfg(target_arch = "x86_64")]
                 if simd == Simd::Avx512 {
                     // SAFETY: AVX-512F was detected at runtime (`simd_level`).
-                    unsafe { plane_forward_avx512(s, &g, x, wt, bias[c], o, &mut scratch) };
+                    unsafe { plane_forward_avx512(s, &g, src, wt, bias[c], o, &mut scratch) };
                     continue;
                 }
-                plane_forward(s, &g, x, wt, bias[c], o, &mut scratch, simd);
+                plane_forward(s, &g, src, wt, bias[c], o, &mut scratch, simd);
             }
         })
     };
+    let out = &mut out[..s.planes * plane_out];
     let threads = super::threads().min(s.planes);
     if threads <= 1 {
-        run(0, out, input);
+        run(0, out);
         return;
     }
     let per = s.planes.div_ceil(threads);
     out.par_chunks_mut(per * plane_out)
-        .zip(input.par_chunks(per * plane_in))
         .enumerate()
-        .for_each(|(i, (o, x))| run(i * per, o, x));
+        .for_each(|(i, o)| run(i * per, o));
 }
 
 /// Whether [`dense_small_forward`] runs a dense conv of `cin` input channels with window
@@ -668,7 +756,13 @@ pub fn dense_small_forward(
         prepare(&s, cin * pl, &mut sc);
         for ci in 0..cin {
             let x = &input[ci * h * w..(ci + 1) * h * w];
-            fill_plane(&s, &g, x, &mut sc.buf[ci * pl..(ci + 1) * pl], true);
+            fill_plane(
+                &s,
+                &g,
+                Src::Plain(x),
+                &mut sc.buf[ci * pl..(ci + 1) * pl],
+                true,
+            );
         }
         let buf: &[f32] = &sc.buf;
         let one = |co: usize, o: &mut [f32]| {
