@@ -448,28 +448,47 @@ impl CustomOp3 for ScaleShiftDwOp {
         };
         let mut dx = vec![0.0f32; n * c * h * w];
         depthwise::backward_input(&sh, &g, &wm, &mut dx);
-        // z = w ∗ x + b, recomputed (cheaper than keeping it alive through the forward pass).
-        let mut z = vec![0.0f32; n * c * plane];
-        with_data(x, |xd| {
-            depthwise::forward(
-                &sh,
-                xd,
-                &self.w.weight,
-                &self.w.bias,
-                Activation::None,
-                &mut z,
-            );
-            Ok(())
-        })?;
+        // ds = Σ g·z with z = w ∗ x + b. Wherever the masked gradient is non-zero the output is
+        // unclamped, y = s·z + t, so z = (y − t) / s there: no second convolution. A scale
+        // near zero falls back to recomputing z.
         let (mut ds, mut dt) = (vec![0.0f32; c], vec![0.0f32; c]);
-        for p in 0..n * c {
-            let ch = p % c;
-            let (gp, zp) = (
-                &g[p * plane..(p + 1) * plane],
-                &z[p * plane..(p + 1) * plane],
-            );
-            ds[ch] += gp.iter().zip(zp).map(|(a, b)| a * b).sum::<f32>();
-            dt[ch] += gp.iter().sum::<f32>();
+        if sv.iter().all(|v| v.abs() >= 1e-3) {
+            with_data(res, |y| {
+                for p in 0..n * c {
+                    let ch = p % c;
+                    let (gp, yp) = (
+                        &g[p * plane..(p + 1) * plane],
+                        &y[p * plane..(p + 1) * plane],
+                    );
+                    let t = tv[ch];
+                    let gy: f32 = gp.iter().zip(yp).map(|(a, b)| a * (b - t)).sum();
+                    ds[ch] += gy / sv[ch];
+                    dt[ch] += gp.iter().sum::<f32>();
+                }
+                Ok(())
+            })?;
+        } else {
+            let mut z = vec![0.0f32; n * c * plane];
+            with_data(x, |xd| {
+                depthwise::forward(
+                    &sh,
+                    xd,
+                    &self.w.weight,
+                    &self.w.bias,
+                    Activation::None,
+                    &mut z,
+                );
+                Ok(())
+            })?;
+            for p in 0..n * c {
+                let ch = p % c;
+                let (gp, zp) = (
+                    &g[p * plane..(p + 1) * plane],
+                    &z[p * plane..(p + 1) * plane],
+                );
+                ds[ch] += gp.iter().zip(zp).map(|(a, b)| a * b).sum::<f32>();
+                dt[ch] += gp.iter().sum::<f32>();
+            }
         }
         let dev = Device::Cpu;
         Ok((
