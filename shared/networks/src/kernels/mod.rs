@@ -5,6 +5,7 @@
 
 pub mod activation;
 pub mod depthwise;
+mod dw_block;
 pub mod im2col;
 pub mod pointwise;
 pub mod resize;
