@@ -3,7 +3,7 @@
 //!
 //! Each (image, channel) plane is independent, so planes are split over the worker threads;
 //! each plane is copied once into a zero-padded (stride-phase-split) scratch and then computed
-//! in register blocks of output rows × SIMD lanes ([`super::dw_block`] internals).
+//! in register blocks of output rows × SIMD lanes (internals in `kernels/dw_block.rs`).
 
 #[cfg(target_arch = "x86_64")]
 use super::dw_block::plane_forward_avx512;
