@@ -162,6 +162,44 @@ impl FoldedConv {
         }
     }
 
+    /// A dense conv through im2col (into `cols`) + GEMM; `false` on a size mismatch.
+    fn run_im2col(
+        &self,
+        x: &[f32],
+        (h, w): (usize, usize),
+        o: &mut [f32],
+        cols: &mut Vec<f32>,
+        residual: Option<&[f32]>,
+    ) -> bool {
+        let (ho, wo) = self.win.output_size(h, w);
+        let s = DenseShape {
+            n: 1,
+            cin: self.cin,
+            cout: self.cout,
+            h,
+            w,
+            win: self.win,
+        };
+        let k = s.col_rows();
+        if cols.len() < k * ho * wo {
+            cols.resize(k * ho * wo, 0.0);
+        }
+        let c = &mut cols[..k * ho * wo];
+        im2col::im2col(&s, x, c);
+        let wt = self.weights();
+        pointwise::conv_gemm(
+            self.cout,
+            k,
+            ho * wo,
+            &wt.weight,
+            c,
+            &wt.bias,
+            self.act,
+            residual,
+            o,
+        )
+    }
+
     /// Runs this depthwise layer on `nearest×2(low) + skip` without forming the sum
     /// (`low_hw` is the size of `low`); `false` when the layer or sizes do not allow it (the
     /// caller then materialises the sum and calls [`Self::run`]).
@@ -264,33 +302,7 @@ impl FoldedConv {
                     self.cin, self.cout, hw, self.win, x, &wt.weight, &wt.bias, self.act, o,
                 )
             }
-            ConvKind::Dense => {
-                let s = DenseShape {
-                    n: 1,
-                    cin: self.cin,
-                    cout: self.cout,
-                    h,
-                    w,
-                    win: self.win,
-                };
-                let k = s.col_rows();
-                if cols.len() < k * ho * wo {
-                    cols.resize(k * ho * wo, 0.0);
-                }
-                let c = &mut cols[..k * ho * wo];
-                im2col::im2col(&s, x, c);
-                pointwise::conv_gemm(
-                    self.cout,
-                    k,
-                    ho * wo,
-                    &wt.weight,
-                    c,
-                    &wt.bias,
-                    self.act,
-                    residual,
-                    o,
-                )
-            }
+            ConvKind::Dense => self.run_im2col(x, hw, o, cols, residual),
         };
         if !ok {
             return Err(fail());

@@ -145,6 +145,7 @@ fn forward(
     hw: (usize, usize),
     out: &mut [f32],
 ) -> Result<()> {
+    let (mut hw, mut cur) = encode(p, x, hw)?;
     let DepthPlan {
         layers,
         skip_src,
@@ -155,23 +156,6 @@ fn forward(
         skips,
     } = p;
     let enc = skip_src.len();
-    let mut hw = layers[0].run(x, hw, a, cols, None)?;
-    let mut cur = Cur::A;
-    for i in 0..enc {
-        let input: &[f32] = match cur {
-            Cur::A => a,
-            Cur::Skip(k) => &skips[k],
-        };
-        let hd = layers[1 + 2 * i].run(input, hw, b, cols, None)?;
-        let pw = &layers[2 + 2 * i];
-        if skip_src[i] {
-            hw = pw.run(b, hd, &mut skips[i], cols, None)?;
-            cur = Cur::Skip(i);
-        } else {
-            hw = pw.run(b, hd, a, cols, None)?;
-            cur = Cur::A;
-        }
-    }
     let head = &layers[layers.len() - 1];
     // A decoder block's resize + skip-add, left for the next block's depthwise conv to form
     // while padding its input: (skip block, size of `low`).
@@ -220,14 +204,54 @@ fn forward(
         Cur::A => a,
         Cur::Skip(k) => &skips[k],
     };
-    let mut o = std::mem::take(b);
-    let hh = head.run(input, hw, &mut o, cols, None)?;
+    run_head(head, input, hw, b, cols, out)
+}
+
+/// The stem and encoder: returns the size and location of the last encoder output.
+fn encode(p: &mut DepthPlan, x: &[f32], hw: (usize, usize)) -> Result<((usize, usize), Cur)> {
+    let DepthPlan {
+        layers,
+        skip_src,
+        a,
+        b,
+        cols,
+        skips,
+        ..
+    } = p;
+    let mut hw = layers[0].run(x, hw, a, cols, None)?;
+    let mut cur = Cur::A;
+    for (i, &is_skip) in skip_src.iter().enumerate() {
+        let input: &[f32] = match cur {
+            Cur::A => a,
+            Cur::Skip(k) => &skips[k],
+        };
+        let hd = layers[1 + 2 * i].run(input, hw, b, cols, None)?;
+        let pw = &layers[2 + 2 * i];
+        if is_skip {
+            hw = pw.run(b, hd, &mut skips[i], cols, None)?;
+            cur = Cur::Skip(i);
+        } else {
+            hw = pw.run(b, hd, a, cols, None)?;
+            cur = Cur::A;
+        }
+    }
+    Ok((hw, cur))
+}
+
+/// The head at full resolution (when it cannot run before the last resize), into `out`.
+fn run_head(
+    head: &FoldedConv,
+    input: &[f32],
+    hw: (usize, usize),
+    b: &mut Vec<f32>,
+    cols: &mut Vec<f32>,
+    out: &mut [f32],
+) -> Result<()> {
+    let hh = head.run(input, hw, b, cols, None)?;
     let n = head.cout * hh.0 * hh.1;
     if out.len() != n {
-        *b = o;
         return Err(NetError::Input("depth output size mismatch".into()));
     }
-    out.copy_from_slice(&o[..n]);
-    *b = o;
+    out.copy_from_slice(&b[..n]);
     Ok(())
 }

@@ -253,29 +253,7 @@ pub fn dense_small_forward(
         }
         let buf: &[f32] = &sc.buf;
         let one = |co: usize, o: &mut [f32]| {
-            let wt = &weight[co * nt..(co + 1) * nt];
-            let mut oy = 0;
-            while oy < g.ho {
-                let r = match g.ho - oy {
-                    8.. if g.wo <= 16 => 8,
-                    4.. => 4,
-                    l => l,
-                };
-                // SAFETY: AVX-512F is available (`dense_small_supported`); the tap offsets
-                // address the `cin` padded planes of `buf` exactly as the depthwise kernel
-                // addresses one (rows below `ph` checked above, columns within SLACK), and the
-                // stores stay inside this output plane (`o` has `ho · wo` values).
-                unsafe {
-                    match r {
-                        8 => rows_avx512::<8>(buf, &g, &[], wt, bias[co], oy, o),
-                        4 => rows_avx512::<4>(buf, &g, &[], wt, bias[co], oy, o),
-                        3 => rows_avx512::<3>(buf, &g, &[], wt, bias[co], oy, o),
-                        2 => rows_avx512::<2>(buf, &g, &[], wt, bias[co], oy, o),
-                        _ => rows_avx512::<1>(buf, &g, &[], wt, bias[co], oy, o),
-                    }
-                }
-                oy += r;
-            }
+            dense_plane(buf, &g, &weight[co * nt..(co + 1) * nt], bias[co], o);
         };
         let out = &mut out[..cout * plane_out];
         if super::threads() > 1 {
@@ -289,6 +267,33 @@ pub fn dense_small_forward(
         }
     });
     true
+}
+
+/// One output plane of [`dense_small_forward`]: all rows, in register blocks.
+fn dense_plane(buf: &[f32], g: &BlockGeo, wt: &[f32], bias: f32, o: &mut [f32]) {
+    let mut oy = 0;
+    while oy < g.ho {
+        let r = match g.ho - oy {
+            8.. if g.wo <= 16 => 8,
+            4.. => 4,
+            l => l,
+        };
+        // SAFETY: AVX-512F is available (`dense_small_supported`, checked by the caller); the
+        // tap offsets address the `cin` padded planes of `buf` exactly as the depthwise kernel
+        // addresses one (rows below `ph` checked by the caller, columns within SLACK), and the
+        // stores stay inside this output plane (`o` has `ho · wo` values).
+        #[cfg(target_arch = "x86_64")]
+        unsafe {
+            match r {
+                8 => rows_avx512::<8>(buf, g, &[], wt, bias, oy, o),
+                4 => rows_avx512::<4>(buf, g, &[], wt, bias, oy, o),
+                3 => rows_avx512::<3>(buf, g, &[], wt, bias, oy, o),
+                2 => rows_avx512::<2>(buf, g, &[], wt, bias, oy, o),
+                _ => rows_avx512::<1>(buf, g, &[], wt, bias, oy, o),
+            }
+        }
+        oy += r;
+    }
 }
 
 /// Input gradient: `grad_in = dwconv^T(grad_out)`; `grad_in` is overwritten.
