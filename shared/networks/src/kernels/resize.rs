@@ -243,23 +243,144 @@ pub fn upsample_argmax_with(
                 prow[x * classes + c] = p0[x] + ty.f * (p1[x] - p0[x]);
             }
         }
-        for (ox, tx) in xs.iter().enumerate() {
-            let (a, b) = (
-                &row[tx.i0 * classes..][..classes],
-                &row[tx.i1 * classes..][..classes],
-            );
-            let mut best = 0usize;
-            let mut best_v = f32::NEG_INFINITY;
-            for c in 0..classes {
-                let v = a[c] + tx.f * (b[c] - a[c]);
-                if v > best_v {
-                    best_v = v;
-                    best = c;
-                }
+        let cls = &mut class_out[oy * wo..(oy + 1) * wo];
+        let conf = &mut conf_out[oy * wo..(oy + 1) * wo];
+        argmax_row(row, prow, classes, xs, cls, conf);
+    }
+}
+
+/// Per output pixel of one row: the arg-max class of the horizontally interpolated logits
+/// (`row`, pixel-major `[w][C]`) and its interpolated probability (`prow`).
+fn argmax_row(
+    row: &[f32],
+    prow: &[f32],
+    classes: usize,
+    xs: &[Tap],
+    cls: &mut [u8],
+    conf: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if (1..=32).contains(&classes) && std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512F is available (checked just above) and 1 <= classes <= 32.
+        unsafe { argmax_row_avx512(row, prow, classes, xs, cls, conf) };
+        return;
+    }
+    argmax_row_scalar(row, prow, classes, xs, cls, conf);
+}
+
+/// Scalar [`argmax_row`]: the first class with the greatest value wins.
+pub(crate) fn argmax_row_scalar(
+    row: &[f32],
+    prow: &[f32],
+    classes: usize,
+    xs: &[Tap],
+    cls: &mut [u8],
+    conf: &mut [f32],
+) {
+    for ((tx, c_out), p_out) in xs.iter().zip(cls.iter_mut()).zip(conf.iter_mut()) {
+        let (a, b) = (
+            &row[tx.i0 * classes..][..classes],
+            &row[tx.i1 * classes..][..classes],
+        );
+        let mut best = 0usize;
+        let mut best_v = f32::NEG_INFINITY;
+        for c in 0..classes {
+            let v = a[c] + tx.f * (b[c] - a[c]);
+            if v > best_v {
+                best_v = v;
+                best = c;
             }
-            let (pa, pb) = (prow[tx.i0 * classes + best], prow[tx.i1 * classes + best]);
-            class_out[oy * wo + ox] = best as u8;
-            conf_out[oy * wo + ox] = pa + tx.f * (pb - pa);
+        }
+        let (pa, pb) = (prow[tx.i0 * classes + best], prow[tx.i1 * classes + best]);
+        *c_out = best as u8;
+        *p_out = pa + tx.f * (pb - pa);
+    }
+}
+
+/// AVX-512 [`argmax_row`] for up to 32 classes: the same interpolation arithmetic (no FMA), the
+/// maximum by a vector reduction and the first class equal to it — the scalar result exactly.
+///
+/// # Safety
+/// AVX-512F must be available and `1 <= classes <= 32`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn argmax_row_avx512(
+    row: &[f32],
+    prow: &[f32],
+    classes: usize,
+    xs: &[Tap],
+    cls: &mut [u8],
+    conf: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let m0: __mmask16 = ((1u32 << classes.min(16)) - 1) as __mmask16;
+    let m1: __mmask16 = ((1u32 << classes.saturating_sub(16)) - 1) as __mmask16;
+    let ninf = _mm512_set1_ps(f32::NEG_INFINITY);
+    let lerp =
+        |a: __m512, b: __m512, f: __m512| _mm512_add_ps(a, _mm512_mul_ps(f, _mm512_sub_ps(b, a)));
+    for ((tx, c_out), p_out) in xs.iter().zip(cls.iter_mut()).zip(conf.iter_mut()) {
+        let (pa, pb) = (
+            &row[tx.i0 * classes..][..classes],
+            &row[tx.i1 * classes..][..classes],
+        );
+        let f = _mm512_set1_ps(tx.f);
+        let v0 = lerp(
+            _mm512_maskz_loadu_ps(m0, pa.as_ptr()),
+            _mm512_maskz_loadu_ps(m0, pb.as_ptr()),
+            f,
+        );
+        let v0 = _mm512_mask_mov_ps(ninf, m0, v0);
+        let v1 = if m1 != 0 {
+            let v = lerp(
+                _mm512_maskz_loadu_ps(m1, pa.as_ptr().add(16)),
+                _mm512_maskz_loadu_ps(m1, pb.as_ptr().add(16)),
+                f,
+            );
+            _mm512_mask_mov_ps(ninf, m1, v)
+        } else {
+            ninf
+        };
+        let mx = _mm512_set1_ps(_mm512_reduce_max_ps(_mm512_max_ps(v0, v1)));
+        let e0 = _mm512_mask_cmp_ps_mask(m0, v0, mx, _CMP_EQ_OQ);
+        let e1 = _mm512_mask_cmp_ps_mask(m1, v1, mx, _CMP_EQ_OQ);
+        let best = if e0 != 0 {
+            e0.trailing_zeros() as usize
+        } else if e1 != 0 {
+            16 + e1.trailing_zeros() as usize
+        } else {
+            0
+        };
+        let (qa, qb) = (prow[tx.i0 * classes + best], prow[tx.i1 * classes + best]);
+        *c_out = best as u8;
+        *p_out = qa + tx.f * (qb - qa);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn simd_argmax_equals_scalar_including_ties() {
+        let w = 9;
+        for classes in [1, 5, 16, 19, 21, 32] {
+            let mut row: Vec<f32> = (0..w * classes)
+                .map(|i| ((i * 7919) % 101) as f32 * 0.37 - 17.0)
+                .collect();
+            // Ties: a repeated maximum in a few pixels.
+            for x in (0..w).step_by(3) {
+                let c = classes / 2;
+                row[x * classes + c] = 100.0;
+                row[x * classes + classes - 1] = 100.0;
+            }
+            let prow: Vec<f32> = (0..w * classes).map(|i| (i % 13) as f32 / 13.0).collect();
+            let xs = bilinear_taps(w, 23, true);
+            let (mut c1, mut p1) = (vec![0u8; 23], vec![0.0f32; 23]);
+            let (mut c2, mut p2) = (vec![0u8; 23], vec![0.0f32; 23]);
+            argmax_row(&row, &prow, classes, &xs, &mut c1, &mut p1);
+            argmax_row_scalar(&row, &prow, classes, &xs, &mut c2, &mut p2);
+            assert_eq!(c1, c2, "{classes} classes");
+            assert!(p1.iter().zip(&p2).all(|(a, b)| a.to_bits() == b.to_bits()));
         }
     }
 }
