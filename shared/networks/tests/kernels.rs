@@ -363,6 +363,8 @@ fn depthwise_input_gradient_matches_naive_transpose() {
         win(5, 1, 1, [2, 2, 2, 2]),
         win(3, 1, 2, [2, 2, 2, 2]),
         win(3, 2, 1, [0, 1, 0, 1]),
+        win(3, 2, 1, [1, 1, 1, 1]),
+        win(5, 2, 1, [2, 2, 2, 2]),
         win(3, 1, 1, [0, 2, 1, 1]),
     ]
     .into_iter()

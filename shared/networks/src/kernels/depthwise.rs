@@ -298,8 +298,9 @@ fn dense_plane(buf: &[f32], g: &BlockGeo, wt: &[f32], bias: f32, o: &mut [f32]) 
 
 /// Input gradient: `grad_in = dwconv^T(grad_out)`; `grad_in` is overwritten.
 ///
-/// At stride 1 this is a forward depthwise conv of `grad_out` with the flipped kernel and the
-/// complementary padding, so it runs on the fast forward kernel.
+/// This is a forward depthwise conv of `grad_out` (with `stride − 1` zeros inserted between
+/// samples) with the flipped kernel and the complementary padding, so it runs on the fast
+/// forward kernel.
 pub fn backward_input(s: &DwShape, grad_out: &[f32], weight: &[f32], grad_in: &mut [f32]) {
     if backward_as_forward(s, grad_out, weight, grad_in) {
         return;
@@ -325,26 +326,33 @@ pub fn backward_input(s: &DwShape, grad_out: &[f32], weight: &[f32], grad_in: &m
         });
 }
 
-/// Stride-1 input gradient through [`forward`]; `false` when the geometry does not allow it.
+/// Input gradient through [`forward`]; `false` when the geometry does not allow it.
 fn backward_as_forward(s: &DwShape, grad_out: &[f32], weight: &[f32], grad_in: &mut [f32]) -> bool {
     let win = s.win;
+    let st = win.stride;
     let (ey, ex) = ((win.kh - 1) * win.dilation, (win.kw - 1) * win.dilation);
     let p = win.pad;
-    if win.stride != 1 || p.top > ey || p.bottom > ey || p.left > ex || p.right > ex {
+    let (ho, wo) = win.output_size(s.h, s.w);
+    if ho == 0 || wo == 0 {
         return false;
     }
-    let (ho, wo) = win.output_size(s.h, s.w);
+    // The output gradient with `st − 1` zeros inserted between samples (itself at stride 1).
+    let (lh, lw) = ((ho - 1) * st + 1, (wo - 1) * st + 1);
+    if p.top > ey || p.left > ex || s.h + p.top < lh || s.w + p.left < lw {
+        return false;
+    }
     let flipped = Window {
+        stride: 1,
         pad: super::Pad2d {
             top: ey - p.top,
-            bottom: ey - p.bottom,
+            bottom: s.h + p.top - lh,
             left: ex - p.left,
-            right: ex - p.right,
+            right: s.w + p.left - lw,
         },
         ..win
     };
     let kk = win.kh * win.kw;
-    if flipped.output_size(ho, wo) != (s.h, s.w)
+    if flipped.output_size(lh, lw) != (s.h, s.w)
         || weight.len() < s.channels * kk
         || grad_out.len() < s.planes * ho * wo
         || grad_in.len() < s.planes * s.h * s.w
@@ -359,12 +367,25 @@ fn backward_as_forward(s: &DwShape, grad_out: &[f32], weight: &[f32], grad_in: &
     }
     let zero = vec![0.0f32; s.channels];
     let sh = DwShape {
-        h: ho,
-        w: wo,
+        h: lh,
+        w: lw,
         win: flipped,
         ..*s
     };
-    forward(&sh, grad_out, &wf, &zero, Activation::None, grad_in);
+    if st == 1 {
+        forward(&sh, grad_out, &wf, &zero, Activation::None, grad_in);
+        return true;
+    }
+    let mut spread = vec![0.0f32; s.planes * lh * lw];
+    for (dst, src) in spread.chunks_mut(lh * lw).zip(grad_out.chunks(ho * wo)) {
+        for (oy, srow) in src.chunks(wo).enumerate() {
+            let drow = &mut dst[oy * st * lw..];
+            for (ox, &v) in srow.iter().enumerate() {
+                drow[ox * st] = v;
+            }
+        }
+    }
+    forward(&sh, &spread, &wf, &zero, Activation::None, grad_in);
     true
 }
 
