@@ -460,10 +460,9 @@ impl CustomOp3 for ScaleShiftDwOp {
                         &g[p * plane..(p + 1) * plane],
                         &y[p * plane..(p + 1) * plane],
                     );
-                    let t = tv[ch];
-                    let gy: f32 = gp.iter().zip(yp).map(|(a, b)| a * (b - t)).sum();
+                    let (gy, gs) = dot_sum(gp, yp, tv[ch]);
                     ds[ch] += gy / sv[ch];
-                    dt[ch] += gp.iter().sum::<f32>();
+                    dt[ch] += gs;
                 }
                 Ok(())
             })?;
@@ -486,8 +485,9 @@ impl CustomOp3 for ScaleShiftDwOp {
                     &g[p * plane..(p + 1) * plane],
                     &z[p * plane..(p + 1) * plane],
                 );
-                ds[ch] += gp.iter().zip(zp).map(|(a, b)| a * b).sum::<f32>();
-                dt[ch] += gp.iter().sum::<f32>();
+                let (gz, gs) = dot_sum(gp, zp, 0.0);
+                ds[ch] += gz;
+                dt[ch] += gs;
             }
         }
         let dev = Device::Cpu;
@@ -497,4 +497,26 @@ impl CustomOp3 for ScaleShiftDwOp {
             Some(Tensor::from_vec(dt, c, &dev)?),
         ))
     }
+}
+
+/// `(Σ g·(y − t), Σ g)` with 16 independent partial sums (vectorisable; a single running sum
+/// is one long dependency chain).
+fn dot_sum(g: &[f32], y: &[f32], t: f32) -> (f32, f32) {
+    const L: usize = 16;
+    let (mut d, mut s) = ([0.0f32; L], [0.0f32; L]);
+    let (gc, yc) = (g.chunks_exact(L), y.chunks_exact(L));
+    let (gr, yr) = (gc.remainder(), yc.remainder());
+    for (gl, yl) in gc.zip(yc) {
+        for i in 0..L {
+            d[i] += gl[i] * (yl[i] - t);
+            s[i] += gl[i];
+        }
+    }
+    let mut dd: f32 = d.iter().sum();
+    let mut ss: f32 = s.iter().sum();
+    for (&a, &b) in gr.iter().zip(yr) {
+        dd += a * (b - t);
+        ss += a;
+    }
+    (dd, ss)
 }

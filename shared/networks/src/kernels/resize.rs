@@ -105,8 +105,27 @@ pub fn nearest_backward(
     grad_out: &[f32],
     grad_in: &mut [f32],
 ) {
-    let xs: Vec<usize> = (0..wo).map(|x| nearest_src(x, w, wo)).collect();
     grad_in.fill(0.0);
+    if ho == 2 * h && wo == 2 * w {
+        // Exact ×2: each input pixel collects its 2×2 block.
+        for (gi, go) in grad_in
+            .chunks_mut(h * w)
+            .zip(grad_out.chunks(ho * wo))
+            .take(planes)
+        {
+            for y in 0..h {
+                let (r0, r1) = (
+                    &go[2 * y * wo..(2 * y + 1) * wo],
+                    &go[(2 * y + 1) * wo..(2 * y + 2) * wo],
+                );
+                for (x, d) in gi[y * w..(y + 1) * w].iter_mut().enumerate() {
+                    *d = (r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]);
+                }
+            }
+        }
+        return;
+    }
+    let xs: Vec<usize> = (0..wo).map(|x| nearest_src(x, w, wo)).collect();
     for p in 0..planes {
         let go = &grad_out[p * ho * wo..(p + 1) * ho * wo];
         let gi = &mut grad_in[p * h * w..(p + 1) * h * w];
