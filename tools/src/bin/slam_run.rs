@@ -85,6 +85,9 @@ struct Args {
     /// Per-frame log: `seq inliers keyframe tracking_ms` per line.
     #[arg(long)]
     frame_log: Option<PathBuf>,
+    /// Reference-keyframe points count as tracked when seen by at least this many keyframes.
+    #[arg(long)]
+    kf_min_obs: Option<usize>,
     /// How far new keyframe depth is rescaled to the map (0..=1).
     #[arg(long)]
     scale_align: Option<f32>,
@@ -143,6 +146,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     }
     if let Some(a) = args.scale_align {
         params.depth_scale_align = a;
+    }
+    if let Some(n) = args.kf_min_obs {
+        params.keyframe_min_observations = n;
     }
     if let Some(r) = args.kf_ratio {
         params.keyframe_ratio = r;
