@@ -85,6 +85,12 @@ struct Args {
     /// Per-frame log: `seq inliers keyframe tracking_ms` per line.
     #[arg(long)]
     frame_log: Option<PathBuf>,
+    /// Keyframes taken into the local map tracked each frame.
+    #[arg(long)]
+    local_map_kfs: Option<usize>,
+    /// Largest number of new depth points per keyframe.
+    #[arg(long)]
+    max_new_points: Option<usize>,
     /// Reference-keyframe points count as tracked when seen by at least this many keyframes.
     #[arg(long)]
     kf_min_obs: Option<usize>,
@@ -146,6 +152,12 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     }
     if let Some(a) = args.scale_align {
         params.depth_scale_align = a;
+    }
+    if let Some(n) = args.local_map_kfs {
+        params.local_map_keyframes = n;
+    }
+    if let Some(n) = args.max_new_points {
+        params.max_new_points = n;
     }
     if let Some(n) = args.kf_min_obs {
         params.keyframe_min_observations = n;
