@@ -9,6 +9,7 @@
 //! inference never waits for a learning step; after a stop the refiners are checkpointed.
 #![allow(dead_code)]
 
+use crate::resume::{CheckpointFiles, LearnState, CHECKPOINT_EVERY_STEPS};
 use anyhow::{Context, Result};
 use candle_core::{Tensor, Var};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
@@ -22,7 +23,7 @@ use sol_geometry::camera::PinholeCamera;
 use sol_messages::{FeatureMatch, KeyframeHeader, LossReport};
 use sol_networks::{DepthNet, RefinerState};
 use std::collections::VecDeque;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The training copy of R-DepthNet as the learner sees it (`[0, 1]` images in, metres out).
 pub struct NetLearner(pub DepthNet);
@@ -69,24 +70,30 @@ pub struct AdaptHalf {
     capacity: usize,
     cam_full: PinholeCamera,
     cam_net: PinholeCamera,
-    checkpoint: PathBuf,
+    checkpoint: CheckpointFiles,
     stopped: bool,
     applied_step: u64,
+    /// Step of the newest checkpoint written (or resumed from).
+    saved_step: u64,
 }
 
 impl AdaptHalf {
     /// Starts the learner: loads a second R-DepthNet (same refiner seed, so both copies start
     /// equal) on the learning thread. `camera` is the full-resolution camera of the frames;
     /// `lockstep` says whether the run is paced by acks (then
-    /// `adapt.lockstep_wait_for_learning` applies).
+    /// `adapt.lockstep_wait_for_learning` applies). With `resume` (a restarted service), the
+    /// learner starts from the checkpointed refiners and continues the step count; if that
+    /// learning had been stopped, it stays stopped.
     pub fn new(
         cfg: &SolConfig,
         models_dir: &Path,
         camera: PinholeCamera,
         input_hw: (usize, usize),
-        checkpoint: PathBuf,
+        checkpoint: CheckpointFiles,
         lockstep: bool,
+        resume: Option<&LearnState>,
     ) -> Result<Self> {
+        let start_step = resume.map_or(0, |r| r.step);
         let cam_net = camera.resized(input_hw.1 as u32, input_hw.0 as u32);
         let wait_for_learning = lockstep && cfg.adapt.lockstep_wait_for_learning;
         let replay = cfg.adapt.replay_when_idle && !wait_for_learning;
@@ -104,6 +111,7 @@ impl AdaptHalf {
             queue: 2,
             min_points: 20,
             replay_when_idle: replay,
+            start_step,
         };
         tracing::info!(
             steps_per_keyframe = params.steps_per_job,
@@ -112,13 +120,17 @@ impl AdaptHalf {
             "adaptation learner"
         );
         let (dir, depth_cfg) = (models_dir.to_path_buf(), cfg.depth.clone());
+        let reload = resume.map(|_| checkpoint.refiners.clone());
         let worker = AdaptWorker::spawn(params, move || {
-            DepthNet::load(&dir, &depth_cfg)
-                .map(NetLearner)
-                .map_err(|e| e.to_string())
+            let net = DepthNet::load(&dir, &depth_cfg).map_err(|e| e.to_string())?;
+            if let Some(path) = &reload {
+                net.load_refiners(path, None)
+                    .map_err(|e| format!("reloading {}: {e}", path.display()))?;
+            }
+            Ok(NetLearner(net))
         })
         .context("spawning the learning thread")?;
-        Ok(Self {
+        let mut half = Self {
             worker,
             pending: Vec::new(),
             wait_for_learning,
@@ -128,8 +140,13 @@ impl AdaptHalf {
             cam_net,
             checkpoint,
             stopped: false,
-            applied_step: 0,
-        })
+            applied_step: start_step,
+            saved_step: start_step,
+        };
+        if resume.is_some_and(|r| r.stopped) {
+            half.stop();
+        }
+        Ok(half)
     }
 
     /// Keeps a processed frame for later keyframe pairs: `input` is the network's normalised
@@ -329,10 +346,13 @@ impl AdaptHalf {
                 .context("swapping adapted refiners")?;
             self.applied_step = step;
         }
-        if finished {
-            net.save_refiners(&self.checkpoint, None)
-                .with_context(|| format!("checkpointing {}", self.checkpoint.display()))?;
-            tracing::info!(step = self.applied_step, path = %self.checkpoint.display(), "refiners checkpointed");
+        let periodic = self.applied_step >= self.saved_step + CHECKPOINT_EVERY_STEPS;
+        if finished || periodic {
+            self.checkpoint
+                .save(net, self.applied_step, finished)
+                .context("checkpointing the refiners")?;
+            self.saved_step = self.applied_step;
+            tracing::info!(step = self.applied_step, stopped = finished, path = %self.checkpoint.refiners.display(), "refiners checkpointed");
         }
         Ok(reports)
     }

@@ -5,6 +5,7 @@
 //! nothing else in this file knows about learning.
 
 use crate::adapt::{AdaptHalf, Waiting};
+use crate::resume::CheckpointFiles;
 use anyhow::{Context, Result};
 use sol_config::run::RunMode;
 use sol_datasets::{open_dataset, FrameSource, OpenOptions};
@@ -93,14 +94,25 @@ impl DepthService {
                 .info()
                 .camera
                 .context("the dataset has no intrinsics; adaptation needs them")?;
-            let checkpoint = ctx.out_dir.join("refiners.safetensors");
+            let files = CheckpointFiles::new(&ctx.out_dir, ctx.node.run_id());
+            let resume = files.resume_state()?;
+            if let Some(r) = &resume {
+                net.load_refiners(&files.refiners, None)
+                    .with_context(|| format!("reloading {}", files.refiners.display()))?;
+                tracing::warn!(
+                    step = r.step,
+                    stopped = r.stopped,
+                    "resuming: refiners of the earlier instance reloaded"
+                );
+            }
             Some(AdaptHalf::new(
                 cfg,
                 &models,
                 camera,
                 net.input_size(),
-                checkpoint,
+                files,
                 cfg.run.mode == RunMode::Lockstep,
+                resume.as_ref(),
             )?)
         } else {
             None

@@ -8,6 +8,7 @@
 
 mod adapt;
 mod infer;
+mod resume;
 
 use anyhow::Result;
 use clap::Parser;

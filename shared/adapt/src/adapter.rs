@@ -222,6 +222,13 @@ impl Adapter {
         self.buffer.len()
     }
 
+    /// Continues the step count (and so the learning-rate schedule) of an earlier learner
+    /// whose refiners were reloaded; the optimiser's moments start afresh.
+    pub fn resumed_at(mut self, steps: u64) -> Self {
+        self.steps = steps;
+        self
+    }
+
     /// Learning steps done.
     pub fn steps(&self) -> u64 {
         self.steps

@@ -104,6 +104,9 @@ pub struct WorkerParams {
     /// Between jobs, keep taking steps on the buffered samples (experience replay) instead of
     /// idling; the learner then uses whatever CPU time it gets.
     pub replay_when_idle: bool,
+    /// Steps already taken by an earlier instance of this learner (a restarted service that
+    /// reloaded its refiners): step numbers and the learning-rate schedule continue from here.
+    pub start_step: u64,
 }
 
 enum Command {
@@ -218,7 +221,8 @@ fn learner<N, F, S>(
             net.trainable_vars(),
             &Device::Cpu,
         )
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| e.to_string())?
+        .resumed_at(params.start_step);
         let builder = SampleBuilder::new(params.sample).map_err(|e| e.to_string())?;
         Ok((net, adapter, builder))
     };

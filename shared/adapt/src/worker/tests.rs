@@ -34,6 +34,7 @@ fn learner_thread_reports_steps_weights_and_stops() {
         steps_per_job: 2,
         queue: 16,
         min_points: 10,
+        start_step: 0,
         replay_when_idle: false,
     };
     let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
@@ -93,6 +94,7 @@ fn job_done_counts_steps_and_replay_keeps_learning() {
             steps_per_job: 3,
             queue: 16,
             min_points: 10,
+            start_step: 0,
             replay_when_idle: replay,
         };
         let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
