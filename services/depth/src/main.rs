@@ -15,7 +15,16 @@ use clap::Parser;
 use sol_ipc::service::{ServiceArgs, ServiceContext};
 use sol_messages::ServiceKind;
 
+/// candle's own CPU thread pool spin-waits between element-wise ops; sol's kernels bring their
+/// own (rayon) threads, so on a 2-core robot the spinning only steals time from inference and
+/// the learner (bench: training step 276 -> 218 ms). Respected if the user sets it.
+const CANDLE_THREADS: &str = "CANDLE_NUM_THREADS";
+
 fn main() -> Result<()> {
+    if std::env::var_os(CANDLE_THREADS).is_none() {
+        // Before any thread exists, so no other thread reads the environment concurrently.
+        std::env::set_var(CANDLE_THREADS, "1");
+    }
     let mut ctx = ServiceContext::start(ServiceKind::Depth, ServiceArgs::parse())?;
     let mut svc = infer::DepthService::new(&ctx)?;
     while ctx.running() {
