@@ -6,7 +6,7 @@
 use sol_integration_tests as it;
 use std::time::{Duration, Instant};
 
-/// `step` and `depth.json`'s `stopped` of the newest checkpoint, if any.
+/// Learning step of the newest refiner checkpoint (`state/depth.json`), if any.
 fn checkpoint_step(out: &std::path::Path) -> Option<u64> {
     let text = std::fs::read_to_string(out.join("state/depth.json")).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;

@@ -109,7 +109,7 @@ fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
     // Nothing written before the kill is lost or rewritten (the kill may have landed after
     // a few more lines were flushed: those come after the prefix).
     assert!(
-        after_text.contains(before.as_str()) && after_text.find(before.as_str()) == Some(0),
+        after_text.starts_with(before.as_str()),
         "the trajectory written before the kill is not a prefix of the final trajectory"
     );
     let poses = parse_tum(&after_text);
