@@ -20,17 +20,11 @@ fn open_service<M: Header>(
 ) -> Result<(String, PubSubFactory<ipc::Service, M, ()>), IpcError> {
     let (full, sn) = node.service_name(topic)?;
     let service = ports::with_retry(&full, || {
-        node.inner()
-            .service_builder(&sn)
-            .publish_subscribe::<M>()
-            .enable_safe_overflow(opts.mode.safe_overflow())
-            .history_size(opts.mode.history())
-            .subscriber_max_buffer_size(opts.mode.buffer())
-            .subscriber_max_borrowed_samples(2)
-            .max_subscribers(opts.max_subscribers)
-            .max_publishers(opts.max_publishers)
-            .max_nodes(opts.max_subscribers + opts.max_publishers + 2)
-            .open_or_create()
+        ports::with_topic_options(
+            node.inner().service_builder(&sn).publish_subscribe::<M>(),
+            opts,
+        )
+        .open_or_create()
     })?;
     Ok((full, service))
 }
@@ -59,11 +53,7 @@ impl<M: Header> MsgPublisher<M> {
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(handler)
             .create()
-            .map_err(|e| IpcError::Port {
-                topic: full.clone(),
-                port: "publisher",
-                message: format!("{e:?}"),
-            })?;
+            .map_err(|e| ports::port_error(&full, "publisher", e))?;
         let notifier = ports::notifier(node, topic, opts)?;
         Ok(Self {
             topic: full,
@@ -131,11 +121,7 @@ impl<M: Header> MsgSubscriber<M> {
             .subscriber_builder()
             .buffer_size(opts.mode.buffer())
             .create()
-            .map_err(|e| IpcError::Port {
-                topic: full.clone(),
-                port: "subscriber",
-                message: format!("{e:?}"),
-            })?;
+            .map_err(|e| ports::port_error(&full, "subscriber", e))?;
         let waiter = Waiter::new(node, topic, opts)?;
         let latency = crate::stats::registry::register(&full);
         Ok(Self {

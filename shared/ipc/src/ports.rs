@@ -36,6 +36,35 @@ pub(crate) fn with_retry<R, E: std::fmt::Debug>(
     }
 }
 
+/// Applies the topic options every side of a pub-sub service must agree on (overflow, history,
+/// buffer and port limits); the slice and fixed-size transports differ only in payload type.
+pub(crate) fn with_topic_options<P, U>(
+    builder: iceoryx2::service::builder::publish_subscribe::Builder<P, U, ipc::Service>,
+    opts: &TopicOptions,
+) -> iceoryx2::service::builder::publish_subscribe::Builder<P, U, ipc::Service>
+where
+    P: std::fmt::Debug + IceoryxSend + ?Sized,
+    U: std::fmt::Debug + ZeroCopySend,
+{
+    builder
+        .enable_safe_overflow(opts.mode.safe_overflow())
+        .history_size(opts.mode.history())
+        .subscriber_max_buffer_size(opts.mode.buffer())
+        .subscriber_max_borrowed_samples(2)
+        .max_subscribers(opts.max_subscribers)
+        .max_publishers(opts.max_publishers)
+        .max_nodes(opts.max_subscribers + opts.max_publishers + 2)
+}
+
+/// The error of a port (publisher or subscriber) that could not be created on `topic`.
+pub(crate) fn port_error(topic: &str, port: &'static str, e: impl std::fmt::Debug) -> IpcError {
+    IpcError::Port {
+        topic: topic.to_string(),
+        port,
+        message: format!("{e:?}"),
+    }
+}
+
 /// Opens (or creates) the event service paired with a topic (same name, event pattern).
 pub(crate) fn open_event(
     node: &IpcNode,

@@ -36,18 +36,14 @@ pub(crate) fn open_service<H: Header, T: ZeroCopySend + Copy + Debug + 'static>(
 ) -> Result<(String, SliceService<H, T>), IpcError> {
     let (full, sn) = node.service_name(topic)?;
     let service = ports::with_retry(&full, || {
-        node.inner()
-            .service_builder(&sn)
-            .publish_subscribe::<[T]>()
-            .user_header::<H>()
-            .enable_safe_overflow(opts.mode.safe_overflow())
-            .history_size(opts.mode.history())
-            .subscriber_max_buffer_size(opts.mode.buffer())
-            .subscriber_max_borrowed_samples(2)
-            .max_subscribers(opts.max_subscribers)
-            .max_publishers(opts.max_publishers)
-            .max_nodes(opts.max_subscribers + opts.max_publishers + 2)
-            .open_or_create()
+        ports::with_topic_options(
+            node.inner()
+                .service_builder(&sn)
+                .publish_subscribe::<[T]>()
+                .user_header::<H>(),
+            opts,
+        )
+        .open_or_create()
     })?;
     Ok((full, service))
 }
@@ -68,11 +64,7 @@ impl<H: Header, T: ZeroCopySend + Copy + Debug + 'static> Publisher<H, T> {
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(handler)
             .create()
-            .map_err(|e| IpcError::Port {
-                topic: full.clone(),
-                port: "publisher",
-                message: format!("{e:?}"),
-            })?;
+            .map_err(|e| ports::port_error(&full, "publisher", e))?;
         let notifier = ports::notifier(node, topic, opts)?;
         Ok(Self {
             topic: full,

@@ -106,11 +106,7 @@ impl<H: Header, T: ZeroCopySend + Copy + Debug + 'static> Subscriber<H, T> {
             .subscriber_builder()
             .buffer_size(opts.mode.buffer())
             .create()
-            .map_err(|e| IpcError::Port {
-                topic: full.clone(),
-                port: "subscriber",
-                message: format!("{e:?}"),
-            })?;
+            .map_err(|e| ports::port_error(&full, "subscriber", e))?;
         let waiter = Waiter::new(node, topic, opts)?;
         let latency = crate::stats::registry::register(&full);
         Ok(Self {
