@@ -305,9 +305,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             state: msg_state(r.state),
             reserved: 0,
         })?;
-        if let Some(p) = r.pose {
-            writer.write(hdr.dataset_time_s, &p)?;
-        }
+        writer.write(hdr.seq, hdr.dataset_time_s, r.pose.as_ref())?;
         if let Some(ev) = &r.keyframe_event {
             publish_keyframe(&ports.keyframes, ev)?;
             ctx.stats.add("keyframes", 1);

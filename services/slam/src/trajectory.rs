@@ -2,16 +2,29 @@
 //! reloading them after a restart.
 
 use nalgebra::Isometry3;
+use sol_datasets::trajectory::push_kitti_row;
 use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
 /// TUM (always) and KITTI (for KITTI sources) trajectory writers.
+///
+/// TUM lines carry their timestamp, so a frame without a pose simply has no line. KITTI rows
+/// carry none: there the writer keeps exactly one row per frame index, and a frame without a
+/// pose (not tracked, or never seen because it was dropped) gets
+/// [`sol_datasets::trajectory::KITTI_NO_POSE_ROW`], so no later pose shifts onto the wrong frame.
+/// After a restart, frames already written are not written again.
 pub struct TrajectoryWriter {
     tum: File,
     kitti: Option<File>,
     /// Path of the TUM file.
     pub tum_path: PathBuf,
+    /// Timestamp of the last TUM line (from the file on open).
+    last_tum_time: Option<f64>,
+    /// Frame index of the next KITTI row (= rows already in the file).
+    next_kitti_row: u64,
+    /// Reused text of the KITTI rows being written.
+    row: String,
 }
 
 impl TrajectoryWriter {
@@ -19,41 +32,84 @@ impl TrajectoryWriter {
     pub fn open(out: &Path, kitti: bool) -> anyhow::Result<Self> {
         std::fs::create_dir_all(out)?;
         let tum_path = out.join("trajectory.tum");
+        let last_tum_time = last_pose(&tum_path).map(|(t, _)| t);
         let open = |p: &Path| OpenOptions::new().create(true).append(true).open(p);
         let tum = open(&tum_path)?;
-        let kitti = if kitti {
-            Some(open(&out.join("trajectory.kitti"))?)
+        let (kitti, next_kitti_row) = if kitti {
+            let path = out.join("trajectory.kitti");
+            let rows = count_rows(&path)?;
+            (Some(open(&path)?), rows)
         } else {
-            None
+            (None, 0)
         };
         Ok(Self {
             tum,
             kitti,
             tum_path,
+            last_tum_time,
+            next_kitti_row,
+            row: String::with_capacity(256),
         })
     }
 
-    /// Appends one camera-to-world pose and flushes.
-    pub fn write(&mut self, t: f64, p: &Isometry3<f64>) -> anyhow::Result<()> {
-        let v = p.translation.vector;
-        let q = p.rotation;
-        writeln!(
-            self.tum,
-            "{t:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
-            v.x, v.y, v.z, q.i, q.j, q.k, q.w
-        )?;
-        self.tum.flush()?;
+    /// Records frame `frame` (0-based dataset index) at time `t`: its camera-to-world pose, or
+    /// `None` when the frame has no pose. Flushes, so a crash loses nothing written.
+    pub fn write(
+        &mut self,
+        frame: u64,
+        t: f64,
+        pose: Option<&Isometry3<f64>>,
+    ) -> anyhow::Result<()> {
+        if let Some(p) = pose {
+            if self.last_tum_time.is_none_or(|last| t > last) {
+                let v = p.translation.vector;
+                let q = p.rotation;
+                writeln!(
+                    self.tum,
+                    "{t:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+                    v.x, v.y, v.z, q.i, q.j, q.k, q.w
+                )?;
+                self.tum.flush()?;
+                self.last_tum_time = Some(t);
+            }
+        }
         if let Some(k) = self.kitti.as_mut() {
-            let m = p.to_homogeneous();
-            let row: Vec<String> = (0..3)
-                .flat_map(|r| (0..4).map(move |c| (r, c)))
-                .map(|(r, c)| format!("{:.9e}", m[(r, c)]))
-                .collect();
-            writeln!(k, "{}", row.join(" "))?;
+            if frame < self.next_kitti_row {
+                return Ok(());
+            }
+            self.row.clear();
+            while self.next_kitti_row < frame {
+                push_kitti_row(&mut self.row, None);
+                self.next_kitti_row += 1;
+            }
+            push_kitti_row(&mut self.row, pose);
+            self.next_kitti_row += 1;
+            k.write_all(self.row.as_bytes())?;
             k.flush()?;
         }
         Ok(())
     }
+}
+
+/// Rows (non-empty lines) of an existing KITTI file; 0 if it does not exist. A last row cut
+/// short by a crash mid-write is removed, so its frame is written again (or marked no-pose).
+fn count_rows(path: &Path) -> anyhow::Result<u64> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(e.into()),
+    };
+    let complete = match text.rfind('\n') {
+        Some(i) => &text[..=i],
+        None => "",
+    };
+    if complete.len() != text.len() {
+        OpenOptions::new()
+            .write(true)
+            .open(path)?
+            .set_len(complete.len() as u64)?;
+    }
+    Ok(complete.lines().filter(|l| !l.trim().is_empty()).count() as u64)
 }
 
 /// The last pose of an existing TUM trajectory file (`None` if missing or empty).
@@ -74,4 +130,42 @@ pub fn last_pose(path: &Path) -> Option<(f64, Isometry3<f64>)> {
         }
     }
     last
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sol_datasets::trajectory::load_kitti;
+
+    fn pose(x: f64) -> Isometry3<f64> {
+        Isometry3::translation(x, 0.0, 0.0)
+    }
+
+    #[test]
+    fn kitti_rows_stay_on_their_frames_across_gaps_and_restarts() {
+        let dir = std::env::temp_dir().join(format!("sol-traj-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut w = TrajectoryWriter::open(&dir, true).unwrap();
+        w.write(0, 0.0, Some(&pose(0.0))).unwrap();
+        w.write(1, 0.1, None).unwrap(); // tracked, but no pose
+        w.write(3, 0.3, Some(&pose(3.0))).unwrap(); // frame 2 never reached the SLAM
+        drop(w);
+        // A crash mid-row leaves half a line; the restarted writer drops it.
+        let kitti = dir.join("trajectory.kitti");
+        let mut f = OpenOptions::new().append(true).open(&kitti).unwrap();
+        write!(f, "1.0 0.0 0.").unwrap();
+        drop(f);
+        let mut w = TrajectoryWriter::open(&dir, true).unwrap();
+        w.write(3, 0.3, Some(&pose(99.0))).unwrap(); // re-sent after the restart: kept once
+        w.write(4, 0.4, Some(&pose(4.0))).unwrap();
+        drop(w);
+
+        let t = load_kitti(&kitti, None).unwrap();
+        assert_eq!(t.timestamps, vec![0.0, 3.0, 4.0]);
+        let xs: Vec<f64> = t.poses.iter().map(|p| p.translation.x).collect();
+        assert_eq!(xs, vec![0.0, 3.0, 4.0]);
+        let tum = sol_datasets::trajectory::load_tum(&dir.join("trajectory.tum")).unwrap();
+        assert_eq!(tum.timestamps, vec![0.0, 0.3, 0.4]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -77,17 +77,28 @@ impl Trajectory {
     pub fn to_kitti_string(&self) -> String {
         let mut s = String::with_capacity(self.len() * 200);
         for p in &self.poses {
-            let r = p.rotation.to_rotation_matrix();
-            let t = p.translation.vector;
-            for i in 0..3 {
-                for j in 0..3 {
-                    let _ = write!(s, "{:.9e} ", r[(i, j)]);
-                }
-                let _ = write!(s, "{:.9e}", t[i]);
-                s.push(if i == 2 { '\n' } else { ' ' });
-            }
+            push_kitti_row(&mut s, Some(p));
         }
         s
+    }
+}
+
+/// Appends the KITTI row of one frame (the top 3×4 of its pose, `%e` style with 9 decimals, and
+/// a newline); `None` gives [`KITTI_NO_POSE_ROW`], for a frame without a pose.
+pub fn push_kitti_row(s: &mut String, pose: Option<&Isometry3<f64>>) {
+    let Some(p) = pose else {
+        s.push_str(KITTI_NO_POSE_ROW);
+        s.push('\n');
+        return;
+    };
+    let r = p.rotation.to_rotation_matrix();
+    let t = p.translation.vector;
+    for i in 0..3 {
+        for j in 0..3 {
+            let _ = write!(s, "{:.9e} ", r[(i, j)]);
+        }
+        let _ = write!(s, "{:.9e}", t[i]);
+        s.push(if i == 2 { '\n' } else { ' ' });
     }
 }
 
@@ -151,10 +162,15 @@ pub fn load_tum(path: &Path) -> Result<Trajectory, DatasetError> {
     Ok(traj)
 }
 
-/// Loads a KITTI pose file; timestamps from `times` when given (must match in length), else the index.
+/// Loads a KITTI pose file; timestamps from `times` when given (one per row), else the row index.
+///
+/// KITTI rows carry no timestamp, so a frame without a pose keeps its row as twelve `nan`
+/// ([`KITTI_NO_POSE_ROW`]); such a row is skipped but still counts, so every later pose keeps
+/// its frame index.
 pub fn load_kitti(path: &Path, times: Option<&[f64]>) -> Result<Trajectory, DatasetError> {
     let text = read_text(path, "KITTI pose file")?;
     let mut traj = Trajectory::default();
+    let mut rows = 0usize;
     for (i, line) in text.lines().enumerate() {
         let Some(v) = fields(path, i + 1, line)? else {
             continue;
@@ -166,6 +182,11 @@ pub fn load_kitti(path: &Path, times: Option<&[f64]>) -> Result<Trajectory, Data
                 format!("{} values, expected 12", v.len()),
             ));
         }
+        let row = rows;
+        rows += 1;
+        if v.iter().all(|x| x.is_nan()) {
+            continue;
+        }
         if v.iter().any(|x| !x.is_finite()) {
             return Err(DatasetError::parse(path, i + 1, "non-finite value"));
         }
@@ -176,21 +197,25 @@ pub fn load_kitti(path: &Path, times: Option<&[f64]>) -> Result<Trajectory, Data
             Vector3::new(v[3], v[7], v[11]).into(),
             UnitQuaternion::from_rotation_matrix(&rot),
         );
-        let idx = traj.len();
-        traj.push(idx as f64, pose);
+        traj.push(row as f64, pose);
     }
     if let Some(times) = times {
-        if times.len() != traj.len() {
+        if times.len() != rows {
             return Err(DatasetError::parse(
                 path,
                 0,
-                format!("{} poses but {} timestamps", traj.len(), times.len()),
+                format!("{rows} rows but {} timestamps", times.len()),
             ));
         }
-        traj.timestamps.copy_from_slice(times);
+        for t in &mut traj.timestamps {
+            *t = times[*t as usize];
+        }
     }
     Ok(traj)
 }
+
+/// The KITTI row of a frame that has no pose: twelve `nan`, so later rows keep their frame index.
+pub const KITTI_NO_POSE_ROW: &str = "nan nan nan nan nan nan nan nan nan nan nan nan";
 
 /// Reads one number per line (KITTI `times.txt`).
 pub fn load_times(path: &Path) -> Result<Vec<f64>, DatasetError> {

@@ -41,9 +41,25 @@ pub fn associate_by_time(gt: &[f64], est: &[f64], max_diff: f64) -> Matches {
     out
 }
 
-/// Index pairing `(i, i)` over the common length (KITTI files hold one pose per frame).
-pub fn associate_by_index(gt_len: usize, est_len: usize) -> Matches {
-    (0..gt_len.min(est_len)).map(|i| (i, i)).collect()
+/// Frame pairing for KITTI files, which hold one row per frame: poses whose frame stamps (row
+/// index, or the same `times.txt` entry) are equal. Files without gaps pair `(i, i)`; a frame
+/// the estimate has no pose for is left out instead of shifting every later pair.
+/// Both lists must be sorted ascending (trajectory files are).
+pub fn associate_by_index(gt: &[f64], est: &[f64]) -> Matches {
+    let mut out = Vec::with_capacity(gt.len().min(est.len()));
+    let (mut i, mut j) = (0, 0);
+    while i < gt.len() && j < est.len() {
+        if gt[i] == est[j] {
+            out.push((i, j));
+            i += 1;
+            j += 1;
+        } else if gt[i] < est[j] {
+            i += 1;
+        } else {
+            j += 1;
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -56,6 +72,15 @@ mod tests {
         let est = [0.004, 0.199, 0.35, 0.41];
         let m = associate_by_time(&gt, &est, 0.01);
         assert_eq!(m, vec![(0, 0), (2, 1), (4, 3)]);
-        assert_eq!(associate_by_index(3, 5), vec![(0, 0), (1, 1), (2, 2)]);
+        let frames = [0.0, 1.0, 2.0, 3.0, 4.0];
+        assert_eq!(
+            associate_by_index(&frames[..3], &frames),
+            vec![(0, 0), (1, 1), (2, 2)]
+        );
+        // The estimate has no pose for frame 1: frame 2 still pairs with frame 2.
+        assert_eq!(
+            associate_by_index(&frames, &[0.0, 2.0, 3.0]),
+            vec![(0, 0), (2, 1), (3, 2)]
+        );
     }
 }

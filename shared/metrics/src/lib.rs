@@ -77,7 +77,7 @@ pub enum Association {
         /// Maximal time difference, seconds.
         max_diff: f64,
     },
-    /// Same index (KITTI).
+    /// Same frame (KITTI: equal row stamps; see [`associate::associate_by_index`]).
     Index,
 }
 
@@ -164,7 +164,7 @@ pub fn evaluate_trajectory(
         Association::Time { max_diff } => {
             associate::associate_by_time(gt_times, est_times, max_diff)
         }
-        Association::Index => associate::associate_by_index(gt.len(), est.len()),
+        Association::Index => associate::associate_by_index(gt_times, est_times),
     };
     if matches.is_empty() {
         return Err(MetricsError::NoMatches);

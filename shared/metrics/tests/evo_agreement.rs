@@ -99,7 +99,7 @@ fn sol_metrics_matches_evo_fixtures() {
             Association::Time { max_diff } => {
                 associate::associate_by_time(&gt.timestamps, &est.timestamps, max_diff)
             }
-            Association::Index => associate::associate_by_index(gt.len(), est.len()),
+            Association::Index => associate::associate_by_index(&gt.timestamps, &est.timestamps),
         };
         if let Some(m) = v.get("matched") {
             assert_eq!(

@@ -183,6 +183,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         std::fs::create_dir_all(dir)?;
     }
     let mut file = std::io::BufWriter::new(std::fs::File::create(&args.out)?);
+    let mut frame_poses: Vec<Option<sol_geometry::Isometry3<f64>>> = Vec::new();
     let mut frame_log = match &args.frame_log {
         Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p)?)),
         None => None,
@@ -251,6 +252,11 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         if r.state != TrackingState::Ok {
             out.lost += 1;
         }
+        let frame_index = frame.seq as usize;
+        if frame_poses.len() <= frame_index {
+            frame_poses.resize(frame_index + 1, None);
+        }
+        frame_poses[frame_index] = r.pose;
         if let Some(p) = r.pose {
             let t = p.translation.vector;
             let q = p.rotation;
@@ -266,9 +272,12 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     tracker.wait_for_mapping()?;
     out.breaks = tracker.breaks().len();
     if src.info().kind == sol_datasets::DatasetKind::KittiOdometry {
-        let kitti = args.out.with_extension("kitti");
-        out.traj
-            .write(&kitti, sol_datasets::TrajectoryFormat::Kitti)?;
+        // One row per frame (KITTI rows have no timestamp): a frame without a pose keeps its row.
+        let mut text = String::new();
+        for p in &frame_poses {
+            sol_datasets::trajectory::push_kitti_row(&mut text, p.as_ref());
+        }
+        sol_datasets::trajectory::write_atomic(&args.out.with_extension("kitti"), text.as_bytes())?;
     }
     Ok(out)
 }
