@@ -50,6 +50,12 @@ pub struct RefinerConfig {
     pub alpha: f64,
     /// Seed of the Gaussian initialisation of the A matrices.
     pub seed: u64,
+    /// Gain g of the depthwise layers' per-channel scale-and-shift refiners: they apply
+    /// `s = 1 + g·(s̃ − 1)`, `t = g·t̃` of their trained values `s̃`, `t̃`. Under Adam each trained
+    /// value moves by about the learning rate per step, so g is this refiner's step size (as
+    /// α / r is the LoRA's). Not a paper constant (the paper has LoRA everywhere; the per-channel
+    /// affine on depthwise layers is this implementation's choice). Default 1 (the plain affine).
+    pub scale_shift_gain: f64,
 }
 
 impl Default for RefinerConfig {
@@ -59,6 +65,7 @@ impl Default for RefinerConfig {
             rank: 8,
             alpha: 8.0,
             seed: 0,
+            scale_shift_gain: 1.0,
         }
     }
 }
@@ -146,6 +153,14 @@ impl DepthConfig {
                 origin,
                 "depth.refiner.alpha",
                 r.alpha,
+                "must be positive",
+            ));
+        }
+        if !(r.scale_shift_gain.is_finite() && r.scale_shift_gain > 0.0) {
+            return Err(invalid(
+                origin,
+                "depth.refiner.scale_shift_gain",
+                r.scale_shift_gain,
                 "must be positive",
             ));
         }

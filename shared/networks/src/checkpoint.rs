@@ -1,6 +1,7 @@
 //! Refiner checkpoints: refiner tensors (+ optional Adam moments) in one safetensors file whose
-//! metadata names the base model (weights fingerprint), the rank and α. Loading refuses a
-//! checkpoint written for another base model, rank, α or layer set.
+//! metadata names the base model (weights fingerprint), the rank, α and the scale-and-shift gain.
+//! Loading refuses a checkpoint written for another base model, rank, α, gain or layer set (a
+//! file without a gain entry was written before the gain existed, i.e. with gain 1).
 
 use crate::adam::Adam;
 use crate::error::{NetError, Result};
@@ -21,6 +22,8 @@ pub struct RefinerState {
     pub rank: usize,
     /// LoRA α.
     pub alpha: f64,
+    /// Gain of the depthwise scale-and-shift refiners (the stored values mean nothing without it).
+    pub scale_shift_gain: f64,
     /// `(name, value)` in the network's order.
     pub tensors: Vec<(String, Tensor)>,
 }
@@ -40,6 +43,7 @@ impl DepthNet {
             fingerprint: self.fingerprint(),
             rank: init.rank,
             alpha: init.alpha,
+            scale_shift_gain: init.scale_shift_gain,
             tensors,
         })
     }
@@ -69,10 +73,14 @@ impl DepthNet {
                 self.model_dir().display()
             )));
         }
-        if s.rank != init.rank || s.alpha != init.alpha {
+        if s.rank != init.rank
+            || s.alpha != init.alpha
+            || s.scale_shift_gain != init.scale_shift_gain
+        {
             return Err(refuse(format!(
-                "rank {} alpha {} in checkpoint, network has rank {} alpha {}",
-                s.rank, s.alpha, init.rank, init.alpha
+                "rank {} alpha {} scale-shift gain {} in checkpoint, network has rank {} alpha {} \
+                 gain {}",
+                s.rank, s.alpha, s.scale_shift_gain, init.rank, init.alpha, init.scale_shift_gain
             )));
         }
         let vars = self.named_refiner_vars();
@@ -111,6 +119,10 @@ impl DepthNet {
         );
         meta.insert("rank".to_string(), state.rank.to_string());
         meta.insert("alpha".to_string(), format!("{:?}", state.alpha));
+        meta.insert(
+            "scale_shift_gain".to_string(),
+            format!("{:?}", state.scale_shift_gain),
+        );
         meta.insert("model".to_string(), self.model_dir().display().to_string());
         if let Some(a) = adam {
             for (n, m, v) in a.moments() {
@@ -171,6 +183,12 @@ impl DepthNet {
             alpha: get("alpha")?
                 .parse()
                 .map_err(|e: std::num::ParseFloatError| fmt(e.to_string()))?,
+            scale_shift_gain: match meta.get("scale_shift_gain") {
+                Some(g) => g
+                    .parse()
+                    .map_err(|e: std::num::ParseFloatError| fmt(e.to_string()))?,
+                None => 1.0,
+            },
             tensors: names
                 .iter()
                 .map(|n| Ok((n.clone(), read(&format!("refiner/{n}"))?)))

@@ -72,6 +72,7 @@ impl DepthNet {
             rank: cfg.refiner.rank,
             alpha: cfg.refiner.alpha,
             seed: cfg.refiner.seed,
+            scale_shift_gain: cfg.refiner.scale_shift_gain,
         });
         Self::load_dir(&models_dir.join(&cfg.model), init, cfg.threads)
     }
@@ -79,9 +80,10 @@ impl DepthNet {
     /// Loads a model folder; `init = None` gives the frozen network without refiners.
     pub fn load_dir(dir: &Path, init: Option<RefinerInit>, threads: usize) -> Result<Self> {
         if let Some(i) = &init {
-            if i.rank == 0 || !i.alpha.is_finite() || i.alpha <= 0.0 {
+            let g = i.scale_shift_gain;
+            if i.rank == 0 || !i.alpha.is_finite() || i.alpha <= 0.0 || !g.is_finite() || g <= 0.0 {
                 return Err(NetError::Config(format!(
-                    "refiner rank {} alpha {}",
+                    "refiner rank {} alpha {} scale-shift gain {g}",
                     i.rank, i.alpha
                 )));
             }

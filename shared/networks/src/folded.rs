@@ -138,7 +138,7 @@ impl FoldedConv {
                     bias: self.frozen.bias.clone(),
                 }))
             }
-            Refiner::ScaleShift(_) => {
+            Refiner::ScaleShift(ss) => {
                 if p.iter().all(|&v| v == 1.0) && q.iter().all(|&v| v == 0.0) {
                     return Ok(None);
                 }
@@ -148,7 +148,7 @@ impl FoldedConv {
                     ));
                 }
                 let (weight, bias) =
-                    fold_scale_shift(&self.frozen.weight, &self.frozen.bias, kk, p, q);
+                    fold_scale_shift(&self.frozen.weight, &self.frozen.bias, kk, p, q, ss.gain);
                 Ok(Some(FrozenWeights { weight, bias }))
             }
         }

@@ -65,14 +65,30 @@ pub(crate) fn fold_scale_shift(
     kk: usize,
     s: &[f32],
     t: &[f32],
+    gain: f32,
 ) -> (Vec<f32>, Vec<f32>) {
-    let w = w0.iter().enumerate().map(|(i, &v)| s[i / kk] * v).collect();
+    let w = w0
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| applied_scale(s[i / kk], gain) * v)
+        .collect();
     let b = b0
         .iter()
         .zip(s.iter().zip(t))
-        .map(|(&b, (&s, &t))| s * b + t)
+        .map(|(&b, (&s, &t))| applied_scale(s, gain) * b + gain * t)
         .collect();
     (w, b)
+}
+
+/// The scale a scale-and-shift refiner applies for its stored value `s` and gain `g`:
+/// `1 + g·(s − 1)` (exactly `s` for `g = 1`).
+#[inline]
+pub(crate) fn applied_scale(s: f32, gain: f32) -> f32 {
+    if gain == 1.0 {
+        s
+    } else {
+        1.0 + gain * (s - 1.0)
+    }
 }
 
 /// Contiguous f32 data of a storage / layout pair.
@@ -365,10 +381,12 @@ pub struct ScaleShiftDwOp {
     pub win: Window,
     /// Fused activation.
     pub act: Activation,
+    /// Gain g: the op applies `s = 1 + g·(s̃ − 1)` and `t = g·t̃` of its inputs `s̃`, `t̃`.
+    pub gain: f32,
 }
 
 impl ScaleShiftDwOp {
-    /// Weights `s·w` and bias `s·b + t`.
+    /// Weights `s·w` and bias `s·b + t` (applied `s`, `t`, see `gain`).
     fn merged(&self, s: &[f32], t: &[f32]) -> CResult<(Vec<f32>, Vec<f32>)> {
         if s.len() != self.channels || t.len() != self.channels {
             bail!(
@@ -378,7 +396,7 @@ impl ScaleShiftDwOp {
             )
         }
         let kk = self.win.kh * self.win.kw;
-        let (w, b) = fold_scale_shift(&self.w.weight, &self.w.bias, kk, s, t);
+        let (w, b) = fold_scale_shift(&self.w.weight, &self.w.bias, kk, s, t, self.gain);
         Ok((w, b))
     }
 }
@@ -439,6 +457,10 @@ impl CustomOp3 for ScaleShiftDwOp {
         })?;
         let (sv, tv) = (s.to_vec1::<f32>()?, t.to_vec1::<f32>()?);
         let (wm, _) = self.merged(&sv, &tv)?;
+        // The applied scale and shift; the stored values' gradients are theirs times the gain.
+        let g_ss = self.gain;
+        let sv: Vec<f32> = sv.iter().map(|&v| applied_scale(v, g_ss)).collect();
+        let tv: Vec<f32> = tv.iter().map(|&v| g_ss * v).collect();
         let sh = DwShape {
             planes: n * c,
             channels: c,
@@ -489,6 +511,9 @@ impl CustomOp3 for ScaleShiftDwOp {
                 ds[ch] += gz;
                 dt[ch] += gs;
             }
+        }
+        if g_ss != 1.0 {
+            ds.iter_mut().chain(dt.iter_mut()).for_each(|v| *v *= g_ss);
         }
         let dev = Device::Cpu;
         Ok((

@@ -5,7 +5,10 @@
 //!   `B ∈ R^{Cout × r}` zero, so a fresh refiner leaves the network's output unchanged (bit for
 //!   bit: `B·(A x)` is exactly zero and adding zero is exact).
 //! * Depthwise convolutions get a **per-channel scale-and-shift** `h = s ⊙ (W0 ∗ x + b0) + t`
-//!   (`s = 1`, `t = 0` initially). A depthwise kernel maps each channel to itself through a
+//!   (`s = 1`, `t = 0` initially), parameterised with a gain `g` ([`RefinerInit::scale_shift_gain`]):
+//!   the stored tensors `s̃`, `t̃` give `s = 1 + g·(s̃ − 1)`, `t = g·t̃`. Adam moves each stored
+//!   value by about the learning rate per step whatever the gradient's size, so `g` is the step
+//!   size of this refiner in the same way α / r is the LoRA's (g = 1: the plain affine). A depthwise kernel maps each channel to itself through a
 //!   k×k filter: its weight is a `C × k²` stack of tiny filters, not a `d × k` linear map between
 //!   feature spaces, so a rank-r factorisation `B A` has no meaning there (with k² = 9 or 25 any
 //!   rank ≥ k² is full rank, and a low rank couples unrelated channels). A per-channel affine is
@@ -31,6 +34,9 @@ pub struct RefinerInit {
     pub alpha: f64,
     /// Seed of the Gaussian `A` initialisation.
     pub seed: u64,
+    /// Gain g of the depthwise scale-and-shift refiners: the layer applies
+    /// `s = 1 + g·(s̃ − 1)`, `t = g·t̃` of its stored `s̃`, `t̃` (1 = the plain affine).
+    pub scale_shift_gain: f64,
 }
 
 /// Low-rank refiner of a dense or pointwise convolution.
@@ -47,10 +53,12 @@ pub struct LowRank {
 
 /// Per-channel scale-and-shift refiner of a depthwise convolution.
 pub struct ScaleShift {
-    /// `[C]`, initially ones.
+    /// Stored scale `s̃`, `[C]`, initially ones (the applied scale is `1 + gain·(s̃ − 1)`).
     pub scale: Var,
-    /// `[C]`, initially zeros.
+    /// Stored shift `t̃`, `[C]`, initially zeros (the applied shift is `gain·t̃`).
     pub shift: Var,
+    /// Gain g of the parameterisation ([`RefinerInit::scale_shift_gain`]).
+    pub gain: f32,
 }
 
 /// One layer's refiner.
@@ -84,6 +92,7 @@ impl RefinedConv {
             ConvKind::Depthwise => Refiner::ScaleShift(ScaleShift {
                 scale: Var::ones(conv.cout, DType::F32, &dev)?,
                 shift: Var::zeros(conv.cout, DType::F32, &dev)?,
+                gain: init.scale_shift_gain as f32,
             }),
             ConvKind::Pointwise | ConvKind::Dense => {
                 let fan_in = conv.cin * conv.win.kh * conv.win.kw;
@@ -125,6 +134,7 @@ impl RefinedConv {
                     channels: c.cout,
                     win: c.win,
                     act: c.act,
+                    gain: ss.gain,
                 };
                 x.apply_op3(ss.scale.as_tensor(), ss.shift.as_tensor(), op)?
             }

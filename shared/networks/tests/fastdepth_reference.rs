@@ -47,6 +47,7 @@ fn fresh_refiners_match_reference_bit_for_bit() {
         rank: 8,
         alpha: 8.0,
         seed: 7,
+        scale_shift_gain: 1.0,
     };
     let mut refined = DepthNet::load_dir(&dir, Some(init), 2).unwrap();
     assert!(!refined.refiner_vars().is_empty());
@@ -105,11 +106,19 @@ fn noise(n: usize, seed: u64) -> Vec<f32> {
 
 #[test]
 fn folded_inference_matches_autograd_forward_and_refolds_on_swap() {
+    // Gain 3: the folded path applies the scale-and-shift parameterisation like the op does.
+    for gain in [1.0, 3.0] {
+        folded_matches_autograd(gain);
+    }
+}
+
+fn folded_matches_autograd(gain: f64) {
     let dir = common::models().join("fastdepth-nyu-224");
     let init = RefinerInit {
         rank: 8,
         alpha: 8.0,
         seed: 3,
+        scale_shift_gain: gain,
     };
     let mut net = DepthNet::load_dir(&dir, Some(init), 2).unwrap();
     let (png, _) = &common::references("fastdepth-nyu-224")[0];

@@ -210,16 +210,19 @@ fn frozen_conv_input_gradients_match_finite_differences() {
 
 #[test]
 fn refiner_gradients_match_finite_differences() {
-    let init = RefinerInit {
-        rank: 3,
-        alpha: 6.0,
-        seed: 1,
-    };
-    for (kind, w, cin) in [
-        (ConvKind::Pointwise, win(1, 1, 1, [0; 4]), 5),
-        (ConvKind::Depthwise, win(3, 1, 1, [1, 1, 1, 1]), 4),
-        (ConvKind::Dense, win(3, 2, 1, [0, 1, 0, 1]), 3),
+    // Gain 2.5 checks the scale-and-shift parameterisation `1 + g·(s̃ − 1)`, `g·t̃` too.
+    for (gain, kind, w, cin) in [
+        (1.0, ConvKind::Pointwise, win(1, 1, 1, [0; 4]), 5),
+        (1.0, ConvKind::Depthwise, win(3, 1, 1, [1, 1, 1, 1]), 4),
+        (2.5, ConvKind::Depthwise, win(3, 1, 1, [1, 1, 1, 1]), 4),
+        (1.0, ConvKind::Dense, win(3, 2, 1, [0, 1, 0, 1]), 3),
     ] {
+        let init = RefinerInit {
+            rank: 3,
+            alpha: 6.0,
+            seed: 1,
+            scale_shift_gain: gain,
+        };
         let layer =
             RefinedConv::new(conv(kind, cin, 4, w, Activation::Relu, 7), Some(&init), 1).unwrap();
         // Make B non-zero so that gradients of A are non-trivial.
@@ -230,6 +233,16 @@ fn refiner_gradients_match_finite_differences() {
         };
         if let Some(Refiner::LowRank(lr)) = &layer.refiner {
             lr.b.set(&Tensor::from_vec(rand_vec(4 * 3, 3), (4, 3), &Device::Cpu).unwrap())
+                .unwrap();
+        }
+        // A trained-looking scale and shift (away from the identity) for the depthwise cases.
+        if let Some(Refiner::ScaleShift(ss)) = &layer.refiner {
+            let s: Vec<f32> = rand_vec(4, 8).iter().map(|v| 1.0 + 0.1 * v).collect();
+            ss.scale
+                .set(&Tensor::from_vec(s, 4, &Device::Cpu).unwrap())
+                .unwrap();
+            ss.shift
+                .set(&Tensor::from_vec(rand_vec(4, 9), 4, &Device::Cpu).unwrap())
                 .unwrap();
         }
         let x = Tensor::from_vec(rand_vec(2 * cin * 36, 5), (2, cin, 6, 6), &Device::Cpu).unwrap();

@@ -123,6 +123,7 @@ fn warm_inference_does_not_allocate() {
         rank: 8,
         alpha: 8.0,
         seed: 1,
+        scale_shift_gain: 1.0,
     };
     for refiners in [None, Some(init)] {
         let mut net = DepthNet::load_dir(&models.join("fastdepth-nyu-224"), refiners, 1).unwrap();

@@ -1,4 +1,4 @@
-//! Refiner checkpoints round-trip exactly and are refused for another model or rank.
+//! Refiner checkpoints round-trip exactly and are refused for another model, rank or gain.
 
 mod common;
 
@@ -6,10 +6,15 @@ use candle_core::{Device, Tensor};
 use sol_networks::{Adam, AdamParams, DepthNet, RefinerInit};
 
 fn net(rank: usize, seed: u64) -> DepthNet {
+    net_with_gain(rank, seed, 1.0)
+}
+
+fn net_with_gain(rank: usize, seed: u64, scale_shift_gain: f64) -> DepthNet {
     let init = RefinerInit {
         rank,
         alpha: 8.0,
         seed,
+        scale_shift_gain,
     };
     DepthNet::load_dir(&common::models().join("fastdepth-nyu-224"), Some(init), 2).unwrap()
 }
@@ -83,6 +88,13 @@ fn checkpoint_round_trips_refiners_and_adam_exactly() {
         .unwrap()
         .to_string();
     assert!(err.contains("rank"), "{err}");
+    // Stored scale-and-shift values mean something else under another gain.
+    let err = net_with_gain(8, 1, 4.0)
+        .load_refiners(&path, None)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("gain"), "{err}");
     let mut state = a.refiner_state().unwrap();
     state.fingerprint ^= 1;
     let err = b.set_refiner_state(&state).err().unwrap().to_string();

@@ -136,6 +136,7 @@ fn main() -> Result<()> {
                     rank: a.rank,
                     alpha: a.rank as f64,
                     seed: 0,
+                    scale_shift_gain: 1.0,
                 };
                 let net = DepthNet::load_dir(
                     &models.join("fastdepth-nyu-224"),

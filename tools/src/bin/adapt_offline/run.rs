@@ -139,6 +139,7 @@ impl<'a> Loop<'a> {
             rank: r.rank,
             alpha: r.alpha,
             seed: r.seed,
+            scale_shift_gain: r.scale_shift_gain,
         };
         let net = DepthNet::load_dir(&args.model, Some(init), args.threads)?;
         let frozen = match args.baseline {
