@@ -13,7 +13,8 @@ use std::path::PathBuf;
 pub enum FormatArg {
     /// `timestamp tx ty tz qx qy qz qw`, associated by timestamp.
     Tum,
-    /// 3×4 row-major per line, associated by index.
+    /// 3×4 row-major per line, associated by row (frame) index; an all-`nan` row is a frame
+    /// without a pose.
     Kitti,
 }
 

@@ -99,6 +99,51 @@ fn eval_traj_json_matches_evo() {
 }
 
 #[test]
+fn kitti_estimate_with_unposed_rows_keeps_frame_pairing() {
+    // The ground truth as its own estimate, with frames 5..10 unposed (`nan` rows, as the SLAM
+    // service writes them): every remaining row must still meet its own frame — zero error.
+    let gt = shared().join("data/kitti-odometry-07/poses/07.txt");
+    let text = std::fs::read_to_string(&gt).unwrap();
+    let rows: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    let est_text: String = rows
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let row = if (5..10).contains(&i) {
+                sol_datasets::trajectory::KITTI_NO_POSE_ROW
+            } else {
+                l
+            };
+            format!("{row}\n")
+        })
+        .collect();
+    let est = std::env::temp_dir().join(format!("sol-eval-nan-rows-{}.kitti", std::process::id()));
+    std::fs::write(&est, est_text).unwrap();
+    let out = sol(&[
+        "eval",
+        "traj",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        est.to_str().unwrap(),
+        "--format",
+        "kitti",
+        "--align",
+        "none",
+        "--json",
+    ]);
+    let _ = std::fs::remove_file(&est);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["matched"].as_u64().unwrap() as usize, rows.len() - 5);
+    assert!(r["ate_rmse_m"].as_f64().unwrap() < 1e-6, "{r}");
+}
+
+#[test]
 fn eval_errors_name_the_missing_path() {
     let out = sol(&[
         "eval",
