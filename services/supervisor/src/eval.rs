@@ -122,7 +122,24 @@ pub enum EvalCommand {
 }
 
 /// Runs one evaluation subcommand.
+///
+/// The result goes to stdout in one write; a reader that closed the pipe early (`| head`) is
+/// not an error.
 pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
+    let mut out = String::new();
+    report(cmd, &mut out)?;
+    let mut stdout = std::io::stdout().lock();
+    match std::io::Write::write_all(&mut stdout, out.as_bytes())
+        .and_then(|()| std::io::Write::flush(&mut stdout))
+    {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
+}
+
+/// Computes one evaluation and writes its text (or JSON) report into `out`.
+fn report(cmd: EvalCommand, out: &mut String) -> anyhow::Result<()> {
+    use std::fmt::Write as _;
     match cmd {
         EvalCommand::Traj {
             gt,
@@ -176,39 +193,44 @@ pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                 &opts,
             )?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;
             } else {
-                println!(
+                writeln!(
+                    out,
                     "matched {} of {} gt / {} est poses, alignment {:?}, scale {:.6}",
                     r.matched, r.gt_poses, r.est_poses, r.alignment, r.scale
-                );
-                println!(
+                )?;
+                writeln!(
+                    out,
                     "ATE  rmse {:.6} m  mean {:.6}  median {:.6}  max {:.6}",
                     r.ate_rmse_m, r.ate_mean_m, r.ate_median_m, r.ate_max_m
-                );
-                println!(
+                )?;
+                writeln!(
+                    out,
                     "RPE  trans rmse {:.6} m  rot rmse {:.6} deg  ({} pairs)",
                     r.rpe_trans_rmse_m, r.rpe_rot_rmse_deg, r.rpe.pairs
-                );
+                )?;
                 for s in r
                     .segments
                     .per_length
                     .iter()
                     .chain(&r.short_segments.per_length)
                 {
-                    println!(
+                    writeln!(
+                        out,
                         "segment {:>5} m: t_rel {:.4} %  r_rel {:.4} deg/100m  ({} segments)",
                         s.length_m, s.t_rel_pct, s.r_rel_deg_per_100m, s.segments
-                    );
+                    )?;
                 }
                 match (r.kitti_t_rel_pct, r.kitti_r_rel_deg_per_100m) {
                     (Some(t), Some(rr)) => {
-                        println!("KITTI t_rel {t:.4} %  r_rel {rr:.4} deg/100m")
+                        writeln!(out, "KITTI t_rel {t:.4} %  r_rel {rr:.4} deg/100m")?
                     }
-                    _ => println!(
+                    _ => writeln!(
+                        out,
                         "KITTI t_rel undefined (sequence shorter than {:?} m)",
                         r.segments.undefined_lengths
-                    ),
+                    )?,
                 }
             }
             Ok(())
@@ -241,21 +263,23 @@ pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
             };
             let r = depth_eval::evaluate_depth_dir(&dataset, &pred, &opts)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;
             } else {
                 let m = &r.summary.mean;
-                println!(
+                writeln!(
+                    out,
                     "{} images ({} predictions found, {} skipped, {} gt frames)",
                     r.summary.images, r.predictions_found, r.skipped, r.gt_frames
-                );
-                println!(
+                )?;
+                writeln!(out,
                     "abs_rel {:.4}  sq_rel {:.4}  rmse {:.4}  rmse_log {:.4}  d1 {:.4}  d2 {:.4}  d3 {:.4}",
                     m.abs_rel, m.sq_rel, m.rmse, m.rmse_log, m.delta1, m.delta2, m.delta3
-                );
-                println!(
+                )?;
+                writeln!(
+                    out,
                     "scale median {:.4}  rel std {:.4}",
                     r.summary.scale_median, r.summary.scale_rel_std
-                );
+                )?;
             }
             Ok(())
         }

@@ -167,3 +167,21 @@ fn eval_errors_name_the_missing_path() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/pred"));
 }
+
+#[test]
+fn eval_into_a_closed_pipe_is_not_a_panic() {
+    // `sol eval traj ... | head -1`: the reader goes away before the report is written.
+    let gt = shared().join("data/7scenes-redkitchen/groundtruth.txt");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sol"))
+        .args(["eval", "traj", "--gt", gt.to_str().unwrap()])
+        .args(["--est", gt.to_str().unwrap(), "--format", "tum"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(out.status.success(), "{stderr}");
+}
