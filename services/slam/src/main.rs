@@ -231,11 +231,24 @@ fn run(args: Args) -> anyhow::Result<()> {
     let max_age = cfg.slam.max_depth_age_frames;
     let depth_timeout = Duration::from_millis(cfg.slam.lockstep_depth_timeout_ms);
     let mut breaks_seen = 0;
+    // Newest frame tracked by this instance. In lockstep the camera re-publishes a frame whose
+    // acks are late (`ipc.lockstep_resend_ms`, e.g. while the depth service waits for learning);
+    // a frame tracked already is acknowledged again, not tracked (and written) a second time —
+    // a duplicate would shift every later pose of an index-associated KITTI trajectory.
+    let mut last_tracked: Option<u64> = None;
     while ctx.running() {
         let Some(frame) = ports.frames.recv_timeout(ctx.poll_interval())? else {
             continue;
         };
         let hdr = *frame.header();
+        if last_tracked.is_some_and(|last| hdr.seq <= last) {
+            drop(frame);
+            ctx.stats.add("frames_resent_skipped", 1);
+            if let Some(a) = acker.as_mut() {
+                a.ack(hdr.seq)?;
+            }
+            continue;
+        }
         let (fw, fh) = (hdr.width as usize, hdr.height as usize);
         let pixels = frame.payload();
         let image = match hdr.format {
@@ -263,6 +276,14 @@ fn run(args: Args) -> anyhow::Result<()> {
         let depth = ring
             .for_frame(hdr.seq, if lockstep { 0 } else { max_age })
             .filter(|m| m.width > 0 && m.height > 0 && m.data.len() == m.width * m.height);
+        if lockstep && depth.is_none() {
+            // Keyframes made from this frame get no depth points; visible in report.json.
+            ctx.stats.add("frames_without_depth", 1);
+            tracing::warn!(
+                seq = hdr.seq,
+                "no depth within slam.lockstep_depth_timeout_ms"
+            );
+        }
         let depth_view = match depth {
             Some(m) => Some(DepthView::new(&m.data, m.width, m.height)?),
             None => None,
@@ -321,6 +342,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             );
         }
         ctx.set_last_seq(hdr.seq);
+        last_tracked = Some(hdr.seq);
         if let Some(a) = acker.as_mut() {
             a.ack(hdr.seq)?;
         }

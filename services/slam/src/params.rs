@@ -12,6 +12,7 @@ pub fn tracker_params(cfg: &SolConfig, lockstep: bool) -> TrackerParams {
         keyframe_ratio: cfg.slam.keyframe_ratio,
         local_ba_keyframes: cfg.slam.local_ba_keyframes,
         depth_scale_align: cfg.slam.depth_scale_align,
+        sdd_neighbour_min_parallax_deg: cfg.slam.sdd_neighbour_min_parallax_deg,
         ..Default::default()
     }
 }

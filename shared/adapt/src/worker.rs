@@ -306,6 +306,18 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
         let min_points = self.params.min_points;
         let result = self.builder.build(&inputs).and_then(|s| {
             let accepted = s.triangulation.accepted >= min_points;
+            let t = &s.triangulation;
+            tracing::debug!(
+                keyframe = job.seq_t,
+                neighbour = job.seq_s,
+                matches = job.matches.len(),
+                accepted = t.accepted,
+                low_parallax = t.low_parallax,
+                reprojection = t.reprojection,
+                depth_outlier = t.depth_outlier,
+                learned = accepted,
+                "keyframe pair triangulated"
+            );
             if accepted {
                 self.adapter.push(s)?;
             }

@@ -23,6 +23,14 @@ pub struct SlamConfig {
     pub depth_scale_align: f32,
     /// Use dynamic masks (labels topic, kind DynamicMask) to exclude features.
     pub use_masks: bool,
+    /// Which covisible keyframe a keyframe event pairs the keyframe with (the pair SDD
+    /// triangulates and the losses warp). 0 (default) = the one sharing the most map points;
+    /// a positive value = the one sharing the most points seen at a parallax of at least this
+    /// many degrees (set it to `adapt.sdd.min_parallax_deg`: those are the points SDD keeps).
+    /// Not a paper constant (the paper does not say which neighbour): under slow forward
+    /// motion (KITTI-07's start) the most-shared neighbour is the previous keyframe, too close
+    /// for triangulation, so few pairs are usable and learning starts late.
+    pub sdd_neighbour_min_parallax_deg: f32,
 }
 
 impl Default for SlamConfig {
@@ -35,6 +43,7 @@ impl Default for SlamConfig {
             local_ba_keyframes: 4,
             depth_scale_align: 1.0,
             use_masks: true,
+            sdd_neighbour_min_parallax_deg: 0.0,
         }
     }
 }
@@ -57,6 +66,15 @@ impl SlamConfig {
                 "slam.depth_scale_align",
                 self.depth_scale_align,
                 "must be in [0, 1]",
+            ));
+        }
+        let p = self.sdd_neighbour_min_parallax_deg;
+        if !(p.is_finite() && (0.0..90.0).contains(&p)) {
+            return Err(crate::invalid(
+                origin,
+                "slam.sdd_neighbour_min_parallax_deg",
+                p,
+                "must be in [0, 90)",
             ));
         }
         if self.lockstep_depth_timeout_ms == 0 {

@@ -1,6 +1,10 @@
 //! Runs FastDepth (no adaptation) over a dataset folder and writes one 16-bit depth PNG per
 //! frame (metres × 5000, named by the dataset timestamp, at the image resolution) into
 //! `OUT/depth/`, the prediction format of `sol eval depth`.
+//!
+//! `--refiners` loads refiners checkpointed by a run (`<out>/refiners.safetensors`) to measure
+//! an adapted network; `--gray` feeds greyscale (as on KITTI odometry); `--pred-scale` sets the
+//! PNG value per metre (outdoor depth needs e.g. 256; 5000 ends at 13.1 m).
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -33,6 +37,19 @@ struct Args {
     /// Stop after this many frames (0 = all).
     #[arg(long, default_value_t = 0)]
     max_frames: usize,
+    /// Refiners checkpointed by a run (`<out>/refiners.safetensors`); default: the frozen
+    /// network. The refiner shape (rank, α) is the `[depth.refiner]` default.
+    #[arg(long)]
+    refiners: Option<PathBuf>,
+    /// Feed the network greyscale frames (replicated to RGB), as the KITTI odometry runs do.
+    #[arg(long)]
+    gray: bool,
+    /// Prediction PNG value per metre.
+    #[arg(long, default_value_t = sol_datasets::PRED_DEPTH_SCALE)]
+    pred_scale: f64,
+    /// Skip the built-in evaluation (7-Scenes settings); use `sol eval depth` instead.
+    #[arg(long)]
+    no_eval: bool,
 }
 
 fn main() -> Result<()> {
@@ -45,6 +62,9 @@ fn main() -> Result<()> {
     if !a.eval_only {
         predict(&a, &models, &dir)?;
     }
+    if a.no_eval {
+        return Ok(());
+    }
     // Same evaluation as `sol eval depth` (median scaling, 0.1–10 m).
     let opts = sol_metrics::depth::DepthOptions::default();
     let report = sol_metrics::depth_eval::evaluate_depth_dir(&a.dataset, &dir, &opts)?;
@@ -53,9 +73,27 @@ fn main() -> Result<()> {
 }
 
 fn predict(a: &Args, models: &std::path::Path, dir: &std::path::Path) -> Result<()> {
-    let mut net = DepthNet::load_dir(&models.join(&a.model), None, a.threads)?;
+    let mut net = match &a.refiners {
+        None => DepthNet::load_dir(&models.join(&a.model), None, a.threads)?,
+        Some(path) => {
+            let r = sol_config::depth::RefinerConfig::default();
+            let init = sol_networks::RefinerInit {
+                rank: r.rank,
+                alpha: r.alpha,
+                seed: r.seed,
+            };
+            let net = DepthNet::load_dir(&models.join(&a.model), Some(init), a.threads)?;
+            net.load_refiners(path, None)
+                .with_context(|| format!("loading {}", path.display()))?;
+            net
+        }
+    };
     let opts = OpenOptions {
-        format: OutputFormat::Rgb8,
+        format: if a.gray {
+            OutputFormat::Gray8
+        } else {
+            OutputFormat::Rgb8
+        },
         ..Default::default()
     };
     let mut src =
@@ -103,7 +141,7 @@ fn predict(a: &Args, models: &std::path::Path, dir: &std::path::Path) -> Result<
             frame.width,
             frame.height,
             &full,
-            sol_datasets::PRED_DEPTH_SCALE,
+            a.pred_scale,
             &mut scratch,
         )?;
         n += 1;

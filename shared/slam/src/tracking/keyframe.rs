@@ -126,7 +126,7 @@ impl Tracker {
         map.update_connections(id);
         self.last_kf_seq = f.seq;
         self.reference_kf = Some(id);
-        let event = keyframe_event(map, id);
+        let event = keyframe_event(map, id, self.params.sdd_neighbour_min_parallax_deg);
         if self.mapper.insert(id).is_err() {
             tracing::error!("local mapping thread is gone; keyframe {id} not refined");
         }
@@ -161,13 +161,26 @@ fn depth_scale_to_map(map: &Map, f: &super::Frame) -> f64 {
     ratios[ratios.len() / 2]
 }
 
-/// The event of keyframe `id` against its best covisible neighbour.
-pub fn keyframe_event(map: &Map, id: KeyFrameId) -> Option<KeyframeEvent> {
+/// The event of keyframe `id` against a covisible neighbour.
+///
+/// `min_parallax_deg = 0`: the neighbour sharing the most map points (ORB-SLAM's best
+/// covisible keyframe). `> 0`: the covisible keyframe with the most shared points whose rays
+/// from the two camera centres meet at this angle or more — the points SDD's two-view
+/// triangulation keeps (`adapt.sdd.min_parallax_deg`). Under slow forward motion with dense
+/// keyframes the most-shared neighbour is the previous keyframe, whose short baseline leaves
+/// few triangulable points; ties and a candidate-less map fall back to the most-shared order.
+pub fn keyframe_event(map: &Map, id: KeyFrameId, min_parallax_deg: f32) -> Option<KeyframeEvent> {
     let kf = map.keyframe(id)?;
-    let nb_id = kf
+    let ranked: Vec<KeyFrameId> = kf
         .best_covisible(kf.covisibility.len())
         .into_iter()
-        .find(|&n| n != id)?;
+        .filter(|&n| n != id)
+        .collect();
+    let nb_id = if min_parallax_deg > 0.0 {
+        most_triangulable(map, kf, &ranked, min_parallax_deg as f64)
+    } else {
+        ranked.first().copied()
+    }?;
     let nb = map.keyframe(nb_id)?;
     let mut matches = Vec::new();
     for (i, mp) in kf.map_points.iter().enumerate() {
@@ -197,4 +210,108 @@ pub fn keyframe_event(map: &Map, id: KeyFrameId) -> Option<KeyframeEvent> {
         t_kf_from_neighbour: kf.pose_cw * nb.pose_cw.inverse(),
         matches,
     })
+}
+
+/// Among `ranked` (most shared first), the keyframe sharing the most points with `kf` at a
+/// parallax of at least `min_deg`; the first of `ranked` when none reaches it.
+fn most_triangulable(
+    map: &Map,
+    kf: &KeyFrame,
+    ranked: &[KeyFrameId],
+    min_deg: f64,
+) -> Option<KeyFrameId> {
+    let centre = |k: &KeyFrame| k.pose_cw.inverse().translation.vector;
+    let c0 = centre(kf);
+    let centres: Vec<(KeyFrameId, nalgebra::Vector3<f64>)> = ranked
+        .iter()
+        .filter_map(|&n| map.keyframe(n).map(|k| (n, centre(k))))
+        .collect();
+    let cos_max = min_deg.to_radians().cos();
+    let mut counts = vec![0usize; centres.len()];
+    for p in kf
+        .map_points
+        .iter()
+        .filter_map(|mp| mp.and_then(|p| map.point(p)))
+    {
+        let r0 = p.position - c0;
+        for (i, (n, c)) in centres.iter().enumerate() {
+            if !p.observations.contains_key(n) {
+                continue;
+            }
+            let r1 = p.position - c;
+            let den = r0.norm() * r1.norm();
+            if den > 0.0 && r0.dot(&r1) / den <= cos_max {
+                counts[i] += 1;
+            }
+        }
+    }
+    // Strictly more wins, so ties keep the most-shared order.
+    let mut best: Option<(usize, KeyFrameId)> = None;
+    for (i, &(n, _)) in centres.iter().enumerate() {
+        if counts[i] > best.map_or(0, |b| b.0) {
+            best = Some((counts[i], n));
+        }
+    }
+    best.map(|b| b.1).or_else(|| ranked.first().copied())
+}
+
+#[cfg(test)]
+mod neighbour_tests {
+    use super::*;
+    use crate::features::{Descriptor, Keypoint};
+    use nalgebra::Vector3;
+
+    fn keyframe(seq: u64, n: usize, z: f64) -> KeyFrame {
+        let kp = Keypoint {
+            x: 0.0,
+            y: 0.0,
+            level: 0,
+            angle: 0.0,
+            response: 1.0,
+            size: 31.0,
+        };
+        KeyFrame {
+            id: 0,
+            frame_seq: seq,
+            timestamp: seq as f64,
+            // Camera centre at (0, 0, z): forward motion along the optical axis.
+            pose_cw: Isometry3::translation(0.0, 0.0, -z),
+            keypoints: vec![kp; n],
+            descriptors: (0..n).map(|i| Descriptor([i as u64, 0, 0, 0])).collect(),
+            depth: vec![1.0; n],
+            map_points: vec![None; n],
+            covisibility: BTreeMap::new(),
+            parent: None,
+        }
+    }
+
+    /// The newest keyframe shares 30 points with the previous one (0.05 apart: every ray pair
+    /// < 1°) and 20 with an older one (1.0 apart: the points farther off-axis reach > 1°):
+    /// most-shared picks the previous, the parallax rule the older one.
+    #[test]
+    fn parallax_rule_prefers_the_triangulable_neighbour() {
+        let mut map = Map::new(1.2, 8);
+        let old = map.add_keyframe(keyframe(0, 40, 0.0));
+        let prev = map.add_keyframe(keyframe(8, 40, 0.95));
+        let new = map.add_keyframe(keyframe(9, 40, 1.0));
+        for i in 0..30 {
+            // Points 1 m to the side, 10 m ahead of the newest camera.
+            let p = map.add_point(Vector3::new(1.0, 0.1 * i as f64, 11.0), new, i);
+            map.add_observation(p, prev, i);
+            if i < 20 {
+                map.add_observation(p, old, i);
+            }
+        }
+        for k in [old, prev, new] {
+            map.update_connections(k);
+        }
+        let most_shared = keyframe_event(&map, new, 0.0).unwrap();
+        assert_eq!(most_shared.neighbour_seq, 8);
+        assert_eq!(most_shared.matches.len(), 30);
+        let triangulable = keyframe_event(&map, new, 1.0).unwrap();
+        assert_eq!(triangulable.neighbour_seq, 0);
+        assert_eq!(triangulable.matches.len(), 20);
+        // A threshold no pair reaches falls back to the most-shared neighbour.
+        assert_eq!(keyframe_event(&map, new, 60.0).unwrap().neighbour_seq, 8);
+    }
 }

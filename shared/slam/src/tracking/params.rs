@@ -49,6 +49,10 @@ pub struct TrackerParams {
     /// map-point depths to the depth map at the same keypoints. 1 = fully in the map's scale
     /// (pseudo depth whose scale varies from frame to frame), 0 = the depth as given.
     pub depth_scale_align: f32,
+    /// Neighbour of a keyframe event (the pair SDD triangulates and the losses warp): 0 = the
+    /// covisible keyframe sharing the most points; a positive value = the one sharing the most
+    /// points seen at a parallax of at least this many degrees (see `keyframe_event`).
+    pub sdd_neighbour_min_parallax_deg: f32,
 }
 
 impl Default for TrackerParams {
@@ -72,6 +76,7 @@ impl Default for TrackerParams {
             max_new_points: 600,
             redundant_fraction: 0.9,
             depth_scale_align: 1.0,
+            sdd_neighbour_min_parallax_deg: 0.0,
         }
     }
 }
@@ -112,6 +117,14 @@ impl TrackerParams {
                 "depth_scale_align",
                 self.depth_scale_align.to_string(),
                 "must be in [0, 1]",
+            );
+        }
+        let p = self.sdd_neighbour_min_parallax_deg;
+        if !(p.is_finite() && (0.0..90.0).contains(&p)) {
+            return bad(
+                "sdd_neighbour_min_parallax_deg",
+                p.to_string(),
+                "must be in [0, 90)",
             );
         }
         if self.local_map_keyframes == 0 {
