@@ -81,6 +81,7 @@ fn predict(a: &Args, models: &std::path::Path, dir: &std::path::Path) -> Result<
                 rank: r.rank,
                 alpha: r.alpha,
                 seed: r.seed,
+                scale_shift_gain: r.scale_shift_gain,
             };
             let net = DepthNet::load_dir(&models.join(&a.model), Some(init), a.threads)?;
             net.load_refiners(path, None)
