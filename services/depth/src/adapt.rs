@@ -18,6 +18,7 @@ use sol_adapt::{
     AdaptEvent, AdaptJob, AdaptWorker, AdapterParams, SampleOptions, SnapshotDepth, TrainableDepth,
     WorkerParams,
 };
+use sol_config::adapt::LEARNER_PACED_WAIT_MS;
 use sol_config::SolConfig;
 use sol_geometry::camera::PinholeCamera;
 use sol_messages::{FeatureMatch, KeyframeHeader, LossReport};
@@ -228,7 +229,7 @@ impl AdaptHalf {
     }
 
     /// Collects learner events until the job of `keyframe_seq` is done (or learning stops,
-    /// or 120 s pass, so a stalled learner can never hang the run).
+    /// or [`LEARNER_PACED_WAIT_MS`] pass, so a stalled learner can never hang the run).
     fn wait_job(
         &mut self,
         keyframe_seq: u64,
@@ -236,7 +237,8 @@ impl AdaptHalf {
     ) {
         let start = std::time::Instant::now();
         let mut reports = Vec::new();
-        while start.elapsed() < std::time::Duration::from_secs(120) {
+        let limit = std::time::Duration::from_millis(LEARNER_PACED_WAIT_MS);
+        while start.elapsed() < limit {
             match keep_alive(&reports) {
                 Waiting::Continue => {}
                 Waiting::StopLearning => {

@@ -9,7 +9,8 @@
 //!   flushed; only posed frames are written.
 //! - Depth: tracking never waits for depth it does not need. Realtime mode uses the newest depth
 //!   map at most `slam.max_depth_age_frames` frames old (depth is only used to initialise and
-//!   for new keyframes). Lockstep mode waits (up to `slam.lockstep_depth_timeout_ms`) for the
+//!   for new keyframes). Lockstep mode waits (up to `slam.lockstep_depth_timeout_ms`; in a
+//!   learner-paced run at least 30 s longer than the depth service waits for learning) for the
 //!   exact frame's depth, then acknowledges the frame.
 //! - Resume after restart: the map is lost, but the trajectory written so far is kept; the new
 //!   map starts from the next frame with depth, placed at the last written pose (so the
@@ -229,7 +230,16 @@ fn run(args: Args) -> anyhow::Result<()> {
     let mut gray = vec![0u8; w * h];
     let mut mask: Vec<u8> = Vec::new();
     let max_age = cfg.slam.max_depth_age_frames;
-    let depth_timeout = Duration::from_millis(cfg.slam.lockstep_depth_timeout_ms);
+    // Learner-paced runs hold a frame's depth back while a keyframe's learning steps run:
+    // wait longer than the depth service waits for them, so the run does not depend on load.
+    let depth_timeout_ms = if cfg.adapt.learner_paced(lockstep, cfg.run.adapt) {
+        cfg.slam
+            .lockstep_depth_timeout_ms
+            .max(sol_config::adapt::LEARNER_PACED_WAIT_MS + 30_000)
+    } else {
+        cfg.slam.lockstep_depth_timeout_ms
+    };
+    let depth_timeout = Duration::from_millis(depth_timeout_ms);
     let mut breaks_seen = 0;
     // Newest frame tracked by this instance. In lockstep the camera re-publishes a frame whose
     // acks are late (`ipc.lockstep_resend_ms`, e.g. while the depth service waits for learning);

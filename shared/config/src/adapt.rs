@@ -43,6 +43,20 @@ pub struct AdaptConfig {
     pub lockstep_wait_for_learning: bool,
 }
 
+/// Longest time a learner-paced depth service waits for one keyframe's learning steps before
+/// it goes on (a stalled learner must never hang the run). The SLAM service's lockstep wait
+/// for a frame's depth must outlast it, or a frame after a keyframe is tracked without depth
+/// whenever learning is slow, and the run depends on machine load.
+pub const LEARNER_PACED_WAIT_MS: u64 = 120_000;
+
+impl AdaptConfig {
+    /// Whether a run in `mode` is learner-paced: lockstep with
+    /// [`lockstep_wait_for_learning`](Self::lockstep_wait_for_learning) and adaptation on.
+    pub fn learner_paced(&self, lockstep: bool, adapt: bool) -> bool {
+        lockstep && adapt && self.enabled && self.lockstep_wait_for_learning
+    }
+}
+
 impl Default for AdaptConfig {
     fn default() -> Self {
         Self {
@@ -313,6 +327,16 @@ impl AdaptConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn learner_paced_needs_lockstep_adaptation_and_the_switch() {
+        let mut c = AdaptConfig::default();
+        assert!(!c.learner_paced(true, true));
+        c.lockstep_wait_for_learning = true;
+        assert!(c.learner_paced(true, true));
+        assert!(!c.learner_paced(false, true), "never in realtime mode");
+        assert!(!c.learner_paced(true, false), "not with --no-adapt");
+    }
 
     #[test]
     fn defaults_are_the_papers_constants() {
