@@ -5,10 +5,11 @@
 //!   `B ∈ R^{Cout × r}` zero, so a fresh refiner leaves the network's output unchanged (bit for
 //!   bit: `B·(A x)` is exactly zero and adding zero is exact).
 //! * Depthwise convolutions get a **per-channel scale-and-shift** `h = s ⊙ (W0 ∗ x + b0) + t`
-//!   (`s = 1`, `t = 0` initially), parameterised with a gain `g` ([`RefinerInit::scale_shift_gain`]):
-//!   the stored tensors `s̃`, `t̃` give `s = 1 + g·(s̃ − 1)`, `t = g·t̃`. Adam moves each stored
-//!   value by about the learning rate per step whatever the gradient's size, so `g` is the step
-//!   size of this refiner in the same way α / r is the LoRA's (g = 1: the plain affine). A depthwise kernel maps each channel to itself through a
+//!   (`s = 1`, `t = 0` initially), parameterised with a gain `g`
+//!   ([`RefinerInit::scale_shift_gain`]): the stored tensors `s̃`, `t̃` give `s = 1 + g·(s̃ − 1)`,
+//!   `t = g·t̃`. Adam moves each stored value by about the learning rate per step whatever the
+//!   gradient's size, so `g` is the step size of this refiner in the same way α / r is the
+//!   LoRA's (g = 1: the plain affine). A depthwise kernel maps each channel to itself through a
 //!   k×k filter: its weight is a `C × k²` stack of tiny filters, not a `d × k` linear map between
 //!   feature spaces, so a rank-r factorisation `B A` has no meaning there (with k² = 9 or 25 any
 //!   rank ≥ k² is full rank, and a low rank couples unrelated channels). A per-channel affine is
