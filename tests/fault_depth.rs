@@ -1,7 +1,12 @@
-//! `kill -9` of the depth service while it learns (7-Scenes, realtime, full system): the
-//! supervisor restarts it, the restarted service reloads the refiners it checkpointed and its
-//! learning continues from the checkpointed step (not from step 1), so what was learned
-//! survives the crash.
+//! `kill -9` of the depth service while it learns (7-Scenes, full system): the supervisor
+//! restarts it, the restarted service reloads the refiners it checkpointed and its learning
+//! continues from the checkpointed step (not from step 1), so what was learned survives the
+//! crash.
+//!
+//! The run is learner-paced lockstep (`adapt.lockstep_wait_for_learning`): frames advance only
+//! as fast as the learner, so the first checkpoint (step 10) arrives after the same frames on
+//! an idle and on a loaded machine. A realtime run reaches step 10 only when the machine has
+//! spare CPU (on 2 busy cores it did not within 40 s), which made this test depend on load.
 
 use sol_integration_tests as it;
 use std::time::{Duration, Instant};
@@ -23,6 +28,14 @@ fn loss_steps(out: &std::path::Path) -> Vec<u64> {
         .collect()
 }
 
+/// Frames of the run. Learning starts at the keyframe of frame 61 and the first checkpoint
+/// (step 12) follows the keyframe of frame 82. The restarted learner's sample buffer starts
+/// empty (only the refiners and the step count are checkpointed) and steps once it holds a
+/// batch (4 keyframe pairs, frame 140), so 165 frames give it two keyframes of steps.
+const MAX_FRAMES: &str = "165";
+/// Longest wait for a step of the run; only a hung run reaches it.
+const HANG_CAP_S: u64 = 300;
+
 #[test]
 fn killed_depth_service_keeps_what_it_learned() {
     let tmp = tempfile::tempdir().unwrap();
@@ -32,31 +45,43 @@ fn killed_depth_service_keeps_what_it_learned() {
         &cfg_path,
         format!(
             "[run]\nshared_dir = {:?}\ndataset = \"data/7scenes-redkitchen\"\nout_dir = {:?}\n\
-             services = [\"camera\", \"depth\", \"slam\"]\nadapt = true\n",
+             services = [\"camera\", \"depth\", \"slam\"]\nadapt = true\n\
+             [adapt]\nlockstep_wait_for_learning = true\n",
             it::shared_dir().display().to_string(),
             out.display().to_string(),
         ),
     )
     .unwrap();
     let run_id = it::test_run_id("depth");
-    let mut run = it::SolRun::start(&cfg_path, &run_id, &["--max-frames", "1000"]);
+    let mut run = it::SolRun::start(
+        &cfg_path,
+        &run_id,
+        &["--mode", "lockstep", "--max-frames", MAX_FRAMES],
+    );
 
-    // Kill once the first periodic checkpoint (step 10) is on disk.
+    // Kill once the first periodic checkpoint (step 10) is on disk. The run cannot end before
+    // it (learner-paced), so the cap below only guards against a hung run.
     let t0 = Instant::now();
     let mut saved = None;
-    while t0.elapsed() < Duration::from_secs(40) {
+    while t0.elapsed() < Duration::from_secs(HANG_CAP_S) {
         if let Some(s) = checkpoint_step(&out) {
             saved = Some(s);
             break;
         }
+        if let Ok(Some(status)) = run.child.try_wait() {
+            panic!(
+                "the run ended ({status}) before the first refiner checkpoint: {}",
+                run.report()
+            );
+        }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let saved = saved.expect("no refiner checkpoint within 40 s");
+    let saved = saved.expect("no refiner checkpoint: the learner-paced run hung");
     assert!(saved >= 10, "first checkpoint at step {saved}");
     let pid = it::service_pid(&run_id, "depth").expect("depth service running");
     it::kill9(pid);
 
-    let code = run.wait(Duration::from_secs(60));
+    let code = run.wait(Duration::from_secs(HANG_CAP_S));
     assert_eq!(code, Some(0), "sol run should end normally");
     let report = run.report();
     assert_eq!(report["services"]["depth"]["restarts"], 1, "{report}");

@@ -54,6 +54,32 @@ fn seqs(log: &std::path::Path) -> Vec<u64> {
         .collect()
 }
 
+/// Frames the probe receives during `window`, with their arrival times; updates `newest`.
+fn arrivals_for(
+    probe: &mut sol_ipc::Subscriber<FrameHeader, u8>,
+    window: Duration,
+    newest: &mut u64,
+) -> Vec<(Instant, u64)> {
+    let mut arrivals = Vec::new();
+    let t = Instant::now();
+    while t.elapsed() < window {
+        if let Some(f) = probe.recv_timeout(Duration::from_millis(200)).unwrap() {
+            arrivals.push((Instant::now(), f.header().seq));
+            *newest = f.header().seq;
+        }
+    }
+    arrivals
+}
+
+/// Longest time between two arrivals.
+fn max_gap(arrivals: &[(Instant, u64)]) -> Duration {
+    arrivals
+        .windows(2)
+        .map(|w| w[1].0 - w[0].0)
+        .max()
+        .unwrap_or_default()
+}
+
 #[test]
 fn killed_subscriber_leaves_camera_at_pace() {
     if let Ok(run) = std::env::var(CHILD_RUN) {
@@ -69,9 +95,12 @@ fn killed_subscriber_leaves_camera_at_pace() {
         .unwrap();
     let (log1, log2) = (tmp.path().join("sub1.log"), tmp.path().join("sub2.log"));
     let mut sub1 = spawn_child(&run_id, &cfg_path, &log1);
-    let mut run = it::SolRun::start(&cfg_path, &run_id, &["--max-frames", "150"]);
+    let mut run = it::SolRun::start(&cfg_path, &run_id, &["--max-frames", "450"]);
 
-    // Phase 1: wait until the child subscriber has received frames, then SIGKILL it.
+    // Phase 1: wait until the child subscriber has received frames, then measure the camera's
+    // pace for a second with the subscriber alive: the reference the pace after the kill is
+    // compared with, measured under the same machine load (a fixed frame count per second
+    // failed whenever the 2 cores were busy).
     let mut newest = 0;
     let t0 = Instant::now();
     while seqs(&log1).len() < 15 {
@@ -83,31 +112,28 @@ fn killed_subscriber_leaves_camera_at_pace() {
             newest = f.header().seq;
         }
     }
+    let before = arrivals_for(&mut probe, Duration::from_secs(1), &mut newest);
     sub1.kill().unwrap();
     sub1.wait().unwrap();
 
-    // Phase 2: the camera keeps its 30 Hz pace for a second with the dead subscriber.
-    let mut arrivals = Vec::new();
-    let t1 = Instant::now();
-    while t1.elapsed() < Duration::from_secs(1) {
-        if let Some(f) = probe.recv_timeout(Duration::from_millis(200)).unwrap() {
-            arrivals.push((Instant::now(), f.header().seq));
-            newest = f.header().seq;
-        }
-    }
+    // Phase 2: the camera keeps its pace for a second with the dead subscriber: latest
+    // delivery never waits for a consumer, so the pace matches the one before the kill.
+    let after = arrivals_for(&mut probe, Duration::from_secs(1), &mut newest);
     assert!(
-        arrivals.len() >= 20,
-        "camera slowed down after the kill: {} frames in 1 s",
-        arrivals.len()
+        before.len() >= 5,
+        "the camera published only {} frames in the second before the kill",
+        before.len()
     );
-    let max_gap = arrivals
-        .windows(2)
-        .map(|w| w[1].0 - w[0].0)
-        .max()
-        .unwrap_or_default();
     assert!(
-        max_gap < Duration::from_millis(300),
-        "camera stalled {max_gap:?}"
+        after.len() * 10 >= before.len() * 6,
+        "camera slowed down after the kill: {} frames in 1 s, {} in the second before",
+        after.len(),
+        before.len()
+    );
+    let (gap_before, gap_after) = (max_gap(&before), max_gap(&after));
+    assert!(
+        gap_after < (gap_before * 3).max(Duration::from_millis(300)),
+        "camera stalled {gap_after:?} after the kill ({gap_before:?} before)"
     );
 
     // Phase 3: a restarted subscriber's first frame is the newest, not an old one.
@@ -129,7 +155,7 @@ fn killed_subscriber_leaves_camera_at_pace() {
     sub2.kill().unwrap();
     sub2.wait().unwrap();
 
-    assert_eq!(run.wait(Duration::from_secs(15)), Some(0));
+    assert_eq!(run.wait(Duration::from_secs(30)), Some(0));
     assert_eq!(run.report()["exit"]["reason"], "end_of_stream");
     drop(probe);
     drop(node);

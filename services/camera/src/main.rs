@@ -211,7 +211,15 @@ fn run(args: Args) -> anyhow::Result<()> {
         Some(c) => (c.width as usize, c.height as usize),
         None => (640, 480),
     };
-    let topt = TopicOptions::from_config(&cfg);
+    let mut topt = TopicOptions::from_config(&cfg);
+    if cfg.run.mode == RunMode::Lockstep {
+        // A lockstep consumer whose buffer stays full is busy (learning, waiting for depth)
+        // with copies of the current frame queued already: drop the new copy for it rather
+        // than block, or the camera stops heartbeating and a busy consumer and the camera wait
+        // for each other until the watchdog kills the camera. A dropped frame is re-published
+        // after `ipc.lockstep_resend_ms`, so nothing is lost.
+        topt.max_block = Some(Duration::from_millis(cfg.ipc.lockstep_resend_ms / 2));
+    }
     let frames = ctx
         .node
         .publisher::<FrameHeader, u8>(topics::FRAMES, &topt.with_max_slice_len(w * h * 3))?;
@@ -281,16 +289,20 @@ fn run(args: Args) -> anyhow::Result<()> {
         }
         last_published = Some(frame.seq);
         ctx.set_last_seq(frame.seq);
+        if let Some(gate) = gate.as_mut() {
+            if !await_acks(&mut ctx, gate, &ports, &frame, resend)? {
+                stopped = true;
+                break;
+            }
+        }
+        // Lockstep: the frame counts as done only once every consumer acknowledged it, so a
+        // camera killed while waiting re-publishes it after its restart instead of skipping
+        // it (a consumer that has it already acknowledges the copy without redoing it).
         ctx.save_state(&CameraState {
             run_id: run_id.clone(),
             last_published_seq: frame.seq,
             finished: false,
         })?;
-        if let Some(gate) = gate.as_mut() {
-            if !await_acks(&mut ctx, gate, &ports, &frame, resend)? {
-                stopped = true;
-            }
-        }
     }
     if !stopped {
         let last = last_published.unwrap_or(sol_messages::NO_SEQ);

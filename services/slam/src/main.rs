@@ -241,6 +241,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     };
     let depth_timeout = Duration::from_millis(depth_timeout_ms);
     let mut breaks_seen = 0;
+    let mut warned_empty_depth = false;
     // Newest frame tracked by this instance. In lockstep the camera re-publishes a frame whose
     // acks are late (`ipc.lockstep_resend_ms`, e.g. while the depth service waits for learning);
     // a frame tracked already is acknowledged again, not tracked (and written) a second time —
@@ -275,9 +276,12 @@ fn run(args: Args) -> anyhow::Result<()> {
             let deadline = Instant::now() + depth_timeout;
             while Instant::now() < deadline && ctx.running() {
                 if let Some(d) = ports.depth.recv_timeout(ctx.poll_interval())? {
-                    let found = d.header().frame_seq == hdr.seq;
+                    let seq = d.header().frame_seq;
                     ring.push(d.header(), d.payload());
-                    if found {
+                    // Depth comes in frame order: a later frame's map means this frame's was
+                    // lost (e.g. its depth service was killed before publishing it), so waiting
+                    // longer cannot help.
+                    if seq >= hdr.seq {
                         break;
                     }
                 }
@@ -312,6 +316,17 @@ fn run(args: Args) -> anyhow::Result<()> {
                     mask.extend_from_slice(l.payload());
                     use_mask = true;
                 }
+            }
+        }
+        if tracker.needs_depth() && depth_view.as_ref().is_some_and(|d| !d.has_valid()) {
+            // A map without one valid value cannot initialise; report.json's outcome says so.
+            ctx.stats.add("frames_depth_empty", 1);
+            if !warned_empty_depth {
+                warned_empty_depth = true;
+                tracing::warn!(
+                    seq = hdr.seq,
+                    "depth map has no valid value; cannot initialise"
+                );
             }
         }
         let r = tracker.track(

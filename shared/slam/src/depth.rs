@@ -39,6 +39,13 @@ impl<'a> DepthView<'a> {
         self.height
     }
 
+    /// True when at least one sample is a valid depth (finite and positive). Stops at the first
+    /// one, so it is cheap on a normal map; used to tell an empty (all-zero) map from a scene
+    /// the tracker cannot use.
+    pub fn has_valid(&self) -> bool {
+        self.data.iter().any(|d| d.is_finite() && *d > 0.0)
+    }
+
     /// Depth at image pixel (u, v) of an image `img_w × img_h`; `None` if invalid or outside.
     #[inline]
     pub fn at(&self, u: f32, v: f32, img_w: usize, img_h: usize) -> Option<f32> {
@@ -71,5 +78,8 @@ mod tests {
         assert_eq!(d.at(0.0, 3.0, 8, 4), None); // sample (0,1) is NaN
         assert_eq!(d.at(-3.0, 0.0, 8, 4), None);
         assert!(DepthView::new(&data, 3, 3).is_err());
+        assert!(d.has_valid());
+        let empty = [0.0f32, f32::NAN, -1.0, 0.0];
+        assert!(!DepthView::new(&empty, 2, 2).unwrap().has_valid());
     }
 }

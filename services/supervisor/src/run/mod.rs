@@ -4,6 +4,7 @@
 
 mod children;
 mod learning;
+mod outcome;
 mod report;
 
 use anyhow::Context;
@@ -96,7 +97,9 @@ impl Ports {
 }
 
 /// Runs `sol run`; the exit code is 0 at end of stream, 128+signal when interrupted, 2 for
-/// bad input, 1 when a service failed beyond its restart limit.
+/// bad input, 1 when a service failed beyond its restart limit, 3 when the run reached the end
+/// of its stream but produced nothing useful (no pose at all, e.g. a sequence whose depth is
+/// all zero).
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     init_tracing();
     install_signal_handlers();
@@ -175,8 +178,21 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         tracing::warn!(error = %e, "cleanup failed");
         (0, 0)
     });
+    let stats = report::read_stats(&out_dir);
+    let slam_ran = procs.iter().any(|p| p.kind == ServiceKind::Slam);
+    let outcome = outcome::assess(&stats, slam_ran);
+    let useless = outcome.as_ref().and_then(|o| o.useless.clone());
+    for w in outcome.iter().flat_map(|o| &o.warnings) {
+        tracing::warn!("{w}");
+    }
     let (reason, detail, code) = match &end {
-        RunEnd::EndOfStream => ("end_of_stream", String::new(), 0u8),
+        RunEnd::EndOfStream => match useless {
+            Some(why) => {
+                tracing::error!("the run produced nothing useful: {why}");
+                ("no_output", why, 3)
+            }
+            None => ("end_of_stream", String::new(), 0u8),
+        },
         RunEnd::Signal(s) => (
             "signal",
             format!("signal {s}"),
@@ -196,7 +212,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         cleanup,
         learning: learning_summary,
     };
-    let report = report::build(&summary, &report::read_stats(&out_dir));
+    let mut report = report::build(&summary, &stats);
+    if let (Some(o), Some(obj)) = (&outcome, report.as_object_mut()) {
+        obj.insert("outcome".to_string(), o.to_json());
+    }
     let path = out_dir.join("report.json");
     sol_ipc::service::write_json_atomic(&path, &report)?;
     tracing::info!(report = %path.display(), reason, "run finished");
