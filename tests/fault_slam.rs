@@ -1,7 +1,10 @@
-//! `kill -9` of the SLAM service mid-run (RGB-D mode, realtime): the supervisor restarts it,
+//! `kill -9` of the SLAM service mid-run (RGB-D mode, lockstep): the supervisor restarts it,
 //! every trajectory line written before the kill is still there, unchanged, and the restarted
 //! service continues the trajectory from its last pose (not from the origin), so the whole
 //! trajectory still fits the ground truth.
+//!
+//! Lockstep, so the test does not depend on machine load: in realtime a busy machine drops
+//! frames, and on 2 loaded cores the SLAM did not write 100 poses of 200 frames in 30 s.
 
 use sol_integration_tests as it;
 use std::time::{Duration, Instant};
@@ -67,6 +70,9 @@ fn ate_se3(est: &std::path::Path) -> f64 {
     eval["ate_rmse_m"].as_f64().expect("ate_rmse_m")
 }
 
+/// Longest wait for a step of the run; only a hung run reaches it.
+const HANG_CAP_S: u64 = 180;
+
 #[test]
 fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
     let tmp = tempfile::tempdir().unwrap();
@@ -80,7 +86,12 @@ fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
     let mut run = it::SolRun::start(
         &cfg_path,
         &run_id,
-        &["--max-frames", &max_frames.to_string()],
+        &[
+            "--mode",
+            "lockstep",
+            "--max-frames",
+            &max_frames.to_string(),
+        ],
     );
     let traj = run.out.join("trajectory.tum");
 
@@ -88,7 +99,7 @@ fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
     // first frame, so a restart from the origin would be plain to see.
     let mut before = String::new();
     let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(30) {
+    while t0.elapsed() < Duration::from_secs(HANG_CAP_S) {
         let text = std::fs::read_to_string(&traj).unwrap_or_default();
         if parse_tum(complete_lines(&text)).len() >= 100 {
             before = complete_lines(&text).to_string();
@@ -99,8 +110,14 @@ fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
     assert!(!before.is_empty(), "the SLAM never wrote 100 poses");
     let pid = it::service_pid(&run_id, "slam").expect("slam running");
     it::kill9(pid);
+    // What the killed instance wrote (its restart comes 100 ms later at the earliest).
+    std::thread::sleep(Duration::from_millis(20));
+    let at_kill = parse_tum(complete_lines(
+        &std::fs::read_to_string(&traj).unwrap_or_default(),
+    ))
+    .len();
 
-    let code = run.wait(Duration::from_secs(40));
+    let code = run.wait(Duration::from_secs(HANG_CAP_S));
     assert_eq!(code, Some(0), "sol run should end normally");
     let report = run.report();
     assert_eq!(report["services"]["slam"]["restarts"], 1, "{report}");
@@ -124,12 +141,9 @@ fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
         "timestamps strictly increase (no frame written twice after the restart)"
     );
 
-    // Find the restart: the largest gap in time after the kill point.
-    let (gap_at, _) = poses[n_before - 1..]
-        .windows(2)
-        .enumerate()
-        .map(|(i, w)| (n_before - 1 + i, w[1].t - w[0].t))
-        .fold((n_before - 1, 0.0), |b, x| if x.1 > b.1 { x } else { b });
+    // The restart: the last pose of the killed instance and the first of the new one. In
+    // lockstep no frame is skipped, so the camera moved one frame between the two.
+    let gap_at = at_kill - 1;
     let (last, next) = (poses[gap_at], poses[gap_at + 1]);
     let first = poses[0];
     let jump = dist(&last.p, &next.p);
@@ -150,9 +164,9 @@ fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
     );
 
     // Tracking after the restart is as good as before it. The map dies with the process, so
-    // the new map starts at the last pose written and the camera's motion during the outage
-    // (~0.3 s, a few cm) stays in the trajectory as an offset; each side is therefore scored
-    // with its own SE(3) alignment.
+    // the new map starts at the last pose written and the camera's motion between the two
+    // frames stays in the trajectory as an offset; each side is therefore scored with its own
+    // SE(3) alignment.
     let lines: Vec<&str> = after_text
         .lines()
         .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
@@ -169,7 +183,7 @@ fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
             ate * 100.0,
             part.len()
         );
-        // A fault test, not an accuracy test: realtime mode drops frames while the SLAM is busy.
+        // A fault test, not an accuracy test.
         assert!(ate < 0.08, "ATE(SE3) {name} the restart {ate:.3} m");
     }
 
