@@ -7,7 +7,9 @@
 //! `T ← exp(ξ)·T` with the twist order (ρ, φ) of [`sol_geometry::se3`]. Keypoint pixels are
 //! assumed undistorted (the datasets used are rectified).
 
+pub mod epnp;
 pub mod local_ba;
+pub mod pnp;
 pub mod pose;
 pub mod robust;
 
