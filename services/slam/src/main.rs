@@ -31,7 +31,7 @@ use sol_messages::{
     PoseMsg, ServiceKind, TrackingState as MsgState,
 };
 use sol_slam::features::{rgb_to_gray, GrayImageView};
-use sol_slam::{DepthView, KeyframeEvent, Tracker, TrackingState};
+use sol_slam::{DepthView, KeyframeEvent, TrackCounters, TrackResult, Tracker, TrackingState};
 use std::collections::VecDeque;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -115,13 +115,31 @@ fn empty_map() -> DepthMap {
     }
 }
 
-fn msg_state(s: TrackingState) -> MsgState {
-    match s {
+/// The published state: a pose from a recovery (relocalisation, bridged map) is `Recovering`.
+fn msg_state(r: &TrackResult) -> MsgState {
+    if r.pose.is_some() && r.quality.source.is_recovery() {
+        return MsgState::Recovering;
+    }
+    match r.state {
         TrackingState::NotInitialised => MsgState::NotInitialised,
         TrackingState::Ok => MsgState::Ok,
         TrackingState::RecentlyLost => MsgState::RecentlyLost,
         TrackingState::Lost => MsgState::Lost,
     }
+}
+
+/// Adds the tracker's new losses / relocalisations / maps since the last call to the stats
+/// (summed into report.json's `tracking` section by the supervisor).
+fn count_recoveries(ctx: &mut ServiceContext, seen: &mut TrackCounters, now: TrackCounters) {
+    ctx.stats.add("tracking_losses", now.losses - seen.losses);
+    ctx.stats.add(
+        "relocalisations",
+        now.relocalisations - seen.relocalisations,
+    );
+    ctx.stats.add("new_maps", now.new_maps - seen.new_maps);
+    ctx.stats
+        .add("bridged_maps", now.bridged_maps - seen.bridged_maps);
+    *seen = now;
 }
 
 fn pose_3x4(p: &nalgebra::Isometry3<f64>) -> [f64; 12] {
@@ -150,7 +168,13 @@ fn publish_keyframe(
         publish_ns: 0,
         origin: 0,
         n_matches: ev.matches.len() as u32,
-        ..*loan.header_mut()
+        state: if ev.quality.source.is_recovery() {
+            MsgState::Recovering
+        } else {
+            MsgState::Ok
+        },
+        inliers: ev.quality.inliers as u32,
+        reproj_rmse_px: ev.quality.rmse_px as f32,
     };
     let matches: Vec<FeatureMatch> = ev
         .matches
@@ -241,6 +265,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     };
     let depth_timeout = Duration::from_millis(depth_timeout_ms);
     let mut breaks_seen = 0;
+    let mut counters_seen = TrackCounters::default();
     // Newest frame tracked by this instance. In lockstep the camera re-publishes a frame whose
     // acks are late (`ipc.lockstep_resend_ms`, e.g. while the depth service waits for learning);
     // a frame tracked already is acknowledged again, not tracked (and written) a second time —
@@ -333,9 +358,12 @@ fn run(args: Args) -> anyhow::Result<()> {
             camera_to_world: pose,
             publish_ns: 0,
             origin: 0,
-            state: msg_state(r.state),
+            state: msg_state(&r),
+            inliers: r.quality.inliers as u32,
+            reproj_rmse_px: r.quality.rmse_px as f32,
             reserved: 0,
         })?;
+        count_recoveries(&mut ctx, &mut counters_seen, tracker.counters());
         writer.write(hdr.seq, hdr.dataset_time_s, r.pose.as_ref())?;
         if let Some(ev) = &r.keyframe_event {
             publish_keyframe(&ports.keyframes, ev)?;

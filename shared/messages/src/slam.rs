@@ -15,8 +15,18 @@ pub enum TrackingState {
     Ok = 1,
     /// Lost for a few frames, relocalising.
     RecentlyLost = 2,
-    /// Lost.
+    /// Lost: the map was dropped.
     Lost = 3,
+    /// Tracked, but the pose came from a recovery (relocalisation, or a new map bridged to the
+    /// old one by PnP): valid, less trustworthy than `Ok`.
+    Recovering = 4,
+}
+
+impl TrackingState {
+    /// True when the frame has a pose (`Ok` or `Recovering`).
+    pub fn has_pose(self) -> bool {
+        matches!(self, Self::Ok | Self::Recovering)
+    }
 }
 
 /// Estimated camera pose of one frame (fixed size, no payload).
@@ -36,6 +46,10 @@ pub struct PoseMsg {
     pub origin: u64,
     /// Tracking state for this frame.
     pub state: TrackingState,
+    /// Inlier map points of the final pose optimisation (0 without a pose).
+    pub inliers: u32,
+    /// Reprojection RMSE of those inliers, level-0 pixels (0 without a pose).
+    pub reproj_rmse_px: f32,
     /// Explicit padding, keep 0.
     pub reserved: u32,
 }
@@ -50,6 +64,8 @@ impl Default for PoseMsg {
             publish_ns: 0,
             origin: 0,
             state: TrackingState::NotInitialised,
+            inliers: 0,
+            reproj_rmse_px: 0.0,
             reserved: 0,
         }
     }
@@ -95,8 +111,13 @@ pub struct KeyframeHeader {
     pub origin: u64,
     /// Number of matches in the payload.
     pub n_matches: u32,
-    /// Explicit padding, keep 0.
-    pub reserved: u32,
+    /// Tracking state of the keyframe's frame (`Recovering`: its pose came from a recovery; a
+    /// learner may refuse it as supervision).
+    pub state: TrackingState,
+    /// Inliers of the keyframe's pose.
+    pub inliers: u32,
+    /// Reprojection RMSE of those inliers, level-0 pixels.
+    pub reproj_rmse_px: f32,
 }
 impl_header!(KeyframeHeader, keyframe_seq);
 
@@ -111,7 +132,9 @@ impl Default for KeyframeHeader {
             publish_ns: 0,
             origin: 0,
             n_matches: 0,
-            reserved: 0,
+            state: TrackingState::NotInitialised,
+            inliers: 0,
+            reproj_rmse_px: 0.0,
         }
     }
 }
@@ -154,12 +177,33 @@ mod tests {
     #[test]
     fn layouts_have_no_implicit_padding() {
         assert_eq!(size_of::<TrackingState>(), 4);
-        assert_eq!(size_of::<PoseMsg>(), 8 * 2 + 96 + 16 + 8);
+        assert_eq!(size_of::<PoseMsg>(), 8 * 2 + 96 + 16 + 16);
         assert_eq!(offset_of!(PoseMsg, state), 128);
+        assert_eq!(offset_of!(PoseMsg, inliers), 132);
+        assert_eq!(offset_of!(PoseMsg, reproj_rmse_px), 136);
+        assert_eq!(offset_of!(PoseMsg, reserved), 140);
         assert_eq!(size_of::<FeatureMatch>(), 24);
-        assert_eq!(size_of::<KeyframeHeader>(), 32 + 96 + 16 + 8);
-        assert_eq!(offset_of!(KeyframeHeader, reserved), 148);
+        assert_eq!(size_of::<KeyframeHeader>(), 32 + 96 + 16 + 16);
+        assert_eq!(offset_of!(KeyframeHeader, n_matches), 144);
+        assert_eq!(offset_of!(KeyframeHeader, state), 148);
+        assert_eq!(offset_of!(KeyframeHeader, inliers), 152);
+        assert_eq!(offset_of!(KeyframeHeader, reproj_rmse_px), 156);
         assert_eq!(size_of::<LossReport>(), 88);
+    }
+
+    #[test]
+    fn only_ok_and_recovering_have_a_pose() {
+        assert!(TrackingState::Ok.has_pose());
+        assert!(TrackingState::Recovering.has_pose());
+        for s in [
+            TrackingState::NotInitialised,
+            TrackingState::RecentlyLost,
+            TrackingState::Lost,
+        ] {
+            assert!(!s.has_pose());
+        }
+        let d = PoseMsg::default();
+        assert_eq!((d.inliers, d.reproj_rmse_px, d.reserved), (0, 0.0, 0));
     }
 
     #[test]

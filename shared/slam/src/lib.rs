@@ -18,5 +18,6 @@ pub mod tracking;
 pub use depth::DepthView;
 pub use error::SlamError;
 pub use tracking::{
-    KeyframeEvent, KeyframeMatch, TrackBreak, TrackResult, Tracker, TrackerParams, TrackingState,
+    KeyframeEvent, KeyframeMatch, PoseSource, TrackBreak, TrackCounters, TrackQuality, TrackResult,
+    Tracker, TrackerParams, TrackingState,
 };

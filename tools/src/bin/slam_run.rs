@@ -44,6 +44,10 @@ struct Args {
     /// Process at most this many frames.
     #[arg(long)]
     frames: Option<u64>,
+    /// Use every Nth frame of the dataset (frames whose sequence number is a multiple of N):
+    /// N times the motion between tracked frames.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    stride: u64,
     /// Output trajectory (TUM format); a `.kitti` sibling is written for KITTI sources.
     #[arg(long, default_value = "out/slam_run.tum")]
     out: PathBuf,
@@ -82,7 +86,7 @@ struct Args {
     /// how sensitive a result is.
     #[arg(long)]
     dataset_gray: bool,
-    /// Per-frame log: `seq inliers keyframe tracking_ms` per line.
+    /// Per-frame log: `seq inliers keyframe tracking_ms pose_source rmse_px` per line.
     #[arg(long)]
     frame_log: Option<PathBuf>,
     /// Keyframes taken into the local map tracked each frame.
@@ -109,6 +113,7 @@ struct RunOutput {
     lost: usize,
     breaks: usize,
     keyframes: usize,
+    counters: sol_slam::TrackCounters,
 }
 
 fn corrupt(src: &[f32], dst: &mut Vec<f32>, args: &Args, noise: &Normal<f32>, seq: u64) {
@@ -177,6 +182,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         lost: 0,
         breaks: 0,
         keyframes: 0,
+        counters: Default::default(),
     };
     let limit = args.frames.unwrap_or(u64::MAX);
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -197,6 +203,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
                 continue;
             }
             Err(e) => return Err(e.into()),
+        }
+        if frame.seq % args.stride != 0 {
+            continue;
         }
         let (w, h) = (frame.width as usize, frame.height as usize);
         let image = match frame.format {
@@ -239,11 +248,13 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         if let Some(log) = frame_log.as_mut() {
             writeln!(
                 log,
-                "{} {} {} {:.3}",
+                "{} {} {} {:.3} {:?} {:.2}",
                 frame.seq,
                 r.inliers,
                 u8::from(r.keyframe_event.is_some()),
-                r.tracking_s * 1e3
+                r.tracking_s * 1e3,
+                r.quality.source,
+                r.quality.rmse_px
             )?;
         }
         if r.keyframe_event.is_some() {
@@ -271,6 +282,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     file.flush()?;
     tracker.wait_for_mapping()?;
     out.breaks = tracker.breaks().len();
+    out.counters = tracker.counters();
     if src.info().kind == sol_datasets::DatasetKind::KittiOdometry {
         // One row per frame (KITTI rows have no timestamp): a frame without a pose keeps its row.
         let mut text = String::new();
@@ -303,6 +315,11 @@ fn main() -> Result<()> {
         out.breaks,
         out.keyframes
     );
+    let c = out.counters;
+    println!(
+        "stride {} losses {} relocalisations {} new-maps {} bridged {} frames-without-pose {}",
+        args.stride, c.losses, c.relocalisations, c.new_maps, c.bridged_maps, c.frames_without_pose
+    );
     println!(
         "tracking ms: median {:.2} p90 {:.2} p99 {:.2} max {:.2} mean {:.2}",
         percentile(&t, 0.5),
@@ -327,8 +344,13 @@ fn main() -> Result<()> {
                 &opts,
             ) {
                 Ok(r) => println!(
-                    "ATE {:?}: rmse {:.4} m (matched {}, scale {:.4})",
-                    alignment, r.ate_rmse_m, r.matched, r.scale
+                    "ATE {:?}: rmse {:.4} m (matched {}, scale {:.4}) RPE rot {:.3} deg trans {:.4} m",
+                    alignment,
+                    r.ate_rmse_m,
+                    r.matched,
+                    r.scale,
+                    r.rpe_rot_rmse_deg,
+                    r.rpe_trans_rmse_m
                 ),
                 Err(e) => println!("ATE {alignment:?}: {e}"),
             }

@@ -91,6 +91,7 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
     }
     let cam = services.get("camera").and_then(|c| c.get("counters"));
     let counter = |k: &str| cam.and_then(|c| c.get(k)).cloned().unwrap_or(json!(0));
+    let tracking = tracking_summary(services.get("slam").and_then(|c| c.get("counters")));
     json!({
         "run_id": s.run_id,
         "config_file": s.config_file.display().to_string(),
@@ -104,9 +105,57 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
             "published": counter("frames_published"),
             "skipped": counter("frames_skipped"),
         },
+        "tracking": tracking,
         "services": services,
         "latency_us": latency,
         "learning": s.learning,
         "ipc_cleanup": { "dead_nodes_cleaned": s.cleanup.0, "files_removed": s.cleanup.1 },
     })
+}
+
+/// The SLAM service's tracking counters summed over its instances: frames tracked and without
+/// pose, losses (a tracked frame followed by a failed one), relocalisations, new maps after a
+/// loss and how many of them were bridged to the old trajectory by PnP.
+fn tracking_summary(slam_counters: Option<&Value>) -> Value {
+    let get = |k: &str| {
+        slam_counters
+            .and_then(|c| c.get(k))
+            .and_then(Value::as_u64)
+            .unwrap_or(0)
+    };
+    json!({
+        "frames_tracked": get("frames_tracked"),
+        "frames_without_pose": get("frames_without_pose"),
+        "losses": get("tracking_losses"),
+        "relocalisations": get("relocalisations"),
+        "new_maps": get("new_maps"),
+        "bridged_maps": get("bridged_maps"),
+        "trajectory_breaks": get("trajectory_breaks"),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracking_summary_reads_the_slam_counters() {
+        let c = json!({
+            "frames_tracked": 100,
+            "frames_without_pose": 4,
+            "tracking_losses": 2,
+            "relocalisations": 1,
+            "new_maps": 1,
+            "bridged_maps": 1,
+            "trajectory_breaks": 1,
+        });
+        let t = tracking_summary(Some(&c));
+        assert_eq!(t["frames_without_pose"], 4);
+        assert_eq!(t["losses"], 2);
+        assert_eq!(t["relocalisations"], 1);
+        assert_eq!(t["bridged_maps"], 1);
+        let empty = tracking_summary(None);
+        assert_eq!(empty["losses"], 0);
+        assert_eq!(empty["frames_tracked"], 0);
+    }
 }

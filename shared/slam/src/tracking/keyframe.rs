@@ -38,6 +38,9 @@ pub struct KeyframeEvent {
     pub t_kf_from_neighbour: Isometry3<f64>,
     /// Matched features.
     pub matches: Vec<KeyframeMatch>,
+    /// Tracking quality of the keyframe's frame (a learner may refuse recovery poses or poses
+    /// on few inliers as supervision).
+    pub quality: super::TrackQuality,
 }
 
 impl Tracker {
@@ -209,6 +212,7 @@ pub fn keyframe_event(map: &Map, id: KeyFrameId, min_parallax_deg: f32) -> Optio
         neighbour_time_s: nb.timestamp,
         t_kf_from_neighbour: kf.pose_cw * nb.pose_cw.inverse(),
         matches,
+        quality: super::TrackQuality::default(),
     })
 }
 

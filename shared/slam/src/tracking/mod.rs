@@ -23,18 +23,26 @@ pub mod keyframe;
 pub mod local_map;
 pub mod motion;
 pub mod params;
+pub mod quality;
+pub mod relocalise;
+pub mod verify;
 
 pub use frame::Frame;
 pub use keyframe::{KeyframeEvent, KeyframeMatch};
 pub use params::TrackerParams;
+pub use quality::{PoseSource, TrackCounters, TrackQuality};
 
 use crate::depth::DepthView;
 use crate::error::SlamError;
-use crate::features::{GrayImageView, MatchScratch, OrbExtractor, ProjectionQuery};
-use crate::map::{KeyFrameId, Map};
+use crate::features::ProjectionQuery;
+use crate::features::{Features, GrayImageView, Match, MatchScratch, OrbExtractor};
+use crate::map::{KeyFrameId, Map, MapPointId};
 use crate::mapping::LocalMapper;
 use crate::optim::normalized;
+use crate::optim::pnp::PnpScratch;
+use crate::optim::pose::PoseObservation;
 use nalgebra::Isometry3;
+use relocalise::Anchor;
 use sol_geometry::PinholeCamera;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
@@ -67,6 +75,8 @@ pub struct TrackResult {
     pub initialised: bool,
     /// Inlier map points of the final pose optimisation.
     pub inliers: usize,
+    /// Where the pose came from and how well it fits (source `None` without a pose).
+    pub quality: TrackQuality,
     /// Time spent in tracking (extraction to keyframe decision), seconds.
     pub tracking_s: f64,
 }
@@ -108,6 +118,24 @@ pub struct Tracker {
     pub(crate) point_stamp: Vec<u64>,
     pub(crate) local_points: Vec<usize>,
     pub(crate) local_kfs: Vec<KeyFrameId>,
+    /// Scratch of the pose optimisations and PnP: observations, their keypoints, outliers.
+    pub(crate) obs: Vec<PoseObservation>,
+    pub(crate) obs_kp: Vec<usize>,
+    pub(crate) obs_out: Vec<bool>,
+    pub(crate) pnp_scratch: PnpScratch,
+    pub(crate) bf_matches: Vec<Match>,
+    /// Map-point features of the keyframe being matched, and their points.
+    pub(crate) train: Features,
+    pub(crate) train_point: Vec<MapPointId>,
+    pub(crate) reloc_kfs: Vec<KeyFrameId>,
+    pub(crate) ratios: Vec<f64>,
+    /// Reprojection RMSE (px) of the last pose optimisation.
+    pub(crate) pose_rmse_px: f64,
+    /// The last tracked frame (for the bridge after a loss).
+    pub(crate) anchor: Anchor,
+    pub(crate) counters: TrackCounters,
+    /// The pose candidate kept while a second stage is tried (see [`verify`]).
+    pub(crate) saved: verify::Candidate,
 }
 
 impl Tracker {
@@ -148,6 +176,19 @@ impl Tracker {
             point_stamp: Vec::new(),
             local_points: Vec::new(),
             local_kfs: Vec::new(),
+            obs: Vec::new(),
+            obs_kp: Vec::new(),
+            obs_out: Vec::new(),
+            pnp_scratch: PnpScratch::default(),
+            bf_matches: Vec::new(),
+            train: Features::default(),
+            train_point: Vec::new(),
+            reloc_kfs: Vec::new(),
+            ratios: Vec::new(),
+            pose_rmse_px: 0.0,
+            anchor: Anchor::default(),
+            counters: TrackCounters::default(),
+            saved: verify::Candidate::default(),
             params,
         })
     }
@@ -175,6 +216,11 @@ impl Tracker {
     /// Trajectory breaks so far (each a loss followed by a new map).
     pub fn breaks(&self) -> &[TrackBreak] {
         &self.breaks
+    }
+
+    /// Counts of frames without pose, losses, relocalisations and new maps so far.
+    pub fn counters(&self) -> TrackCounters {
+        self.counters
     }
 
     /// The shared map (locked by the tracker during `track` and by local mapping).
@@ -224,23 +270,23 @@ impl Tracker {
             keyframe_event: None,
             initialised: false,
             inliers: 0,
+            quality: TrackQuality::default(),
             tracking_s: 0.0,
         };
         match self.state {
             TrackingState::NotInitialised | TrackingState::Lost => {
-                if self.initialise()? {
-                    result.initialised = true;
-                    result.inliers = self.current.n_tracked();
-                    result.pose = Some(self.current.pose_cw.inverse());
-                }
+                self.start_map(&mut result)?;
             }
             TrackingState::Ok | TrackingState::RecentlyLost => {
                 self.track_frame(&mut result)?;
             }
         }
         result.state = self.state;
+        self.counters.frames += 1;
         if result.pose.is_some() {
             self.last_ok = Some((seq, self.current.pose_cw));
+        } else {
+            self.counters.frames_without_pose += 1;
         }
         std::mem::swap(&mut self.current, &mut self.last);
         result.tracking_s = t0.elapsed().as_secs_f64();
@@ -250,23 +296,19 @@ impl Tracker {
         Ok(result)
     }
 
-    /// Ok / RecentlyLost: motion model or reference keyframe, then the local map.
+    /// Ok / RecentlyLost: the cascade (motion model → reference keyframe → relocalisation),
+    /// then the local map.
     fn track_frame(&mut self, result: &mut TrackResult) -> Result<(), SlamError> {
         let map_arc = self.map.clone();
         let mut map = Self::lock_map(&map_arc)?;
-        let mut ok = false;
-        if self.state == TrackingState::Ok && self.velocity.is_some() {
-            ok = self.track_motion_model(&map);
-        }
-        if !ok {
-            ok = self.track_reference_keyframe(&map);
-        }
-        let mut inliers = 0;
+        let (source, inliers) = self.locate(&mut map);
+        let needed = self.needed_inliers(source);
+        let ok = source != PoseSource::None && inliers >= needed;
         if ok {
-            inliers = self.track_local_map(&mut map);
-            ok = inliers >= self.params.min_local_map_inliers;
-        }
-        if ok {
+            if source == PoseSource::Relocalised {
+                self.counters.relocalisations += 1;
+                tracing::info!(seq = self.current.seq, inliers, "relocalised");
+            }
             self.state = TrackingState::Ok;
             self.failed_frames = 0;
             self.velocity = Some(normalized(
@@ -274,10 +316,23 @@ impl Tracker {
             ));
             result.pose = Some(self.current.pose_cw.inverse());
             result.inliers = inliers;
+            result.quality = TrackQuality {
+                source,
+                inliers,
+                rmse_px: self.pose_rmse_px,
+            };
             if self.need_new_keyframe(&map, inliers) {
-                result.keyframe_event = self.create_keyframe(&mut map);
+                let quality = result.quality;
+                result.keyframe_event = self.create_keyframe(&mut map).map(|mut e| {
+                    e.quality = quality;
+                    e
+                });
             }
+            self.update_anchor(&map);
             return Ok(());
+        }
+        if self.state == TrackingState::Ok {
+            self.counters.losses += 1;
         }
         self.failed_frames += 1;
         self.velocity = None;
@@ -293,10 +348,26 @@ impl Tracker {
         drop(map);
         self.lose_map()?;
         // Start again right away when this frame has depth.
-        if self.initialise()? {
-            result.initialised = true;
-            result.pose = Some(self.current.pose_cw.inverse());
-        }
+        self.start_map(result)
+    }
+
+    /// NotInitialised / Lost: a new map from this frame if it has depth.
+    fn start_map(&mut self, result: &mut TrackResult) -> Result<(), SlamError> {
+        let Some(source) = self.initialise()? else {
+            return Ok(());
+        };
+        result.initialised = true;
+        result.inliers = self.current.n_tracked();
+        result.pose = Some(self.current.pose_cw.inverse());
+        result.quality = TrackQuality {
+            source,
+            inliers: result.inliers,
+            rmse_px: if source == PoseSource::Bridged {
+                self.pose_rmse_px
+            } else {
+                0.0
+            },
+        };
         Ok(())
     }
 

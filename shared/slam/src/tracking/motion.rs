@@ -2,9 +2,10 @@
 //! motion-only BA wrapper.
 
 use super::Tracker;
-use crate::features::{match_brute_force, match_by_projection, BruteForceSearch, Features};
+use crate::features::{match_brute_force, match_by_projection, BruteForceSearch};
 use crate::features::{ProjectionQuery, ProjectionSearch};
-use crate::map::Map;
+use crate::map::{KeyFrameId, Map};
+use crate::optim::pnp::{reprojection_rmse, solve_pnp_ransac, PnpParams, PnpResult};
 use crate::optim::pose::{optimize_pose, PoseObservation, PoseOptimParams};
 use nalgebra::Vector2;
 
@@ -15,6 +16,8 @@ const MOTION_MIN_MATCHES: usize = 20;
 const MIN_INLIERS: usize = 10;
 /// Minimum descriptor matches against the reference keyframe (ORB-SLAM: 15).
 const REFERENCE_MIN_MATCHES: usize = 15;
+/// Fewest inliers of a RANSAC PnP pose (after its refinement) in tracking and relocalisation.
+pub(crate) const PNP_MIN_INLIERS: usize = 15;
 
 impl Tracker {
     /// Predicts the pose with the constant-velocity model, projects the last frame's map points
@@ -102,56 +105,97 @@ impl Tracker {
     }
 
     /// Matches the current frame's descriptors against the reference keyframe's map-point
-    /// features, starting from the last pose. Returns false when too few inliers remain.
+    /// features, seeds the pose by RANSAC PnP on those matches (falling back to the last pose
+    /// when PnP finds no consensus) and optimises. Returns false when too few inliers remain.
     pub(crate) fn track_reference_keyframe(&mut self, map: &Map) -> bool {
-        let Some(kf) = self.reference_kf.and_then(|k| map.keyframe(k)) else {
+        let Some(kf) = self.reference_kf else {
             return false;
         };
-        let mut train = Features::default();
-        let mut train_point = Vec::new();
-        for (i, mp) in kf.map_points.iter().enumerate() {
-            if let Some(p) = mp.filter(|p| map.point(*p).is_some()) {
-                train.keypoints.push(kf.keypoints[i]);
-                train.descriptors.push(kf.descriptors[i]);
-                train_point.push(p);
-            }
-        }
-        let mut search = BruteForceSearch::from_params(&self.params.orb.matching);
-        search.check_orientation = true;
-        let mut matches = Vec::new();
-        match_brute_force(
-            &self.current.features,
-            &train,
-            &search,
-            &mut self.scratch,
-            &mut matches,
-        );
-        for m in self.current.map_points.iter_mut() {
-            *m = None;
-        }
-        if matches.len() < REFERENCE_MIN_MATCHES {
+        let ratio = self.params.orb.matching.brute_force_ratio;
+        if self.match_keyframe(map, kf, ratio) < REFERENCE_MIN_MATCHES {
             return false;
         }
-        for m in &matches {
-            self.current.map_points[m.query as usize] = Some(train_point[m.train as usize]);
-            self.current.outlier[m.query as usize] = false;
+        if self.pnp_current(map).is_some() {
+            return self.current.n_tracked() >= MIN_INLIERS;
         }
         self.current.pose_cw = self.last.pose_cw;
         self.optimize_current_pose(map) >= MIN_INLIERS
     }
 
-    /// Motion-only BA of the current frame against its associated map points; outlier
-    /// associations are removed. Returns the number of inliers.
-    pub(crate) fn optimize_current_pose(&mut self, map: &Map) -> usize {
+    /// Brute-force descriptor matching (best/second `ratio`, rotation check) of the current
+    /// frame against the map points of keyframe `kf`; the matches become the frame's
+    /// associations (all others cleared). Returns the number of matches.
+    pub(crate) fn match_keyframe(&mut self, map: &Map, kf: KeyFrameId, ratio: f32) -> usize {
+        for m in self.current.map_points.iter_mut() {
+            *m = None;
+        }
+        let Some(k) = map.keyframe(kf) else {
+            return 0;
+        };
+        self.train.keypoints.clear();
+        self.train.descriptors.clear();
+        self.train_point.clear();
+        for (i, mp) in k.map_points.iter().enumerate() {
+            if let Some(p) = mp.filter(|p| map.point(*p).is_some()) {
+                self.train.keypoints.push(k.keypoints[i]);
+                self.train.descriptors.push(k.descriptors[i]);
+                self.train_point.push(p);
+            }
+        }
+        let mut search = BruteForceSearch::from_params(&self.params.orb.matching);
+        search.check_orientation = true;
+        search.ratio = ratio;
+        match_brute_force(
+            &self.current.features,
+            &self.train,
+            &search,
+            &mut self.scratch,
+            &mut self.bf_matches,
+        );
+        for m in &self.bf_matches {
+            self.current.map_points[m.query as usize] = Some(self.train_point[m.train as usize]);
+            self.current.outlier[m.query as usize] = false;
+        }
+        self.bf_matches.len()
+    }
+
+    /// RANSAC PnP on the current frame's associations (no prior). On success the pose is set,
+    /// outlier associations are removed and the result returned; on failure the frame is left
+    /// as it was.
+    pub(crate) fn pnp_current(&mut self, map: &Map) -> Option<PnpResult> {
+        self.gather_observations(map);
+        self.obs_out.clear();
+        self.obs_out.resize(self.obs.len(), false);
+        let params = PnpParams {
+            seed: self.current.seq,
+            min_inliers: PNP_MIN_INLIERS,
+            ..Default::default()
+        };
+        let r = solve_pnp_ransac(
+            &self.cam,
+            &self.obs,
+            &params,
+            &mut self.pnp_scratch,
+            &mut self.obs_out,
+        )?;
+        self.current.pose_cw = r.pose_cw;
+        self.apply_outliers();
+        self.pose_rmse_px = r.rmse_px;
+        Some(r)
+    }
+
+    /// Fills `obs` / `obs_kp` with the current frame's associations whose points still exist.
+    fn gather_observations(&mut self, map: &Map) {
+        self.obs.clear();
+        self.obs_kp.clear();
         let f = &mut self.current;
-        let mut obs = Vec::with_capacity(f.map_points.len());
-        let mut idx = Vec::with_capacity(f.map_points.len());
-        for (i, mp) in f.map_points.iter().enumerate() {
+        for (i, mp) in f.map_points.iter_mut().enumerate() {
             let Some(point) = mp.and_then(|p| map.point(p)) else {
+                *mp = None;
                 continue;
             };
             let kp = &f.features.keypoints[i];
-            obs.push(PoseObservation {
+            self.obs.push(PoseObservation {
                 point_world: point.position,
                 pixel: Vector2::new(kp.x as f64, kp.y as f64),
                 inv_sigma2: self
@@ -160,28 +204,38 @@ impl Tracker {
                     .copied()
                     .unwrap_or(1.0) as f64,
             });
-            idx.push(i);
+            self.obs_kp.push(i);
         }
-        let mut outlier = vec![false; obs.len()];
+    }
+
+    /// Drops the associations flagged in `obs_out`.
+    fn apply_outliers(&mut self) {
+        let f = &mut self.current;
+        for (k, &i) in self.obs_kp.iter().enumerate() {
+            f.outlier[i] = false;
+            if self.obs_out[k] {
+                f.map_points[i] = None;
+            }
+        }
+    }
+
+    /// Motion-only BA of the current frame against its associated map points; outlier
+    /// associations are removed and the inliers' reprojection RMSE kept in `pose_rmse_px`.
+    /// Returns the number of inliers.
+    pub(crate) fn optimize_current_pose(&mut self, map: &Map) -> usize {
+        self.gather_observations(map);
+        self.obs_out.clear();
+        self.obs_out.resize(self.obs.len(), false);
         let report = optimize_pose(
             &self.cam,
-            &mut f.pose_cw,
-            &obs,
-            &mut outlier,
+            &mut self.current.pose_cw,
+            &self.obs,
+            &mut self.obs_out,
             &PoseOptimParams::default(),
         );
-        for m in f.map_points.iter_mut() {
-            if m.is_some_and(|p| map.point(p).is_none()) {
-                *m = None;
-            }
-        }
-        for (k, &i) in idx.iter().enumerate() {
-            f.outlier[i] = outlier[k];
-            if outlier[k] {
-                f.map_points[i] = None;
-                f.outlier[i] = false;
-            }
-        }
+        self.apply_outliers();
+        self.pose_rmse_px =
+            reprojection_rmse(&self.cam, &self.current.pose_cw, &self.obs, &self.obs_out);
         report.inliers
     }
 }

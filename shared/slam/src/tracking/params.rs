@@ -32,6 +32,9 @@ pub struct TrackerParams {
     pub max_frames_between_keyframes: u64,
     /// Depth (metres of the depth map) below which a point is "close" (ORB-SLAM: 40 × baseline).
     pub close_depth: f32,
+    /// A motion-model pose with fewer local-map inliers than this is checked against a RANSAC
+    /// PnP pose from reference-keyframe matches; the one with more inliers is kept (0 = never).
+    pub verify_below_inliers: usize,
     /// Consecutive failed frames (state recently-lost) before the map is dropped.
     pub lost_after_frames: usize,
     /// Keyframes taken into the local map (ORB-SLAM: 80).
@@ -70,6 +73,7 @@ impl Default for TrackerParams {
             keyframe_min_observations: 2,
             max_frames_between_keyframes: 30,
             close_depth: 3.5,
+            verify_below_inliers: 60,
             lost_after_frames: 5,
             local_map_keyframes: 40,
             local_ba_keyframes: 4,

@@ -164,3 +164,115 @@ fn frame_without_depth_does_not_initialise() {
         Err(SlamError::ImageSize { .. })
     ));
 }
+
+/// Feeds the first `n` frames of the dataset, replacing those for which `blank(seq)` holds by
+/// a featureless image without depth (a covered lens); returns every result.
+fn run_blanked(root: &std::path::Path, n: usize, blank: impl Fn(u64) -> bool) -> Vec<TrackResult> {
+    let opts = OpenOptions {
+        format: OutputFormat::Gray8,
+        depth: true,
+        ..Default::default()
+    };
+    let mut src = open_dataset(root, &opts).unwrap();
+    let cam = src.info().camera.unwrap();
+    let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut frame = Frame::default();
+    let black = vec![0u8; 640 * 480];
+    let mut out = Vec::new();
+    for _ in 0..n {
+        assert!(src.read_next(&mut frame).unwrap());
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let r = if blank(frame.seq) {
+            let image = GrayImageView::new(&black, w, h).unwrap();
+            tracker.track(frame.seq, frame.timestamp, &image, None, None)
+        } else {
+            let image = GrayImageView::new(&frame.pixels, w, h).unwrap();
+            let depth = DepthView::new(&frame.depth, w, h).unwrap();
+            tracker.track(frame.seq, frame.timestamp, &image, Some(&depth), None)
+        };
+        out.push(r.unwrap());
+    }
+    let c = tracker.counters();
+    assert_eq!(c.frames, n as u64);
+    out
+}
+
+/// Ground-truth camera-to-world pose of the frame at `t`.
+fn gt_pose(root: &std::path::Path, t: f64) -> Isometry3<f64> {
+    let gt = open_dataset(root, &OpenOptions::default())
+        .unwrap()
+        .info()
+        .load_ground_truth()
+        .unwrap()
+        .unwrap();
+    let i = gt
+        .timestamps
+        .iter()
+        .enumerate()
+        .min_by(|a, b| (a.1 - t).abs().total_cmp(&(b.1 - t).abs()))
+        .unwrap()
+        .0;
+    gt.poses[i]
+}
+
+/// Two covered frames (fewer than `lost_after_frames`): the map is kept, the third frame is
+/// relocalised against the keyframes, and its pose agrees with the motion of the ground truth.
+#[test]
+fn short_loss_is_relocalised_in_the_same_map() {
+    let Some(root) = dataset() else {
+        return;
+    };
+    let r = run_blanked(&root, 60, |s| (40..42).contains(&s));
+    for x in &r[40..42] {
+        assert_eq!(x.state, TrackingState::RecentlyLost);
+        assert!(x.pose.is_none());
+        assert_eq!(x.quality.source, PoseSource::None);
+    }
+    let back = &r[42];
+    assert_eq!(back.quality.source, PoseSource::Relocalised, "{back:?}");
+    assert!(back.quality.inliers >= 50 && back.quality.rmse_px < 3.0);
+    assert!(r[43..].iter().all(|x| x.pose.is_some() && !x.initialised));
+    // Relative motion 39 → 42 equals the ground truth's within 2 cm.
+    let ts = |i: usize| r[i].pose.unwrap();
+    let est = ts(39).inverse() * ts(42);
+    let gt = gt_pose(&root, ts_of(&root, 39)).inverse() * gt_pose(&root, ts_of(&root, 42));
+    let err = (est.translation.vector - gt.translation.vector).norm();
+    assert!(err < 0.02, "relocalised pose off by {err:.3} m");
+}
+
+/// Timestamp of frame `i` of the dataset.
+fn ts_of(root: &std::path::Path, i: usize) -> f64 {
+    let mut src = open_dataset(root, &OpenOptions::default()).unwrap();
+    let mut f = Frame::default();
+    for _ in 0..=i {
+        assert!(src.read_next(&mut f).unwrap());
+    }
+    f.timestamp
+}
+
+/// Covered for longer than `lost_after_frames`: the map is dropped, and the next frame with
+/// depth starts a new map placed by PnP against the last tracked frame — the trajectory keeps
+/// the camera's motion over the gap instead of restarting at the last pose.
+#[test]
+fn long_loss_starts_a_bridged_map_that_keeps_the_motion() {
+    let Some(root) = dataset() else {
+        return;
+    };
+    let r = run_blanked(&root, 70, |s| (40..55).contains(&s));
+    let lost = TrackerParams::default().lost_after_frames;
+    assert_eq!(r[40 + lost - 1].state, TrackingState::Lost);
+    assert!(r[40..55].iter().all(|x| x.pose.is_none()));
+    let back = &r[55];
+    assert!(back.initialised);
+    assert_eq!(back.quality.source, PoseSource::Bridged, "{back:?}");
+    assert!(r[56..].iter().all(|x| x.pose.is_some()));
+    let ts = |i: usize| r[i].pose.unwrap();
+    let est = ts(39).inverse() * ts(55);
+    let gt = gt_pose(&root, ts_of(&root, 39)).inverse() * gt_pose(&root, ts_of(&root, 55));
+    let moved = gt.translation.vector.norm();
+    let err = (est.translation.vector - gt.translation.vector).norm();
+    assert!(
+        err < 0.02 && err < 0.5 * moved,
+        "bridge off by {err:.3} m over a gap of {moved:.3} m"
+    );
+}

@@ -1,0 +1,197 @@
+//! Recovery stages of the cascade: relocalisation against recent and covisible keyframes, and
+//! the bridge that places a new map by frame-to-frame PnP against the last tracked frame.
+
+use super::motion::PNP_MIN_INLIERS;
+use super::Tracker;
+use crate::features::{match_brute_force, BruteForceSearch, Features};
+use crate::map::{KeyFrameId, Map};
+use crate::optim::pnp::{solve_pnp_ransac, PnpParams};
+use crate::optim::pose::PoseObservation;
+use nalgebra::{Isometry3, Point3, Vector2, Vector3};
+
+/// Most recent keyframes (by id) tried by relocalisation besides the covisible ones.
+const RECENT_KEYFRAMES: usize = 8;
+/// Covisible neighbours of the reference keyframe tried by relocalisation.
+const COVISIBLE_KEYFRAMES: usize = 10;
+/// Best/second ratio of relocalisation matching (ORB-SLAM: 0.75).
+const RELOC_RATIO: f32 = 0.75;
+/// Fewest descriptor matches before PnP is tried on a candidate (ORB-SLAM: 15).
+const RELOC_MIN_MATCHES: usize = 15;
+/// A candidate with this many PnP inliers ends the search early (ORB-SLAM: 50).
+const RELOC_GOOD_INLIERS: usize = 50;
+/// Fewest keypoints of the last tracked frame with a 3-D point for a bridge.
+const BRIDGE_MIN_POINTS: usize = 30;
+/// Fewest depth samples that make the median depth-to-map ratio of the anchor trustworthy.
+const BRIDGE_MIN_SCALE_SAMPLES: usize = 20;
+
+/// The last tracked frame, kept for the bridge after a loss (buffers are reused).
+#[derive(Debug, Clone, Default)]
+pub struct Anchor {
+    /// Frame sequence number (`None` before the first tracked frame).
+    pub seq: Option<u64>,
+    /// World-to-camera pose.
+    pub pose_cw: Isometry3<f64>,
+    /// Its features.
+    pub features: Features,
+    /// Depth per keypoint from its depth map (0 = none), as given.
+    pub depth: Vec<f32>,
+    /// World position of the map point tracked at each keypoint (map scale), if any.
+    pub world: Vec<Option<Vector3<f64>>>,
+}
+
+impl Tracker {
+    /// Keeps the current (tracked) frame as the bridge anchor.
+    pub(crate) fn update_anchor(&mut self, map: &Map) {
+        let f = &self.current;
+        let a = &mut self.anchor;
+        a.seq = Some(f.seq);
+        a.pose_cw = f.pose_cw;
+        a.features.keypoints.clone_from(&f.features.keypoints);
+        a.features.descriptors.clone_from(&f.features.descriptors);
+        a.depth.clone_from(&f.depth);
+        a.world.clear();
+        a.world.extend(
+            f.map_points
+                .iter()
+                .map(|mp| mp.and_then(|p| map.point(p)).map(|p| p.position)),
+        );
+    }
+
+    /// Relocalisation: RANSAC PnP against the reference keyframe's covisible neighbours and the
+    /// most recent keyframes; the candidate with the most inliers wins. On success the pose and
+    /// the winning associations are set (local-map tracking follows).
+    pub(crate) fn relocalise(&mut self, map: &Map) -> bool {
+        self.candidate_keyframes(map);
+        let mut best: Option<(usize, KeyFrameId)> = None;
+        let candidates = std::mem::take(&mut self.reloc_kfs);
+        for &kf in &candidates {
+            if self.match_keyframe(map, kf, RELOC_RATIO) < RELOC_MIN_MATCHES {
+                continue;
+            }
+            let Some(r) = self.pnp_current(map) else {
+                continue;
+            };
+            if best.is_none_or(|b| r.inliers > b.0) {
+                best = Some((r.inliers, kf));
+            }
+            if r.inliers >= RELOC_GOOD_INLIERS {
+                break;
+            }
+        }
+        self.reloc_kfs = candidates;
+        let Some((_, kf)) = best else {
+            return false;
+        };
+        // The associations are those of the last candidate tried: redo the winner's.
+        if self.match_keyframe(map, kf, RELOC_RATIO) < RELOC_MIN_MATCHES {
+            return false;
+        }
+        self.pnp_current(map).is_some()
+    }
+
+    /// Relocalisation candidates: the reference keyframe, its best covisible keyframes, then
+    /// the most recent keyframes of the database, each once.
+    fn candidate_keyframes(&mut self, map: &Map) {
+        self.reloc_kfs.clear();
+        if let Some(r) = self.reference_kf.filter(|&r| map.keyframe(r).is_some()) {
+            self.reloc_kfs.push(r);
+            if let Some(k) = map.keyframe(r) {
+                self.reloc_kfs.extend(k.best_covisible(COVISIBLE_KEYFRAMES));
+            }
+        }
+        let n = map.database.len();
+        let recent: Vec<KeyFrameId> = map
+            .database
+            .keyframes()
+            .skip(n.saturating_sub(RECENT_KEYFRAMES))
+            .collect();
+        for kf in recent.into_iter().rev() {
+            if !self.reloc_kfs.contains(&kf) && map.keyframe(kf).is_some() {
+                self.reloc_kfs.push(kf);
+            }
+        }
+    }
+
+    /// The pose of the current frame from PnP against the anchor (the last tracked frame) and
+    /// the anchor's depth-to-map scale, so a new map continues the camera's motion in the old
+    /// map's frame and scale. Anchor keypoints use their tracked map point where they had one,
+    /// else their depth rescaled to the map. `None` when there is no anchor or no consensus.
+    pub(crate) fn bridge_pose(&mut self) -> Option<(Isometry3<f64>, f64)> {
+        self.anchor.seq?;
+        let scale = self.anchor_depth_scale();
+        let mut search = BruteForceSearch::from_params(&self.params.orb.matching);
+        search.cross_check = true;
+        search.ratio = 1.0;
+        search.max_distance = self.params.orb.matching.max_distance_high;
+        match_brute_force(
+            &self.current.features,
+            &self.anchor.features,
+            &search,
+            &mut self.scratch,
+            &mut self.bf_matches,
+        );
+        let a = &self.anchor;
+        let pose_wc = a.pose_cw.inverse();
+        self.obs.clear();
+        for m in &self.bf_matches {
+            let (q, t) = (m.query as usize, m.train as usize);
+            let world = a.world[t].or_else(|| {
+                let z = a.depth[t] as f64 * scale;
+                let k = &a.features.keypoints[t];
+                (z > 0.0).then(|| (pose_wc * self.cam.unproject(k.x as f64, k.y as f64, z)).coords)
+            });
+            let Some(pw) = world else {
+                continue;
+            };
+            let kp = &self.current.features.keypoints[q];
+            self.obs.push(PoseObservation {
+                point_world: pw,
+                pixel: Vector2::new(kp.x as f64, kp.y as f64),
+                inv_sigma2: self
+                    .inv_sigma2
+                    .get(kp.level as usize)
+                    .copied()
+                    .unwrap_or(1.0) as f64,
+            });
+        }
+        if self.obs.len() < BRIDGE_MIN_POINTS {
+            return None;
+        }
+        self.obs_out.clear();
+        self.obs_out.resize(self.obs.len(), false);
+        let params = PnpParams {
+            seed: self.current.seq,
+            min_inliers: PNP_MIN_INLIERS,
+            ..Default::default()
+        };
+        let r = solve_pnp_ransac(
+            &self.cam,
+            &self.obs,
+            &params,
+            &mut self.pnp_scratch,
+            &mut self.obs_out,
+        )?;
+        self.pose_rmse_px = r.rmse_px;
+        Some((r.pose_cw, scale))
+    }
+
+    /// Median of (map-point depth in the anchor camera / anchor depth-map value) over anchor
+    /// keypoints with both; 1 when too few (RGB-D: ≈ 1; pseudo depth: the map's scale).
+    fn anchor_depth_scale(&mut self) -> f64 {
+        let a = &self.anchor;
+        self.ratios.clear();
+        for (w, &z) in a.world.iter().zip(&a.depth) {
+            if let (Some(pw), true) = (w, z > 0.0) {
+                let zc = (a.pose_cw * Point3::from(*pw)).z;
+                if zc > 0.0 {
+                    self.ratios.push(zc / z as f64);
+                }
+            }
+        }
+        if self.ratios.len() < BRIDGE_MIN_SCALE_SAMPLES {
+            return 1.0;
+        }
+        self.ratios.sort_by(|x, y| x.total_cmp(y));
+        self.ratios[self.ratios.len() / 2]
+    }
+}
