@@ -133,6 +133,8 @@ pub struct Tracker {
     pub(crate) pose_rmse_px: f64,
     /// The last tracked frame (for the bridge after a loss).
     pub(crate) anchor: Anchor,
+    /// Anchor map point of each bridge correspondence (parallel to `obs`).
+    pub(crate) bridge_points: Vec<Option<MapPointId>>,
     pub(crate) counters: TrackCounters,
     /// The pose candidate kept while a second stage is tried (see [`verify`]).
     pub(crate) saved: verify::Candidate,
@@ -187,6 +189,7 @@ impl Tracker {
             ratios: Vec::new(),
             pose_rmse_px: 0.0,
             anchor: Anchor::default(),
+            bridge_points: Vec::new(),
             counters: TrackCounters::default(),
             saved: verify::Candidate::default(),
             params,

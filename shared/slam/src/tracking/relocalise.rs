@@ -1,10 +1,11 @@
-//! Recovery stages of the cascade: relocalisation against recent and covisible keyframes, and
-//! the bridge that places a new map by frame-to-frame PnP against the last tracked frame.
+//! Recovery stages of the cascade: relocalisation against recent and covisible keyframes (then
+//! against the last tracked frame), and the bridge that places a new map by frame-to-frame PnP
+//! against the last tracked frame.
 
 use super::motion::PNP_MIN_INLIERS;
 use super::Tracker;
 use crate::features::{match_brute_force, BruteForceSearch, Features};
-use crate::map::{KeyFrameId, Map};
+use crate::map::{KeyFrameId, Map, MapPointId};
 use crate::optim::pnp::{solve_pnp_ransac, PnpParams};
 use crate::optim::pose::PoseObservation;
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
@@ -37,6 +38,8 @@ pub struct Anchor {
     pub depth: Vec<f32>,
     /// World position of the map point tracked at each keypoint (map scale), if any.
     pub world: Vec<Option<Vector3<f64>>>,
+    /// That map point's id.
+    pub points: Vec<Option<MapPointId>>,
 }
 
 impl Tracker {
@@ -49,6 +52,7 @@ impl Tracker {
         a.features.keypoints.clone_from(&f.features.keypoints);
         a.features.descriptors.clone_from(&f.features.descriptors);
         a.depth.clone_from(&f.depth);
+        a.points.clone_from(&f.map_points);
         a.world.clear();
         a.world.extend(
             f.map_points
@@ -80,13 +84,36 @@ impl Tracker {
         }
         self.reloc_kfs = candidates;
         let Some((_, kf)) = best else {
-            return false;
+            return self.relocalise_to_anchor(map);
         };
         // The associations are those of the last candidate tried: redo the winner's.
         if self.match_keyframe(map, kf, RELOC_RATIO) < RELOC_MIN_MATCHES {
             return false;
         }
         self.pnp_current(map).is_some()
+    }
+
+    /// Last resort before the frame counts as failed: PnP against the last tracked frame (as
+    /// the frame-to-frame baseline does); its inlier keypoints that saw a map point become the
+    /// associations that seed local-map tracking.
+    fn relocalise_to_anchor(&mut self, map: &Map) -> bool {
+        let Some((pose, _)) = self.bridge_pose() else {
+            return false;
+        };
+        self.current.pose_cw = pose;
+        for m in self.current.map_points.iter_mut() {
+            *m = None;
+        }
+        let mut n = 0;
+        for (k, &q) in self.obs_kp.iter().enumerate() {
+            let point = self.bridge_points[k].filter(|p| map.point(*p).is_some());
+            if let (false, Some(p)) = (self.obs_out[k], point) {
+                self.current.map_points[q] = Some(p);
+                self.current.outlier[q] = false;
+                n += 1;
+            }
+        }
+        n >= PNP_MIN_INLIERS
     }
 
     /// Relocalisation candidates: the reference keyframe, its best covisible keyframes, then
@@ -133,6 +160,8 @@ impl Tracker {
         let a = &self.anchor;
         let pose_wc = a.pose_cw.inverse();
         self.obs.clear();
+        self.obs_kp.clear();
+        self.bridge_points.clear();
         for m in &self.bf_matches {
             let (q, t) = (m.query as usize, m.train as usize);
             let world = a.world[t].or_else(|| {
@@ -144,6 +173,8 @@ impl Tracker {
                 continue;
             };
             let kp = &self.current.features.keypoints[q];
+            self.obs_kp.push(q);
+            self.bridge_points.push(a.points[t]);
             self.obs.push(PoseObservation {
                 point_world: pw,
                 pixel: Vector2::new(kp.x as f64, kp.y as f64),
