@@ -34,6 +34,11 @@ pub struct TrackerParams {
     pub close_depth: f32,
     /// A motion-model pose with fewer local-map inliers than this is checked against a RANSAC
     /// PnP pose from reference-keyframe matches; the one with more inliers is kept (0 = never).
+    /// 60 = 2 × `min_local_map_inliers`, chosen before measuring. Measured (slam_run, lockstep,
+    /// without → with the check): 7-Scenes RGB-D stride 10 ATE SE(3) 6.56 → 5.39 cm, RPE rot
+    /// 1.048 → 0.866°; KITTI-07 pseudo RGB-D (FastDepth) stride 2 ATE Sim(3) 0.735 → 0.751 m,
+    /// RPE rot 0.242 → 0.395°; stride 3 2.68 m / 6 frames without pose → 3.92 m / 4. Not
+    /// confirmed on KITTI: mixed there.
     pub verify_below_inliers: usize,
     /// Consecutive failed frames (state recently-lost) before the map is dropped.
     pub lost_after_frames: usize,
