@@ -5,17 +5,22 @@
 //! [`TrackResult`]. Stages, one file each:
 //! - [`init`]: a map from the first frame with enough valid depth (no two-view start);
 //! - [`motion`]: constant-velocity prediction + search by projection against the last frame,
-//!   falling back to descriptor matching against the reference keyframe, and the motion-only
-//!   BA wrapper shared by all stages;
+//!   descriptor matching against the reference keyframe with a RANSAC PnP seed, and the
+//!   motion-only BA wrapper shared by all stages;
+//! - [`verify`]: the cascade (motion model → reference keyframe → relocalisation), each stage
+//!   followed by local-map tracking; a weak motion-model pose is checked against PnP;
+//! - [`relocalise`]: PnP against recent / covisible keyframes, then against the last tracked
+//!   frame; the bridge that places a new map after a loss;
 //! - [`local_map`]: projection of the local map's points, second pose optimisation;
 //! - [`keyframe`]: the keyframe decision, keyframe creation with new points from depth, and the
-//!   [`KeyframeEvent`] handed to SDD.
+//!   [`KeyframeEvent`] handed to SDD;
+//! - [`quality`]: where each pose came from, its inliers and RMSE, and the loss counters.
 //!
 //! States follow ORB-SLAM: `NotInitialised` → `Ok`; a failed frame is `RecentlyLost` (no pose
-//! is emitted, the map is kept and the next frames try the reference keyframe); after
-//! `lost_after_frames` failures the state is `Lost`, the map is dropped and the next frame with
-//! depth starts a new map at the last good pose (the trajectory continues; the break is
-//! recorded in [`Tracker::breaks`]). A frame without a pose always says so (`pose: None`).
+//! is emitted, the map is kept and the next frames relocalise); after `lost_after_frames`
+//! failures the state is `Lost`, the map is dropped and the next frame with depth starts a new
+//! map placed by PnP against the last tracked frame (else at the last good pose); the break is
+//! recorded in [`Tracker::breaks`]. A frame without a pose always says so (`pose: None`).
 
 pub mod frame;
 pub mod init;
