@@ -32,6 +32,14 @@ pub struct TrackerParams {
     pub max_frames_between_keyframes: u64,
     /// Depth (metres of the depth map) below which a point is "close" (ORB-SLAM: 40 × baseline).
     pub close_depth: f32,
+    /// A motion-model pose with fewer local-map inliers than this is checked against a RANSAC
+    /// PnP pose from reference-keyframe matches; the one with more inliers is kept (0 = never).
+    /// 60 = 2 × `min_local_map_inliers`, chosen before measuring. Measured (slam_run, lockstep,
+    /// without → with the check): 7-Scenes RGB-D stride 10 ATE SE(3) 6.56 → 5.39 cm, RPE rot
+    /// 1.048 → 0.866°; KITTI-07 pseudo RGB-D (FastDepth) stride 2 ATE Sim(3) 0.735 → 0.751 m,
+    /// RPE rot 0.242 → 0.395°; stride 3 2.68 m / 6 frames without pose → 3.92 m / 4. Not
+    /// confirmed on KITTI: mixed there.
+    pub verify_below_inliers: usize,
     /// Consecutive failed frames (state recently-lost) before the map is dropped.
     pub lost_after_frames: usize,
     /// Keyframes taken into the local map (ORB-SLAM: 80).
@@ -70,6 +78,7 @@ impl Default for TrackerParams {
             keyframe_min_observations: 2,
             max_frames_between_keyframes: 30,
             close_depth: 3.5,
+            verify_below_inliers: 60,
             lost_after_frames: 5,
             local_map_keyframes: 40,
             local_ba_keyframes: 4,
