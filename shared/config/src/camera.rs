@@ -18,8 +18,11 @@ pub enum PixelChoice {
 
 /// Fallback intrinsics, used only when the dataset carries no calibration file
 /// (`camera.toml`, KITTI `calib.txt`, `cam.txt` always win; the run report says which was used).
+///
+/// Distortion coefficients come as a set: once any of `k1 k2 p1 p2 k3` is given, `k1 k2 p1 p2`
+/// must all be (`k3` optional), or parsing fails naming the missing key.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, try_from = "IntrinsicsToml")]
 pub struct Intrinsics {
     /// Focal length x, pixels.
     pub fx: f64,
@@ -48,6 +51,52 @@ pub struct Intrinsics {
     /// Radial distortion k3.
     #[serde(default)]
     pub k3: f64,
+}
+
+/// `[camera.intrinsics]` as written, with the distortion keys optional so a partial set can be
+/// told from zeros.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IntrinsicsToml {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    width: u32,
+    height: u32,
+    k1: Option<f64>,
+    k2: Option<f64>,
+    p1: Option<f64>,
+    p2: Option<f64>,
+    k3: Option<f64>,
+}
+
+impl TryFrom<IntrinsicsToml> for Intrinsics {
+    type Error = String;
+
+    fn try_from(t: IntrinsicsToml) -> Result<Self, String> {
+        let named = [("k1", t.k1), ("k2", t.k2), ("p1", t.p1), ("p2", t.p2)];
+        let any = named.iter().any(|(_, v)| v.is_some()) || t.k3.is_some();
+        if let Some((missing, _)) = named.iter().find(|(_, v)| any && v.is_none()) {
+            return Err(format!(
+                "camera.intrinsics.{missing} is missing: a radial-tangential lens needs all of \
+                 k1, k2, p1, p2 once any distortion coefficient is given (k3 optional)"
+            ));
+        }
+        Ok(Self {
+            fx: t.fx,
+            fy: t.fy,
+            cx: t.cx,
+            cy: t.cy,
+            width: t.width,
+            height: t.height,
+            k1: t.k1.unwrap_or(0.0),
+            k2: t.k2.unwrap_or(0.0),
+            p1: t.p1.unwrap_or(0.0),
+            p2: t.p2.unwrap_or(0.0),
+            k3: t.k3.unwrap_or(0.0),
+        })
+    }
 }
 
 /// Settings of the `[camera]` section; `Default` holds the documented defaults.
@@ -153,6 +202,17 @@ impl CameraConfig {
                     "outside the image",
                 ));
             }
+            for (key, v) in [
+                ("camera.intrinsics.k1", k.k1),
+                ("camera.intrinsics.k2", k.k2),
+                ("camera.intrinsics.p1", k.p1),
+                ("camera.intrinsics.p2", k.p2),
+                ("camera.intrinsics.k3", k.k3),
+            ] {
+                if !v.is_finite() {
+                    return Err(crate::invalid(origin, key, v, "must be finite"));
+                }
+            }
         }
         Ok(())
     }
@@ -186,5 +246,46 @@ mod tests {
         .to_string();
         assert!(e.contains("lockstep_consumers"), "{e}");
         assert!(SolConfig::from_toml_str("[camera]\nfps = 3\n", Path::new("c.toml")).is_err());
+    }
+
+    const K: &str = "[camera.intrinsics]\nfx = 500.0\nfy = 500.0\ncx = 320.0\ncy = 240.0\n\
+                     width = 640\nheight = 480\n";
+
+    #[test]
+    fn bad_intrinsics_name_the_file_and_key() {
+        let e = SolConfig::from_toml_str(&K.replace("fx = 500.0", "fx = 0.0"), Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("camera.intrinsics.fx") && e.contains("c.toml"),
+            "{e}"
+        );
+        let e =
+            SolConfig::from_toml_str(&K.replace("fy = 500.0", "fy = -1.0"), Path::new("c.toml"))
+                .unwrap_err()
+                .to_string();
+        assert!(e.contains("camera.intrinsics.fy"), "{e}");
+    }
+
+    #[test]
+    fn partial_distortion_is_rejected() {
+        let e = SolConfig::from_toml_str(&format!("{K}k1 = -0.28\n"), Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("camera.intrinsics.k2") && e.contains("c.toml"),
+            "{e}"
+        );
+        let e = SolConfig::from_toml_str(&format!("{K}k3 = 0.1\n"), Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("camera.intrinsics.k1"), "{e}");
+        let ok = SolConfig::from_toml_str(
+            &format!("{K}k1 = -0.28\nk2 = 0.07\np1 = 0.0\np2 = 0.0\n"),
+            Path::new("c.toml"),
+        )
+        .unwrap();
+        assert_eq!(ok.camera.intrinsics.unwrap().k1, -0.28);
+        assert_eq!(ok.camera.intrinsics.unwrap().k3, 0.0);
     }
 }

@@ -51,49 +51,122 @@ fn default_depth_factor() -> f64 {
     TUM_DEPTH_FACTOR
 }
 
+/// Distortion keys a `camera.toml` needs once it gives any coefficient: OpenCV's four- and
+/// five-coefficient radial-tangential models (`k3` optional).
+const REQUIRED_DISTORTION_KEYS: [&str; 4] = ["k1", "k2", "p1", "p2"];
+/// Every distortion key of a `camera.toml`.
+const DISTORTION_KEYS: [&str; 5] = ["k1", "k2", "p1", "p2", "k3"];
+
 impl CameraToml {
-    /// Reads `path`; `Ok(None)` when the file does not exist.
+    /// Reads and validates `path`; `Ok(None)` when the file does not exist.
+    ///
+    /// Fails with [`DatasetError::CalibrationKey`] naming the key for a non-positive focal
+    /// length, size or depth factor, a principal point outside the image, a partial set of
+    /// distortion coefficients (`k1` without `k2`, …) or a distortion that cannot be inverted
+    /// over the image.
     pub fn read(path: &Path) -> Result<Option<Self>, DatasetError> {
         if !path.exists() {
             return Ok(None);
         }
         let text = read_text(path, "camera.toml")?;
-        let c: CameraToml = toml::from_str(&text).map_err(|e| DatasetError::Calibration {
+        let parse_error = |e: toml::de::Error| DatasetError::Calibration {
             path: path.to_path_buf(),
             reason: e.to_string(),
-        })?;
-        let bad = |reason: String| DatasetError::Calibration {
+        };
+        let table: toml::Table = toml::from_str(&text).map_err(parse_error)?;
+        check_distortion_keys(path, &table)?;
+        let c: CameraToml = toml::Value::Table(table).try_into().map_err(parse_error)?;
+        c.validate(path)?;
+        Ok(Some(c))
+    }
+
+    /// Checks every value; `path` names the file in errors.
+    pub fn validate(&self, path: &Path) -> Result<(), DatasetError> {
+        let bad = |key: &'static str, reason: String| DatasetError::CalibrationKey {
             path: path.to_path_buf(),
+            key,
             reason,
         };
-        if !(c.depth_factor.is_finite() && c.depth_factor > 0.0) {
-            return Err(bad(format!(
-                "depth_factor = {} must be positive",
-                c.depth_factor
-            )));
+        if !(self.depth_factor.is_finite() && self.depth_factor > 0.0) {
+            return Err(bad(
+                "depth_factor",
+                format!("= {} must be positive", self.depth_factor),
+            ));
         }
-        if let Some(r) = c.rate_hz {
+        if let Some(r) = self.rate_hz {
             if !(r.is_finite() && r > 0.0) {
-                return Err(bad(format!("rate_hz = {r} must be positive")));
+                return Err(bad("rate_hz", format!("= {r} must be positive")));
             }
         }
-        c.camera().map_err(|e| bad(e.to_string()))?;
-        Ok(Some(c))
+        let cam = self
+            .camera()
+            .map_err(|e| camera_error(path.to_path_buf(), e))?;
+        cam.undistorted_bounds()
+            .map_err(|e| camera_error(path.to_path_buf(), e))?;
+        Ok(())
     }
 
     /// The pinhole camera described by the file.
     pub fn camera(&self) -> Result<PinholeCamera, sol_geometry::CameraError> {
-        Ok(
-            PinholeCamera::new(self.fx, self.fy, self.cx, self.cy, self.width, self.height)?
-                .with_distortion(Distortion {
-                    k1: self.k1,
-                    k2: self.k2,
-                    p1: self.p1,
-                    p2: self.p2,
-                    k3: self.k3,
-                }),
-        )
+        let cam = PinholeCamera::new(self.fx, self.fy, self.cx, self.cy, self.width, self.height)?
+            .with_distortion(Distortion {
+                k1: self.k1,
+                k2: self.k2,
+                p1: self.p1,
+                p2: self.p2,
+                k3: self.k3,
+            });
+        cam.validate()?;
+        Ok(cam)
     }
+}
+
+/// Rejects a partial set of distortion coefficients: once any of `k1 k2 p1 p2 k3` is given,
+/// `k1 k2 p1 p2` must all be (a missing one would silently be 0).
+fn check_distortion_keys(path: &Path, table: &toml::Table) -> Result<(), DatasetError> {
+    let given: Vec<&str> = DISTORTION_KEYS
+        .into_iter()
+        .filter(|k| table.contains_key(*k))
+        .collect();
+    if given.is_empty() {
+        return Ok(());
+    }
+    match REQUIRED_DISTORTION_KEYS
+        .into_iter()
+        .find(|k| !table.contains_key(*k))
+    {
+        None => Ok(()),
+        Some(missing) => Err(DatasetError::CalibrationKey {
+            path: path.to_path_buf(),
+            key: missing,
+            reason: format!(
+                "is missing: {} given, but a radial-tangential lens needs all of k1, k2, p1, p2 \
+                 (k3 optional; write 0 for a zero coefficient)",
+                given.join(", ")
+            ),
+        }),
+    }
+}
+
+/// The [`DatasetError::CalibrationKey`] for an intrinsics error of the file `path`.
+pub fn camera_error(path: PathBuf, e: sol_geometry::CameraError) -> DatasetError {
+    use sol_geometry::CameraError as E;
+    let (key, reason) = match e {
+        E::Invalid {
+            field,
+            value,
+            reason,
+        } => (field, format!("= {value}: {reason}")),
+        E::DistortionCoefficient { field, value } => (field, format!("= {value} must be finite")),
+        e @ E::NotInvertible { .. } => (
+            "k1",
+            format!(
+                "(with k2, p1, p2, k3): {e}; the lens model folds over inside the image — are \
+                 the coefficients for this image size?"
+            ),
+        ),
+    };
+    DatasetError::CalibrationKey { path, key, reason }
 }
 
 /// Where the intrinsics a source reports came from (for the run report).
@@ -191,10 +264,77 @@ mod tests {
         std::fs::write(&p, "fx=-1\nfy=500\ncx=320\ncy=240\nwidth=640\nheight=480\n").unwrap();
         assert!(matches!(
             CameraToml::read(&p),
-            Err(DatasetError::Calibration { .. })
+            Err(DatasetError::CalibrationKey { key: "fx", .. })
         ));
         assert!(CameraToml::read(&dir.path().join("none.toml"))
             .unwrap()
             .is_none());
+    }
+
+    const BASE: &str = "fx=458.654\nfy=457.296\ncx=367.215\ncy=248.375\nwidth=752\nheight=480\n";
+
+    fn read_err(text: &str) -> DatasetError {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("camera.toml");
+        std::fs::write(&p, text).unwrap();
+        CameraToml::read(&p).unwrap_err()
+    }
+
+    fn key_of(e: &DatasetError) -> &'static str {
+        match e {
+            DatasetError::CalibrationKey { key, path, .. } => {
+                assert!(path.ends_with("camera.toml"), "{e}");
+                key
+            }
+            other => panic!("expected CalibrationKey, got {other}"),
+        }
+    }
+
+    #[test]
+    fn zero_or_negative_focal_length_names_the_key() {
+        let e = read_err(&BASE.replace("fx=458.654", "fx=0"));
+        assert_eq!(key_of(&e), "fx");
+        assert!(
+            e.to_string().contains("camera.toml") && e.to_string().contains("`fx`"),
+            "{e}"
+        );
+        let e = read_err(&BASE.replace("fy=457.296", "fy=-457.296"));
+        assert_eq!(key_of(&e), "fy");
+        let e = read_err(&BASE.replace("width=752", "width=0"));
+        assert_eq!(key_of(&e), "width");
+        let e = read_err(&BASE.replace("cx=367.215", "cx=900"));
+        assert_eq!(key_of(&e), "cx");
+    }
+
+    #[test]
+    fn partial_distortion_names_the_missing_key() {
+        let e = read_err(&format!("{BASE}k1=-0.28\n"));
+        assert_eq!(key_of(&e), "k2");
+        assert!(e.to_string().contains("k1 given"), "{e}");
+        let e = read_err(&format!("{BASE}k1=-0.28\nk2=0.07\np1=0.0\n"));
+        assert_eq!(key_of(&e), "p2");
+        let e = read_err(&format!("{BASE}k3=0.1\n"));
+        assert_eq!(key_of(&e), "k1");
+    }
+
+    #[test]
+    fn complete_distortion_is_accepted() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("camera.toml");
+        for extra in [
+            "k1=-0.2834\nk2=0.0740\np1=1.9e-4\np2=1.8e-5\n",
+            "k1=-0.2834\nk2=0.0740\np1=1.9e-4\np2=1.8e-5\nk3=0.0\n",
+        ] {
+            std::fs::write(&p, format!("{BASE}{extra}")).unwrap();
+            let c = CameraToml::read(&p).unwrap().unwrap();
+            assert_eq!(c.camera().unwrap().distortion.k1, -0.2834);
+        }
+    }
+
+    #[test]
+    fn a_lens_that_folds_over_is_rejected() {
+        let e = read_err(&format!("{BASE}k1=-2.0\nk2=0\np1=0\np2=0\n"));
+        assert_eq!(key_of(&e), "k1");
+        assert!(e.to_string().contains("cannot be inverted"), "{e}");
     }
 }

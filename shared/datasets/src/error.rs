@@ -37,7 +37,7 @@ pub enum DatasetError {
         reason: String,
     },
     /// The folder does not look like any supported dataset layout.
-    #[error("{path} is not a recognised dataset (expected TUM rgb.txt, KITTI sequences/, KITTI raw image_02/ or an image folder)")]
+    #[error("{path} is not a recognised dataset (expected TUM rgb.txt, KITTI sequences/, KITTI raw image_02/, EuRoC mav0/cam0/ or an image folder)")]
     UnknownLayout {
         /// The folder.
         path: PathBuf,
@@ -47,6 +47,29 @@ pub enum DatasetError {
     Calibration {
         /// The calibration file.
         path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// One key of a calibration file is missing, out of range or inconsistent with the images
+    /// (a zero focal length, a size that is not the images', a partial set of distortion
+    /// coefficients).
+    #[error("invalid calibration in {path}: `{key}` {reason}")]
+    CalibrationKey {
+        /// The calibration file.
+        path: PathBuf,
+        /// The offending key (e.g. `fx`, `width`, `k2`).
+        key: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The run configuration's fallback intrinsics (`[camera.intrinsics]`) do not fit the
+    /// dataset's images.
+    #[error("the run config's `camera.intrinsics.{key}` does not fit {images}: {reason}")]
+    ConfigCalibration {
+        /// The offending key (`width` or `height`).
+        key: &'static str,
+        /// The first image of the dataset.
+        images: PathBuf,
         /// What is wrong.
         reason: String,
     },

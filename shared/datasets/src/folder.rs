@@ -83,7 +83,10 @@ pub fn open(root: &Path, opts: &OpenOptions) -> Result<IndexedSource, DatasetErr
         .collect();
     let (camera, calibration) = match &cam_toml {
         Some(c) => (
-            c.camera().ok(),
+            Some(
+                c.camera()
+                    .map_err(|e| crate::calib::camera_error(root.join("camera.toml"), e))?,
+            ),
             CalibrationOrigin::DatasetFile(root.join("camera.toml")),
         ),
         None => config_camera(opts),
@@ -106,34 +109,48 @@ pub fn open(root: &Path, opts: &OpenOptions) -> Result<IndexedSource, DatasetErr
     Ok(IndexedSource::new(info, entries, opts.format))
 }
 
-/// Fails with [`DatasetError::Calibration`] when a calibration file's image size differs from
-/// the images' (checked on the first readable image).
+/// Fails with [`DatasetError::CalibrationKey`] (a calibration file) or
+/// [`DatasetError::ConfigCalibration`] (the config's fallback intrinsics) when the intrinsics'
+/// image size differs from the images' (checked on the first readable image): the run stops
+/// instead of skipping every frame.
 pub(crate) fn check_camera_size(
     camera: Option<&PinholeCamera>,
     calibration: &CalibrationOrigin,
     entries: &[FrameEntry],
 ) -> Result<(), DatasetError> {
-    let (Some(cam), CalibrationOrigin::DatasetFile(path)) = (camera, calibration) else {
+    let Some(cam) = camera else {
         return Ok(());
     };
-    if let Some((w, h)) = first_image_size(entries) {
-        if (w, h) != (cam.width, cam.height) {
-            return Err(DatasetError::Calibration {
-                path: path.clone(),
-                reason: format!(
-                    "intrinsics are for {}×{} but the images are {w}×{h}",
-                    cam.width, cam.height
-                ),
-            });
-        }
+    let Some((w, h, image)) = first_image_size(entries) else {
+        return Ok(());
+    };
+    if (w, h) == (cam.width, cam.height) {
+        return Ok(());
     }
-    Ok(())
+    let key = if w != cam.width { "width" } else { "height" };
+    let reason = format!(
+        "intrinsics are for {}×{} but the images are {w}×{h}",
+        cam.width, cam.height
+    );
+    Err(match calibration {
+        CalibrationOrigin::DatasetFile(path) => DatasetError::CalibrationKey {
+            path: path.clone(),
+            key,
+            reason,
+        },
+        CalibrationOrigin::Config | CalibrationOrigin::None => DatasetError::ConfigCalibration {
+            key,
+            images: image.to_path_buf(),
+            reason,
+        },
+    })
 }
 
-/// Size of the first image among the first few entries whose header can be read.
-pub(crate) fn first_image_size(entries: &[FrameEntry]) -> Option<(u32, u32)> {
-    entries
-        .iter()
-        .take(10)
-        .find_map(|e| crate::decode::image_dimensions(&e.image).ok())
+/// Size and path of the first image among the first few entries whose header can be read.
+pub(crate) fn first_image_size(entries: &[FrameEntry]) -> Option<(u32, u32, &Path)> {
+    entries.iter().take(10).find_map(|e| {
+        crate::decode::image_dimensions(&e.image)
+            .ok()
+            .map(|(w, h)| (w, h, e.image.as_path()))
+    })
 }

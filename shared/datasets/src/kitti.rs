@@ -73,7 +73,7 @@ pub fn open_odometry(root: &Path, opts: &OpenOptions) -> Result<IndexedSource, D
             depth: None,
         })
         .collect();
-    let (w, h) = first_image_size(&entries).ok_or_else(|| DatasetError::CorruptFrame {
+    let (w, h, _) = first_image_size(&entries).ok_or_else(|| DatasetError::CorruptFrame {
         seq: 0,
         path: entries
             .first()
@@ -220,7 +220,7 @@ pub fn open_raw(root: &Path, opts: &OpenOptions) -> Result<IndexedSource, Datase
     }
     let k_path = cam_dir.join("cam.txt");
     let k = read_k_matrix(&k_path)?;
-    let (w, h) = first_image_size(&entries).ok_or_else(|| DatasetError::Missing {
+    let (w, h, _) = first_image_size(&entries).ok_or_else(|| DatasetError::Missing {
         what: "readable images in KITTI raw image_02/data",
         path: cam_dir.join("data"),
     })?;

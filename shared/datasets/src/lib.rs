@@ -2,7 +2,8 @@
 //! the on-disk formats the evaluation reads and writes.
 //!
 //! * [`open_dataset`] detects the layout of a folder — TUM RGB-D ([`tum`]), KITTI odometry and
-//!   KITTI raw ([`kitti`]), a plain image folder ([`folder`]) — and returns a [`FrameSource`].
+//!   KITTI raw ([`kitti`]), the left camera of an ASL / EuRoC folder ([`euroc`]), a plain image
+//!   folder ([`folder`]) — and returns a [`FrameSource`].
 //! * Calibration travels with the data ([`calib`]): `camera.toml` / `calib.txt` / `cam.txt`
 //!   override the config's intrinsics, and [`SourceInfo::calibration`] says which was used.
 //! * Frames decode into caller-owned buffers ([`Frame`], [`FrameSource::read_next`]).
@@ -24,6 +25,7 @@
 pub mod calib;
 pub mod decode;
 pub mod error;
+pub mod euroc;
 pub mod folder;
 pub mod frame;
 pub mod kitti;
@@ -65,6 +67,9 @@ pub fn detect_kind(root: &Path) -> Result<DatasetKind, DatasetError> {
     if root.join("sequences").is_dir() || root.join("times.txt").exists() {
         return Ok(DatasetKind::KittiOdometry);
     }
+    if euroc::find_cam0(root).is_some() {
+        return Ok(DatasetKind::Euroc);
+    }
     if kitti::find_raw_drive(root).is_some() {
         return Ok(DatasetKind::KittiRaw);
     }
@@ -84,6 +89,7 @@ pub fn open_dataset(root: &Path, opts: &OpenOptions) -> Result<IndexedSource, Da
         DatasetKind::KittiOdometry => kitti::open_odometry(root, opts),
         DatasetKind::KittiRaw => kitti::open_raw(root, opts),
         DatasetKind::ImageFolder => folder::open(root, opts),
+        DatasetKind::Euroc => euroc::open(root, opts),
     }
 }
 

@@ -47,6 +47,8 @@ pub enum DatasetKind {
     KittiRaw,
     /// A plain folder of PNG/JPEG images played at a fixed rate.
     ImageFolder,
+    /// ASL / EuRoC MAV folder, left camera (`mav0/cam0/data.csv`, `sensor.yaml`).
+    Euroc,
 }
 
 /// Description of an opened dataset (what the run report records).

@@ -151,7 +151,10 @@ pub fn open(root: &Path, opts: &OpenOptions) -> Result<IndexedSource, DatasetErr
         .unwrap_or_else(|| crate::folder::rate_from_timestamps(&entries).unwrap_or(opts.rate_hz));
     let (camera, calibration) = match &cam_toml {
         Some(c) => (
-            c.camera().ok(),
+            Some(
+                c.camera()
+                    .map_err(|e| crate::calib::camera_error(root.join("camera.toml"), e))?,
+            ),
             CalibrationOrigin::DatasetFile(root.join("camera.toml")),
         ),
         None => crate::folder::config_camera(opts),

@@ -149,11 +149,48 @@ fn wrong_intrinsics_size_is_a_calibration_error() {
     )
     .unwrap();
     let e = open_dataset(dir.path(), &OpenOptions::default()).unwrap_err();
-    assert!(matches!(e, DatasetError::Calibration { .. }), "{e}");
+    assert!(
+        matches!(e, DatasetError::CalibrationKey { key: "width", .. }),
+        "{e}"
+    );
     assert!(
         e.to_string().contains("camera.toml") && e.to_string().contains("640×480"),
         "{e}"
     );
+}
+
+#[test]
+fn wrong_config_intrinsics_size_stops_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    make_tum(dir.path(), false);
+    let cfg = sol_geometry::PinholeCamera::new(500.0, 500.0, 320.0, 200.0, 640, 400).unwrap();
+    let opts = OpenOptions {
+        config_camera: Some(cfg),
+        ..Default::default()
+    };
+    let e = open_dataset(dir.path(), &opts).unwrap_err();
+    assert!(
+        matches!(e, DatasetError::ConfigCalibration { key: "height", .. }),
+        "{e}"
+    );
+    assert!(e.to_string().contains("camera.intrinsics.height"), "{e}");
+}
+
+#[test]
+fn partial_distortion_in_camera_toml_stops_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    make_tum(dir.path(), false);
+    std::fs::write(
+        dir.path().join("camera.toml"),
+        "fx = 585.0\nfy = 585.0\ncx = 320.0\ncy = 240.0\nwidth = 640\nheight = 480\nk1 = 0.26\n",
+    )
+    .unwrap();
+    let e = open_dataset(dir.path(), &OpenOptions::default()).unwrap_err();
+    assert!(
+        matches!(e, DatasetError::CalibrationKey { key: "k2", .. }),
+        "{e}"
+    );
+    assert!(e.to_string().contains("camera.toml"), "{e}");
 }
 
 #[test]

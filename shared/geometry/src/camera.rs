@@ -1,7 +1,11 @@
 //! Pinhole camera with optional Brown–Conrady distortion and resize-aware intrinsics.
 
+pub use crate::distortion::Distortion;
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
 use serde::{Deserialize, Serialize};
+
+/// Border samples per image side used by [`PinholeCamera::undistorted_bounds`].
+const BOUNDS_SAMPLES_PER_SIDE: usize = 64;
 
 /// Errors for invalid intrinsics.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -16,50 +20,70 @@ pub enum CameraError {
         /// Why it is rejected.
         reason: &'static str,
     },
+    /// A distortion coefficient is not finite.
+    #[error("invalid distortion: {field} = {value} (must be finite)")]
+    DistortionCoefficient {
+        /// Name of the coefficient (`k1`, `k2`, `p1`, `p2`, `k3`).
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The distortion model cannot be inverted at a pixel of the image (it folds over inside
+    /// the field of view, so the coefficients do not describe this image).
+    #[error(
+        "distortion cannot be inverted at pixel ({u:.1}, {v:.1}) of the {width}×{height} image"
+    )]
+    NotInvertible {
+        /// Pixel column.
+        u: f64,
+        /// Pixel row.
+        v: f64,
+        /// Image width.
+        width: u32,
+        /// Image height.
+        height: u32,
+    },
 }
 
-/// Radial (k1, k2, k3) and tangential (p1, p2) distortion coefficients, OpenCV convention.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Distortion {
-    /// Radial r² coefficient.
-    pub k1: f64,
-    /// Radial r⁴ coefficient.
-    pub k2: f64,
-    /// Tangential coefficient 1.
-    pub p1: f64,
-    /// Tangential coefficient 2.
-    pub p2: f64,
-    /// Radial r⁶ coefficient.
-    pub k3: f64,
+/// An axis-aligned pixel rectangle `[min_x, max_x) × [min_y, max_y)`: the region of the ideal
+/// (undistorted) image plane that the distorted image covers (ORB-SLAM's `ComputeImageBounds`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ImageBounds {
+    /// Smallest x.
+    pub min_x: f64,
+    /// Smallest y.
+    pub min_y: f64,
+    /// Largest x (exclusive).
+    pub max_x: f64,
+    /// Largest y (exclusive).
+    pub max_y: f64,
 }
 
-impl Distortion {
-    /// True when every coefficient is zero (the camera is an ideal pinhole).
-    pub fn is_zero(&self) -> bool {
-        self.k1 == 0.0 && self.k2 == 0.0 && self.p1 == 0.0 && self.p2 == 0.0 && self.k3 == 0.0
+impl ImageBounds {
+    /// The rectangle of a `width × height` image, `[0, width) × [0, height)`.
+    pub fn of_image(width: u32, height: u32) -> Self {
+        Self {
+            min_x: 0.0,
+            min_y: 0.0,
+            max_x: width as f64,
+            max_y: height as f64,
+        }
     }
 
-    /// Applies distortion to normalised image coordinates.
-    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
-        let xd = x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x);
-        let yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y;
-        (xd, yd)
+    /// True when the pixel lies inside the rectangle.
+    #[inline]
+    pub fn contains(&self, p: &Point2<f64>) -> bool {
+        p.x >= self.min_x && p.y >= self.min_y && p.x < self.max_x && p.y < self.max_y
     }
 
-    /// Inverts [`Distortion::distort`] by fixed-point iteration (converges for realistic lenses).
-    pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
-        if self.is_zero() {
-            return (xd, yd);
-        }
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..20 {
-            let (dx, dy) = self.distort(x, y);
-            x += xd - dx;
-            y += yd - dy;
-        }
-        (x, y)
+    /// Width `max_x − min_x`.
+    pub fn width(&self) -> f64 {
+        self.max_x - self.min_x
+    }
+
+    /// Height `max_y − min_y`.
+    pub fn height(&self) -> f64 {
+        self.max_y - self.min_y
     }
 }
 
@@ -140,6 +164,11 @@ impl PinholeCamera {
         if !self.cy.is_finite() || self.cy < 0.0 || self.cy > self.height as f64 {
             return bad("cy", self.cy, "principal point must lie inside the image");
         }
+        for (field, value) in self.distortion.named() {
+            if !value.is_finite() {
+                return Err(CameraError::DistortionCoefficient { field, value });
+            }
+        }
         Ok(())
     }
 
@@ -157,6 +186,83 @@ impl PinholeCamera {
             height,
             distortion: self.distortion,
         }
+    }
+
+    /// The same intrinsics without distortion: the ideal pinhole camera in which undistorted
+    /// pixels ([`PinholeCamera::undistort_pixel`]) live.
+    pub fn undistorted(&self) -> Self {
+        Self {
+            distortion: Distortion::default(),
+            ..*self
+        }
+    }
+
+    /// The ideal (undistorted) pixel of an observed pixel, in the same K
+    /// (`cv::undistortPoints` with `P = K`); `None` where the lens model cannot be inverted.
+    #[inline]
+    pub fn try_undistort_pixel(&self, u: f64, v: f64) -> Option<(f64, f64)> {
+        if self.distortion.is_zero() {
+            return Some((u, v));
+        }
+        let (x, y) = self
+            .distortion
+            .try_undistort((u - self.cx) / self.fx, (v - self.cy) / self.fy)?;
+        Some((self.fx * x + self.cx, self.fy * y + self.cy))
+    }
+
+    /// [`PinholeCamera::try_undistort_pixel`], the pixel unchanged where it cannot be inverted.
+    #[inline]
+    pub fn undistort_pixel(&self, u: f64, v: f64) -> (f64, f64) {
+        self.try_undistort_pixel(u, v).unwrap_or((u, v))
+    }
+
+    /// The observed (raw image) pixel of an ideal pixel: the inverse of
+    /// [`PinholeCamera::undistort_pixel`].
+    #[inline]
+    pub fn distort_pixel(&self, u: f64, v: f64) -> (f64, f64) {
+        if self.distortion.is_zero() {
+            return (u, v);
+        }
+        let (x, y) = self
+            .distortion
+            .distort((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        (self.fx * x + self.cx, self.fy * y + self.cy)
+    }
+
+    /// The bounding box of the image border mapped to undistorted pixels, computed once per
+    /// calibration (ORB-SLAM's `ComputeImageBounds`, sampling the whole border rather than only
+    /// the four corners so pincushion lenses, whose edge midpoints bulge out, are covered).
+    /// Without distortion it is the image rectangle.
+    pub fn undistorted_bounds(&self) -> Result<ImageBounds, CameraError> {
+        if self.distortion.is_zero() {
+            return Ok(ImageBounds::of_image(self.width, self.height));
+        }
+        let (w, h) = (self.width as f64, self.height as f64);
+        let mut b = ImageBounds {
+            min_x: f64::INFINITY,
+            min_y: f64::INFINITY,
+            max_x: f64::NEG_INFINITY,
+            max_y: f64::NEG_INFINITY,
+        };
+        let n = BOUNDS_SAMPLES_PER_SIDE;
+        for i in 0..=n {
+            let t = i as f64 / n as f64;
+            for (u, v) in [(t * w, 0.0), (t * w, h), (0.0, t * h), (w, t * h)] {
+                let (x, y) = self
+                    .try_undistort_pixel(u, v)
+                    .ok_or(CameraError::NotInvertible {
+                        u,
+                        v,
+                        width: self.width,
+                        height: self.height,
+                    })?;
+                b.min_x = b.min_x.min(x);
+                b.min_y = b.min_y.min(y);
+                b.max_x = b.max_x.max(x);
+                b.max_y = b.max_y.max(y);
+            }
+        }
+        Ok(b)
     }
 
     /// The 3×3 intrinsic matrix K.
@@ -222,8 +328,88 @@ mod tests {
         );
     }
 
+    fn euroc() -> PinholeCamera {
+        PinholeCamera::new(458.654, 457.296, 367.215, 248.375, 752, 480)
+            .unwrap()
+            .with_distortion(Distortion {
+                k1: -0.28340811,
+                k2: 0.07395907,
+                p1: 0.00019359,
+                p2: 1.76187114e-05,
+                k3: 0.0,
+            })
+    }
+
+    /// Property: distort_pixel(undistort_pixel(p)) = p over every pixel region of a strongly
+    /// distorted image, and the undistorted pixels lie inside the undistorted bounds.
+    #[test]
+    fn pixel_round_trip_over_the_image() {
+        use rand::{Rng, SeedableRng};
+        let cam = euroc();
+        let bounds = cam.undistorted_bounds().unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for _ in 0..20000 {
+            let (u, v) = (rng.random_range(0.0..752.0), rng.random_range(0.0..480.0));
+            let (x, y) = cam.try_undistort_pixel(u, v).unwrap();
+            assert!(bounds.contains(&Point2::new(x, y)), "{u} {v} -> {x} {y}");
+            let (ud, vd) = cam.distort_pixel(x, y);
+            assert!((ud - u).abs() < 1e-6 && (vd - v).abs() < 1e-6, "{u} {v}");
+        }
+    }
+
+    #[test]
+    fn bounds_follow_the_lens() {
+        // Barrel (k1 < 0): the corners move outward, the box is larger than the image.
+        let b = euroc().undistorted_bounds().unwrap();
+        assert!(
+            b.min_x < -20.0 && b.max_x > 772.0 && b.min_y < -10.0 && b.max_y > 490.0,
+            "{b:?}"
+        );
+        // Pincushion (k1 > 0): the box lies inside the image.
+        let cam = PinholeCamera::new(517.3, 516.5, 318.6, 255.3, 640, 480)
+            .unwrap()
+            .with_distortion(Distortion {
+                k1: 0.2624,
+                k2: -0.9531,
+                p1: -0.0054,
+                p2: 0.0026,
+                k3: 1.1633,
+            });
+        let b = cam.undistorted_bounds().unwrap();
+        assert!(
+            b.min_x > 0.0 && b.max_x < 640.0 && b.min_y > 0.0 && b.max_y < 480.0,
+            "{b:?}"
+        );
+        // No distortion: the image itself, and no work.
+        let plain = cam.undistorted();
+        assert_eq!(
+            plain.undistorted_bounds().unwrap(),
+            ImageBounds::of_image(640, 480)
+        );
+        assert_eq!(plain.undistort_pixel(3.5, 7.25), (3.5, 7.25));
+        // A model that folds over inside the image is rejected.
+        let folded = cam.with_distortion(Distortion {
+            k1: -2.0,
+            ..Distortion::default()
+        });
+        assert!(matches!(
+            folded.undistorted_bounds(),
+            Err(CameraError::NotInvertible { .. })
+        ));
+    }
+
     #[test]
     fn rejects_bad_intrinsics() {
+        let nan_k1 = PinholeCamera::new(1.0, 1.0, 1.0, 1.0, 10, 10)
+            .unwrap()
+            .with_distortion(Distortion {
+                k1: f64::NAN,
+                ..Distortion::default()
+            });
+        assert!(matches!(
+            nan_k1.validate(),
+            Err(CameraError::DistortionCoefficient { field: "k1", .. })
+        ));
         assert!(PinholeCamera::new(f64::NAN, 1.0, 1.0, 1.0, 10, 10).is_err());
         assert!(PinholeCamera::new(100.0, 100.0, 500.0, 1.0, 10, 10).is_err());
         assert!(PinholeCamera::new(100.0, -1.0, 5.0, 5.0, 10, 10).is_err());

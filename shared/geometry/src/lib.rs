@@ -2,7 +2,9 @@
 //!
 //! Poses are `nalgebra::Isometry3<f64>` (camera-to-world unless a name says otherwise); this crate
 //! adds the Lie-algebra maps SLAM needs ([`se3`]), the similarity type for scale-free evaluation
-//! ([`sim3`]), and a pinhole camera whose intrinsics follow image resizes ([`camera`]).
+//! ([`sim3`]), a pinhole camera whose intrinsics follow image resizes ([`camera`]), and its
+//! radial-tangential lens model ([`distortion`]): undistortion of pixels, the undistorted image
+//! bounds, and precomputed remap tables that undistort whole images ([`remap`]).
 //!
 //! ```
 //! use sol_geometry::camera::PinholeCamera;
@@ -13,10 +15,14 @@
 
 pub mod align;
 pub mod camera;
+pub mod distortion;
+pub mod remap;
 pub mod se3;
 pub mod sim3;
 
 pub use align::{umeyama, AlignError};
-pub use camera::{CameraError, Distortion, PinholeCamera};
+pub use camera::{CameraError, ImageBounds, PinholeCamera};
+pub use distortion::Distortion;
 pub use nalgebra::{Isometry3, Matrix3, Matrix4, Point2, Point3, UnitQuaternion, Vector3};
+pub use remap::{RemapError, RemapTable};
 pub use sim3::Sim3;

@@ -47,6 +47,10 @@ pub enum SlamError {
         /// Why it is rejected.
         reason: &'static str,
     },
+    /// The camera's lens model cannot serve the tracker (its distortion does not invert over
+    /// the image).
+    #[error("camera calibration unusable for tracking: {0}")]
+    Camera(#[from] sol_geometry::CameraError),
     /// The local-mapping thread is gone (it panicked or was shut down).
     #[error("local mapping thread stopped")]
     MapperGone,

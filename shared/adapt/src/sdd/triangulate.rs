@@ -8,6 +8,8 @@ use nalgebra::{Isometry3, Vector3};
 use sol_geometry::camera::PinholeCamera;
 
 /// One 2-D correspondence: pixel in the keyframe (target, t) and in its neighbour (source, t−1).
+/// Pixels are raw image pixels (as the SLAM's keyframe events carry them); a distorted
+/// `camera` undistorts them into rays and distorts the reprojection check.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PixelMatch {
     /// Keyframe pixel x.
@@ -149,10 +151,18 @@ fn reprojection_px(
     nb: (f64, f64),
 ) -> f64 {
     let err = |p: nalgebra::Point3<f64>, (u, v): (f64, f64)| {
-        let (pu, pv) = (
-            camera.fx * p.x / p.z + camera.cx,
-            camera.fy * p.y / p.z + camera.cy,
-        );
+        let (pu, pv) = if camera.distortion.is_zero() {
+            (
+                camera.fx * p.x / p.z + camera.cx,
+                camera.fy * p.y / p.z + camera.cy,
+            )
+        } else {
+            // Raw pixels: project through the lens, as the rays came from `camera.ray`.
+            match camera.project(&p) {
+                Some(q) => (q.x, q.y),
+                None => return f64::INFINITY,
+            }
+        };
         ((pu - u).powi(2) + (pv - v).powi(2)).sqrt()
     };
     let p_kf = nalgebra::Point3::from(*x);

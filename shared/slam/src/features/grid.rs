@@ -7,6 +7,10 @@ use super::Keypoint;
 /// into the same buffers (counting sort, no allocation once warmed up).
 #[derive(Debug, Clone, Default)]
 pub struct FeatureGrid {
+    /// Left edge of the covered area (0 for the image; negative for undistorted bounds).
+    x0: f32,
+    /// Top edge of the covered area.
+    y0: f32,
     width: f32,
     height: f32,
     cell: f32,
@@ -24,12 +28,21 @@ pub struct FeatureGrid {
 impl FeatureGrid {
     /// An empty grid over a `width × height` image with square cells of `cell_px` px.
     pub fn new(width: usize, height: usize, cell_px: f32) -> Self {
+        Self::with_bounds((0.0, 0.0), (width as f32, height as f32), cell_px)
+    }
+
+    /// An empty grid over the area `[min.0, max.0) × [min.1, max.1)` (e.g. the undistorted
+    /// image bounds, which extend past the image for a barrel lens).
+    pub fn with_bounds(min: (f32, f32), max: (f32, f32), cell_px: f32) -> Self {
         let cell = cell_px.max(1.0);
-        let cols = ((width as f32 / cell).ceil() as usize).max(1);
-        let rows = ((height as f32 / cell).ceil() as usize).max(1);
+        let (width, height) = ((max.0 - min.0).max(1.0), (max.1 - min.1).max(1.0));
+        let cols = ((width / cell).ceil() as usize).max(1);
+        let rows = ((height / cell).ceil() as usize).max(1);
         Self {
-            width: width as f32,
-            height: height as f32,
+            x0: min.0,
+            y0: min.1,
+            width,
+            height,
             cell,
             cols,
             rows,
@@ -42,12 +55,12 @@ impl FeatureGrid {
 
     #[inline]
     fn cell_of(&self, x: f32, y: f32) -> (usize, usize) {
-        let cx = ((x / self.cell).floor().max(0.0) as usize).min(self.cols - 1);
-        let cy = ((y / self.cell).floor().max(0.0) as usize).min(self.rows - 1);
+        let cx = (((x - self.x0) / self.cell).floor().max(0.0) as usize).min(self.cols - 1);
+        let cy = (((y - self.y0) / self.cell).floor().max(0.0) as usize).min(self.rows - 1);
         (cx, cy)
     }
 
-    /// Re-bins `keypoints` (positions outside the image go to the border cells).
+    /// Re-bins `keypoints` (positions outside the covered area go to the border cells).
     pub fn rebuild(&mut self, keypoints: &[Keypoint]) {
         self.points.clear();
         self.points
@@ -99,7 +112,11 @@ impl FeatureGrid {
         if self.points.is_empty() || r.is_nan() || r <= 0.0 || !x.is_finite() || !y.is_finite() {
             return;
         }
-        if x + r < 0.0 || y + r < 0.0 || x - r > self.width || y - r > self.height {
+        if x + r < self.x0
+            || y + r < self.y0
+            || x - r > self.x0 + self.width
+            || y - r > self.y0 + self.height
+        {
             return;
         }
         let (c0, r0) = self.cell_of(x - r, y - r);

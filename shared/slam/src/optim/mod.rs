@@ -5,7 +5,8 @@
 //! that created the map points cancels (scaling every point and translation by `s` leaves `e`
 //! unchanged). Poses are world-to-camera `T_cw` and are updated by the LEFT perturbation
 //! `T ← exp(ξ)·T` with the twist order (ρ, φ) of [`sol_geometry::se3`]. Keypoint pixels are
-//! assumed undistorted (the datasets used are rectified).
+//! undistorted once per frame by the tracker ([`crate::tracking::undistort`]), so the plain
+//! pinhole projection below is exact.
 
 pub mod local_ba;
 pub mod pose;

@@ -1,9 +1,11 @@
 //! The per-frame tracking state (features, depth, associations, pose); buffers are reused.
 
+use super::undistort::KeypointUndistorter;
 use crate::depth::DepthView;
 use crate::features::{FeatureGrid, Features};
 use crate::map::MapPointId;
 use nalgebra::Isometry3;
+use sol_geometry::ImageBounds;
 
 /// One frame being tracked.
 #[derive(Debug, Clone)]
@@ -41,7 +43,21 @@ impl Frame {
         }
     }
 
-    /// Resets associations and samples depth for freshly extracted features.
+    /// An empty frame whose matching grid covers `bounds` (the undistorted image bounds).
+    pub fn with_bounds(bounds: &ImageBounds, cell_px: f32) -> Self {
+        Self {
+            grid: FeatureGrid::with_bounds(
+                (bounds.min_x as f32, bounds.min_y as f32),
+                (bounds.max_x as f32, bounds.max_y as f32),
+                cell_px,
+            ),
+            ..Self::new(0, 0, cell_px)
+        }
+    }
+
+    /// Resets associations for freshly extracted features, samples their depth at the raw
+    /// (distorted) keypoint — depth maps are raw images — then undistorts the keypoints and bins
+    /// them by their undistorted position.
     pub fn prepare(
         &mut self,
         seq: u64,
@@ -49,11 +65,11 @@ impl Frame {
         depth: Option<&DepthView<'_>>,
         size: (usize, usize),
         depth_range: (f32, f32),
+        lens: &KeypointUndistorter,
     ) {
         self.seq = seq;
         self.timestamp = timestamp;
         let n = self.features.len();
-        self.grid.rebuild(&self.features.keypoints);
         self.map_points.clear();
         self.map_points.resize(n, None);
         self.outlier.clear();
@@ -65,6 +81,8 @@ impl Frame {
                 .filter(|&z| z >= depth_range.0 && z <= depth_range.1)
                 .unwrap_or(0.0)
         }));
+        lens.undistort(&mut self.features.keypoints);
+        self.grid.rebuild(&self.features.keypoints);
     }
 
     /// Number of keypoints with depth.

@@ -6,6 +6,8 @@ use nalgebra::Isometry3;
 use std::collections::BTreeMap;
 
 /// One feature matched between a keyframe and its neighbour through a shared map point.
+/// Pixels are raw image pixels (distorted, as the image and its depth map) in the events the
+/// tracker hands out; inside the map keypoints are undistorted.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KeyframeMatch {
     /// Keypoint in the keyframe (level-0 px).
@@ -126,7 +128,10 @@ impl Tracker {
         map.update_connections(id);
         self.last_kf_seq = f.seq;
         self.reference_kf = Some(id);
-        let event = keyframe_event(map, id, self.params.sdd_neighbour_min_parallax_deg);
+        let mut event = keyframe_event(map, id, self.params.sdd_neighbour_min_parallax_deg);
+        if let Some(e) = event.as_mut() {
+            self.lens.distort_event(e); // consumers read raw-image depth maps
+        }
         if self.mapper.insert(id).is_err() {
             tracing::error!("local mapping thread is gone; keyframe {id} not refined");
         }

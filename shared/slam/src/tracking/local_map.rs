@@ -113,7 +113,7 @@ impl Tracker {
             let Some(uv) = self.cam.project(&pc.into()) else {
                 continue;
             };
-            if !self.cam.contains(&uv) {
+            if !self.lens.bounds().contains(&uv) {
                 continue;
             }
             let dir = point.position - center;

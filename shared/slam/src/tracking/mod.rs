@@ -23,10 +23,12 @@ pub mod keyframe;
 pub mod local_map;
 pub mod motion;
 pub mod params;
+pub mod undistort;
 
 pub use frame::Frame;
 pub use keyframe::{KeyframeEvent, KeyframeMatch};
 pub use params::TrackerParams;
+pub use undistort::KeypointUndistorter;
 
 use crate::depth::DepthView;
 use crate::error::SlamError;
@@ -83,7 +85,10 @@ pub struct TrackBreak {
 /// The tracker: owns the feature extractor, the map (shared with the local-mapping thread) and
 /// the last frame.
 pub struct Tracker {
+    /// The distortion-free pinhole: keypoints are undistorted in [`Frame::prepare`].
     pub(crate) cam: PinholeCamera,
+    /// The lens model and the undistorted image bounds (projection visibility test).
+    pub(crate) lens: KeypointUndistorter,
     pub(crate) params: TrackerParams,
     pub(crate) extractor: OrbExtractor,
     pub(crate) scale_factors: Vec<f32>,
@@ -111,9 +116,12 @@ pub struct Tracker {
 }
 
 impl Tracker {
-    /// A tracker for images of `cam`'s size; spawns the local-mapping thread.
+    /// A tracker for images of `cam`'s size (and lens: a distorted camera is undistorted per
+    /// keypoint); spawns the local-mapping thread.
     pub fn new(cam: PinholeCamera, params: TrackerParams) -> Result<Self, SlamError> {
         params.validate()?;
+        let lens = KeypointUndistorter::new(&cam)?;
+        let cam = lens.pinhole();
         let extractor = OrbExtractor::new(params.orb.clone())
             .map_err(|source| SlamError::Features { seq: 0, source })?;
         let scale_factors = extractor.scale_factors().to_vec();
@@ -123,18 +131,18 @@ impl Tracker {
             params.orb.n_levels,
         )));
         let mapper = LocalMapper::spawn(map.clone(), cam, params.clone());
-        let (w, h) = (cam.width as usize, cam.height as usize);
         let cell = params.orb.matching.grid_cell_px;
         Ok(Self {
             cam,
+            lens,
             extractor,
             scale_factors,
             inv_sigma2,
             map,
             mapper,
             state: TrackingState::NotInitialised,
-            current: Frame::new(w, h, cell),
-            last: Frame::new(w, h, cell),
+            current: Frame::with_bounds(&lens.bounds(), cell),
+            last: Frame::with_bounds(&lens.bounds(), cell),
             velocity: None,
             reference_kf: None,
             last_kf_seq: 0,
@@ -216,7 +224,8 @@ impl Tracker {
             .extract(image, mask, &mut self.current.features)
             .map_err(|source| SlamError::Features { seq, source })?;
         let range = (self.params.min_depth, self.params.max_depth);
-        self.current.prepare(seq, timestamp, depth, (w, h), range);
+        self.current
+            .prepare(seq, timestamp, depth, (w, h), range, &self.lens);
         let mut result = TrackResult {
             seq,
             pose: None,

@@ -63,7 +63,7 @@ impl Tracker {
             let Some(uv) = self.cam.project(&pc.into()) else {
                 continue;
             };
-            if !self.cam.contains(&uv) {
+            if !self.lens.bounds().contains(&uv) {
                 continue;
             }
             let kp = &self.last.features.keypoints[i];
