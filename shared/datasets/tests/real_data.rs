@@ -190,3 +190,21 @@ fn depth_png_round_trip() {
     }
     assert!(write_depth_png(&p, 64, 47, &depth, PRED_DEPTH_SCALE, &mut Vec::new()).is_err());
 }
+
+#[test]
+fn euroc_micro_left_camera_and_lens() {
+    let root = data("euroc-v101-micro");
+    let mut src = open_dataset(&root, &OpenOptions::default()).unwrap();
+    let info = src.info().clone();
+    assert_eq!(info.kind, DatasetKind::Euroc);
+    assert_eq!(info.frames, 95);
+    assert!((info.rate_hz - 20.0).abs() < 0.1, "{}", info.rate_hz);
+    let cam = info.camera.unwrap();
+    assert_eq!((cam.width, cam.height, cam.fx), (752, 480, 458.654));
+    assert_eq!(cam.distortion.k1, -0.28340811);
+    assert_eq!(cam.distortion.p2, 1.76187114e-05);
+    let mut f = Frame::default();
+    assert!(src.read_next(&mut f).unwrap());
+    assert_eq!((f.width, f.height), (752, 480));
+    assert!(f.timestamp > 1.4e9, "{}", f.timestamp);
+}
