@@ -4,9 +4,13 @@
 //! - Pacing: *realtime* (dataset timestamps × `camera.speed`) or *lockstep* (the next frame only
 //!   after every expected consumer acknowledged the last one; a missing acknowledgement for
 //!   `ipc.lockstep_resend_ms` re-publishes the frame, e.g. for a restarted consumer).
-//! - Resume: the last published sequence number is persisted atomically in
-//!   `<out>/state/camera.json` (scoped by run id); a restarted camera continues with the next
-//!   frame. `--resume-from N` overrides it.
+//! - Frame selection: every `run.frame_stride`-th dataset frame, minus the seeded random drops
+//!   of `run.drop_fraction`; frames keep their dataset sequence numbers and timestamps (so
+//!   realtime pacing follows dataset time and the rate drops). `run.max_frames` counts
+//!   *published* frames.
+//! - Resume: the last published sequence number (and the number of frames published) is
+//!   persisted atomically in `<out>/state/camera.json` (scoped by run id); a restarted camera
+//!   continues with the next selected frame after it. `--resume-from N` overrides the position.
 //! - Bad input: a missing folder or index file exits with code 2 and a message naming the path
 //!   (the supervisor should not restart it); a corrupt image is skipped with a warning and
 //!   counted (`frames_skipped`).
@@ -14,6 +18,7 @@
 //!   stays up (heartbeating) until `Shutdown`, at most [`LINGER`].
 
 mod pacing;
+mod select;
 mod source;
 mod state;
 
@@ -201,10 +206,16 @@ fn run(args: Args) -> anyhow::Result<()> {
             .info
             .insert("resumed_from".into(), start.to_string());
     }
-    let limit = match cfg.run.max_frames {
-        0 => info.frames,
-        n => n.min(info.frames),
-    };
+    ctx.stats
+        .info
+        .insert("frame_stride".into(), cfg.run.frame_stride.to_string());
+    if cfg.run.drop_fraction > 0.0 {
+        ctx.stats.info.insert(
+            "drop_fraction".into(),
+            format!("{} (seed {})", cfg.run.drop_fraction, cfg.run.drop_seed),
+        );
+    }
+    let mut published = state::published_before(persisted.as_ref(), &run_id);
 
     // Size the topics from the calibration, or from the first readable frame.
     let (w, h) = match &info.camera {
@@ -255,10 +266,19 @@ fn run(args: Args) -> anyhow::Result<()> {
         .filter(|s| s.run_id == run_id)
         .map(|s| s.last_published_seq);
     let mut stopped = !wait_for_consumers(&mut ctx, &ports.frames, expected.len());
-    while !stopped && src.position() < limit {
+    let mut next = select::next_frame(&cfg.run, start, info.frames);
+    while !stopped && !select::limit_reached(&cfg.run, published) {
+        ctx.stats.add("frames_dropped", next.dropped);
+        let Some(index) = next.index else {
+            break;
+        };
+        next = select::next_frame(&cfg.run, index + 1, info.frames);
         if !ctx.running() {
             stopped = true;
             break;
+        }
+        if src.position() != index {
+            src.seek(index)?;
         }
         match src.read_next(&mut frame) {
             Ok(true) => ctx.stats.add("frames_read", 1),
@@ -279,12 +299,14 @@ fn run(args: Args) -> anyhow::Result<()> {
         if cfg.camera.publish_depth {
             ctx.stats.add("depth_published", 1);
         }
+        published += 1;
         last_published = Some(frame.seq);
         ctx.set_last_seq(frame.seq);
         ctx.save_state(&CameraState {
             run_id: run_id.clone(),
             last_published_seq: frame.seq,
             finished: false,
+            published,
         })?;
         if let Some(gate) = gate.as_mut() {
             if !await_acks(&mut ctx, gate, &ports, &frame, resend)? {
@@ -299,6 +321,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 run_id: run_id.clone(),
                 last_published_seq: seq,
                 finished: true,
+                published,
             })?;
         }
         ctx.send_control(ControlCommand::EndOfStream, ServiceKind::Supervisor, last)?;

@@ -11,6 +11,18 @@ pub struct CameraState {
     pub last_published_seq: u64,
     /// Whether the end of the sequence was reached.
     pub finished: bool,
+    /// Frames published so far by this run, over all camera instances (what `run.max_frames`
+    /// limits; absent in files of older versions).
+    #[serde(default)]
+    pub published: u64,
+}
+
+/// Frames published before this instance: the persisted count of the same run, else 0.
+pub fn published_before(state: Option<&CameraState>, run_id: &str) -> u64 {
+    match state {
+        Some(s) if s.run_id == run_id => s.published,
+        _ => 0,
+    }
 }
 
 /// The first frame to read: `--resume-from` if given, else one past the persisted state of the
@@ -35,10 +47,17 @@ mod tests {
             run_id: "r1".into(),
             last_published_seq: 41,
             finished: false,
+            published: 14,
         };
         assert_eq!(resume_point(None, Some(&s), "r1"), 42);
         assert_eq!(resume_point(None, Some(&s), "r2"), 0);
         assert_eq!(resume_point(Some(7), Some(&s), "r1"), 7);
         assert_eq!(resume_point(None, None, "r1"), 0);
+        assert_eq!(published_before(Some(&s), "r1"), 14);
+        assert_eq!(published_before(Some(&s), "r2"), 0);
+        let old: CameraState =
+            serde_json::from_str(r#"{"run_id":"r1","last_published_seq":3,"finished":false}"#)
+                .unwrap();
+        assert_eq!(old.published, 0);
     }
 }

@@ -16,16 +16,21 @@ fn shared() -> PathBuf {
 
 /// A 6-frame TUM folder copied from 7-Scenes; frame 2 is corrupted.
 fn make_dataset(dir: &Path) {
+    make_clean_dataset(dir, 6);
+    std::fs::write(dir.join("rgb/1305031102.066667.jpg"), b"not a jpeg").unwrap();
+}
+
+/// An `n`-frame TUM folder copied from 7-Scenes (30 Hz stamps), every frame readable.
+fn make_clean_dataset(dir: &Path, n: usize) {
     let src = shared().join("data/7scenes-redkitchen");
     std::fs::create_dir_all(dir.join("rgb")).unwrap();
     let mut rgb = String::new();
-    for i in 0..6 {
+    for i in 0..n {
         let t = format!("{:.6}", 1305031102.0 + i as f64 / 30.0);
         let name = format!("rgb/{t}.jpg");
         std::fs::copy(src.join(&name), dir.join(&name)).unwrap();
         rgb.push_str(&format!("{t} {name}\n"));
     }
-    std::fs::write(dir.join("rgb/1305031102.066667.jpg"), b"not a jpeg").unwrap();
     std::fs::write(dir.join("rgb.txt"), rgb).unwrap();
     std::fs::copy(src.join("camera.toml"), dir.join("camera.toml")).unwrap();
 }
@@ -35,11 +40,16 @@ fn write_config(dir: &Path, dataset: &Path, mode: &str) -> PathBuf {
 }
 
 fn write_config_speed(dir: &Path, dataset: &Path, mode: &str, speed: f64) -> PathBuf {
+    write_config_run(dir, dataset, mode, speed, "")
+}
+
+/// A camera config with extra `[run]` lines (e.g. `frame_stride = 3`).
+fn write_config_run(dir: &Path, dataset: &Path, mode: &str, speed: f64, run: &str) -> PathBuf {
     let cfg = dir.join("camera-test.toml");
     std::fs::write(
         &cfg,
         format!(
-            "[run]\ndataset = {:?}\nout_dir = {:?}\nmode = \"{mode}\"\nservices = [\"camera\", \"slam\"]\n\
+            "[run]\n{run}\ndataset = {:?}\nout_dir = {:?}\nmode = \"{mode}\"\nservices = [\"camera\", \"slam\"]\n\
              [camera]\nspeed = {speed:?}\nformat = \"gray8\"\nlockstep_consumers = [\"slam\"]\n[ipc]\nlockstep_resend_ms = 60000\n",
             dataset.display().to_string(),
             dir.join("out").display().to_string()
@@ -270,4 +280,117 @@ fn realtime_pacing_follows_timestamps_times_speed() {
         Some(5)
     );
     assert!(stop(child, &run_id).success());
+}
+
+#[test]
+fn stride_publishes_every_nth_frame_at_the_dataset_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    make_clean_dataset(&data, 12);
+    // Every 3rd of 12 frames at 30 Hz in realtime: 0, 3, 6, 9 with dataset timestamps, 1/10 s
+    // apart (the rate drops to 10 Hz; 3 intervals = 0.3 s).
+    let cfg = write_config_run(dir.path(), &data, "realtime", 1.0, "frame_stride = 3");
+    let run_id = format!("cams{}", std::process::id());
+    let mut consumer = Consumer::with_mode(&run_id, DeliveryMode::Latest);
+    let child = spawn(&cfg, &run_id);
+    let mut got = Vec::new();
+    while got.len() < 4 {
+        match consumer.next(false, Duration::from_secs(20)) {
+            Some(s) => got.push((s, Instant::now())),
+            None => break,
+        }
+    }
+    assert_eq!(
+        got.iter().map(|g| g.0).collect::<Vec<_>>(),
+        vec![0, 3, 6, 9]
+    );
+    let span = got[3].1.duration_since(got[0].1).as_secs_f64();
+    assert!(
+        (0.25..0.50).contains(&span),
+        "4 frames at stride 3 of 30 Hz took {span} s (expected 0.3 s)"
+    );
+    assert_eq!(
+        consumer.wait_end_of_stream(Duration::from_secs(10)),
+        Some(9)
+    );
+    assert!(stop(child, &run_id).success());
+    let s = stats(&dir.path().join("out"));
+    assert_eq!(s["counters"]["frames_published"], 4);
+    assert_eq!(
+        s["counters"]["frames_read"], 4,
+        "only grid frames are decoded"
+    );
+    assert_eq!(s["info"]["frame_stride"], "3");
+}
+
+#[test]
+fn strided_camera_resumes_on_the_grid_and_max_frames_counts_published_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    make_clean_dataset(&data, 12);
+    let cfg = write_config_run(
+        dir.path(),
+        &data,
+        "lockstep",
+        1.0,
+        "frame_stride = 3\nmax_frames = 3",
+    );
+    let run_id = format!("camk{}", std::process::id());
+    let mut consumer = Consumer::new(&run_id);
+    let mut child = spawn(&cfg, &run_id);
+    assert_eq!(consumer.next(true, Duration::from_secs(20)), Some(0));
+    // Frame 3 is published but never acknowledged: kill the camera there.
+    assert_eq!(consumer.next(false, Duration::from_secs(20)), Some(3));
+    std::thread::sleep(Duration::from_millis(200));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let child = spawn(&cfg, &run_id);
+    // The restarted camera continues on the stride grid after frame 3 and stops after the
+    // third published frame of the run (frames 0 and 3 were published by the first instance).
+    assert_eq!(consumer.next(true, Duration::from_secs(20)), Some(6));
+    assert_eq!(
+        consumer.wait_end_of_stream(Duration::from_secs(10)),
+        Some(6)
+    );
+    assert!(stop(child, &run_id).success());
+    drop(consumer);
+    let _ = sol_ipc::cleanup::remove_run_resources(&run_id);
+    assert!(sol_ipc::cleanup::list_run_files(&run_id).is_empty());
+}
+
+#[test]
+fn random_drops_are_seeded_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    make_clean_dataset(&data, 12);
+    // Seed 0 at 30 %: the frames sol_config::run::frame_dropped drops.
+    let cfg = write_config_run(
+        dir.path(),
+        &data,
+        "lockstep",
+        1.0,
+        "drop_fraction = 0.3\ndrop_seed = 0",
+    );
+    let expected: Vec<u64> = (0..12)
+        .filter(|&i| !sol_config::run::frame_dropped(0, 0.3, i))
+        .collect();
+    assert!(expected.len() < 12 && expected.len() > 3, "{expected:?}");
+    let run_id = format!("camd{}", std::process::id());
+    let mut consumer = Consumer::new(&run_id);
+    let child = spawn(&cfg, &run_id);
+    let mut seqs = Vec::new();
+    while seqs.len() < expected.len() {
+        match consumer.next(true, Duration::from_secs(20)) {
+            Some(s) => seqs.push(s),
+            None => break,
+        }
+    }
+    assert_eq!(seqs, expected);
+    assert_eq!(
+        consumer.wait_end_of_stream(Duration::from_secs(10)),
+        expected.last().copied()
+    );
+    assert!(stop(child, &run_id).success());
+    let s = stats(&dir.path().join("out"));
+    assert_eq!(s["counters"]["frames_dropped"], 12 - expected.len() as u64);
 }

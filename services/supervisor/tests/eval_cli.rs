@@ -144,6 +144,60 @@ fn kitti_estimate_with_unposed_rows_keeps_frame_pairing() {
 }
 
 #[test]
+fn strided_kitti_run_pairs_each_row_with_its_own_frame() {
+    // What a `--stride 2` KITTI run writes: one row per dataset frame, the skipped frames
+    // `nan`, ending at the last published frame (158 of 0..159). Every posed row must meet its
+    // own ground-truth frame and RPE must pair consecutive *published* frames (0-2, 2-4, …).
+    let gt = shared().join("data/kitti-odometry-07/poses/07.txt");
+    let text = std::fs::read_to_string(&gt).unwrap();
+    let rows: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    let last = (rows.len() - 1) / 2 * 2;
+    let est_text: String = rows[..=last]
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let row = if i % 2 == 0 {
+                l
+            } else {
+                sol_datasets::trajectory::KITTI_NO_POSE_ROW
+            };
+            format!("{row}\n")
+        })
+        .collect();
+    let est = std::env::temp_dir().join(format!("sol-eval-stride-{}.kitti", std::process::id()));
+    std::fs::write(&est, est_text).unwrap();
+    let out = sol(&[
+        "eval",
+        "traj",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        est.to_str().unwrap(),
+        "--format",
+        "kitti",
+        "--align",
+        "sim3",
+        "--json",
+    ]);
+    let _ = std::fs::remove_file(&est);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let published = last / 2 + 1;
+    assert_eq!(r["matched"].as_u64().unwrap() as usize, published, "{r}");
+    assert_eq!(
+        r["rpe"]["pairs"].as_u64().unwrap() as usize,
+        published - 1,
+        "{r}"
+    );
+    assert!(r["ate_rmse_m"].as_f64().unwrap() < 1e-6, "{r}");
+    assert!(r["rpe_rot_rmse_deg"].as_f64().unwrap() < 1e-6, "{r}");
+}
+
+#[test]
 fn eval_errors_name_the_missing_path() {
     let out = sol(&[
         "eval",

@@ -46,8 +46,23 @@ pub struct RunConfig {
     pub out_dir: PathBuf,
     /// Pacing: `realtime` (default) or `lockstep`.
     pub mode: RunMode,
-    /// Stop after this many frames; 0 = the whole sequence (default 0).
+    /// Stop after this many frames *published* by the camera (after `frame_stride` and
+    /// `drop_fraction` thinned the sequence, corrupt frames not counted); 0 = the whole
+    /// sequence (default 0).
     pub max_frames: u64,
+    /// Publish every Nth frame of the dataset: frames 0, N, 2N, … (default 1 = every frame).
+    /// Frames keep their dataset sequence numbers and timestamps; realtime pacing follows
+    /// dataset time, so the published rate drops by N. KITTI trajectory files still hold one
+    /// row per dataset frame (the skipped frames' rows are all `nan`, like any frame without a
+    /// pose), so `sol eval traj --format kitti` pairs each pose with its own frame.
+    pub frame_stride: u64,
+    /// Fraction of the (strided) frames the camera drops at random, simulating a lossy camera,
+    /// in [0, 1) (default 0). Which frames are dropped depends only on `drop_seed` and the frame
+    /// index ([`crate::run::frame_dropped`]), so a restarted camera and the peers of
+    /// `tools/stress_bench.sh` drop the same frames.
+    pub drop_fraction: f64,
+    /// Seed of the random frame drops (default 0).
+    pub drop_seed: u64,
     /// Write predicted depth maps to `<out_dir>/depth/` (default false).
     pub save_depth: bool,
     /// Run online adaptation (default true; `--no-adapt` sets false).
@@ -77,6 +92,9 @@ impl Default for RunConfig {
             out_dir: PathBuf::from("out/run"),
             mode: RunMode::Realtime,
             max_frames: 0,
+            frame_stride: 1,
+            drop_fraction: 0.0,
+            drop_seed: 0,
             save_depth: false,
             adapt: true,
             services: vec!["camera".into(), "depth".into(), "slam".into()],
@@ -102,6 +120,10 @@ pub struct RunOverrides {
     pub mode: Option<RunMode>,
     /// `--max-frames N`.
     pub max_frames: Option<u64>,
+    /// `--stride N`.
+    pub frame_stride: Option<u64>,
+    /// `--drop-fraction F`.
+    pub drop_fraction: Option<f64>,
     /// `--save-depth`.
     pub save_depth: bool,
     /// `--no-adapt`.
@@ -122,6 +144,12 @@ impl RunOverrides {
         }
         if let Some(n) = self.max_frames {
             run.max_frames = n;
+        }
+        if let Some(n) = self.frame_stride {
+            run.frame_stride = n;
+        }
+        if let Some(f) = self.drop_fraction {
+            run.drop_fraction = f;
         }
         if self.save_depth {
             run.save_depth = true;
@@ -145,6 +173,12 @@ impl RunOverrides {
         }
         if let Some(n) = self.max_frames {
             a.extend(["--max-frames".to_string(), n.to_string()]);
+        }
+        if let Some(n) = self.frame_stride {
+            a.extend(["--stride".to_string(), n.to_string()]);
+        }
+        if let Some(f) = self.drop_fraction {
+            a.extend(["--drop-fraction".to_string(), f.to_string()]);
         }
         if self.save_depth {
             a.push("--save-depth".into());
@@ -186,6 +220,22 @@ impl RunConfig {
                 "must be at least twice run.heartbeat_interval_ms",
             ));
         }
+        if self.frame_stride == 0 {
+            return Err(crate::invalid(
+                origin,
+                "run.frame_stride",
+                0,
+                "must be >= 1 (1 = every frame)",
+            ));
+        }
+        if !(self.drop_fraction.is_finite() && (0.0..1.0).contains(&self.drop_fraction)) {
+            return Err(crate::invalid(
+                origin,
+                "run.drop_fraction",
+                self.drop_fraction,
+                "must be in [0, 1)",
+            ));
+        }
         if self.restart_backoff_max_ms < self.restart_backoff_ms {
             return Err(crate::invalid(
                 origin,
@@ -197,6 +247,12 @@ impl RunConfig {
         Ok(())
     }
 
+    /// Whether the camera publishes dataset frame `index`: on the stride grid and not dropped.
+    pub fn publishes(&self, index: u64) -> bool {
+        index.is_multiple_of(self.frame_stride.max(1))
+            && !frame_dropped(self.drop_seed, self.drop_fraction, index)
+    }
+
     /// The dataset folder, resolved against `shared_dir` when relative.
     pub fn dataset_path(&self) -> PathBuf {
         if self.dataset.is_absolute() {
@@ -205,6 +261,30 @@ impl RunConfig {
             self.shared_dir.join(&self.dataset)
         }
     }
+}
+
+/// SplitMix64 of `seed` and `index`: a well-mixed 64-bit value that depends on nothing else.
+fn mix(seed: u64, index: u64) -> u64 {
+    let mut z = seed
+        .wrapping_add(index.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+        .wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Whether the random frame drops of `run.drop_fraction` drop dataset frame `index`:
+/// `mix(seed, index) / 2^64 < fraction`, with `mix` SplitMix64 of
+/// `seed + (index + 1) · 0x9E3779B97F4A7C15` (mod 2^64). A pure function of its arguments, so a
+/// restarted camera and an external peer (`tools/peers/opencv_pnp.py` reimplements it) drop
+/// exactly the same frames.
+pub fn frame_dropped(seed: u64, fraction: f64, index: u64) -> bool {
+    if fraction <= 0.0 {
+        return false;
+    }
+    // 53 random bits as a uniform number in [0, 1).
+    let u = (mix(seed, index) >> 11) as f64 / (1u64 << 53) as f64;
+    u < fraction
 }
 
 #[cfg(test)]
@@ -218,6 +298,8 @@ mod tests {
             out_dir: Some("o".into()),
             mode: Some(RunMode::Lockstep),
             max_frames: Some(5),
+            frame_stride: Some(3),
+            drop_fraction: Some(0.05),
             save_depth: true,
             no_adapt: true,
         };
@@ -232,6 +314,67 @@ mod tests {
             .windows(2)
             .any(|w| w[0] == "--mode" && w[1] == "lockstep"));
         assert!(args.contains(&"--no-adapt".to_string()));
+        assert_eq!(r.frame_stride, 3);
+        assert_eq!(r.drop_fraction, 0.05);
+        assert!(args.windows(2).any(|w| w[0] == "--stride" && w[1] == "3"));
+        assert!(args
+            .windows(2)
+            .any(|w| w[0] == "--drop-fraction" && w[1] == "0.05"));
+    }
+
+    #[test]
+    fn stride_and_drops_parse_validate_and_select_frames() {
+        let p = Path::new("s.toml");
+        let cfg = crate::SolConfig::from_toml_str(
+            "[run]\nframe_stride = 3\ndrop_fraction = 0.05\ndrop_seed = 7\n",
+            p,
+        )
+        .unwrap();
+        assert_eq!(cfg.run.frame_stride, 3);
+        assert_eq!(RunConfig::default().frame_stride, 1);
+        for bad in [
+            "frame_stride = 0",
+            "drop_fraction = 1.0",
+            "drop_fraction = -0.1",
+        ] {
+            let e = crate::SolConfig::from_toml_str(&format!("[run]\n{bad}\n"), p)
+                .unwrap_err()
+                .to_string();
+            let key = bad.split(' ').next().unwrap();
+            assert!(
+                e.contains(&format!("run.{key}")) && e.contains("s.toml"),
+                "{e}"
+            );
+        }
+        // Stride only: 0, 3, 6, …
+        let r = RunConfig {
+            frame_stride: 3,
+            ..Default::default()
+        };
+        let on: Vec<u64> = (0..10).filter(|&i| r.publishes(i)).collect();
+        assert_eq!(on, vec![0, 3, 6, 9]);
+        // Drops: about the asked fraction, deterministic, and never off the grid.
+        let r = RunConfig {
+            drop_fraction: 0.05,
+            drop_seed: 1,
+            ..Default::default()
+        };
+        let dropped = (0..10_000).filter(|&i| !r.publishes(i)).count();
+        assert!((400..600).contains(&dropped), "{dropped}");
+        let again: Vec<u64> = (0..200).filter(|&i| !r.publishes(i)).collect();
+        assert_eq!(
+            again,
+            (0..200).filter(|&i| !r.publishes(i)).collect::<Vec<_>>()
+        );
+        assert!(!frame_dropped(1, 0.0, 5));
+    }
+
+    #[test]
+    fn drop_function_matches_the_documented_reference_values() {
+        // `tools/peers/opencv_pnp.py --self-test` prints the same drops (it reimplements this).
+        assert_eq!(mix(0, 0), 0xE220_A839_7B1D_CDAF);
+        let dropped: Vec<u64> = (0..100).filter(|&i| frame_dropped(0, 0.05, i)).collect();
+        assert_eq!(dropped, vec![2, 32, 33, 42, 53, 94]);
     }
 
     #[test]

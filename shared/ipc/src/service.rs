@@ -69,9 +69,15 @@ pub struct ServiceArgs {
     /// Pacing override: realtime | lockstep.
     #[arg(long, value_parser = parse_mode)]
     pub mode: Option<RunMode>,
-    /// Stop after N frames.
+    /// Stop after N published frames.
     #[arg(long)]
     pub max_frames: Option<u64>,
+    /// Publish every Nth frame of the dataset (`run.frame_stride`).
+    #[arg(long = "stride")]
+    pub frame_stride: Option<u64>,
+    /// Drop this fraction of the frames at random (`run.drop_fraction`).
+    #[arg(long)]
+    pub drop_fraction: Option<f64>,
     /// Write predicted depth maps to `<out>/depth/`.
     #[arg(long)]
     pub save_depth: bool,
@@ -93,6 +99,8 @@ impl ServiceArgs {
             out_dir: self.out_dir.clone(),
             mode: self.mode,
             max_frames: self.max_frames,
+            frame_stride: self.frame_stride,
+            drop_fraction: self.drop_fraction,
             save_depth: self.save_depth,
             no_adapt: self.no_adapt,
         }

@@ -31,9 +31,17 @@ pub struct RunArgs {
     /// Pacing: realtime | lockstep.
     #[arg(long, value_parser = sol_ipc::service::parse_mode)]
     pub mode: Option<RunMode>,
-    /// Stop after N frames.
+    /// Stop after N frames published by the camera (counted after `--stride` and drops).
     #[arg(long)]
     pub max_frames: Option<u64>,
+    /// Publish every Nth dataset frame (overrides `run.frame_stride`; timestamps stay the
+    /// dataset's).
+    #[arg(long = "stride")]
+    pub frame_stride: Option<u64>,
+    /// Drop this fraction of the (strided) frames at random, seeded by `run.drop_seed`
+    /// (overrides `run.drop_fraction`).
+    #[arg(long)]
+    pub drop_fraction: Option<f64>,
     /// Write predicted depth maps to `<out>/depth/`.
     #[arg(long)]
     pub save_depth: bool,
@@ -49,6 +57,8 @@ impl RunArgs {
             out_dir: self.out.clone(),
             mode: self.mode,
             max_frames: self.max_frames,
+            frame_stride: self.frame_stride,
+            drop_fraction: self.drop_fraction,
             save_depth: self.save_depth,
             no_adapt: self.no_adapt,
         }
