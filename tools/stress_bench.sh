@@ -14,7 +14,8 @@
 # in the same case (`--save-depth`); the RGB-D peer the dataset depth.
 #
 # Environment: STRESS_CASES (instead of arguments), STRESS_MAX_FRAMES (published frames per
-# run, quick runs), STRESS_OUT (default out/stress), STRESS_TMP (default ${TMPDIR:-/tmp}/sol-stress),
+# run, quick runs), STRESS_KEEP=1 (keep cases already evaluated in STRESS_OUT instead of running
+# them again), STRESS_TABLE_ONLY=1 (only print the table of earlier results), STRESS_OUT (default out/stress), STRESS_TMP (default ${TMPDIR:-/tmp}/sol-stress),
 # SOL_SHARED (default ../shared), SOL (default target/release/sol), PYTHON (default python3).
 # Columns: ATE (cm), RPE rotation RMSE (deg per published frame), losses / relocalisations /
 # frames without pose / map breaks and tracking time from report.json (`-` where the report has
@@ -76,7 +77,11 @@ run_case() { # id
     echo "$id done ($(date -u +%H:%M:%S))" >&2
 }
 
-for c in $cases; do run_case "$c"; done
+for c in $cases; do
+    [ "${STRESS_TABLE_ONLY:-0}" = 1 ] && continue
+    [ "${STRESS_KEEP:-0}" = 1 ] && [ -s "$OUT/$c/sol_eval.json" ] && [ -s "$OUT/$c/peer_eval.json" ] && continue
+    run_case "$c"
+done
 
 "$PY" - "$OUT" $cases <<'EOF'
 import json, sys
