@@ -8,7 +8,7 @@ of sol_config::run::frame_dropped, at most --max-frames). Depth: the dataset's (
 RGB-D) or --depth-dir PNGs named <timestamp>.png, value/--depth-scale metres (the predictions a
 `sol run --save-depth` wrote: the same pseudo depth sol used). Writes a TUM trajectory (--out)
 and, with --out-kitti, one KITTI row per dataset frame (nan rows for frames without a pose).
-A failed PnP (< 15 inliers) leaves the frame without a pose and assumes no motion. Prints one
+RANSAC with OpenCV's defaults (the issue's baseline). A failed PnP (< 15 inliers) leaves the frame without a pose and assumes no motion. Prints one
 JSON line. Needs `pip install opencv-python-headless`.
 """
 import argparse, json, math, os, time
@@ -79,7 +79,7 @@ def main():
             P3 = (np.c_[uv, np.ones(len(uv))] @ Kinv.T) * z[:, None]
             P3, P2 = P3[z > 0], P2[z > 0]
             if len(P3) >= 15:
-                r, rv, tv, inl = cv2.solvePnPRansac(P3, P2, K, None, iterationsCount=200, reprojectionError=3.0, confidence=0.999)
+                r, rv, tv, inl = cv2.solvePnPRansac(P3, P2, K, None)  # OpenCV defaults: 100 it, 8 px, 0.99
                 if r and inl is not None and len(inl) >= 15:
                     rv, tv = cv2.solvePnPRefineLM(P3[inl[:, 0]], P2[inl[:, 0]], K, None, rv, tv)
                     T = np.eye(4)
