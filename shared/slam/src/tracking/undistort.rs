@@ -128,6 +128,7 @@ mod tests {
                 v_nb: kps[1].y,
                 depth_nb: 1.0,
             }],
+            quality: super::super::TrackQuality::default(),
         };
         u.distort_event(&mut ev);
         let m = ev.matches[0];
