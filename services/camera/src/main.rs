@@ -10,7 +10,9 @@
 //!   *published* frames.
 //! - Resume: the last published sequence number (and the number of frames published) is
 //!   persisted atomically in `<out>/state/camera.json` (scoped by run id); a restarted camera
-//!   continues with the next selected frame after it. `--resume-from N` overrides the position.
+//!   continues with the next selected frame after it. In lockstep a frame is recorded only
+//!   once every consumer acknowledged it, so a frame the camera died waiting for is published
+//!   again. `--resume-from N` overrides the position.
 //! - Bad input: a missing folder or index file exits with code 2 and a message naming the path
 //!   (the supervisor should not restart it); a corrupt image is skipped with a warning and
 //!   counted (`frames_skipped`).

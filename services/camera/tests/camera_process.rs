@@ -200,7 +200,7 @@ fn lockstep_skips_corrupt_frames_and_signals_end_of_stream() {
 }
 
 #[test]
-fn restarted_camera_resumes_after_its_last_published_frame() {
+fn restarted_camera_republishes_its_unacknowledged_frame_then_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     make_dataset(&data);
@@ -215,7 +215,9 @@ fn restarted_camera_resumes_after_its_last_published_frame() {
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let child = spawn(&cfg, &run_id);
-    // Continues with the next frame after the last published one (2 is corrupt → 3).
+    // Lockstep: frame 1 was never acknowledged, so the restarted camera publishes it again
+    // (skipping it would lose a frame no consumer had), then goes on (2 is corrupt → 3).
+    assert_eq!(consumer.next(true, Duration::from_secs(20)), Some(1));
     assert_eq!(consumer.next(true, Duration::from_secs(20)), Some(3));
     assert_eq!(consumer.next(true, Duration::from_secs(20)), Some(4));
     assert_eq!(consumer.next(true, Duration::from_secs(20)), Some(5));
@@ -345,8 +347,9 @@ fn strided_camera_resumes_on_the_grid_and_max_frames_counts_published_frames() {
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let child = spawn(&cfg, &run_id);
-    // The restarted camera continues on the stride grid after frame 3 and stops after the
-    // third published frame of the run (frames 0 and 3 were published by the first instance).
+    // The restarted camera publishes the unacknowledged frame 3 again, continues on the stride
+    // grid and stops after the third frame of the run (frame 0 was done by the first instance).
+    assert_eq!(consumer.next(true, Duration::from_secs(20)), Some(3));
     assert_eq!(consumer.next(true, Duration::from_secs(20)), Some(6));
     assert_eq!(
         consumer.wait_end_of_stream(Duration::from_secs(10)),
