@@ -101,6 +101,11 @@ def get(d, *paths):
             return v
     return None
 f = lambda v, fmt: "-" if v is None else fmt.format(v)
+def pick(*vals):
+    """The first value that is present (0 counts: `or` would skip it)."""
+    return next((v for v in vals if v is not None), None)
+
+
 rows = [("case", "frames", "ATE cm", "peer", "RPE deg", "peer", "losses", "reloc", "no pose", "peer",
          "breaks", "restarts", "trk ms p50/p99", "peer ms p50/p99")]
 for c in cases:
@@ -112,10 +117,10 @@ for c in cases:
     rows.append((c, f(get(r, "frames.published"), "{}"),
                  f(se.get("ate_rmse_m") and se["ate_rmse_m"] * 100, "{:.2f}"), f(pe.get("ate_rmse_m") and pe["ate_rmse_m"] * 100, "{:.2f}"),
                  f(se.get("rpe_rot_rmse_deg"), "{:.3f}"), f(pe.get("rpe_rot_rmse_deg"), "{:.3f}"),
-                 f(get(r, "tracking.losses") or slam.get("losses"), "{}"),
-                 f(get(r, "tracking.relocalisations") or slam.get("relocalisations"), "{}"),
+                 f(pick(get(r, "tracking.losses"), slam.get("losses")), "{}"),
+                 f(pick(get(r, "tracking.relocalisations"), slam.get("relocalisations")), "{}"),
                  # The SLAM counts these only when they happen: absent with a report = 0.
-                 f(get(r, "tracking.frames_without_pose") or slam.get("frames_without_pose", 0 if slam else None), "{}"),
+                 f(pick(get(r, "tracking.frames_without_pose"), slam.get("frames_without_pose", 0 if slam else None)), "{}"),
                  f(pj.get("frames_without_pose"), "{}"),
                  f(slam.get("trajectory_breaks", 0 if slam else None), "{}"), f(restarts, "{}"),
                  "-" if p50 is None else f"{p50:.1f}/{p99:.1f}",
