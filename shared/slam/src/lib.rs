@@ -13,6 +13,7 @@ pub mod features;
 pub mod map;
 pub mod mapping;
 pub mod optim;
+mod rng;
 pub mod tracking;
 
 pub use depth::DepthView;

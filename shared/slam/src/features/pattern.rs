@@ -14,37 +14,14 @@
 //! multiplications are involved, so the pattern is the same bit for bit on every platform.
 //! `pattern_is_pinned` in the tests pins a checksum of the default pattern.
 
+use crate::rng::SplitMix64;
+
 /// Number of point pairs (descriptor bits).
 pub const N_PAIRS: usize = 256;
 /// Radius (px) of the disc that holds every sampling point.
 pub const PATTERN_RADIUS: i32 = 13;
 /// Default seed of the generator (the ASCII bytes of "sol-ORB1").
 pub const DEFAULT_SEED: u64 = 0x736f_6c2d_4f52_4231;
-
-/// SplitMix64 (Steele, Lea & Flood 2014).
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    fn uniform(&mut self) -> f64 {
-        (self.next() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    fn normal(&mut self) -> f64 {
-        let mut s = 0.0;
-        for _ in 0..12 {
-            s += self.uniform();
-        }
-        s - 6.0
-    }
-}
 
 /// Generates the 256 sampling pairs `[x1, y1, x2, y2]` for `seed` (see the module docs).
 pub fn generate(seed: u64) -> Vec<[i8; 4]> {

@@ -12,6 +12,7 @@
 use super::epnp::{epnp, EpnpScratch};
 use super::pose::{chi2_of, optimize_pose, PoseObservation, PoseOptimParams};
 use super::{project, CHI2_2D};
+use crate::rng::SplitMix64;
 use nalgebra::{Isometry3, Vector2, Vector3};
 use sol_geometry::PinholeCamera;
 
@@ -68,25 +69,6 @@ pub struct PnpScratch {
     sample_world: Vec<Vector3<f64>>,
     sample_norm: Vec<Vector2<f64>>,
     best: Vec<bool>,
-}
-
-/// SplitMix64: a tiny deterministic generator (no dependency, same stream on every platform).
-#[derive(Debug, Clone)]
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `0..n` (`n > 0`; the modulo bias is negligible for n ≪ 2⁶⁴).
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
 }
 
 /// Estimates `T_cw` from `obs` by RANSAC + refinement. On success `outlier[i]` flags the

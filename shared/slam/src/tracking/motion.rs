@@ -164,6 +164,15 @@ impl Tracker {
     /// as it was.
     pub(crate) fn pnp_current(&mut self, map: &Map) -> Option<PnpResult> {
         self.gather_observations(map);
+        let r = self.pnp_on_observations()?;
+        self.current.pose_cw = r.pose_cw;
+        self.apply_outliers();
+        Some(r)
+    }
+
+    /// RANSAC PnP (seeded by the frame) on the gathered `obs`; flags outliers in `obs_out` and
+    /// records the pose's reprojection RMSE. Shared by every stage that solves PnP.
+    pub(crate) fn pnp_on_observations(&mut self) -> Option<PnpResult> {
         self.obs_out.clear();
         self.obs_out.resize(self.obs.len(), false);
         let params = PnpParams {
@@ -178,32 +187,39 @@ impl Tracker {
             &mut self.pnp_scratch,
             &mut self.obs_out,
         )?;
-        self.current.pose_cw = r.pose_cw;
-        self.apply_outliers();
         self.pose_rmse_px = r.rmse_px;
         Some(r)
+    }
+
+    /// The pose-optimisation observation of keypoint `kp` seeing world point `point_world`
+    /// (weighted by its octave's inverse sigma²).
+    pub(crate) fn observation(
+        &self,
+        point_world: nalgebra::Vector3<f64>,
+        kp: &crate::features::Keypoint,
+    ) -> PoseObservation {
+        PoseObservation {
+            point_world,
+            pixel: Vector2::new(kp.x as f64, kp.y as f64),
+            inv_sigma2: self
+                .inv_sigma2
+                .get(kp.level as usize)
+                .copied()
+                .unwrap_or(1.0) as f64,
+        }
     }
 
     /// Fills `obs` / `obs_kp` with the current frame's associations whose points still exist.
     fn gather_observations(&mut self, map: &Map) {
         self.obs.clear();
         self.obs_kp.clear();
-        let f = &mut self.current;
-        for (i, mp) in f.map_points.iter_mut().enumerate() {
-            let Some(point) = mp.and_then(|p| map.point(p)) else {
-                *mp = None;
+        for i in 0..self.current.map_points.len() {
+            let Some(point) = self.current.map_points[i].and_then(|p| map.point(p)) else {
+                self.current.map_points[i] = None;
                 continue;
             };
-            let kp = &f.features.keypoints[i];
-            self.obs.push(PoseObservation {
-                point_world: point.position,
-                pixel: Vector2::new(kp.x as f64, kp.y as f64),
-                inv_sigma2: self
-                    .inv_sigma2
-                    .get(kp.level as usize)
-                    .copied()
-                    .unwrap_or(1.0) as f64,
-            });
+            let obs = self.observation(point.position, &self.current.features.keypoints[i]);
+            self.obs.push(obs);
             self.obs_kp.push(i);
         }
     }

@@ -6,9 +6,7 @@ use super::motion::PNP_MIN_INLIERS;
 use super::Tracker;
 use crate::features::{match_brute_force, BruteForceSearch, Features};
 use crate::map::{KeyFrameId, Map, MapPointId};
-use crate::optim::pnp::{solve_pnp_ransac, PnpParams};
-use crate::optim::pose::PoseObservation;
-use nalgebra::{Isometry3, Point3, Vector2, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 
 /// Most recent keyframes (by id) tried by relocalisation besides the covisible ones.
 const RECENT_KEYFRAMES: usize = 8;
@@ -172,37 +170,15 @@ impl Tracker {
             let Some(pw) = world else {
                 continue;
             };
-            let kp = &self.current.features.keypoints[q];
             self.obs_kp.push(q);
             self.bridge_points.push(a.points[t]);
-            self.obs.push(PoseObservation {
-                point_world: pw,
-                pixel: Vector2::new(kp.x as f64, kp.y as f64),
-                inv_sigma2: self
-                    .inv_sigma2
-                    .get(kp.level as usize)
-                    .copied()
-                    .unwrap_or(1.0) as f64,
-            });
+            let obs = self.observation(pw, &self.current.features.keypoints[q]);
+            self.obs.push(obs);
         }
         if self.obs.len() < BRIDGE_MIN_POINTS {
             return None;
         }
-        self.obs_out.clear();
-        self.obs_out.resize(self.obs.len(), false);
-        let params = PnpParams {
-            seed: self.current.seq,
-            min_inliers: PNP_MIN_INLIERS,
-            ..Default::default()
-        };
-        let r = solve_pnp_ransac(
-            &self.cam,
-            &self.obs,
-            &params,
-            &mut self.pnp_scratch,
-            &mut self.obs_out,
-        )?;
-        self.pose_rmse_px = r.rmse_px;
+        let r = self.pnp_on_observations()?;
         Some((r.pose_cw, scale))
     }
 
