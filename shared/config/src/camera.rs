@@ -75,9 +75,15 @@ impl TryFrom<IntrinsicsToml> for Intrinsics {
     type Error = String;
 
     fn try_from(t: IntrinsicsToml) -> Result<Self, String> {
-        let named = [("k1", t.k1), ("k2", t.k2), ("p1", t.p1), ("p2", t.p2)];
-        let any = named.iter().any(|(_, v)| v.is_some()) || t.k3.is_some();
-        if let Some((missing, _)) = named.iter().find(|(_, v)| any && v.is_none()) {
+        let given = |k: &str| match k {
+            "k1" => t.k1.is_some(),
+            "k2" => t.k2.is_some(),
+            "p1" => t.p1.is_some(),
+            "p2" => t.p2.is_some(),
+            "k3" => t.k3.is_some(),
+            _ => false,
+        };
+        if let Some(missing) = sol_geometry::Distortion::missing_key(given) {
             return Err(format!(
                 "camera.intrinsics.{missing} is missing: a radial-tangential lens needs all of \
                  k1, k2, p1, p2 once any distortion coefficient is given (k3 optional)"

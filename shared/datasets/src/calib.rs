@@ -51,12 +51,6 @@ fn default_depth_factor() -> f64 {
     TUM_DEPTH_FACTOR
 }
 
-/// Distortion keys a `camera.toml` needs once it gives any coefficient: OpenCV's four- and
-/// five-coefficient radial-tangential models (`k3` optional).
-const REQUIRED_DISTORTION_KEYS: [&str; 4] = ["k1", "k2", "p1", "p2"];
-/// Every distortion key of a `camera.toml`.
-const DISTORTION_KEYS: [&str; 5] = ["k1", "k2", "p1", "p2", "k3"];
-
 impl CameraToml {
     /// Reads and validates `path`; `Ok(None)` when the file does not exist.
     ///
@@ -124,28 +118,22 @@ impl CameraToml {
 /// Rejects a partial set of distortion coefficients: once any of `k1 k2 p1 p2 k3` is given,
 /// `k1 k2 p1 p2` must all be (a missing one would silently be 0).
 fn check_distortion_keys(path: &Path, table: &toml::Table) -> Result<(), DatasetError> {
-    let given: Vec<&str> = DISTORTION_KEYS
+    let Some(missing) = sol_geometry::Distortion::missing_key(|k| table.contains_key(k)) else {
+        return Ok(());
+    };
+    let given: Vec<&str> = sol_geometry::Distortion::KEYS
         .into_iter()
         .filter(|k| table.contains_key(*k))
         .collect();
-    if given.is_empty() {
-        return Ok(());
-    }
-    match REQUIRED_DISTORTION_KEYS
-        .into_iter()
-        .find(|k| !table.contains_key(*k))
-    {
-        None => Ok(()),
-        Some(missing) => Err(DatasetError::CalibrationKey {
-            path: path.to_path_buf(),
-            key: missing,
-            reason: format!(
-                "is missing: {} given, but a radial-tangential lens needs all of k1, k2, p1, p2 \
-                 (k3 optional; write 0 for a zero coefficient)",
-                given.join(", ")
-            ),
-        }),
-    }
+    Err(DatasetError::CalibrationKey {
+        path: path.to_path_buf(),
+        key: missing,
+        reason: format!(
+            "is missing: {} given, but a radial-tangential lens needs all of k1, k2, p1, p2 \
+             (k3 optional; write 0 for a zero coefficient)",
+            given.join(", ")
+        ),
+    })
 }
 
 /// The [`DatasetError::CalibrationKey`] for an intrinsics error of the file `path`.

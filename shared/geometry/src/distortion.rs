@@ -32,6 +32,22 @@ pub struct Distortion {
 }
 
 impl Distortion {
+    /// Every coefficient key of a calibration file, in OpenCV order.
+    pub const KEYS: [&'static str; 5] = ["k1", "k2", "p1", "p2", "k3"];
+    /// Keys a calibration needs once it gives any coefficient: OpenCV's four- and
+    /// five-coefficient radial-tangential models (`k3` optional).
+    pub const REQUIRED_KEYS: [&'static str; 4] = ["k1", "k2", "p1", "p2"];
+
+    /// The one rule for a partial coefficient set: once any of [`Self::KEYS`] is given (`has`),
+    /// the first of [`Self::REQUIRED_KEYS`] that is missing, else `None`. A missing key would
+    /// otherwise silently be 0.
+    pub fn missing_key(has: impl Fn(&str) -> bool) -> Option<&'static str> {
+        if !Self::KEYS.iter().any(|k| has(k)) {
+            return None;
+        }
+        Self::REQUIRED_KEYS.into_iter().find(|k| !has(k))
+    }
+
     /// True when every coefficient is zero (the camera is an ideal pinhole).
     #[inline]
     pub fn is_zero(&self) -> bool {
@@ -178,6 +194,14 @@ mod tests {
                 assert!((xu - x).abs() < 1e-10 && (yu - y).abs() < 1e-10, "{x} {y}");
             }
         }
+    }
+
+    #[test]
+    fn a_partial_coefficient_set_names_its_missing_key() {
+        assert_eq!(Distortion::missing_key(|_| false), None);
+        assert_eq!(Distortion::missing_key(|k| k != "k3"), None);
+        assert_eq!(Distortion::missing_key(|k| k == "k1"), Some("k2"));
+        assert_eq!(Distortion::missing_key(|k| k == "k3"), Some("k1"));
     }
 
     #[test]
