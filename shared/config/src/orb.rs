@@ -31,6 +31,9 @@ pub struct OrbConfig {
     pub pattern_seed: u64,
     /// Orientation bins of the pre-rotated BRIEF pattern.
     pub steer_bins: usize,
+    /// Threads extracting the pyramid levels of one frame in parallel (1 = the tracking
+    /// thread alone). The features do not depend on it, only the tracking latency does.
+    pub threads: usize,
     /// Matching thresholds (`[slam.orb.matching]`).
     pub matching: OrbMatchConfig,
 }
@@ -48,6 +51,7 @@ impl Default for OrbConfig {
             blur_sigma: 2.0,
             pattern_seed: 0x736f_6c2d_4f52_4231,
             steer_bins: 30,
+            threads: 1,
             matching: OrbMatchConfig::default(),
         }
     }
@@ -129,6 +133,14 @@ impl OrbConfig {
                 &k("fast_cell_size"),
                 self.fast_cell_size,
                 "must be >= 8",
+            ));
+        }
+        if self.threads == 0 || self.threads > 64 {
+            return Err(invalid(
+                origin,
+                &k("threads"),
+                self.threads,
+                "must be in 1..=64",
             ));
         }
         if !(self.blur_sigma > 0.0 && self.blur_sigma <= 10.0) {

@@ -20,5 +20,5 @@ pub use depth::DepthView;
 pub use error::SlamError;
 pub use tracking::{
     KeyframeEvent, KeyframeMatch, PoseSource, TrackBreak, TrackCounters, TrackQuality, TrackResult,
-    Tracker, TrackerParams, TrackingState,
+    TrackTimings, Tracker, TrackerParams, TrackingState,
 };

@@ -32,6 +32,9 @@ struct Args {
     /// Run config whose `[slam.orb]` section sets the extractor (default: built-in defaults).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Extraction threads (`[slam.orb] threads`), overriding the config's.
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 fn load_gray(dir: &Path, n: usize) -> Result<(Vec<Vec<u8>>, usize, usize)> {
@@ -94,6 +97,10 @@ fn main() -> Result<()> {
         args.config.is_some() || params == OrbParams::default(),
         "OrbConfig and OrbParams defaults disagree"
     );
+    let params = OrbParams {
+        threads: args.threads.unwrap_or(params.threads),
+        ..params
+    };
     let mut orb = OrbExtractor::new(params)?;
     let mut feats = Features::default();
     let views: Vec<GrayImageView> = frames

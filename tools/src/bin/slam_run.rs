@@ -86,6 +86,9 @@ struct Args {
     /// how sensitive a result is.
     #[arg(long)]
     dataset_gray: bool,
+    /// ORB extraction threads (`[slam.orb] threads`; default: the built-in default).
+    #[arg(long)]
+    orb_threads: Option<usize>,
     /// Per-frame log: `seq inliers keyframe tracking_ms pose_source rmse_px` per line.
     #[arg(long)]
     frame_log: Option<PathBuf>,
@@ -110,6 +113,7 @@ struct Args {
 struct RunOutput {
     traj: Trajectory,
     times_ms: Vec<f64>,
+    stages: Vec<sol_slam::TrackTimings>,
     lost: usize,
     breaks: usize,
     keyframes: usize,
@@ -149,6 +153,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         lockstep: !args.no_lockstep,
         ..Default::default()
     };
+    if let Some(t) = args.orb_threads {
+        params.orb.threads = t;
+    }
     if let Some(g) = args.max_kf_gap {
         params.max_frames_between_keyframes = g;
     }
@@ -179,6 +186,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     let mut out = RunOutput {
         traj: Trajectory::default(),
         times_ms: Vec::new(),
+        stages: Vec::new(),
         lost: 0,
         breaks: 0,
         keyframes: 0,
@@ -245,6 +253,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         };
         let r = tracker.track(frame.seq, frame.timestamp, &image, depth.as_ref(), None)?;
         out.times_ms.push(r.tracking_s * 1e3);
+        out.stages.push(r.timings);
         if let Some(log) = frame_log.as_mut() {
             writeln!(
                 log,
@@ -328,6 +337,22 @@ fn main() -> Result<()> {
         t.last().copied().unwrap_or(f64::NAN),
         t.iter().sum::<f64>() / t.len().max(1) as f64
     );
+    let stage = |f: fn(&sol_slam::TrackTimings) -> f64| {
+        let mut v: Vec<f64> = out.stages.iter().map(|s| f(s) * 1e3).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        (percentile(&v, 0.5), percentile(&v, 0.99))
+    };
+    let stages = [
+        ("extract", stage(|s| s.extract_s)),
+        ("prepare", stage(|s| s.prepare_s)),
+        ("pose", stage(|s| s.pose_s)),
+        ("keyframe", stage(|s| s.keyframe_s)),
+    ];
+    let text: Vec<String> = stages
+        .iter()
+        .map(|(n, (m, p))| format!("{n} {m:.2}/{p:.2}"))
+        .collect();
+    println!("stage ms (median/p99): {}", text.join("  "));
     let src = open_dataset(&args.dataset, &OpenOptions::default())?;
     if let Some(gt) = src.info().load_ground_truth()? {
         for alignment in [Alignment::Se3, Alignment::Sim3] {

@@ -33,6 +33,18 @@ pub(crate) struct Distributor {
 }
 
 impl Distributor {
+    /// Reserves room for `corners` candidates and a target of `n` picks (the node lists stay
+    /// below `4n` plus the initial columns), so steady-state runs do not allocate.
+    pub fn reserve(&mut self, corners: usize, n: usize) {
+        let nodes = 4 * n + 32;
+        self.order.reserve(corners);
+        self.tmp.reserve(corners);
+        self.nodes.reserve(nodes);
+        self.next.reserve(nodes);
+        self.splittable.reserve(nodes);
+        self.children.reserve(32);
+    }
+
     /// Picks at most `n` corners spread over the box `[x0, x1) × [y0, y1)`; writes their indices
     /// (into `corners`, ascending) to `out`.
     pub fn run(&mut self, corners: &[Corner], bounds: [f32; 4], n: usize, out: &mut Vec<u32>) {

@@ -53,4 +53,12 @@ pub enum FeatureError {
         /// Actual length.
         len: usize,
     },
+    /// The worker threads of a parallel extractor could not be started.
+    #[error("could not start {threads} ORB extraction threads: {reason}")]
+    ThreadPool {
+        /// Threads asked for (`[slam.orb] threads`).
+        threads: usize,
+        /// The operating system's answer.
+        reason: String,
+    },
 }

@@ -1,14 +1,10 @@
 //! The ORB extractor: pyramid → FAST → mask → quad-tree → orientation → steered BRIEF.
 
-use super::distribute::Distributor;
-use super::fast::{self, Corner, FAST_EDGE};
+use super::level::{LevelInputs, LevelTask, LevelWork};
 use super::orient::{self, HALF_PATCH};
 use super::pattern::{self, SteeredPattern};
-use super::pyramid::{LevelGeom, Pyramid};
+use super::pyramid::Pyramid;
 use super::{blur, Descriptor, FeatureError, GrayImageView, OrbParams};
-
-/// Side of the patch a descriptor describes at level 0 (px); `size = PATCH_SIZE · scale`.
-const PATCH_SIZE: f32 = 31.0;
 
 /// One ORB keypoint.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,12 +64,9 @@ pub struct OrbExtractor {
     inv_sigma2: Vec<f32>,
     per_level: Vec<usize>,
     pyramid: Pyramid,
-    scores: Vec<u8>,
-    candidates: Vec<Corner>,
-    corners: Vec<Corner>,
-    cell_counts: Vec<u32>,
-    distributor: Distributor,
-    picks: Vec<u32>,
+    levels: Vec<LevelWork>,
+    /// Workers for `params.threads > 1` (levels run in parallel); `None`: the caller's thread.
+    pool: Option<rayon::ThreadPool>,
 }
 
 /// ORB-SLAM's per-level feature quota: a geometric series of ratio `1/scale`, the last level
@@ -104,6 +97,19 @@ impl OrbExtractor {
             .collect();
         let sigma2: Vec<f32> = scale.iter().map(|s| s * s).collect();
         let inv_sigma2 = sigma2.iter().map(|s| 1.0 / s).collect();
+        let pool = if params.threads > 1 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(params.threads)
+                .thread_name(|i| format!("sol-orb-{i}"))
+                .build()
+                .map_err(|e| FeatureError::ThreadPool {
+                    threads: params.threads,
+                    reason: e.to_string(),
+                })?;
+            Some(pool)
+        } else {
+            None
+        };
         Ok(Self {
             pairs: pattern::generate(params.pattern_seed),
             steered: None,
@@ -114,12 +120,8 @@ impl OrbExtractor {
             sigma2,
             inv_sigma2,
             pyramid: Pyramid::default(),
-            scores: Vec::new(),
-            candidates: Vec::new(),
-            corners: Vec::new(),
-            cell_counts: Vec::new(),
-            distributor: Distributor::default(),
-            picks: Vec::new(),
+            levels: (0..l).map(|_| LevelWork::default()).collect(),
+            pool,
             params,
         })
     }
@@ -173,22 +175,45 @@ impl OrbExtractor {
         self.prepare(w, h)?;
         out.clear();
         self.pyramid.build(image);
-        for l in 0..self.pyramid.n_levels() {
-            self.detect_level(l, mask, w, h);
-            let g = self.pyramid.geom(l);
-            let e = FAST_EDGE as f32;
-            let bounds = [
-                e,
-                e,
-                (g.width - FAST_EDGE) as f32,
-                (g.height - FAST_EDGE) as f32,
-            ];
-            self.distributor
-                .run(&self.corners, bounds, self.per_level[l], &mut self.picks);
-            if !self.picks.is_empty() {
-                self.pyramid.blur_level(l, &self.kernel);
-                self.describe_level(l, out);
+        let Some(steered) = self.steered.as_ref() else {
+            return Ok(());
+        };
+        let inputs = LevelInputs {
+            params: &self.params,
+            steered,
+            kernel: &self.kernel,
+            umax: &self.umax,
+            stride: self.pyramid.stride(),
+            mask,
+            w0: w,
+            h0: h,
+        };
+        let pyramid = &self.pyramid;
+        let (scale, quota) = (&self.scale, &self.per_level);
+        let task = |l: usize| LevelTask {
+            level: l,
+            geom: pyramid.geom(l),
+            quota: quota[l],
+            scale: scale[l],
+        };
+        match &self.pool {
+            None => {
+                for (l, work) in self.levels.iter_mut().enumerate() {
+                    work.run(&inputs, task(l), pyramid.image(l));
+                }
             }
+            // Level 0 is spawned first: the pool's other thread steals from the front of the
+            // queue, so the largest level starts at once while this one works from the back.
+            Some(pool) => pool.scope(|s| {
+                for (l, work) in self.levels.iter_mut().enumerate() {
+                    let (inputs, task) = (&inputs, task(l));
+                    s.spawn(move |_| work.run(inputs, task, pyramid.image(l)));
+                }
+            }),
+        }
+        for work in &self.levels {
+            out.keypoints.extend_from_slice(&work.out.keypoints);
+            out.descriptors.extend_from_slice(&work.out.descriptors);
         }
         Ok(())
     }
@@ -201,129 +226,6 @@ impl OrbExtractor {
         if self.steered.as_ref().map(|s| s.stride()) != Some(stride) {
             self.steered = Some(SteeredPattern::new(&self.pairs, p.steer_bins, stride));
         }
-        let n = self.pyramid.image(0).len();
-        if self.scores.len() != n {
-            self.scores = vec![0u8; n];
-        }
         Ok(())
-    }
-
-    /// FAST with the cell fallback, non-maximum suppression and the mask, for level `l`;
-    /// result in `self.corners` (first-pass corners in raster order, then the fallback cells'
-    /// corners cell by cell: deterministic, which is all the tie-breaks downstream need).
-    fn detect_level(&mut self, l: usize, mask: Option<&[u8]>, w0: usize, h0: usize) {
-        let p = &self.params;
-        let g = self.pyramid.geom(l);
-        let stride = self.pyramid.stride();
-        let img = self.pyramid.image(l);
-        let (xs, ys) = (
-            (FAST_EDGE, g.width - FAST_EDGE),
-            (FAST_EDGE, g.height - FAST_EDGE),
-        );
-        self.candidates.clear();
-        let t = p.fast_threshold;
-        fast::detect(
-            img,
-            stride,
-            g.origin,
-            xs,
-            ys,
-            t,
-            &mut self.scores,
-            &mut self.candidates,
-        );
-        // Cells with too few corners: search again with the lower threshold.
-        let cell = p.fast_cell_size;
-        let (dw, dh) = (xs.1 - xs.0, ys.1 - ys.0);
-        let (nc, nr) = ((dw / cell).max(1), (dh / cell).max(1));
-        let (cw, ch) = (dw.div_ceil(nc), dh.div_ceil(nr));
-        self.cell_counts.clear();
-        self.cell_counts.resize(nc * nr, 0);
-        for c in &self.candidates {
-            let (i, j) = ((c.x as usize - xs.0) / cw, (c.y as usize - ys.0) / ch);
-            self.cell_counts[j * nc + i] += 1;
-        }
-        let tmin = p.fast_min_threshold;
-        for j in 0..nr {
-            for i in 0..nc {
-                if (self.cell_counts[j * nc + i] as usize) < p.fast_min_cell_corners {
-                    let cx = (xs.0 + i * cw, (xs.0 + (i + 1) * cw).min(xs.1));
-                    let cy = (ys.0 + j * ch, (ys.0 + (j + 1) * ch).min(ys.1));
-                    fast::detect(
-                        img,
-                        stride,
-                        g.origin,
-                        cx,
-                        cy,
-                        tmin,
-                        &mut self.scores,
-                        &mut self.candidates,
-                    );
-                }
-            }
-        }
-        self.suppress(g, mask, w0, h0);
-    }
-
-    /// 3×3 non-maximum suppression on the score map (ties go to the first in raster order) and
-    /// the mask test; clears the score map afterwards.
-    fn suppress(&mut self, g: LevelGeom, mask: Option<&[u8]>, w0: usize, h0: usize) {
-        let stride = self.pyramid.stride();
-        let s = &self.scores;
-        self.corners.clear();
-        for c in &self.candidates {
-            let i = g.origin + c.y as usize * stride + c.x as usize;
-            let v = c.score;
-            let before = s[i - 1]
-                .max(s[i - stride - 1])
-                .max(s[i - stride])
-                .max(s[i - stride + 1]);
-            let after = s[i + 1]
-                .max(s[i + stride - 1])
-                .max(s[i + stride])
-                .max(s[i + stride + 1]);
-            if v <= before || v < after {
-                continue;
-            }
-            if let Some(m) = mask {
-                let (x, y) = g.to_level0(c.x as f32, c.y as f32);
-                let xi = (x.round().max(0.0) as usize).min(w0 - 1);
-                let yi = (y.round().max(0.0) as usize).min(h0 - 1);
-                if m[yi * w0 + xi] != 0 {
-                    continue;
-                }
-            }
-            self.corners.push(*c);
-        }
-        for c in &self.candidates {
-            self.scores[g.origin + c.y as usize * stride + c.x as usize] = 0;
-        }
-    }
-
-    /// Orientation and descriptor of every picked corner of level `l`, appended to `out`.
-    fn describe_level(&mut self, l: usize, out: &mut Features) {
-        let Some(steered) = self.steered.as_ref() else {
-            return;
-        };
-        let g = self.pyramid.geom(l);
-        let stride = self.pyramid.stride();
-        let (img, blurred) = (self.pyramid.image(l), self.pyramid.blurred(l));
-        let scale = self.scale[l];
-        for &k in &self.picks {
-            let c = self.corners[k as usize];
-            let idx = g.origin + c.y as usize * stride + c.x as usize;
-            let angle = orient::ic_angle(img, idx, stride, &self.umax);
-            let d = steered.describe(blurred, idx, steered.bin(angle));
-            let (x, y) = g.to_level0(c.x as f32, c.y as f32);
-            out.keypoints.push(Keypoint {
-                x,
-                y,
-                level: l as u8,
-                angle,
-                response: c.score as f32,
-                size: PATCH_SIZE * scale,
-            });
-            out.descriptors.push(d);
-        }
     }
 }

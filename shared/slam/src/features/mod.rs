@@ -75,6 +75,7 @@ mod extractor;
 mod fast;
 mod grid;
 mod image;
+mod level;
 mod matching;
 mod orient;
 mod params;

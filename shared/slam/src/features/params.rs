@@ -28,6 +28,9 @@ pub struct OrbParams {
     pub pattern_seed: u64,
     /// Orientation bins of the pre-rotated BRIEF pattern (30, i.e. 12° each).
     pub steer_bins: usize,
+    /// Threads that extract the pyramid levels of one frame in parallel (1 = the caller's
+    /// thread only). The features are the same for every value; only the latency changes.
+    pub threads: usize,
     /// Matching defaults.
     pub matching: MatchParams,
 }
@@ -45,6 +48,7 @@ impl Default for OrbParams {
             blur_sigma: 2.0,
             pattern_seed: super::pattern::DEFAULT_SEED,
             steer_bins: 30,
+            threads: 1,
             matching: MatchParams::default(),
         }
     }
@@ -119,6 +123,9 @@ impl OrbParams {
         if self.steer_bins == 0 || self.steer_bins > 360 {
             return Err(bad("steer_bins", self.steer_bins, "must be in 1..=360"));
         }
+        if self.threads == 0 || self.threads > 64 {
+            return Err(bad("threads", self.threads, "must be in 1..=64"));
+        }
         self.matching.validate()
     }
 }
@@ -174,6 +181,7 @@ impl From<&sol_config::orb::OrbConfig> for OrbParams {
             blur_sigma: c.blur_sigma,
             pattern_seed: c.pattern_seed,
             steer_bins: c.steer_bins,
+            threads: c.threads,
             matching: MatchParams {
                 max_distance_high: m.max_distance_high,
                 max_distance_low: m.max_distance_low,

@@ -54,10 +54,8 @@ pub(crate) struct Pyramid {
     stride: usize,
     geoms: Vec<LevelGeom>,
     images: Vec<Vec<u8>>,
-    blurred: Vec<Vec<u8>>,
     tables: Vec<ResizeTable>,
     row_tmp: Vec<u16>,
-    blur_tmp: Vec<u8>,
 }
 
 /// Source coordinate and 7-bit weight of destination pixel `d` (OpenCV's pixel-centre map).
@@ -134,9 +132,7 @@ impl Pyramid {
             .iter()
             .map(|g| vec![0u8; stride * (g.height + 2 * BORDER)])
             .collect();
-        self.blurred = self.images.clone();
         self.row_tmp = vec![0u16; width];
-        self.blur_tmp = vec![0u8; stride * (height + 2 * BORDER)];
         self.width = width;
         self.height = height;
         self.stride = stride;
@@ -154,19 +150,9 @@ impl Pyramid {
         self.geoms[l]
     }
 
-    /// Number of levels.
-    pub fn n_levels(&self) -> usize {
-        self.geoms.len()
-    }
-
     /// Level `l` buffer (bordered).
     pub fn image(&self, l: usize) -> &[u8] {
         &self.images[l]
-    }
-
-    /// Smoothed level `l` buffer (valid after [`Pyramid::blur_level`]).
-    pub fn blurred(&self, l: usize) -> &[u8] {
-        &self.blurred[l]
     }
 
     /// Fills every level from `image` (which must have the size given to `ensure`).
@@ -207,21 +193,27 @@ impl Pyramid {
             reflect_border(dst, stride, dst_g.width, dst_g.height);
         }
     }
+}
 
-    /// Smooths level `l` (bordered extent, minus the outer 3 px) into its blurred buffer.
-    pub fn blur_level(&mut self, l: usize, k: &[u16; 7]) {
-        let stride = self.stride;
-        let g = self.geoms[l];
-        let (w, h) = (g.width + 2 * BORDER, g.height + 2 * BORDER);
-        let (src, tmp, dst) = (&self.images[l], &mut self.blur_tmp, &mut self.blurred[l]);
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 was detected at run time.
-            unsafe { blur_avx2(src, tmp, dst, stride, w, h, k) };
-            return;
-        }
-        blur_generic(src, tmp, dst, stride, w, h, k);
+/// Smooths the bordered extent (minus the outer 3 px) of a level `g` held in `src` into `dst`,
+/// using `tmp` for the row pass; all three have the level's buffer length (rows `stride`
+/// apart). A free function so that levels can be smoothed on different threads.
+pub(crate) fn blur_level(
+    src: &[u8],
+    tmp: &mut [u8],
+    dst: &mut [u8],
+    stride: usize,
+    g: LevelGeom,
+    k: &[u16; 7],
+) {
+    let (w, h) = (g.width + 2 * BORDER, g.height + 2 * BORDER);
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected at run time.
+        unsafe { blur_avx2(src, tmp, dst, stride, w, h, k) };
+        return;
     }
+    blur_generic(src, tmp, dst, stride, w, h, k);
 }
 
 /// Both blur passes over a `w × h` bordered level (rows `stride` apart).

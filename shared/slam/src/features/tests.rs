@@ -111,6 +111,46 @@ fn output_is_deterministic_and_buffers_are_reused() {
 }
 
 #[test]
+fn parallel_levels_give_the_sequential_features() {
+    let (img, w, h) = frame(10);
+    let (img2, _, _) = frame(40);
+    let mut mask = vec![0u8; w * h];
+    for y in h / 3..h / 2 {
+        mask[y * w..y * w + w / 2].fill(1);
+    }
+    let one = extract(&img, w, h, Some(&mask));
+    for threads in [2, 3] {
+        let p = OrbParams {
+            threads,
+            ..OrbParams::default()
+        };
+        let mut orb = OrbExtractor::new(p).unwrap();
+        let mut f = Features::default();
+        // A different frame first: per-level buffers keep no state across frames.
+        orb.extract(&GrayImageView::new(&img2, w, h).unwrap(), None, &mut f)
+            .unwrap();
+        orb.extract(
+            &GrayImageView::new(&img, w, h).unwrap(),
+            Some(&mask),
+            &mut f,
+        )
+        .unwrap();
+        assert_eq!(f, one, "{threads} threads");
+    }
+    let zero = OrbParams {
+        threads: 0,
+        ..OrbParams::default()
+    };
+    assert!(matches!(
+        OrbExtractor::new(zero),
+        Err(FeatureError::InvalidParam {
+            name: "threads",
+            ..
+        })
+    ));
+}
+
+#[test]
 fn masked_features_are_dropped() {
     let (img, w, h) = frame(0);
     let mut mask = vec![0u8; w * h];

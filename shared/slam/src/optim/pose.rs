@@ -181,7 +181,9 @@ fn gauss_newton(
             let c = cost(cam, &candidate, obs, outlier, kernel);
             if c <= current {
                 *pose_cw = candidate;
-                let converged = (current - c) <= 1e-10 * current.max(1e-12) || dx.norm() < 1e-10;
+                // Converged when the step no longer changes the cost by a millionth (well
+                // below a pixel's noise) or the pose by 10 nm / 10 nrad.
+                let converged = (current - c) <= 1e-6 * current.max(1e-12) || dx.norm() < 1e-8;
                 current = c;
                 lambda = (lambda * 0.3).max(1e-7);
                 accepted = true;

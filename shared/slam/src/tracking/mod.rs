@@ -86,6 +86,23 @@ pub struct TrackResult {
     pub quality: TrackQuality,
     /// Time spent in tracking (extraction to keyframe decision), seconds.
     pub tracking_s: f64,
+    /// Where that time went, stage by stage.
+    pub timings: TrackTimings,
+}
+
+/// Wall time of the stages of one [`Tracker::track`] call, seconds: what a latency profile
+/// of the tracker needs to say which stage to speed up. The stages add up to
+/// [`TrackResult::tracking_s`] up to the bookkeeping between them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TrackTimings {
+    /// ORB extraction: pyramid, FAST, selection, orientation, BRIEF.
+    pub extract_s: f64,
+    /// Per-frame preparation: keypoint undistortion, depth lookup, feature grid.
+    pub prepare_s: f64,
+    /// The pose: the tracking cascade with local-map tracking, or a map start.
+    pub pose_s: f64,
+    /// The keyframe decision and, when taken, keyframe creation (new points from depth).
+    pub keyframe_s: f64,
 }
 
 /// A discontinuity of the trajectory: tracking was lost and a new map started.
@@ -277,9 +294,11 @@ impl Tracker {
         self.extractor
             .extract(image, mask, &mut self.current.features)
             .map_err(|source| SlamError::Features { seq, source })?;
+        let t_extract = Instant::now();
         let range = (self.params.min_depth, self.params.max_depth);
         self.current
             .prepare(seq, timestamp, depth, (w, h), range, &self.lens);
+        let t_prepare = Instant::now();
         let mut result = TrackResult {
             seq,
             pose: None,
@@ -289,6 +308,7 @@ impl Tracker {
             inliers: 0,
             quality: TrackQuality::default(),
             tracking_s: 0.0,
+            timings: TrackTimings::default(),
         };
         match self.state {
             TrackingState::NotInitialised | TrackingState::Lost => {
@@ -298,6 +318,7 @@ impl Tracker {
                 self.track_frame(&mut result)?;
             }
         }
+        let t_pose = Instant::now();
         result.state = self.state;
         self.counters.frames += 1;
         if result.pose.is_some() {
@@ -307,6 +328,13 @@ impl Tracker {
         }
         std::mem::swap(&mut self.current, &mut self.last);
         result.tracking_s = t0.elapsed().as_secs_f64();
+        let keyframe_s = result.timings.keyframe_s;
+        result.timings = TrackTimings {
+            extract_s: (t_extract - t0).as_secs_f64(),
+            prepare_s: (t_prepare - t_extract).as_secs_f64(),
+            pose_s: ((t_pose - t_prepare).as_secs_f64() - keyframe_s).max(0.0),
+            keyframe_s,
+        };
         if self.params.lockstep {
             self.mapper.wait_idle()?;
         }
@@ -338,6 +366,7 @@ impl Tracker {
                 inliers,
                 rmse_px: self.pose_rmse_px,
             };
+            let t_keyframe = Instant::now();
             if self.need_new_keyframe(&map, inliers) {
                 let quality = result.quality;
                 result.keyframe_event = self.create_keyframe(&mut map).map(|mut e| {
@@ -345,6 +374,7 @@ impl Tracker {
                     e
                 });
             }
+            result.timings.keyframe_s = t_keyframe.elapsed().as_secs_f64();
             self.update_anchor(&map);
             return Ok(());
         }
