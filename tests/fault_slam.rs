@@ -1,7 +1,7 @@
 //! `kill -9` of the SLAM service mid-run (RGB-D mode, lockstep): the supervisor restarts it,
 //! every trajectory line written before the kill is still there, unchanged, and the restarted
-//! service continues the trajectory from its last pose (not from the origin), so the whole
-//! trajectory still fits the ground truth.
+//! service reloads the saved map and relocalises against it, so the trajectory continues in
+//! the same world frame and the whole of it fits the ground truth with one alignment.
 //!
 //! Lockstep, so the test does not depend on machine load: in realtime a busy machine drops
 //! frames, and on 2 loaded cores the SLAM did not write 100 poses of 200 frames in 30 s.
@@ -163,10 +163,33 @@ fn killed_slam_keeps_its_trajectory_and_continues_from_its_last_pose() {
          {from_origin:.3} m from the first pose): it did not continue from its last pose"
     );
 
-    // Tracking after the restart is as good as before it. The map dies with the process, so
-    // the new map starts at the last pose written and the camera's motion between the two
-    // frames stays in the trajectory as an offset; each side is therefore scored with its own
-    // SE(3) alignment.
+    // The restarted SLAM reloaded the map its predecessor saved (`slam.map_save_every_keyframes`)
+    // and relocalised against it: the trajectory continues in the same world frame, so the
+    // whole run fits the ground truth with one alignment. (In lockstep the camera moves one
+    // frame during the restart, so a new map at the last pose costs little here — measured
+    // 2.77 cm whole-run without the saved map, 2.38 cm with it; in realtime frames are missed
+    // while the service restarts, and that offset was 6–12 cm. The counters are what this
+    // test pins down.)
+    let whole = ate_se3(&traj);
+    eprintln!("whole-run ATE(SE3) {:.2} cm", whole * 100.0);
+    let counters = &report["services"]["slam"]["counters"];
+    let restored = counters["map_restored_keyframes"].as_u64().unwrap_or(0);
+    assert!(restored >= 3, "no saved map restored: {counters}");
+    assert_eq!(
+        counters["new_maps"].as_u64().unwrap_or(0),
+        0,
+        "the restarted instance started a new map instead of using the saved one: {counters}"
+    );
+    assert!(
+        counters["relocalisations"].as_u64().unwrap_or(0) >= 1,
+        "the restarted instance did not relocalise against the saved map: {counters}"
+    );
+    assert!(
+        whole < 0.05,
+        "whole-run ATE(SE3) {whole:.3} m across the restart"
+    );
+
+    // Each side scored alone is as good too.
     let lines: Vec<&str> = after_text
         .lines()
         .filter(|l| !l.starts_with('#') && !l.trim().is_empty())

@@ -12,10 +12,13 @@
 //!   for new keyframes). Lockstep mode waits (up to `slam.lockstep_depth_timeout_ms`; in a
 //!   learner-paced run at least 30 s longer than the depth service waits for learning) for the
 //!   exact frame's depth, then acknowledges the frame.
-//! - Resume after restart: the map is lost, but the trajectory written so far is kept; the new
-//!   map starts from the next frame with depth, placed at the last written pose (so the
-//!   trajectory continues, with a possible jump recorded in the log and the stats).
+//! - Resume after restart: the trajectory written so far is kept, and the map saved every
+//!   `slam.map_save_every_keyframes` keyframes ([`map_file`]) is reloaded; the next frames
+//!   relocalise against it, so the trajectory continues in the same world frame. Without a
+//!   usable map the new map starts from the next frame with depth, placed at the last written
+//!   pose (a possible jump is recorded in the log and the stats).
 
+mod map_file;
 mod params;
 mod trajectory;
 
@@ -238,17 +241,35 @@ fn run(args: Args) -> anyhow::Result<()> {
         None
     };
 
-    // Resume: keep the trajectory written so far, start the new map at its last pose.
+    // Resume: keep the trajectory written so far; relocalise against the map the previous
+    // instance saved, or (no usable map) start a new map at the trajectory's last pose.
     let out = ctx.out_dir.clone();
     let tum_path = out.join("trajectory.tum");
-    if let Some((t, pose)) = trajectory::last_pose(&tum_path) {
-        tracing::warn!(
-            last_time = t,
-            "resuming: map lost, trajectory continues from its last pose"
-        );
+    let last = trajectory::last_pose(&tum_path);
+    if let Some((_, pose)) = last {
         tracker.set_initial_pose(0, pose);
         ctx.stats.info.insert("resumed".into(), "true".into());
     }
+    let restored = match map_file::load(&out, &mut ctx.stats) {
+        Some(map) => tracker.restore_map(map, last.map(|(_, p)| p))?,
+        None => None,
+    };
+    match (restored, last) {
+        (Some(m), _) => {
+            tracing::warn!(
+                keyframes = m.keyframes,
+                points = m.points,
+                "resuming: saved map restored, relocalising against it"
+            );
+            ctx.stats.add("map_restored_keyframes", m.keyframes as u64);
+        }
+        (None, Some((t, _))) => tracing::warn!(
+            last_time = t,
+            "resuming: no saved map, trajectory continues from its last pose"
+        ),
+        (None, None) => {}
+    }
+    let mut map_saver = map_file::MapSaver::start(&out, cfg.slam.map_save_every_keyframes)?;
     let mut writer = trajectory::TrajectoryWriter::open(&out, kitti)?;
     let mut ring = DepthRing::default();
     let mut gray = vec![0u8; w * h];
@@ -383,6 +404,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         if let Some(ev) = &r.keyframe_event {
             publish_keyframe(&ports.keyframes, ev)?;
             ctx.stats.add("keyframes", 1);
+            if let Some(saver) = map_saver.as_mut() {
+                saver.on_keyframe(&tracker, &mut ctx.stats)?;
+            }
         }
         if tracker.breaks().len() > breaks_seen {
             breaks_seen = tracker.breaks().len();
@@ -399,6 +423,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     tracker.wait_for_mapping()?;
+    if let Some(saver) = map_saver {
+        saver.finish(&mut ctx.stats);
+    }
     tracing::info!(path = %writer.tum_path.display(), "trajectory written");
     ctx.finish()?;
     Ok(())

@@ -31,6 +31,10 @@ pub struct SlamConfig {
     /// motion (KITTI-07's start) the most-shared neighbour is the previous keyframe, too close
     /// for triangulation, so few pairs are usable and learning starts late.
     pub sdd_neighbour_min_parallax_deg: f32,
+    /// Save the map (`<out>/state/slam-map.bin`, atomic, written off the tracking thread)
+    /// after every this many keyframes, so a restarted SLAM service relocalises against it and
+    /// continues in the same world frame instead of starting a new map. 0 = never.
+    pub map_save_every_keyframes: u32,
 }
 
 impl Default for SlamConfig {
@@ -44,6 +48,7 @@ impl Default for SlamConfig {
             depth_scale_align: 1.0,
             use_masks: true,
             sdd_neighbour_min_parallax_deg: 0.0,
+            map_save_every_keyframes: 5,
         }
     }
 }

@@ -51,6 +51,9 @@ pub enum SlamError {
     /// the image).
     #[error("camera calibration unusable for tracking: {0}")]
     Camera(#[from] sol_geometry::CameraError),
+    /// A restored map cannot be used (see [`crate::Tracker::restore_map`]).
+    #[error("cannot restore the map: {0}")]
+    Restore(String),
     /// The local-mapping thread is gone (it panicked or was shut down).
     #[error("local mapping thread stopped")]
     MapperGone,

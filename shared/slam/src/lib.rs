@@ -19,6 +19,6 @@ pub mod tracking;
 pub use depth::DepthView;
 pub use error::SlamError;
 pub use tracking::{
-    KeyframeEvent, KeyframeMatch, PoseSource, TrackBreak, TrackCounters, TrackQuality, TrackResult,
-    TrackTimings, Tracker, TrackerParams, TrackingState,
+    KeyframeEvent, KeyframeMatch, PoseSource, RestoredMap, TrackBreak, TrackCounters, TrackQuality,
+    TrackResult, TrackTimings, Tracker, TrackerParams, TrackingState,
 };

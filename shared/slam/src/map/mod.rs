@@ -7,9 +7,11 @@
 
 mod covisibility;
 mod database;
+mod persist;
 mod point;
 
 pub use database::KeyframeDatabase;
+pub use persist::MapDecodeError;
 pub use point::MapPoint;
 
 use crate::features::{Descriptor, Keypoint};

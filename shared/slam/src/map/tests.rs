@@ -85,3 +85,95 @@ fn median_descriptor_picks_the_central_one() {
     assert_eq!(point::median_descriptor(&descs), Some(d(0b0111)));
     assert_eq!(point::median_descriptor(&[]), None);
 }
+
+/// A map with culled slots, covisibility and a spanning tree.
+fn persisted_fixture() -> Map {
+    let mut map = Map::new(1.2, 8);
+    let a = map.add_keyframe(keyframe(0, 40, 0.0));
+    let b = map.add_keyframe(keyframe(5, 40, 0.1));
+    let c = map.add_keyframe(keyframe(9, 40, 0.2));
+    for i in 0..30 {
+        let p = map.add_point(Vector3::new(i as f64 * 0.1, 0.0, 2.0), a, i);
+        map.add_observation(p, b, i);
+        if i % 2 == 0 {
+            map.add_observation(p, c, i);
+        }
+        map.update_point(p);
+    }
+    map.update_connections(b);
+    map.update_connections(c);
+    map.erase_point(3);
+    map
+}
+
+#[test]
+fn encoded_map_decodes_to_the_same_map() {
+    let map = persisted_fixture();
+    let mut bytes = Vec::new();
+    map.encode(&mut bytes);
+    let back = Map::decode(&bytes).expect("decode");
+    let mut again = Vec::new();
+    back.encode(&mut again);
+    assert_eq!(bytes, again, "decode ∘ encode is the identity on bytes");
+    assert_eq!(back.n_keyframes(), 3);
+    assert_eq!(back.n_points(), map.n_points());
+    assert!(
+        back.point(3).is_none(),
+        "an erased slot stays empty (ids keep their meaning)"
+    );
+    let (k, k0) = (back.keyframe(2).unwrap(), map.keyframe(2).unwrap());
+    assert_eq!(k.pose_cw, k0.pose_cw);
+    assert_eq!(k.keypoints, k0.keypoints);
+    assert_eq!(k.covisibility, k0.covisibility);
+    assert_eq!(k.parent, k0.parent);
+    assert_eq!(back.database.len(), 3);
+}
+
+#[test]
+fn damaged_map_bytes_are_errors_not_panics() {
+    let mut bytes = Vec::new();
+    persisted_fixture().encode(&mut bytes);
+    assert_eq!(Map::decode(b"SOL").unwrap_err(), MapDecodeError::Magic);
+    assert_eq!(
+        Map::decode(b"not a map file").unwrap_err(),
+        MapDecodeError::Magic
+    );
+    let mut v2 = bytes.clone();
+    v2[8] = 2;
+    assert!(matches!(
+        Map::decode(&v2),
+        Err(MapDecodeError::Version { found: 2, .. })
+    ));
+    let mut flipped = bytes.clone();
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 0x40;
+    assert_eq!(Map::decode(&flipped).unwrap_err(), MapDecodeError::Checksum);
+    // Every truncation is an error (a torn file), none panics.
+    for n in 0..bytes.len() {
+        assert!(Map::decode(&bytes[..n]).is_err(), "truncated at {n}");
+    }
+}
+
+#[test]
+fn hostile_counts_and_ids_are_rejected_before_use() {
+    // A well-formed checksum over nonsense: a huge keyframe count must not allocate.
+    let mut body = Vec::new();
+    body.extend_from_slice(b"SOLMAP\0\x01");
+    body.extend_from_slice(&1u32.to_le_bytes());
+    body.extend_from_slice(&1.2f32.to_le_bytes());
+    body.extend_from_slice(&8u32.to_le_bytes());
+    body.extend_from_slice(&u32::MAX.to_le_bytes());
+    let seal = |mut b: Vec<u8>| {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for &x in &b {
+            h ^= x as u64;
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        b.extend_from_slice(&h.to_le_bytes());
+        b
+    };
+    assert!(matches!(
+        Map::decode(&seal(body)),
+        Err(MapDecodeError::Truncated { .. })
+    ));
+}

@@ -30,6 +30,7 @@ pub mod motion;
 pub mod params;
 pub mod quality;
 pub mod relocalise;
+pub mod restore;
 pub mod undistort;
 pub mod verify;
 
@@ -37,6 +38,7 @@ pub use frame::Frame;
 pub use keyframe::{KeyframeEvent, KeyframeMatch};
 pub use params::TrackerParams;
 pub use quality::{PoseSource, TrackCounters, TrackQuality};
+pub use restore::RestoredMap;
 pub use undistort::KeypointUndistorter;
 
 use crate::depth::DepthView;

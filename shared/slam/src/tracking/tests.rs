@@ -276,3 +276,78 @@ fn long_loss_starts_a_bridged_map_that_keeps_the_motion() {
         "bridge off by {err:.3} m over a gap of {moved:.3} m"
     );
 }
+
+/// A tracker "crashes" after frame 79: its map is encoded, decoded into a fresh tracker (as a
+/// restarted SLAM service does), and the next frame is relocalised against the restored map —
+/// in the same world frame, so the trajectory has no offset: frames 80.. agree with an
+/// uninterrupted tracker's poses within 2 cm.
+#[test]
+fn restored_map_is_relocalised_without_an_offset() {
+    let Some(root) = dataset() else {
+        return;
+    };
+    let opts = OpenOptions {
+        format: OutputFormat::Gray8,
+        depth: true,
+        ..Default::default()
+    };
+    let mut src = open_dataset(&root, &opts).unwrap();
+    let cam = src.info().camera.unwrap();
+    let mut whole = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut frames = Vec::new();
+    for _ in 0..110 {
+        let mut f = Frame::default();
+        assert!(src.read_next(&mut f).unwrap());
+        frames.push(f);
+    }
+    let track = |t: &mut Tracker, f: &Frame| {
+        let (w, h) = (f.width as usize, f.height as usize);
+        let image = GrayImageView::new(&f.pixels, w, h).unwrap();
+        let depth = DepthView::new(&f.depth, w, h).unwrap();
+        t.track(f.seq, f.timestamp, &image, Some(&depth), None)
+            .unwrap()
+    };
+    let mut last_pose = None;
+    let mut bytes = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        let r = track(&mut whole, f);
+        if i == 79 {
+            whole.wait_for_mapping().unwrap();
+            let n = whole.encode_map(&mut bytes).unwrap();
+            assert!(n >= 5, "{n} keyframes by frame 79");
+            last_pose = r.pose;
+            break;
+        }
+    }
+    let restored_map = crate::map::Map::decode(&bytes).unwrap();
+    let mut restarted = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let info = restarted
+        .restore_map(restored_map, last_pose)
+        .unwrap()
+        .expect("a map with keyframes");
+    assert!(info.keyframes >= 5 && info.points > 200, "{info:?}");
+    let mut fresh = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let empty = fresh.restore_map(crate::map::Map::new(1.2, 8), None);
+    assert!(matches!(empty, Ok(None)), "an empty map is ignored");
+    assert_eq!(fresh.state(), TrackingState::NotInitialised);
+    for f in &frames[80..] {
+        let a = track(&mut whole, f);
+        let b = track(&mut restarted, f);
+        if f.seq == 80 {
+            assert_eq!(b.quality.source, PoseSource::Relocalised, "{b:?}");
+            assert!(!b.initialised, "no new map after a restore");
+        }
+        let (pa, pb) = (a.pose.unwrap(), b.pose.expect("restarted tracker posed"));
+        let d = (pa.translation.vector - pb.translation.vector).norm();
+        assert!(d < 0.02, "frame {}: restarted tracker {d:.3} m off", f.seq);
+    }
+    assert_eq!(restarted.counters().new_maps, 0);
+    // Restoring into a tracker that has started is refused.
+    let mut bytes2 = Vec::new();
+    whole.encode_map(&mut bytes2).unwrap();
+    let again = crate::map::Map::decode(&bytes2).unwrap();
+    assert!(matches!(
+        restarted.restore_map(again, None),
+        Err(SlamError::Restore(_))
+    ));
+}
