@@ -44,10 +44,15 @@ pub fn load(out_dir: &Path, stats: &mut ServiceStats) -> Option<Map> {
 type Written = (Vec<u8>, Result<(), String>);
 
 /// Encodes the map every `every` keyframes on the tracking thread (under the map lock) and
-/// hands the bytes to a writer thread; never waits for the disk. Buffers are reused.
+/// hands the bytes to a writer thread; never waits for the disk. Buffers are reused. Encoding
+/// costs about 0.6 ms per MB (a keyframe is ~0.14 MB with its points), so a big map is saved
+/// less often: at least every tenth of its keyframe count, which keeps the total cost of a
+/// long run proportional to n log n instead of n².
 pub struct MapSaver {
     every: u32,
     since: u32,
+    /// Live keyframes at the last save.
+    saved_keyframes: usize,
     to_writer: Option<SyncSender<Vec<u8>>>,
     from_writer: Receiver<Written>,
     spare: Vec<u8>,
@@ -80,6 +85,7 @@ impl MapSaver {
         Ok(Some(Self {
             every,
             since: 0,
+            saved_keyframes: 0,
             to_writer: Some(to_writer),
             from_writer,
             spare: Vec::new(),
@@ -96,7 +102,8 @@ impl MapSaver {
     ) -> anyhow::Result<()> {
         self.collect(stats);
         self.since += 1;
-        if self.since < self.every {
+        let due = (self.every as usize).max(self.saved_keyframes / 10);
+        if (self.since as usize) < due {
             return Ok(());
         }
         let Some(tx) = self.to_writer.as_ref() else {
@@ -105,12 +112,13 @@ impl MapSaver {
         let t0 = Instant::now();
         let mut buf = std::mem::take(&mut self.spare);
         buf.clear();
-        tracker.encode_map(&mut buf)?;
+        let keyframes = tracker.encode_map(&mut buf)?;
         let encode_us = t0.elapsed().as_micros() as u64;
         stats.add("map_encode_us_total", encode_us);
         match tx.try_send(buf) {
             Ok(()) => {
                 self.since = 0;
+                self.saved_keyframes = keyframes;
                 stats.add("map_saves", 1);
             }
             Err(TrySendError::Full(buf)) => {

@@ -32,8 +32,10 @@ pub struct SlamConfig {
     /// for triangulation, so few pairs are usable and learning starts late.
     pub sdd_neighbour_min_parallax_deg: f32,
     /// Save the map (`<out>/state/slam-map.bin`, atomic, written off the tracking thread)
-    /// after every this many keyframes, so a restarted SLAM service relocalises against it and
-    /// continues in the same world frame instead of starting a new map. 0 = never.
+    /// after every this many keyframes (and at least a tenth of the map's keyframe count, so a
+    /// growing map is not re-encoded too often), so a restarted SLAM service relocalises
+    /// against it and continues in the same world frame instead of starting a new map.
+    /// 0 = never.
     pub map_save_every_keyframes: u32,
 }
 

@@ -55,12 +55,20 @@ pub enum MapDecodeError {
     Invalid(String),
 }
 
-/// FNV-1a, 64 bit: a cheap, dependency-free check that the file is the one written.
-fn fnv1a(bytes: &[u8]) -> u64 {
+/// FNV-1a (64-bit prime and offset) over little-endian 8-byte words, then the tail bytes: a
+/// cheap, dependency-free check that the file is the one written. Word-wise, so it costs a
+/// multiply per 8 bytes (a megabyte-sized map hashes in well under a millisecond).
+pub(crate) fn checksum(bytes: &[u8]) -> u64 {
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    let mut words = bytes.chunks_exact(8);
+    for w in &mut words {
+        let mut a = [0u8; 8];
+        a.copy_from_slice(w);
+        h = (h ^ u64::from_le_bytes(a)).wrapping_mul(PRIME);
+    }
+    for &b in words.remainder() {
+        h = (h ^ b as u64).wrapping_mul(PRIME);
     }
     h
 }
@@ -218,6 +226,7 @@ impl Map {
     /// Appends the map's bytes to `out` (see the module docs for the layout).
     pub fn encode(&self, out: &mut Vec<u8>) {
         let start = out.len();
+        out.reserve(self.encoded_len_estimate());
         let mut w = Writer(out);
         w.0.extend_from_slice(MAGIC);
         w.u32(VERSION);
@@ -284,8 +293,29 @@ impl Map {
         for kf in self.database.keyframes() {
             w.u32(kf as u32);
         }
-        let sum = fnv1a(&out[start..]);
+        let sum = checksum(&out[start..]);
         out.extend_from_slice(&sum.to_le_bytes());
+    }
+
+    /// Bytes [`Map::encode`] will write, within a few percent (reserved up front so encoding
+    /// does not reallocate).
+    fn encoded_len_estimate(&self) -> usize {
+        let kf: usize = self
+            .keyframes
+            .iter()
+            .map(|k| {
+                k.as_ref().map_or(1, |k| {
+                    80 + k.keypoints.len() * (KEYPOINT_BYTES + DESCRIPTOR_BYTES + 8)
+                        + k.covisibility.len() * 8
+                })
+            })
+            .sum();
+        let pts: usize = self
+            .points
+            .iter()
+            .map(|p| p.as_ref().map_or(1, |p| 120 + p.observations.len() * 8))
+            .sum();
+        64 + kf + pts + self.database.len() * 4
     }
 
     /// Reads a map written by [`Map::encode`]; every id in it refers to a live slot.
@@ -311,7 +341,7 @@ impl Map {
         let (body, sum) = bytes.split_at(bytes.len() - 8);
         let mut sum_bytes = [0u8; 8];
         sum_bytes.copy_from_slice(sum);
-        if fnv1a(body) != u64::from_le_bytes(sum_bytes) {
+        if checksum(body) != u64::from_le_bytes(sum_bytes) {
             return Err(MapDecodeError::Checksum);
         }
         let mut r = Reader {

@@ -164,12 +164,8 @@ fn hostile_counts_and_ids_are_rejected_before_use() {
     body.extend_from_slice(&8u32.to_le_bytes());
     body.extend_from_slice(&u32::MAX.to_le_bytes());
     let seal = |mut b: Vec<u8>| {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for &x in &b {
-            h ^= x as u64;
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-        b.extend_from_slice(&h.to_le_bytes());
+        let sum = persist::checksum(&b);
+        b.extend_from_slice(&sum.to_le_bytes());
         b
     };
     assert!(matches!(
