@@ -120,9 +120,19 @@ impl AdaptHalf {
             wait_for_learning,
             "adaptation learner"
         );
-        let (dir, depth_cfg) = (models_dir.to_path_buf(), cfg.depth.clone());
+        let (dir, mut depth_cfg) = (models_dir.to_path_buf(), cfg.depth.clone());
+        // The learner's kernel pool has its own size in the CPU budget.
+        depth_cfg.threads = cfg.budget.learner_threads;
+        let class = cfg.budget.learner_class;
         let reload = resume.map(|_| checkpoint.refiners.clone());
         let worker = AdaptWorker::spawn(params, move || {
+            // On the learner thread, before its kernel pool exists: the pool's threads inherit
+            // the class (SCHED_IDLE / nice are per thread on Linux).
+            let applied = sol_ipc::sched::apply_learner_class(class);
+            match &applied.warning {
+                Some(w) => tracing::warn!(class = applied.applied, "learner class: {w}"),
+                None => tracing::info!(class = applied.applied, "learner class"),
+            }
             let net = DepthNet::load(&dir, &depth_cfg).map_err(|e| e.to_string())?;
             if let Some(path) = &reload {
                 net.load_refiners(path, None)

@@ -17,7 +17,8 @@ use sol_messages::ServiceKind;
 
 /// candle's own CPU thread pool spin-waits between element-wise ops; sol's kernels bring their
 /// own (rayon) threads, so on a 2-core robot the spinning only steals time from inference and
-/// the learner (bench: training step 276 -> 218 ms). Respected if the user sets it.
+/// the learner (bench: training step 276 -> 218 ms). `sol run` sets it from
+/// `budget.candle_threads`; respected if the user sets it.
 const CANDLE_THREADS: &str = "CANDLE_NUM_THREADS";
 
 fn main() -> Result<()> {

@@ -17,6 +17,7 @@
 //!   trajectory continues, with a possible jump recorded in the log and the stats).
 
 mod params;
+mod timing;
 mod trajectory;
 
 use anyhow::Context;
@@ -213,6 +214,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         .camera
         .context("the dataset has no calibration")?;
     let kitti = src.info().kind == DatasetKind::KittiOdometry;
+    let timing = timing::FrameTiming::new(&mut ctx, src.info().rate_hz, cfg.run.frame_stride);
     let lockstep = cfg.run.mode == RunMode::Lockstep;
     let mut tracker = Tracker::new(cam, params::tracker_params(&cfg, lockstep))?;
 
@@ -354,6 +356,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 );
             }
         }
+        let track_start = Instant::now();
         let r = tracker.track(
             hdr.seq,
             hdr.dataset_time_s,
@@ -361,6 +364,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             depth_view.as_ref(),
             use_mask.then_some(mask.as_slice()),
         )?;
+        let tracking_ns = track_start.elapsed().as_nanos() as u64;
         drop(frame);
         ctx.stats.add("frames_tracked", 1);
         if r.pose.is_none() {
@@ -378,6 +382,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             reproj_rmse_px: r.quality.rmse_px as f32,
             reserved: 0,
         })?;
+        timing.record(&mut ctx, hdr.publish_ns, tracking_ns);
         count_recoveries(&mut ctx, &mut counters_seen, tracker.counters());
         writer.write(hdr.seq, hdr.dataset_time_s, r.pose.as_ref())?;
         if let Some(ev) = &r.keyframe_event {

@@ -12,7 +12,8 @@ pub struct DepthConfig {
     pub models_dir: Option<PathBuf>,
     /// Depth model folder inside `models_dir`.
     pub model: String,
-    /// Worker threads of the network kernels (inference and training).
+    /// Worker threads of the inference networks' kernel pool (depth and segmenter); counted in
+    /// the CPU budget (`[budget]`). The learner's copy uses `budget.learner_threads`.
     pub threads: usize,
     /// Low-rank refiners of R-DepthNet.
     pub refiner: RefinerConfig,

@@ -5,7 +5,8 @@
 //! (`#[serde(deny_unknown_fields)]` on every section).
 //!
 //! Each section lives in its own module, owned by the crate that consumes it:
-//! [`run`] (supervisor), [`camera`], [`ipc`], [`depth`] (networks + inference), [`slam`], [`adapt`].
+//! [`run`] (supervisor), [`camera`], [`ipc`], [`depth`] (networks + inference), [`slam`], [`adapt`],
+//! [`budget`] (the CPU budget the supervisor applies).
 //!
 //! ```no_run
 //! let cfg = sol_config::SolConfig::load(std::path::Path::new("config/7scenes.toml")).unwrap();
@@ -13,6 +14,7 @@
 //! ```
 
 pub mod adapt;
+pub mod budget;
 pub mod camera;
 pub mod depth;
 pub mod ipc;
@@ -72,6 +74,8 @@ pub struct SolConfig {
     pub slam: slam::SlamConfig,
     /// Online adaptation (SDD, DCE, losses, stop rule).
     pub adapt: adapt::AdaptConfig,
+    /// CPU budget: threads per pool, scheduling classes, affinity.
+    pub budget: budget::BudgetConfig,
 }
 
 impl SolConfig {
@@ -95,6 +99,21 @@ impl SolConfig {
         Ok(cfg)
     }
 
+    /// Checks the CPU budget against `available` cores (see [`budget::BudgetConfig::resolve`]);
+    /// the supervisor calls it once, with the machine's cores.
+    pub fn resolve_budget(
+        &self,
+        origin: &Path,
+        available: usize,
+    ) -> Result<budget::Budget, ConfigError> {
+        self.budget.resolve(
+            origin,
+            self.depth.threads,
+            self.run.mode == run::RunMode::Realtime,
+            available,
+        )
+    }
+
     /// Checks value ranges of every section.
     pub fn validate(&self, origin: &Path) -> Result<(), ConfigError> {
         self.run.validate(origin)?;
@@ -103,6 +122,7 @@ impl SolConfig {
         self.depth.validate(origin)?;
         self.slam.validate(origin)?;
         self.adapt.validate(origin)?;
+        self.budget.validate(origin)?;
         Ok(())
     }
 }

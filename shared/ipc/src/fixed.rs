@@ -37,6 +37,8 @@ pub struct MsgPublisher<M: Header> {
     port: iceoryx2::port::publisher::Publisher<ipc::Service, M, ()>,
     notifier: Notifier<ipc::Service>,
     sent: u64,
+    /// The same count, shared with the stats registry.
+    sent_shared: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl<M: Header> MsgPublisher<M> {
@@ -55,6 +57,7 @@ impl<M: Header> MsgPublisher<M> {
             .create()
             .map_err(|e| ports::port_error(&full, "publisher", e))?;
         let notifier = ports::notifier(node, topic, opts)?;
+        let sent_shared = crate::stats::registry::register_sent(&full);
         Ok(Self {
             topic: full,
             origin: crate::clock::random_u64(),
@@ -62,6 +65,7 @@ impl<M: Header> MsgPublisher<M> {
             port,
             notifier,
             sent: 0,
+            sent_shared,
         })
     }
 
@@ -89,6 +93,8 @@ impl<M: Header> MsgPublisher<M> {
             message: format!("{e:?}"),
         })?;
         self.sent += 1;
+        self.sent_shared
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if let Err(e) = self.notifier.notify() {
             tracing::debug!(topic = self.topic, error = ?e, "notify failed");
         }

@@ -23,6 +23,8 @@ pub struct Publisher<H: Header, T: ZeroCopySend + Copy + Debug + 'static> {
     port: iceoryx2::port::publisher::Publisher<ipc::Service, [T], H>,
     notifier: Notifier<ipc::Service>,
     sent: std::cell::Cell<u64>,
+    /// The same count, shared with the stats registry.
+    sent_shared: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
 /// The pub-sub service of a slice topic.
@@ -66,6 +68,7 @@ impl<H: Header, T: ZeroCopySend + Copy + Debug + 'static> Publisher<H, T> {
             .create()
             .map_err(|e| ports::port_error(&full, "publisher", e))?;
         let notifier = ports::notifier(node, topic, opts)?;
+        let sent_shared = crate::stats::registry::register_sent(&full);
         Ok(Self {
             topic: full,
             origin: crate::clock::random_u64(),
@@ -73,6 +76,7 @@ impl<H: Header, T: ZeroCopySend + Copy + Debug + 'static> Publisher<H, T> {
             port,
             notifier,
             sent: std::cell::Cell::new(0),
+            sent_shared,
         })
     }
 
@@ -250,6 +254,9 @@ impl<H: Header, T: ZeroCopySend + Copy + Debug + 'static> Loan<'_, H, T> {
         })?;
         self.publisher.notify();
         self.publisher.sent.set(self.publisher.sent.get() + 1);
+        self.publisher
+            .sent_shared
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         Ok(n)
     }
 

@@ -139,8 +139,12 @@ pub struct ServiceStats {
     pub counters: BTreeMap<String, u64>,
     /// Free-form facts, e.g. `calibration_source`.
     pub info: BTreeMap<String, String>,
-    /// publish→receive latency per received topic (short topic name).
+    /// publish→receive latency per received topic (short topic name), and the named
+    /// histograms of [`crate::stats::histogram`]; a topic's `count` is the samples received.
     pub latency: BTreeMap<String, HistogramSnapshot>,
+    /// Samples sent per published topic (short topic name).
+    #[serde(default)]
+    pub sent: BTreeMap<String, u64>,
     /// True once the service exited cleanly.
     pub finished: bool,
 }
@@ -375,6 +379,9 @@ impl ServiceContext {
         let mut stats = self.stats.clone();
         for (topic, h) in crate::stats::registry::snapshot() {
             stats.latency.entry(topic).or_insert_with(|| h.snapshot());
+        }
+        for (topic, n) in crate::stats::registry::sent() {
+            *stats.sent.entry(topic).or_insert(0) += n;
         }
         write_json_atomic(
             &stats_path(&self.out_dir, self.kind, self.stats.pid),

@@ -254,17 +254,31 @@ mod tests {
     }
 }
 
-/// Process-wide registry of the subscribers' latency histograms, so the service runtime can
-/// report per-topic publish→receive latency without each service wiring it.
+/// A histogram shared with the service runtime, which writes it into the stats file under its
+/// name (see [`histogram`]).
+pub type SharedHistogram = registry::Shared;
+
+/// A process-wide histogram named `name` (e.g. `glass_to_pose`, `tracking_time`): record into
+/// it (no allocation per record) and `ServiceContext::write_stats` reports it beside the topic
+/// latencies. Each call registers a new histogram; call it once per name.
+pub fn histogram(name: &str) -> SharedHistogram {
+    registry::register(name)
+}
+
+/// Process-wide registry of the subscribers' latency histograms and the publishers' sent
+/// counts, so the service runtime can report per-topic latency and delivery without each
+/// service wiring it.
 pub(crate) mod registry {
     use super::LatencyHistogram;
     use std::collections::BTreeMap;
+    use std::sync::atomic::{AtomicU64, Ordering};
     use std::sync::{Arc, Mutex};
 
     /// A histogram shared between a subscriber and the registry.
-    pub(crate) type Shared = Arc<Mutex<LatencyHistogram>>;
+    pub type Shared = Arc<Mutex<LatencyHistogram>>;
 
     static REGISTRY: Mutex<Vec<(String, Shared)>> = Mutex::new(Vec::new());
+    static SENT: Mutex<Vec<(String, Arc<AtomicU64>)>> = Mutex::new(Vec::new());
 
     /// Registers a new histogram for `topic` (full service name) and returns it.
     pub(crate) fn register(topic: &str) -> Shared {
@@ -275,17 +289,41 @@ pub(crate) mod registry {
         h
     }
 
+    /// Registers the sent counter of a new publisher on `topic` (full service name).
+    pub(crate) fn register_sent(topic: &str) -> Arc<AtomicU64> {
+        let c = Arc::new(AtomicU64::new(0));
+        if let Ok(mut r) = SENT.lock() {
+            r.push((topic.to_string(), c.clone()));
+        }
+        c
+    }
+
+    /// `sol/<run_id>/camera/frames` -> `camera/frames`; a plain name stays as it is.
+    fn short(topic: &str) -> String {
+        topic.splitn(3, '/').nth(2).unwrap_or(topic).to_string()
+    }
+
     /// Merged histograms per topic, the topic shortened to the part after `sol/<run_id>/`.
     pub(crate) fn snapshot() -> BTreeMap<String, LatencyHistogram> {
         let mut out: BTreeMap<String, LatencyHistogram> = BTreeMap::new();
         if let Ok(r) = REGISTRY.lock() {
             for (topic, h) in r.iter() {
-                let short = topic.splitn(3, '/').nth(2).unwrap_or(topic).to_string();
                 if let Ok(h) = h.lock() {
                     if h.count() > 0 {
-                        out.entry(short).or_default().merge(&h);
+                        out.entry(short(topic)).or_default().merge(&h);
                     }
                 }
+            }
+        }
+        out
+    }
+
+    /// Samples sent per topic by this process's publishers (short topic names).
+    pub(crate) fn sent() -> BTreeMap<String, u64> {
+        let mut out: BTreeMap<String, u64> = BTreeMap::new();
+        if let Ok(r) = SENT.lock() {
+            for (topic, c) in r.iter() {
+                *out.entry(short(topic)).or_insert(0) += c.load(Ordering::Relaxed);
             }
         }
         out

@@ -1,6 +1,7 @@
 //! Child service processes: spawn (own process group, killed if the supervisor dies), observe
 //! exits, stop gracefully (SIGTERM then SIGKILL), reap.
 
+use super::budget::{learner_threads, observe, Applied, Launch};
 use anyhow::Context;
 use sol_messages::ServiceKind;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -73,11 +74,53 @@ pub struct ServiceProc {
     pub exits: Vec<String>,
     /// Final state once not running and not restarting.
     pub done: Option<Exit>,
+    /// How every instance is started (nice, affinity, environment).
+    pub launch: Launch,
+    /// What the kernel applied to the newest instance.
+    pub applied: Option<Applied>,
+    /// Refusals seen over all instances (deduplicated).
+    pub warnings: Vec<String>,
+    /// CPU time (utime + stime) of every instance.
+    pub cpu: CpuAccount,
+    /// CPU time of the learner threads (depth service only).
+    pub learner_cpu: CpuAccount,
+    /// The learner thread's `(policy, nice)` as last observed.
+    pub learner_observed: Option<(&'static str, i64)>,
+    last_task_scan: Option<Instant>,
 }
+
+/// CPU time over the instances of a service: finished instances' total plus the newest
+/// sample of the running one (`/proc/<pid>/stat` utime + stime).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CpuAccount {
+    done_s: f64,
+    current_s: f64,
+}
+
+impl CpuAccount {
+    /// Records the running instance's cumulative CPU time.
+    pub fn sample(&mut self, cpu_s: f64) {
+        self.current_s = self.current_s.max(cpu_s);
+    }
+
+    /// The running instance ended: its last sample becomes part of the total.
+    pub fn instance_ended(&mut self) {
+        self.done_s += self.current_s;
+        self.current_s = 0.0;
+    }
+
+    /// Seconds of CPU over all instances.
+    pub fn total_s(&self) -> f64 {
+        self.done_s + self.current_s
+    }
+}
+
+/// How often the threads of a running service are scanned for the learner.
+const TASK_SCAN_EVERY: Duration = Duration::from_millis(500);
 
 impl ServiceProc {
     /// A service whose binary is looked up in `dir`; fails with a build hint if it is missing.
-    pub fn new(kind: ServiceKind, dir: &Path) -> anyhow::Result<Self> {
+    pub fn new(kind: ServiceKind, dir: &Path, launch: Launch) -> anyhow::Result<Self> {
         let binary = dir.join(binary_name(kind));
         if !binary.is_file() {
             anyhow::bail!(
@@ -97,23 +140,44 @@ impl ServiceProc {
             restart_at: None,
             exits: Vec::new(),
             done: None,
+            launch,
+            applied: None,
+            warnings: Vec::new(),
+            cpu: CpuAccount::default(),
+            learner_cpu: CpuAccount::default(),
+            learner_observed: None,
+            last_task_scan: None,
         })
     }
 
     /// Starts a new instance with `args`. It gets its own process group (a terminal Ctrl-C
     /// reaches only the supervisor, which stops children in order) and `PR_SET_PDEATHSIG`
-    /// SIGKILL, so no child outlives a killed supervisor.
+    /// SIGKILL, so no child outlives a killed supervisor. Its CPU budget ([`Launch`]: nice and
+    /// affinity) is set in the child before `exec`, so every thread of the service inherits
+    /// it; what the kernel applied is read back afterwards ([`ServiceProc::applied`]).
     pub fn spawn(&mut self, args: &[String]) -> anyhow::Result<()> {
         let mut cmd = Command::new(&self.binary);
         cmd.args(args).process_group(0);
+        cmd.envs(self.launch.env.iter().map(|(k, v)| (k, v)));
         let parent = std::process::id() as libc::pid_t;
+        let nice = self.launch.nice;
+        let cpus =
+            (!self.launch.cpus.is_empty()).then(|| sol_ipc::sched::cpu_set(&self.launch.cpus));
         // SAFETY: the closure runs in the forked child before exec and only calls the
-        // async-signal-safe `prctl`, `getppid` and `_exit`.
+        // async-signal-safe system calls `prctl`, `getppid`, `setpriority`,
+        // `sched_setaffinity` and `_exit`; `cpus` was built before the fork. Refusals are
+        // ignored here and reported by `observe` after the start.
         unsafe {
             cmd.pre_exec(move || {
                 libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
                 if libc::getppid() != parent {
                     libc::_exit(1);
+                }
+                if let Some(n) = nice {
+                    libc::setpriority(libc::PRIO_PROCESS, 0, n);
+                }
+                if let Some(set) = &cpus {
+                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set);
                 }
                 Ok(())
             });
@@ -126,8 +190,46 @@ impl ServiceProc {
         self.spawned_at = Instant::now();
         self.last_heartbeat = None;
         self.restart_at = None;
-        tracing::info!(service = self.kind.name(), pid = self.pid, "started");
+        self.last_task_scan = None;
+        let applied = observe(self.kind, self.pid, &self.launch);
+        for w in &applied.warnings {
+            tracing::warn!(service = self.kind.name(), "CPU budget: {w}");
+            if !self.warnings.contains(w) {
+                self.warnings.push(w.clone());
+            }
+        }
+        tracing::info!(service = self.kind.name(), pid = self.pid, nice = ?applied.nice,
+            cpus = ?applied.cpus, "started");
+        self.applied = Some(applied);
         Ok(())
+    }
+
+    /// Samples the running instance's CPU time (and, every [`TASK_SCAN_EVERY`], its learner
+    /// threads). Called before every wait, so the last sample of an exited child is taken
+    /// while it is a zombie, with its final times.
+    pub fn sample_cpu(&mut self) {
+        if self.child.is_none() || self.pid == 0 {
+            return;
+        }
+        if let Some(st) = sol_ipc::procfs::read_process(self.pid as i32) {
+            self.cpu.sample(st.cpu_s());
+        }
+        if self.kind == ServiceKind::Depth
+            && self
+                .last_task_scan
+                .is_none_or(|t| t.elapsed() >= TASK_SCAN_EVERY)
+        {
+            self.last_task_scan = Some(Instant::now());
+            if let Some((cpu, policy, nice)) = learner_threads(self.pid) {
+                self.learner_cpu.sample(cpu);
+                self.learner_observed = Some((policy, nice));
+            }
+        }
+    }
+
+    fn instance_ended(&mut self) {
+        self.cpu.instance_ended();
+        self.learner_cpu.instance_ended();
     }
 
     /// Whether an instance is running.
@@ -137,10 +239,12 @@ impl ServiceProc {
 
     /// Non-blocking: if the instance exited, reaps it and returns how.
     pub fn poll_exit(&mut self) -> Option<Exit> {
+        self.sample_cpu();
         let child = self.child.as_mut()?;
         match child.try_wait() {
             Ok(Some(status)) => {
                 self.child = None;
+                self.instance_ended();
                 let exit = Exit::from_status(status);
                 self.exits.push(format!("pid {}: {:?}", self.pid, exit));
                 Some(exit)
@@ -165,7 +269,9 @@ impl ServiceProc {
 
     /// Kills (SIGKILL) and reaps the running instance, if any.
     pub fn kill_and_reap(&mut self) -> Option<Exit> {
+        self.sample_cpu();
         if let Some(mut child) = self.child.take() {
+            self.instance_ended();
             let _ = child.kill();
             let exit = child
                 .wait()

@@ -2,9 +2,12 @@
 //! restart crashed ones with exponential backoff, stop everything at end of stream or on
 //! SIGINT/SIGTERM, remove the run's shared memory and write `<out>/report.json`.
 
+mod budget;
 mod children;
+mod keptup;
 mod learning;
 mod outcome;
+mod realtime;
 mod report;
 
 use anyhow::Context;
@@ -121,6 +124,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let overrides = args.overrides();
     overrides.apply(&mut cfg.run);
     cfg.validate(&config_file)?;
+    let cpu_budget = cfg.resolve_budget(&config_file, sol_config::budget::available_cores())?;
     let out_dir = cfg.run.out_dir.clone();
     prepare_out_dir(&out_dir, &cfg)?;
     // `SOL_RUN_ID` fixes the run id (tests, or attaching tools to a run); else a fresh one.
@@ -147,7 +151,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .map(|s| {
             let kind = ServiceKind::from_name(s).context("unknown service")?;
-            ServiceProc::new(kind, &dir)
+            let launch = budget::launch_for(kind, &cpu_budget, cfg.depth.threads);
+            ServiceProc::new(kind, &dir, launch)
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     let mut child_args = vec![
@@ -221,6 +226,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         procs: &procs,
         cleanup,
         learning: learning_summary,
+        budget: &cpu_budget,
     };
     let mut report = report::build(&summary, &stats);
     if let (Some(o), Some(obj)) = (&outcome, report.as_object_mut()) {
@@ -229,6 +235,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let path = out_dir.join("report.json");
     sol_ipc::service::write_json_atomic(&path, &report)?;
     tracing::info!(report = %path.display(), reason, "run finished");
+    println!("{}", keptup::summary_line(&report));
     Ok(ExitCode::from(code))
 }
 

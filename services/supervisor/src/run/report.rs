@@ -1,6 +1,7 @@
 //! Merges the services' stats files into `report.json`.
 
 use super::children::ServiceProc;
+use super::realtime;
 use serde_json::{json, Map, Value};
 use sol_ipc::service::ServiceStats;
 use sol_ipc::stats::LatencyHistogram;
@@ -47,12 +48,17 @@ pub struct RunSummary<'a> {
     pub cleanup: (u64, usize),
     /// Learning summary from the stop rule.
     pub learning: Value,
+    /// The CPU budget the services were started with.
+    pub budget: &'a sol_config::budget::Budget,
 }
 
 /// Builds the report from the summary and the stats files.
 pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) -> Value {
     let mut services = Map::new();
     let mut latency: BTreeMap<String, Map<String, Value>> = BTreeMap::new();
+    let mut all_hists: BTreeMap<String, BTreeMap<String, LatencyHistogram>> = BTreeMap::new();
+    let mut all_counters: BTreeMap<String, BTreeMap<String, u64>> = BTreeMap::new();
+    let mut sent: BTreeMap<String, u64> = BTreeMap::new();
     for p in s.procs {
         let name = p.kind.name();
         let inst = stats.get(name).map(Vec::as_slice).unwrap_or(&[]);
@@ -64,6 +70,9 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
                 *counters.entry(k.clone()).or_insert(0) += v;
             }
             info.extend(st.info.clone());
+            for (topic, n) in &st.sent {
+                *sent.entry(topic.clone()).or_insert(0) += n;
+            }
             for (topic, snap) in &st.latency {
                 hists
                     .entry(topic.clone())
@@ -71,9 +80,9 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
                     .merge(&LatencyHistogram::from_snapshot(snap));
             }
         }
-        for (topic, h) in hists {
+        for (topic, h) in &hists {
             latency
-                .entry(topic)
+                .entry(topic.clone())
                 .or_default()
                 .insert(name.to_string(), json!(h.summary()));
         }
@@ -88,10 +97,46 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
                 "info": info,
             }),
         );
+        all_hists.insert(name.to_string(), hists);
+        all_counters.insert(name.to_string(), counters);
     }
     let cam = services.get("camera").and_then(|c| c.get("counters"));
     let counter = |k: &str| cam.and_then(|c| c.get(k)).cloned().unwrap_or(json!(0));
-    let tracking = tracking_summary(services.get("slam").and_then(|c| c.get("counters")));
+    let mut tracking = tracking_summary(services.get("slam").and_then(|c| c.get("counters")));
+    if let (Some(h), Some(t)) = (
+        all_hists
+            .get("slam")
+            .and_then(|h| h.get(realtime::TRACKING_TIME)),
+        tracking.as_object_mut(),
+    ) {
+        t.insert("time_ms".into(), realtime::ms_summary(h));
+    }
+    let frame_period_ms = services
+        .get("slam")
+        .and_then(|c| c.pointer("/info/frame_period_ms"))
+        .and_then(Value::as_str)
+        .and_then(|v| v.parse::<f64>().ok());
+    let mut cpu_s: Vec<(String, f64)> = Vec::new();
+    for p in s.procs {
+        cpu_s.push((p.kind.name().to_string(), p.cpu.total_s()));
+        if p.kind == sol_messages::ServiceKind::Depth {
+            cpu_s.push(("depth_learner".into(), p.learner_cpu.total_s()));
+        }
+    }
+    let realtime = realtime::section(&realtime::RealtimeInputs {
+        hists: &all_hists,
+        sent: &sent,
+        counters: &all_counters,
+        cpu_s,
+        learning_steps: s
+            .learning
+            .get("loss_reports")
+            .and_then(Value::as_u64)
+            .unwrap_or(0),
+        duration_s: s.duration_s,
+        frame_period_ms,
+    });
+    let budget = budget_json(s);
     json!({
         "run_id": s.run_id,
         "config_file": s.config_file.display().to_string(),
@@ -109,10 +154,52 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
             "dropped": counter("frames_dropped"),
         },
         "tracking": tracking,
+        "realtime": realtime,
+        "budget": budget,
         "services": services,
         "latency_us": latency,
         "learning": s.learning,
         "ipc_cleanup": { "dead_nodes_cleaned": s.cleanup.0, "files_removed": s.cleanup.1 },
+    })
+}
+
+/// The `budget` section: what was declared and what the kernel applied per service, the
+/// learner thread's observed class, and a warning for everything refused.
+fn budget_json(s: &RunSummary<'_>) -> Value {
+    let b = s.budget;
+    let mut services = Map::new();
+    let mut warnings: Vec<String> = Vec::new();
+    for p in s.procs {
+        let Some(sb) = b.service(p.kind.name()) else {
+            continue;
+        };
+        let mut v = super::budget::service_json(sb, &p.launch, p.applied.as_ref());
+        warnings.extend(p.warnings.iter().cloned());
+        if p.kind == sol_messages::ServiceKind::Depth && s.config.run.adapt {
+            let learner = match p.learner_observed {
+                Some((policy, nice)) => {
+                    warnings.extend(super::budget::learner_warning(
+                        b.learner_class,
+                        policy,
+                        nice,
+                    ));
+                    json!({ "class_declared": b.learner_class.name(), "policy_applied": policy,
+                            "nice_applied": nice })
+                }
+                None => json!({ "class_declared": b.learner_class.name(), "policy_applied": null }),
+            };
+            if let Some(o) = v.as_object_mut() {
+                o.insert("learner".into(), learner);
+            }
+        }
+        services.insert(p.kind.name().to_string(), v);
+    }
+    json!({
+        "cores": b.cores,
+        "cores_from": b.cores_from,
+        "busy_threads": b.busy_threads,
+        "services": services,
+        "warnings": warnings,
     })
 }
 

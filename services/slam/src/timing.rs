@@ -1,0 +1,55 @@
+//! Per-frame timing of the SLAM service for the run report: tracking time, glass-to-pose
+//! latency (the camera's publish stamp → this pose's publish) and whether the pose was out
+//! within one frame period (the frame's deadline).
+
+use sol_ipc::clock::monotonic_ns;
+use sol_ipc::service::ServiceContext;
+use sol_ipc::stats::{histogram, SharedHistogram};
+
+/// Histogram names (the supervisor reads them from the stats file).
+pub const GLASS_TO_POSE: &str = "glass_to_pose";
+/// See [`GLASS_TO_POSE`].
+pub const TRACKING_TIME: &str = "tracking_time";
+
+/// The histograms and the deadline of one SLAM instance.
+pub struct FrameTiming {
+    glass: SharedHistogram,
+    tracking: SharedHistogram,
+    period_ns: u64,
+}
+
+impl FrameTiming {
+    /// Timing for a camera publishing at `rate_hz` / `stride`; records the period in the
+    /// stats (`info.frame_period_ms`).
+    pub fn new(ctx: &mut ServiceContext, rate_hz: f64, stride: u64) -> Self {
+        let period_s = if rate_hz > 0.0 {
+            stride.max(1) as f64 / rate_hz
+        } else {
+            0.0
+        };
+        ctx.stats
+            .info
+            .insert("frame_period_ms".into(), format!("{:.3}", period_s * 1e3));
+        Self {
+            glass: histogram(GLASS_TO_POSE),
+            tracking: histogram(TRACKING_TIME),
+            period_ns: (period_s * 1e9) as u64,
+        }
+    }
+
+    /// Records one frame after its pose was published: `frame_publish_ns` is the camera's
+    /// stamp, `tracking_ns` the tracker's time on it. A frame within one period of its
+    /// publication counts as `frames_within_deadline` (no deadline when the rate is unknown).
+    pub fn record(&self, ctx: &mut ServiceContext, frame_publish_ns: u64, tracking_ns: u64) {
+        let glass = monotonic_ns().saturating_sub(frame_publish_ns);
+        if let Ok(mut h) = self.glass.lock() {
+            h.record(glass);
+        }
+        if let Ok(mut h) = self.tracking.lock() {
+            h.record(tracking_ns);
+        }
+        if self.period_ns == 0 || glass <= self.period_ns {
+            ctx.stats.add("frames_within_deadline", 1);
+        }
+    }
+}
