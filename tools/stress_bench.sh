@@ -18,8 +18,8 @@
 # them again), STRESS_TABLE_ONLY=1 (only print the table of earlier results), STRESS_OUT (default out/stress), STRESS_TMP (default ${TMPDIR:-/tmp}/sol-stress),
 # SOL_SHARED (default ../shared), SOL (default target/release/sol), PYTHON (default python3).
 # Columns: ATE (cm), RPE rotation RMSE (deg per published frame), losses / relocalisations /
-# frames without pose / map breaks and tracking time from report.json (`-` where the report has
-# no such field), restarts of any service. Needs `pip install opencv-python-headless`.
+# frames without pose / map breaks and tracking time (`tracking.time_ms`) from report.json (`-`
+# where the report has no such field), restarts of any service. Needs `pip install opencv-python-headless`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SOL=${SOL:-target/release/sol}
@@ -112,8 +112,9 @@ for c in cases:
     r, se, pe, pj = (load(f"{out}/{c}/{n}") for n in ("sol/report.json", "sol_eval.json", "peer_eval.json", "peer.json"))
     slam = get(r, "services.slam.counters") or {}
     restarts = sum(s.get("restarts", 0) for s in (r.get("services") or {}).values()) if r else None
-    p50 = get(r, "tracking.time_ms.p50", "tracking.track_ms.p50", "services.slam.tracking_ms.p50")
-    p99 = get(r, "tracking.time_ms.p99", "tracking.track_ms.p99", "services.slam.tracking_ms.p99")
+    # report.json's tracking.time_ms: the SLAM's per-frame tracker time (ms percentiles).
+    p50 = get(r, "tracking.time_ms.p50")
+    p99 = get(r, "tracking.time_ms.p99")
     rows.append((c, f(get(r, "frames.published"), "{}"),
                  f(se.get("ate_rmse_m") and se["ate_rmse_m"] * 100, "{:.2f}"), f(pe.get("ate_rmse_m") and pe["ate_rmse_m"] * 100, "{:.2f}"),
                  f(se.get("rpe_rot_rmse_deg"), "{:.3f}"), f(pe.get("rpe_rot_rmse_deg"), "{:.3f}"),
