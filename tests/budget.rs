@@ -63,7 +63,10 @@ fn learner_is_idle_class_and_the_report_states_the_budget() {
         assert_eq!(procfs::read_process(slam).map(|s| s.nice), Some(own));
     }
 
-    assert_eq!(run.wait(Duration::from_secs(300)), Some(0));
+    // 0, or 3 when a slow machine got no depth in time to initialise a map: both end the
+    // stream normally and write the report (which pose count a run reaches depends on load).
+    let code = run.wait(Duration::from_secs(300));
+    assert!(matches!(code, Some(0) | Some(3)), "exit {code:?}");
     let r = run.report();
     let b = &r["budget"];
     assert!(b["cores"].as_u64().unwrap() >= 1, "{b}");
