@@ -1,8 +1,9 @@
 //! The CPU budget is applied and reported: in a realtime run with learning, the learner thread
 //! of the depth service runs at `SCHED_IDLE` (or nice 19 where that is refused), the depth
-//! service runs below the SLAM (higher nice), and `report.json` states the budget and the
-//! realtime figures (CPU time, deadline misses, skips, glass-to-pose, tracking time). No
-//! assertion depends on the machine's speed: only on what was applied and that it was counted.
+//! service runs below the SLAM (higher nice), the SLAM on the CPU its affinity names, and
+//! `report.json` states the budget and the realtime figures (CPU time, deadline misses, skips,
+//! glass-to-pose, tracking time). No assertion depends on the machine's speed: only on what was
+//! applied and that it was counted.
 
 use sol_integration_tests as it;
 use sol_ipc::procfs;
@@ -28,7 +29,13 @@ fn learner_thread(pid: i32, timeout: Duration) -> Option<procfs::TaskStat> {
 #[test]
 fn learner_is_idle_class_and_the_report_states_the_budget() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = it::write_config(tmp.path(), &["camera", "depth", "slam"], "");
+    // Pin the SLAM to the first CPU this test may use (always allowed).
+    let cpu = sol_ipc::sched::affinity(0).unwrap()[0];
+    let cfg = it::write_config(
+        tmp.path(),
+        &["camera", "depth", "slam"],
+        &format!("[budget.affinity]\nslam = [{cpu}]\n"),
+    );
     let text = std::fs::read_to_string(&cfg)
         .unwrap()
         .replace("adapt = false", "adapt = true");
@@ -61,6 +68,7 @@ fn learner_is_idle_class_and_the_report_states_the_budget() {
     );
     if let Some(slam) = it::service_pid(&run_id, "slam") {
         assert_eq!(procfs::read_process(slam).map(|s| s.nice), Some(own));
+        assert_eq!(sol_ipc::sched::affinity(slam).unwrap(), vec![cpu]);
     }
 
     // 0, or 3 when a slow machine got no depth in time to initialise a map: both end the
@@ -72,6 +80,18 @@ fn learner_is_idle_class_and_the_report_states_the_budget() {
     assert!(b["cores"].as_u64().unwrap() >= 1, "{b}");
     assert_eq!(b["services"]["slam"]["threads"]["tracking"], 1, "{b}");
     assert_eq!(b["services"]["depth"]["nice_declared"], 5, "{b}");
+    assert_eq!(
+        b["services"]["slam"]["affinity_applied"],
+        serde_json::json!([cpu]),
+        "{b}"
+    );
+    let warnings = b["warnings"].as_array().unwrap();
+    assert!(
+        !warnings
+            .iter()
+            .any(|w| w.as_str().unwrap_or("").contains("affinity")),
+        "{b}"
+    );
     let learner = &b["services"]["depth"]["learner"];
     assert_eq!(learner["class_declared"], "idle", "{b}");
     let policy = learner["policy_applied"].as_str().unwrap_or("");
