@@ -123,7 +123,12 @@ impl AdaptHalf {
         let (dir, mut depth_cfg) = (models_dir.to_path_buf(), cfg.depth.clone());
         // The learner's kernel pool has its own size in the CPU budget.
         depth_cfg.threads = cfg.budget.learner_threads;
-        let class = cfg.budget.learner_class;
+        // A learner-paced run waits for the learner: it is on the critical path, not spare.
+        let class = if wait_for_learning {
+            sol_config::budget::LearnerClass::Normal
+        } else {
+            cfg.budget.learner_class
+        };
         let reload = resume.map(|_| checkpoint.refiners.clone());
         let worker = AdaptWorker::spawn(params, move || {
             // On the learner thread, before its kernel pool exists: the pool's threads inherit

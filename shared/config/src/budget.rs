@@ -82,7 +82,8 @@ pub struct BudgetConfig {
     /// Threads of the learner's kernel pool (its training copy of R-DepthNet; default 1).
     pub learner_threads: usize,
     /// Scheduling class of the learner thread: `idle` (`SCHED_IDLE`, nice 19 where refused;
-    /// default), `nice` (nice 19) or `normal`.
+    /// default), `nice` (nice 19) or `normal`. Not applied in a learner-paced lockstep run
+    /// (`adapt.lockstep_wait_for_learning`), where every frame waits for the learner.
     pub learner_class: LearnerClass,
     /// nice of each service process, applied before its program starts (so every thread
     /// inherits it): tracking first, inference next (defaults camera 0, slam 0, depth 5).

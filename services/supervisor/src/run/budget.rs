@@ -112,6 +112,21 @@ pub fn learner_threads(pid: u32) -> Option<(f64, &'static str, i64)> {
     Some((cpu, first.1.policy_name(), first.1.nice))
 }
 
+/// The class the depth service gives its learner: `declared`, except in a learner-paced
+/// lockstep run (`adapt.lockstep_wait_for_learning`), where every frame waits for the learner,
+/// so it is on the critical path and keeps the service's class (`normal`).
+pub fn effective_learner_class(
+    cfg: &sol_config::SolConfig,
+    declared: LearnerClass,
+) -> LearnerClass {
+    let lockstep = cfg.run.mode == sol_config::run::RunMode::Lockstep;
+    if cfg.adapt.learner_paced(lockstep, cfg.run.adapt) {
+        LearnerClass::Normal
+    } else {
+        declared
+    }
+}
+
 /// Whether the learner's observed `(policy, nice)` is what `class` asks for (a refusal of
 /// `SCHED_IDLE` that fell back to nice 19 is reported, but counts as honoured).
 pub fn learner_warning(class: LearnerClass, policy: &str, nice: i64) -> Option<String> {
@@ -196,6 +211,25 @@ mod tests {
         );
         assert_eq!(bad.warnings.len(), 2, "{:?}", bad.warnings);
         assert!(bad.warnings[1].contains("affinity"), "{:?}", bad.warnings);
+    }
+
+    #[test]
+    fn a_learner_paced_run_keeps_the_learner_on_the_normal_class() {
+        let mut cfg = sol_config::SolConfig::default();
+        assert_eq!(
+            effective_learner_class(&cfg, LearnerClass::Idle),
+            LearnerClass::Idle
+        );
+        cfg.run.mode = sol_config::run::RunMode::Lockstep;
+        assert_eq!(
+            effective_learner_class(&cfg, LearnerClass::Idle),
+            LearnerClass::Idle
+        );
+        cfg.adapt.lockstep_wait_for_learning = true;
+        assert_eq!(
+            effective_learner_class(&cfg, LearnerClass::Idle),
+            LearnerClass::Normal
+        );
     }
 
     #[test]

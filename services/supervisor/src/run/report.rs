@@ -176,18 +176,17 @@ fn budget_json(s: &RunSummary<'_>) -> Value {
         let mut v = super::budget::service_json(sb, &p.launch, p.applied.as_ref());
         warnings.extend(p.warnings.iter().cloned());
         if p.kind == sol_messages::ServiceKind::Depth && s.config.run.adapt {
-            let learner = match p.learner_observed {
-                Some((policy, nice)) => {
-                    warnings.extend(super::budget::learner_warning(
-                        b.learner_class,
-                        policy,
-                        nice,
-                    ));
-                    json!({ "class_declared": b.learner_class.name(), "policy_applied": policy,
-                            "nice_applied": nice })
-                }
-                None => json!({ "class_declared": b.learner_class.name(), "policy_applied": null }),
-            };
+            let class = super::budget::effective_learner_class(s.config, b.learner_class);
+            let mut learner = json!({
+                "class_declared": b.learner_class.name(),
+                "class_effective": class.name(),
+                "policy_applied": null,
+            });
+            if let Some((policy, nice)) = p.learner_observed {
+                warnings.extend(super::budget::learner_warning(class, policy, nice));
+                learner["policy_applied"] = json!(policy);
+                learner["nice_applied"] = json!(nice);
+            }
             if let Some(o) = v.as_object_mut() {
                 o.insert("learner".into(), learner);
             }
