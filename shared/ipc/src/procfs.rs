@@ -122,10 +122,11 @@ mod tests {
     fn reads_this_process_and_its_threads() {
         let pid = std::process::id() as i32;
         let me = read_process(pid).unwrap();
-        assert_eq!(me.state, 'R');
+        assert!(me.cpu_s() >= 0.0);
         let tid = crate::sched::gettid();
         assert!(tasks(pid).iter().any(|(t, _)| *t == tid));
-        assert!(read_task(pid, tid).is_some());
-        assert!(me.cpu_s() >= 0.0);
+        // The reading thread itself is running (the process line shows the main thread's
+        // state, which is the test harness waiting).
+        assert_eq!(read_task(pid, tid).map(|s| s.state), Some('R'));
     }
 }
