@@ -5,16 +5,16 @@
 //!
 //! | pool | service | threads | class |
 //! |---|---|---|---|
-//! | tracking (the SLAM's main loop) | slam | 1 | `budget.nice.slam` |
-//! | local mapping | slam | 1 | `budget.nice.slam` (event-driven, once per keyframe) |
+//! | tracking (the SLAM's main loop and its ORB pool) | slam | `slam.orb.threads` | `budget.nice.slam` |
+//! | local mapping, map writer | slam | 1 + 1 | `budget.nice.slam` (event-driven, per keyframe) |
 //! | inference kernels (rayon + gemm, depth and segmenter) | depth | `depth.threads` | `budget.nice.depth` |
 //! | candle's own CPU threads (`CANDLE_NUM_THREADS`) | depth | `budget.candle_threads` | `budget.nice.depth` |
 //! | learner (its kernel pool) | depth | `budget.learner_threads` | `budget.learner_class` |
 //! | camera reader | camera | 1 | `budget.nice.camera` (I/O-paced) |
 //!
 //! [`BudgetConfig::resolve`] checks the budget against the cores of the machine: in realtime
-//! mode the two always-busy pools, tracking and inference, must each get a core of their own
-//! (`1 + depth.threads <= cores`); the learner runs only on cycles nobody else wants, so its
+//! mode the two always-busy pools, tracking and inference, must get cores of their own
+//! (`slam.orb.threads + depth.threads <= cores`); the learner runs only on cycles nobody else wants, so its
 //! pool may take at most every core (`learner_threads <= cores`), as may candle's.
 
 use serde::{Deserialize, Serialize};
@@ -133,7 +133,8 @@ pub struct Budget {
     pub cores: usize,
     /// Where `cores` came from: `config` or `available_parallelism`.
     pub cores_from: &'static str,
-    /// Threads that run at a normal class at the same time: tracking + inference.
+    /// Threads that run at a normal class at the same time: tracking (`slam.orb.threads`) +
+    /// inference (`depth.threads`).
     pub busy_threads: usize,
     /// Per service.
     pub camera: ServiceBudget,
@@ -201,13 +202,15 @@ impl BudgetConfig {
     }
 
     /// Checks the budget against `available` cores (the machine's, or `budget.cores` when set)
-    /// and returns what the supervisor applies. `depth_threads` is `depth.threads`; `realtime`
+    /// and returns what the supervisor applies. `depth_threads` is `depth.threads`,
+    /// `tracking_threads` `slam.orb.threads` (the tracker's ORB pool); `realtime`
     /// says whether the run is paced by the clock (a lockstep run waits for its consumers, so
     /// an oversubscribed budget there costs time, not frames, and is not an error).
     pub fn resolve(
         &self,
         origin: &Path,
         depth_threads: usize,
+        tracking_threads: usize,
         realtime: bool,
         available: usize,
     ) -> Result<Budget, crate::ConfigError> {
@@ -216,15 +219,16 @@ impl BudgetConfig {
             0 => (available.max(1), "available_parallelism"),
             n => (n, "config"),
         };
-        let busy = 1 + depth_threads;
+        let busy = tracking_threads + depth_threads;
         if realtime && busy > cores {
             return Err(invalid(
                 origin,
                 "depth.threads",
                 depth_threads,
                 &format!(
-                    "tracking (1 thread) + inference (depth.threads) = {busy} threads exceed \
-                     the {cores} cores of the CPU budget (budget.cores, 0 = all available)"
+                    "tracking (slam.orb.threads = {tracking_threads}) + inference (depth.threads) \
+                     = {busy} threads exceed the {cores} cores of the CPU budget (budget.cores, \
+                     0 = all available)"
                 ),
             ));
         }
@@ -262,7 +266,11 @@ impl BudgetConfig {
             slam: ServiceBudget {
                 nice: self.nice.slam,
                 affinity: self.affinity.slam.clone(),
-                threads: vec![("tracking", 1), ("mapping", 1)],
+                threads: vec![
+                    ("tracking", tracking_threads),
+                    ("mapping", 1),
+                    ("map_writer", 1),
+                ],
             },
             learner_class: self.learner_class,
         })
@@ -286,16 +294,19 @@ mod tests {
     #[test]
     fn default_budget_fits_two_cores_and_not_one_in_realtime() {
         let b = BudgetConfig::default();
-        let r = b.resolve(p(), 1, true, 2).unwrap();
+        let r = b.resolve(p(), 1, 1, true, 2).unwrap();
         assert_eq!((r.cores, r.busy_threads), (2, 2));
         assert_eq!(r.cores_from, "available_parallelism");
         assert_eq!(r.depth.nice, 5);
         assert_eq!(r.learner_class, LearnerClass::Idle);
-        let e = b.resolve(p(), 1, true, 1).unwrap_err().to_string();
+        let e = b.resolve(p(), 1, 1, true, 1).unwrap_err().to_string();
         assert!(e.contains("depth.threads") && e.contains("b.toml"), "{e}");
         assert!(e.contains("exceed the 1 cores"), "{e}");
+        // A parallel ORB pool counts as tracking threads.
+        let e = b.resolve(p(), 1, 2, true, 2).unwrap_err().to_string();
+        assert!(e.contains("slam.orb.threads = 2"), "{e}");
         // Lockstep waits for its consumers: no error.
-        assert!(b.resolve(p(), 1, false, 1).is_ok());
+        assert!(b.resolve(p(), 1, 1, false, 1).is_ok());
     }
 
     #[test]
@@ -304,15 +315,15 @@ mod tests {
             cores: 4,
             ..Default::default()
         };
-        let r = b.resolve(p(), 3, true, 2).unwrap();
+        let r = b.resolve(p(), 3, 1, true, 2).unwrap();
         assert_eq!((r.cores, r.cores_from), (4, "config"));
-        assert!(b.resolve(p(), 4, true, 64).is_err());
+        assert!(b.resolve(p(), 4, 1, true, 64).is_err());
         let e = BudgetConfig {
             cores: 2,
             learner_threads: 3,
             ..Default::default()
         }
-        .resolve(p(), 1, true, 8)
+        .resolve(p(), 1, 1, true, 8)
         .unwrap_err()
         .to_string();
         assert!(e.contains("budget.learner_threads"), "{e}");

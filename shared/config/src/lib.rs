@@ -109,6 +109,7 @@ impl SolConfig {
         self.budget.resolve(
             origin,
             self.depth.threads,
+            self.slam.orb.threads,
             self.run.mode == run::RunMode::Realtime,
             available,
         )

@@ -170,7 +170,7 @@ mod tests {
 
     fn budget() -> Budget {
         sol_config::budget::BudgetConfig::default()
-            .resolve(Path::new("t.toml"), 1, true, 2)
+            .resolve(Path::new("t.toml"), 1, 1, true, 2)
             .unwrap()
     }
 
