@@ -20,6 +20,7 @@
 
 mod map_file;
 mod params;
+mod timing;
 mod trajectory;
 
 use anyhow::Context;
@@ -216,6 +217,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         .camera
         .context("the dataset has no calibration")?;
     let kitti = src.info().kind == DatasetKind::KittiOdometry;
+    let timing = timing::FrameTiming::new(&mut ctx, src.info().rate_hz, cfg.run.frame_stride);
     let lockstep = cfg.run.mode == RunMode::Lockstep;
     let mut tracker = Tracker::new(cam, params::tracker_params(&cfg, lockstep))?;
 
@@ -375,6 +377,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 );
             }
         }
+        let track_start = Instant::now();
         let r = tracker.track(
             hdr.seq,
             hdr.dataset_time_s,
@@ -382,6 +385,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             depth_view.as_ref(),
             use_mask.then_some(mask.as_slice()),
         )?;
+        let tracking_ns = track_start.elapsed().as_nanos() as u64;
         drop(frame);
         ctx.stats.add("frames_tracked", 1);
         if r.pose.is_none() {
@@ -399,6 +403,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             reproj_rmse_px: r.quality.rmse_px as f32,
             reserved: 0,
         })?;
+        timing.record(&mut ctx, hdr.publish_ns, tracking_ns);
         count_recoveries(&mut ctx, &mut counters_seen, tracker.counters());
         writer.write(hdr.seq, hdr.dataset_time_s, r.pose.as_ref())?;
         if let Some(ev) = &r.keyframe_event {
