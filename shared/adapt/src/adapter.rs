@@ -19,6 +19,12 @@ pub trait TrainableDepth {
     fn forward_train(&self, images: &Tensor) -> candle_core::Result<Tensor>;
     /// The tensors the optimiser updates (the refiners only; the backbone stays frozen).
     fn trainable_vars(&self) -> Vec<Var>;
+    /// The values of [`trainable_vars`](Self::trainable_vars) that give the frozen network
+    /// (fresh refiners), for the regression guard; `None` = the values the variables hold when
+    /// the learner starts (right for a fresh network, not for one with reloaded refiners).
+    fn frozen_values(&self) -> Option<Vec<Tensor>> {
+        None
+    }
 }
 
 /// Optimiser and schedule (paper §IV-A).
@@ -128,6 +134,7 @@ pub struct Adapter {
     grid: PixelGrid,
     device: Device,
     buffer: VecDeque<Sample>,
+    vars: Vec<Var>,
     optimizer: AdamW,
     steps: u64,
     cursor: usize,
@@ -169,22 +176,13 @@ impl Adapter {
         }
         let grid = PixelGrid::new(intrinsics, width, height, DType::F32, device)
             .map_err(terr("pixel grid"))?;
-        let optimizer = AdamW::new(
-            vars,
-            ParamsAdamW {
-                lr: params.lr,
-                beta1: params.beta1,
-                beta2: params.beta2,
-                eps: 1e-8,
-                weight_decay: 0.0,
-            },
-        )
-        .map_err(terr("adam"))?;
+        let optimizer = new_optimizer(&params, &vars)?;
         Ok(Self {
             params,
             grid,
             device: device.clone(),
             buffer: VecDeque::with_capacity(params.buffer_size),
+            vars,
             optimizer,
             steps: 0,
             cursor: 0,
@@ -227,6 +225,32 @@ impl Adapter {
     pub fn resumed_at(mut self, steps: u64) -> Self {
         self.steps = steps;
         self
+    }
+
+    /// The variables the optimiser updates.
+    pub fn vars(&self) -> &[Var] {
+        &self.vars
+    }
+
+    /// Forgets the optimiser's moments (after the variables were set back to an earlier
+    /// state); the step count and so the learning-rate schedule continue.
+    pub fn reset_optimizer(&mut self) -> Result<()> {
+        let lr = self.optimizer.learning_rate();
+        self.optimizer = new_optimizer(&self.params, &self.vars)?;
+        self.optimizer.set_learning_rate(lr);
+        Ok(())
+    }
+
+    /// The self-supervised loss of `net` on one pair, without a backward pass or an update
+    /// (the regression guard's validation score). Non-finite losses come back as +∞.
+    pub fn validation_loss(&self, net: &dyn TrainableDepth, sample: &Sample) -> Result<f64> {
+        let (out, _, _) = self.batch_loss(net, &[sample])?;
+        let total = scalar(&out.total)?;
+        Ok(if total.is_finite() {
+            total
+        } else {
+            f64::INFINITY
+        })
     }
 
     /// Learning steps done.
@@ -300,13 +324,18 @@ impl Adapter {
         Ok((t, s))
     }
 
-    fn train_on(&mut self, net: &dyn TrainableDepth, picks: &[usize]) -> Result<StepReport> {
+    /// The loss of a batch (in the graph) and the times of the forward pass and of the loss.
+    fn batch_loss(
+        &self,
+        net: &dyn TrainableDepth,
+        samples: &[&Sample],
+    ) -> Result<(crate::loss::LossOutput, f64, f64)> {
         let (h, w) = (self.height, self.width);
-        let b = picks.len();
+        let b = samples.len();
         let stack = |f: &dyn Fn(&Sample) -> &Vec<f32>, c: usize| -> Result<Tensor> {
             let mut v = Vec::with_capacity(b * c * h * w);
-            for &i in picks {
-                v.extend_from_slice(f(&self.buffer[i]));
+            for s in samples {
+                v.extend_from_slice(f(s));
             }
             Tensor::from_vec(v, (b, c, h, w), &self.device).map_err(terr("stack"))
         };
@@ -314,14 +343,14 @@ impl Adapter {
         let img_s = stack(&|s| &s.image_s, 3)?;
         let dense = stack(&|s| &s.dense, 1)?;
         let mask = stack(&|s| &s.mask, 1)?;
-        let pose: Vec<f32> = picks
+        let pose: Vec<f32> = samples
             .iter()
-            .flat_map(|&i| self.buffer[i].pose_s_from_t.map(|x| x as f32))
+            .flat_map(|s| s.pose_s_from_t.map(|x| x as f32))
             .collect();
         let pose = Tensor::from_vec(pose, (b, 3, 4), &self.device).map_err(terr("pose"))?;
         let t0 = Instant::now();
         let (depth_t, depth_s) = self.forward(net, &img_t, &img_s)?;
-        let hints: Vec<f64> = picks.iter().map(|&i| self.buffer[i].scale_hint).collect();
+        let hints: Vec<f64> = samples.iter().map(|s| s.scale_hint).collect();
         let scale = if self.params.align_scale {
             median_scale(&depth_t, &dense, &hints)?
         } else {
@@ -339,11 +368,13 @@ impl Adapter {
         };
         let t1 = Instant::now();
         let out = self_supervised_loss(&self.grid, &batch, &self.params.loss)?;
-        let total = out
-            .total
-            .to_dtype(DType::F64)
-            .and_then(|t| t.to_scalar::<f64>())
-            .map_err(terr("total"))?;
+        Ok((out, ms(t1 - t0), ms(t1.elapsed())))
+    }
+
+    fn train_on(&mut self, net: &dyn TrainableDepth, picks: &[usize]) -> Result<StepReport> {
+        let samples: Vec<&Sample> = picks.iter().map(|&i| &self.buffer[i]).collect();
+        let (out, forward_ms, loss_ms) = self.batch_loss(net, &samples)?;
+        let total = scalar(&out.total)?;
         let t2 = Instant::now();
         if total.is_finite() {
             self.optimizer
@@ -359,12 +390,32 @@ impl Adapter {
             depth: out.depth,
             lr: 0.0,
             step_ms: 0.0,
-            batch: b,
-            forward_ms: ms(t1 - t0),
-            loss_ms: ms(t2 - t1),
+            batch: picks.len(),
+            forward_ms,
+            loss_ms,
             backward_ms: ms(t2.elapsed()),
         })
     }
+}
+
+fn scalar(t: &Tensor) -> Result<f64> {
+    t.to_dtype(DType::F64)
+        .and_then(|t| t.to_scalar::<f64>())
+        .map_err(terr("total"))
+}
+
+fn new_optimizer(params: &AdapterParams, vars: &[Var]) -> Result<AdamW> {
+    AdamW::new(
+        vars.to_vec(),
+        ParamsAdamW {
+            lr: params.lr,
+            beta1: params.beta1,
+            beta2: params.beta2,
+            eps: 1e-8,
+            weight_decay: 0.0,
+        },
+    )
+    .map_err(terr("adam"))
 }
 
 fn ms(d: std::time::Duration) -> f64 {

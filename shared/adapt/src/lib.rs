@@ -4,6 +4,9 @@
 //! - [`adapter`]: the learning loop (buffer, batch 4, Adam on the refiners, lr schedule).
 //! - [`monitor`]: the supervisor's stop-rule application and `loss.csv` writer.
 //! - [`sample`]: one keyframe pair → SDD + DCE → a buffered training sample.
+//! - [`gate`]: which keyframe pairs may supervise (tracking quality, parallax, recoveries).
+//! - [`guard`]: the regression guard (held-out pairs score candidate, accepted and frozen
+//!   refiners; only a better candidate is published, else the learner rolls back).
 //! - [`dce`]: dynamic consistency enhancement — W_s, M_sc, M_gc and M.
 //! - [`loss`]: the differentiable loss W_s·L_p + λ1·L_s + M·(λ2·L_g + λ3·L_d) with bilinear warping.
 //! - [`sdd`]: sparse depth from two-view triangulation, densified per grid cell and class.
@@ -16,6 +19,8 @@
 pub mod adapter;
 pub mod dce;
 pub mod error;
+pub mod gate;
+pub mod guard;
 pub mod loss;
 pub mod monitor;
 pub mod sample;
@@ -27,6 +32,8 @@ pub mod worker;
 
 pub use adapter::{Adapter, AdapterParams, StepReport, TrainableDepth};
 pub use error::{AdaptError, Result};
+pub use gate::{GateCounts, GateParams, GateReason, PoseQuality, PoseTrust, SupervisionGate};
+pub use guard::{GuardDecision, GuardParams, GuardReport, RegressionGuard};
 pub use monitor::{LearningMonitor, LossRow, LOSS_CSV_HEADER};
 pub use sample::{PairInputs, Sample, SampleBuilder, SampleOptions};
 

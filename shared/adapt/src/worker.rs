@@ -1,10 +1,14 @@
 //! The learning thread of the depth service: it owns a *training copy* of the network, turns
 //! keyframe jobs into samples, runs learning steps, and hands back loss reports and refiner
-//! snapshots. The inference thread never waits for it: jobs are offered with a bounded
+//! snapshots. With the regression guard ([`crate::guard`]) on, snapshots are sent only at
+//! the guard's checks and always hold the *accepted* refiners (never an unjudged or rejected
+//! candidate), so whatever the service swaps in or checkpoints has passed validation.
+//! The inference thread never waits for it: jobs are offered with a bounded
 //! `try_send` (dropped when the learner is busy) and snapshots are applied between two
 //! inferences by the caller (`set_refiner_state` on R-DepthNet).
 
 use crate::adapter::{Adapter, AdapterParams, StepReport, TrainableDepth};
+use crate::guard::{GuardDecision, GuardParams, GuardReport, RegressionGuard};
 use crate::sample::{PairInputs, SampleBuilder, SampleOptions};
 use crate::sdd::PixelMatch;
 use candle_core::Device;
@@ -60,6 +64,8 @@ pub enum AdaptEvent<S> {
         report: StepReport,
         /// The keyframe whose job triggered it.
         keyframe_seq: u64,
+        /// The regression guard's check after this step, if one ran.
+        guard: Option<GuardReport>,
     },
     /// New refiner weights to swap into the inference network.
     Weights {
@@ -107,6 +113,8 @@ pub struct WorkerParams {
     /// Steps already taken by an earlier instance of this learner (a restarted service that
     /// reloaded its refiners): step numbers and the learning-rate schedule continue from here.
     pub start_step: u64,
+    /// The regression guard (disabled: every job's weights are published, as before).
+    pub guard: GuardParams,
 }
 
 enum Command {
@@ -210,7 +218,8 @@ fn learner<N, F, S>(
     N: SnapshotDepth<Snapshot = S>,
     F: FnOnce() -> Result<N, String>,
 {
-    let setup = || -> Result<(N, Adapter, SampleBuilder), String> {
+    type Setup<N> = (N, Adapter, SampleBuilder, Option<RegressionGuard>);
+    let setup = || -> Result<Setup<N>, String> {
         let net = make_net()?;
         let c = &params.camera;
         let adapter = Adapter::new(
@@ -224,9 +233,16 @@ fn learner<N, F, S>(
         .map_err(|e| e.to_string())?
         .resumed_at(params.start_step);
         let builder = SampleBuilder::new(params.sample).map_err(|e| e.to_string())?;
-        Ok((net, adapter, builder))
+        let guard = match params.guard.enabled {
+            true => Some(
+                RegressionGuard::new(params.guard, adapter.vars(), net.frozen_values())
+                    .map_err(|e| e.to_string())?,
+            ),
+            false => None,
+        };
+        Ok((net, adapter, builder, guard))
     };
-    let (net, mut adapter, mut builder) = match setup() {
+    let (net, mut adapter, mut builder, mut guard) = match setup() {
         Ok(x) => x,
         Err(e) => {
             let _ = events.send(AdaptEvent::Error(format!("learner setup: {e}")));
@@ -238,6 +254,7 @@ fn learner<N, F, S>(
         net: &net,
         adapter: &mut adapter,
         builder: &mut builder,
+        guard: guard.as_mut(),
         events: &events,
         stop_flag: &stop_flag,
     };
@@ -282,6 +299,7 @@ struct LearnerLoop<'a, N: SnapshotDepth> {
     net: &'a N,
     adapter: &'a mut Adapter,
     builder: &'a mut SampleBuilder,
+    guard: Option<&'a mut RegressionGuard>,
     events: &'a mpsc::Sender<AdaptEvent<N::Snapshot>>,
     stop_flag: &'a AtomicBool,
 }
@@ -319,7 +337,15 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
                 "keyframe pair triangulated"
             );
             if accepted {
-                self.adapter.push(s)?;
+                // A held-out pair is never trained on; the job's steps still run on the
+                // buffer, so the step cadence does not depend on the guard.
+                let train = match self.guard.as_deref_mut() {
+                    Some(g) => g.route(s),
+                    None => Some(s),
+                };
+                if let Some(s) = train {
+                    self.adapter.push(s)?;
+                }
             }
             Ok(accepted)
         });
@@ -352,10 +378,15 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
         }
         match self.adapter.step(self.net) {
             Ok(Some(report)) => {
+                let guard = self.check(report.step);
                 let _ = self.events.send(AdaptEvent::Step {
                     report,
                     keyframe_seq,
+                    guard,
                 });
+                if let Some(g) = guard {
+                    self.send_guarded_weights(g.decision);
+                }
                 true
             }
             Ok(None) => false,
@@ -366,7 +397,49 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
         }
     }
 
+    /// The guard's check after `step`, if one is due (a failing check is reported and skipped).
+    fn check(&mut self, step: u64) -> Option<GuardReport> {
+        let g = self.guard.as_deref_mut().filter(|g| g.due(step))?;
+        match g.check(self.adapter, self.net, step) {
+            Ok(r) => {
+                tracing::debug!(step, decision = ?r.decision, candidate = r.candidate,
+                    accepted = r.accepted, frozen = r.frozen, "regression guard");
+                Some(r)
+            }
+            Err(e) => {
+                let _ = self.events.send(AdaptEvent::Error(format!("guard: {e}")));
+                None
+            }
+        }
+    }
+
+    /// After a check: the accepted refiners (the training copy itself unless the candidate is
+    /// still waiting to be judged, then the accepted values swapped in for the snapshot).
+    fn send_guarded_weights(&mut self, decision: GuardDecision) {
+        let snap = match (decision, self.guard.as_deref_mut()) {
+            (GuardDecision::Waiting, Some(g)) => {
+                let net = self.net;
+                g.with_accepted(self.adapter.vars(), || net.snapshot())
+                    .map_err(|e| e.to_string())
+                    .and_then(|r| r.map_err(|e| e.to_string()))
+            }
+            _ => self.net.snapshot().map_err(|e| e.to_string()),
+        };
+        let ev = match snap {
+            Ok(snapshot) => AdaptEvent::Weights {
+                step: self.adapter.steps(),
+                snapshot,
+            },
+            Err(e) => AdaptEvent::Error(format!("snapshot: {e}")),
+        };
+        let _ = self.events.send(ev);
+    }
+
+    /// Unguarded learning publishes every state; with the guard only its checks publish.
     fn send_weights(&mut self) {
+        if self.guard.is_some() {
+            return;
+        }
         let ev = match self.net.snapshot() {
             Ok(snapshot) => AdaptEvent::Weights {
                 step: self.adapter.steps(),

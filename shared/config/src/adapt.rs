@@ -25,6 +25,11 @@ pub struct AdaptConfig {
     pub stop: StopConfig,
     /// Ablation switches (paper Table "Ablation study").
     pub ablation: AblationConfig,
+    /// Which keyframe pairs may supervise the learner (tracking-quality gate; not in the paper).
+    pub gate: GateConfig,
+    /// Regression guard: publish learned refiners only when they beat the last accepted ones
+    /// on held-out keyframe pairs (not in the paper).
+    pub guard: GuardConfig,
     /// Learning steps run for each keyframe the learner accepts (the batch always holds the
     /// newest pair plus older buffered ones). Applies when learning is paced per keyframe
     /// (`lockstep_wait_for_learning`, or `replay_when_idle = false`); a free-running learner
@@ -70,6 +75,84 @@ impl Default for AdaptConfig {
             optim: OptimConfig::default(),
             stop: StopConfig::default(),
             ablation: AblationConfig::default(),
+            gate: GateConfig::default(),
+            guard: GuardConfig::default(),
+        }
+    }
+}
+
+/// The tracking-quality gate applied before a keyframe pair becomes a learning job. Its
+/// defaults are the SLAM's own acceptance thresholds (not tuned on any sequence): a pair the
+/// SLAM itself would call weakly tracked never supervises the depth network.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GateConfig {
+    /// Master switch of the gate (false: every keyframe pair is learned from, as before).
+    pub enabled: bool,
+    /// Fewest inliers of the keyframe's pose (and of the neighbour's, when its quality is
+    /// known). Default 30 = the tracker's `min_local_map_inliers` (ORB-SLAM's: below it a frame
+    /// counts as lost).
+    pub min_inliers: u32,
+    /// Largest reprojection RMSE (level-0 px) of those inliers. Default 2.45 = √5.991, the
+    /// tracker's level-0 inlier radius (χ² 95 % with 2 degrees of freedom at σ = 1 px): a pose
+    /// whose inliers fit worse on average than the inlier gate itself is poorly constrained.
+    pub max_reproj_rmse_px: f64,
+    /// Smallest median parallax (degrees) of the pair's matched map points, seen from the two
+    /// camera centres. Default 1.0 = `adapt.sdd.min_parallax_deg`'s default: below it most of
+    /// the pair's points are rejected by SDD's triangulation anyway and the relative pose is
+    /// mostly rotation, whose error the photometric loss cannot tell from depth.
+    pub min_median_parallax_deg: f64,
+    /// Refuse pairs whose keyframe (or known neighbour) pose came from a recovery
+    /// (relocalisation or a bridged new map), and pairs whose neighbour precedes the newest
+    /// recovered keyframe (a pair across a recovery).
+    pub reject_recovering: bool,
+}
+
+impl Default for GateConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            min_inliers: 30,
+            max_reproj_rmse_px: 2.45,
+            min_median_parallax_deg: 1.0,
+            reject_recovering: true,
+        }
+    }
+}
+
+/// The regression guard: a validation set of recent keyframe pairs that are never trained on
+/// scores the candidate refiners, the last accepted ones and the frozen network with the
+/// self-supervised loss (no ground truth). Constants chosen before measuring, not tuned.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GuardConfig {
+    /// Master switch (false: every step's weights are published, as the paper does).
+    pub enabled: bool,
+    /// Every this-many-th pair that passes the gate is held out for validation instead of
+    /// being trained on (default 5: 20 % of the pairs).
+    pub holdout_every: u32,
+    /// Validation pairs kept (newest replace oldest; default 8).
+    pub holdout_size: u32,
+    /// Fewest validation pairs before any candidate can be accepted (default 2): until then
+    /// inference keeps the frozen network.
+    pub min_holdout: u32,
+    /// Learning steps between two validations (default 4 = `steps_per_keyframe`'s default, so
+    /// a learner-paced run validates once per keyframe).
+    pub check_every: u32,
+    /// Relative margin: the candidate is accepted only if its validation loss is below
+    /// `(1 − margin)` × the last accepted refiners' (default 0.01).
+    pub margin: f64,
+}
+
+impl Default for GuardConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            holdout_every: 5,
+            holdout_size: 8,
+            min_holdout: 2,
+            check_every: 4,
+            margin: 0.01,
         }
     }
 }
@@ -311,6 +394,46 @@ impl AdaptConfig {
         pos_int("adapt.stop.window", self.stop.window)?;
         pos_int("adapt.steps_per_keyframe", self.steps_per_keyframe)?;
         nonneg("adapt.stop.tau", self.stop.tau)?;
+        nonneg(
+            "adapt.gate.max_reproj_rmse_px",
+            self.gate.max_reproj_rmse_px,
+        )?;
+        let p = self.gate.min_median_parallax_deg;
+        if !(p.is_finite() && (0.0..90.0).contains(&p)) {
+            return Err(invalid(
+                origin,
+                "adapt.gate.min_median_parallax_deg",
+                p,
+                "must lie in [0, 90)",
+            ));
+        }
+        let g = &self.guard;
+        if g.holdout_every < 2 {
+            return Err(invalid(
+                origin,
+                "adapt.guard.holdout_every",
+                g.holdout_every,
+                "must be at least 2 (1 would hold out every pair and leave none to train on)",
+            ));
+        }
+        pos_int("adapt.guard.holdout_size", g.holdout_size)?;
+        pos_int("adapt.guard.check_every", g.check_every)?;
+        if g.min_holdout == 0 || g.min_holdout > g.holdout_size {
+            return Err(invalid(
+                origin,
+                "adapt.guard.min_holdout",
+                g.min_holdout,
+                "must lie in [1, holdout_size]",
+            ));
+        }
+        if !(g.margin.is_finite() && (0.0..1.0).contains(&g.margin)) {
+            return Err(invalid(
+                origin,
+                "adapt.guard.margin",
+                g.margin,
+                "must lie in [0, 1)",
+            ));
+        }
         let s = self.stop.ema_smoothing;
         if !(s.is_finite() && (0.0..1.0).contains(&s)) {
             return Err(invalid(
@@ -353,6 +476,35 @@ mod tests {
         assert_eq!((c.stop.min_steps, c.stop.window), (300, 50));
         assert_eq!((c.stop.tau, c.stop.ema_smoothing), (0.1, 0.6));
         c.validate(Path::new("d.toml")).unwrap();
+    }
+
+    #[test]
+    fn gate_and_guard_defaults_validate_and_bad_values_name_their_key() {
+        let ok = AdaptConfig::default();
+        assert!(ok.gate.enabled && ok.guard.enabled);
+        assert_eq!(ok.gate.min_inliers, 30);
+        let bad = |f: &dyn Fn(&mut AdaptConfig), key: &str| {
+            let mut c = AdaptConfig::default();
+            f(&mut c);
+            let e = c.validate(Path::new("x.toml")).unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        };
+        bad(
+            &|c| c.gate.max_reproj_rmse_px = -1.0,
+            "adapt.gate.max_reproj_rmse_px",
+        );
+        bad(
+            &|c| c.gate.min_median_parallax_deg = 95.0,
+            "adapt.gate.min_median_parallax_deg",
+        );
+        bad(&|c| c.guard.holdout_every = 1, "adapt.guard.holdout_every");
+        bad(&|c| c.guard.min_holdout = 9, "adapt.guard.min_holdout");
+        bad(&|c| c.guard.check_every = 0, "adapt.guard.check_every");
+        bad(&|c| c.guard.margin = 1.0, "adapt.guard.margin");
+        let t: AdaptConfig =
+            toml::from_str("[gate]\nmin_inliers = 50\n[guard]\nenabled = false\n").unwrap();
+        assert_eq!(t.gate.min_inliers, 50);
+        assert!(!t.guard.enabled);
     }
 
     #[test]

@@ -3,6 +3,13 @@ use crate::test_util::{plane_matches, render, Slant, H, W};
 use nalgebra::Translation3;
 use std::time::Duration;
 
+fn unguarded() -> GuardParams {
+    GuardParams {
+        enabled: false,
+        ..Default::default()
+    }
+}
+
 fn job(cam: &PinholeCamera, k: u64) -> AdaptJob {
     let tx = 0.15 + 0.02 * k as f64;
     AdaptJob {
@@ -36,6 +43,7 @@ fn learner_thread_reports_steps_weights_and_stops() {
         min_points: 10,
         start_step: 0,
         replay_when_idle: false,
+        guard: unguarded(),
     };
     let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
     let mut bad = job(&cam, 0);
@@ -96,6 +104,7 @@ fn job_done_counts_steps_and_replay_keeps_learning() {
             min_points: 10,
             start_step: 0,
             replay_when_idle: replay,
+            guard: unguarded(),
         };
         let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
         let mut done = Vec::new();
@@ -133,4 +142,98 @@ fn job_done_counts_steps_and_replay_keeps_learning() {
             assert_eq!(steps, 0, "no steps without jobs");
         }
     }
+}
+
+/// With the guard on: every 2nd job is held out (never trained on), weights come only with
+/// the checks (every 2 steps), and every published snapshot is the accepted state: the frozen
+/// slant while waiting for held-out pairs, later only states that scored better on them.
+#[test]
+fn guarded_learner_publishes_only_checked_states() {
+    let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
+    let params = WorkerParams {
+        camera: cam,
+        adapter: AdapterParams {
+            lr: 2e-2,
+            batch_size: 2,
+            buffer_size: 8,
+            ..Default::default()
+        },
+        sample: SampleOptions::default(),
+        steps_per_job: 2,
+        queue: 16,
+        min_points: 10,
+        start_step: 0,
+        replay_when_idle: false,
+        guard: GuardParams {
+            enabled: true,
+            holdout_every: 2,
+            holdout_size: 4,
+            min_holdout: 2,
+            check_every: 2,
+            margin: 0.0,
+        },
+    };
+    let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
+    let mut events = Vec::new();
+    for k in 0..10 {
+        assert!(w.submit(job(&cam, k)));
+        loop {
+            let ev = w
+                .recv_timeout(Duration::from_secs(30))
+                .expect("learner stalled");
+            let done = matches!(ev, AdaptEvent::JobDone { .. });
+            if let AdaptEvent::Error(e) = &ev {
+                panic!("{e}");
+            }
+            events.push(ev);
+            if done {
+                break;
+            }
+        }
+    }
+    w.stop();
+    events.extend(w.shutdown());
+    let mut checks = Vec::new();
+    let mut weights = Vec::new();
+    for ev in &events {
+        match ev {
+            AdaptEvent::Step { report, guard, .. } => {
+                assert_eq!(guard.is_some(), report.step % 2 == 0, "check every 2 steps");
+                checks.extend(*guard);
+            }
+            AdaptEvent::Weights { step, snapshot } => weights.push((*step, snapshot.clone())),
+            _ => {}
+        }
+    }
+    // Jobs 1, 3, 5, ... train (the batch of 2 is there from job 3); 2, 4, ... are held out.
+    assert!(!checks.is_empty());
+    assert_eq!(
+        weights.len(),
+        checks.len(),
+        "one snapshot per check, none between"
+    );
+    assert_eq!(checks[0].decision, GuardDecision::Waiting, "{checks:?}");
+    assert_eq!(
+        weights[0].1,
+        vec![0.5, 0.4],
+        "waiting: the frozen state is published"
+    );
+    for (c, (_, snap)) in checks.iter().zip(&weights) {
+        match c.decision {
+            GuardDecision::Accepted => {
+                assert!(c.candidate < c.accepted && c.candidate <= c.frozen, "{c:?}")
+            }
+            GuardDecision::Waiting => assert_eq!(snap, &vec![0.5, 0.4]),
+            _ => assert!(c.candidate >= c.accepted.min(c.frozen), "{c:?}"),
+        }
+    }
+    assert!(
+        checks.iter().any(|c| c.decision == GuardDecision::Accepted),
+        "learning the true slant from clean pairs is accepted: {checks:?}"
+    );
+    let last = &weights.last().unwrap().1;
+    assert!(
+        last[1] < 0.4,
+        "the published slant moved towards 0: {last:?}"
+    );
 }

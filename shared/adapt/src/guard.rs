@@ -1,0 +1,412 @@
+//! The regression guard: learning may only ever make the published depth better.
+//!
+//! A robot cannot check ground truth, so the learner checks itself on data it never trained
+//! on. Every `holdout_every`-th pair that reaches the learner is held out in a small ring
+//! (newest replace oldest). Every `check_every` learning steps the guard scores, with the
+//! same self-supervised loss the learner minimises (photometric + SDD consistency, no ground
+//! truth), three refiner states on every held-out pair:
+//!
+//! * the **candidate** (the training copy as it is now),
+//! * the **last accepted** refiners (what inference uses),
+//! * the **frozen** network (fresh refiners: the network as shipped).
+//!
+//! Decision ([`GuardDecision`]), on the means over the held-out pairs:
+//! * candidate ≤ frozen and candidate < (1 − margin) · accepted → **Accepted**: the candidate
+//!   becomes the accepted state and is published;
+//! * else, frozen < accepted → **RolledBackToFrozen**: accepted and training copy become the
+//!   frozen network;
+//! * else → **RolledBack**: the training copy returns to the accepted state.
+//!
+//! A rollback also resets the optimiser's moments (they belong to the abandoned trajectory);
+//! the step count and so the learning-rate schedule continue. Until `min_holdout` pairs are
+//! held out nothing can be judged: the decision is **Waiting**, the candidate keeps training
+//! and inference keeps the accepted (initially frozen) refiners.
+//!
+//! Scores of the frozen and the accepted state are kept per held-out pair and only computed
+//! for pairs that are new (or after an accepted state changed), so a check costs about one
+//! forward pass per held-out pair. All state copies go into variables allocated once
+//! (`Var::set` copies in place). Everything is deterministic and runs in one thread.
+
+use crate::adapter::{Adapter, TrainableDepth};
+use crate::error::{AdaptError, Result};
+use crate::sample::Sample;
+use candle_core::{Tensor, Var};
+use std::collections::VecDeque;
+
+/// Settings of the guard (see `sol_config::adapt::GuardConfig` for the defaults).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuardParams {
+    /// False: no pair is held out, every state is published (the paper's behaviour).
+    pub enabled: bool,
+    /// Every this-many-th offered pair is held out.
+    pub holdout_every: u32,
+    /// Held-out pairs kept.
+    pub holdout_size: usize,
+    /// Held-out pairs needed before a candidate can be judged.
+    pub min_holdout: usize,
+    /// Learning steps between two checks.
+    pub check_every: u32,
+    /// Relative margin the candidate must beat the accepted state by.
+    pub margin: f64,
+}
+
+impl Default for GuardParams {
+    fn default() -> Self {
+        Self::from(&sol_config::adapt::GuardConfig::default())
+    }
+}
+
+impl From<&sol_config::adapt::GuardConfig> for GuardParams {
+    fn from(c: &sol_config::adapt::GuardConfig) -> Self {
+        Self {
+            enabled: c.enabled,
+            holdout_every: c.holdout_every,
+            holdout_size: c.holdout_size as usize,
+            min_holdout: c.min_holdout as usize,
+            check_every: c.check_every,
+            margin: c.margin,
+        }
+    }
+}
+
+/// What one check decided.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GuardDecision {
+    /// Too few held-out pairs: nothing judged, nothing published.
+    Waiting,
+    /// The candidate became the accepted state (published).
+    Accepted,
+    /// The training copy went back to the last accepted state.
+    RolledBack,
+    /// The frozen network scored best: accepted state and training copy are the frozen one.
+    RolledBackToFrozen,
+}
+
+impl GuardDecision {
+    /// Code used in `loss.csv`'s `guard` column: 1 waiting, 2 accepted, 3 rolled back,
+    /// 4 rolled back to frozen (0 = no check at that step).
+    pub fn code(self) -> u32 {
+        match self {
+            Self::Waiting => 1,
+            Self::Accepted => 2,
+            Self::RolledBack => 3,
+            Self::RolledBackToFrozen => 4,
+        }
+    }
+
+    /// Inverse of [`GuardDecision::code`] (`None` for 0 or unknown codes).
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            1 => Some(Self::Waiting),
+            2 => Some(Self::Accepted),
+            3 => Some(Self::RolledBack),
+            4 => Some(Self::RolledBackToFrozen),
+            _ => None,
+        }
+    }
+}
+
+/// One check: the decision and the three mean validation losses (NaN while waiting).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuardReport {
+    /// Learning step of the check.
+    pub step: u64,
+    /// What was decided.
+    pub decision: GuardDecision,
+    /// Mean validation loss of the candidate.
+    pub candidate: f64,
+    /// Mean validation loss of the last accepted state (before the decision).
+    pub accepted: f64,
+    /// Mean validation loss of the frozen network.
+    pub frozen: f64,
+    /// Held-out pairs scored.
+    pub holdout: usize,
+}
+
+/// Decisions counted since the guard was built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct GuardCounts {
+    /// Checks that could not judge yet.
+    pub waiting: u64,
+    /// Candidates accepted.
+    pub accepted: u64,
+    /// Rollbacks to the last accepted state.
+    pub rolled_back: u64,
+    /// Rollbacks to the frozen network.
+    pub rolled_back_to_frozen: u64,
+    /// Pairs held out (never trained on).
+    pub held_out: u64,
+}
+
+impl GuardCounts {
+    /// Counts one decision.
+    pub fn add(&mut self, d: GuardDecision) {
+        match d {
+            GuardDecision::Waiting => self.waiting += 1,
+            GuardDecision::Accepted => self.accepted += 1,
+            GuardDecision::RolledBack => self.rolled_back += 1,
+            GuardDecision::RolledBackToFrozen => self.rolled_back_to_frozen += 1,
+        }
+    }
+}
+
+struct Held {
+    sample: Sample,
+    frozen: Option<f64>,
+    accepted: Option<f64>,
+    candidate: f64,
+}
+
+/// The guard's state: held-out pairs and the accepted / frozen refiner values.
+pub struct RegressionGuard {
+    params: GuardParams,
+    offered: u64,
+    held: VecDeque<Held>,
+    accepted: Vec<Var>,
+    frozen: Vec<Var>,
+    /// Scratch copy of the candidate while other states are scored.
+    candidate: Vec<Var>,
+    accepted_is_frozen: bool,
+    counts: GuardCounts,
+}
+
+impl std::fmt::Debug for RegressionGuard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RegressionGuard")
+            .field("params", &self.params)
+            .field("held", &self.held.len())
+            .field("counts", &self.counts)
+            .finish()
+    }
+}
+
+fn terr(op: &'static str) -> impl Fn(candle_core::Error) -> AdaptError {
+    move |source| AdaptError::Tensor { op, source }
+}
+
+fn copies(vars: &[Var]) -> Result<Vec<Var>> {
+    vars.iter()
+        .map(|v| Var::from_tensor(&v.as_tensor().copy()?))
+        .collect::<candle_core::Result<Vec<_>>>()
+        .map_err(terr("guard copy"))
+}
+
+fn assign(dst: &[Var], src: &[Var]) -> Result<()> {
+    for (d, s) in dst.iter().zip(src) {
+        d.set(s.as_tensor()).map_err(terr("guard set"))?;
+    }
+    Ok(())
+}
+
+impl RegressionGuard {
+    /// A guard over the learner's `vars`, whose current values are the accepted state (what
+    /// inference starts with). `frozen`: the values that give the frozen network, in the order
+    /// of `vars`; `None` = the current values (a fresh learner).
+    pub fn new(params: GuardParams, vars: &[Var], frozen: Option<Vec<Tensor>>) -> Result<Self> {
+        if params.holdout_every < 2 || params.check_every == 0 || params.holdout_size == 0 {
+            return Err(AdaptError::InvalidParam {
+                name: "guard",
+                value: format!("{params:?}"),
+                reason: "need holdout_every >= 2, check_every > 0, holdout_size > 0",
+            });
+        }
+        let accepted = copies(vars)?;
+        let (frozen, accepted_is_frozen) = match frozen {
+            None => (copies(vars)?, true),
+            Some(t) => {
+                if t.len() != vars.len() {
+                    return Err(AdaptError::InvalidParam {
+                        name: "frozen",
+                        value: format!("{} tensors", t.len()),
+                        reason: "need one frozen tensor per trainable variable",
+                    });
+                }
+                let f = t
+                    .iter()
+                    .map(Var::from_tensor)
+                    .collect::<candle_core::Result<Vec<_>>>()
+                    .map_err(terr("guard frozen"))?;
+                (f, false)
+            }
+        };
+        Ok(Self {
+            params,
+            offered: 0,
+            held: VecDeque::with_capacity(params.holdout_size),
+            candidate: copies(vars)?,
+            accepted,
+            frozen,
+            accepted_is_frozen,
+            counts: GuardCounts::default(),
+        })
+    }
+
+    /// The settings.
+    pub fn params(&self) -> &GuardParams {
+        &self.params
+    }
+
+    /// Decisions and held-out pairs so far.
+    pub fn counts(&self) -> GuardCounts {
+        self.counts
+    }
+
+    /// Held-out pairs now.
+    pub fn holdout_len(&self) -> usize {
+        self.held.len()
+    }
+
+    /// Offers a pair that passed the gate: `Some` = train on it, `None` = held out.
+    pub fn route(&mut self, sample: Sample) -> Option<Sample> {
+        if !self.params.enabled {
+            return Some(sample);
+        }
+        self.offered += 1;
+        if !self
+            .offered
+            .is_multiple_of(self.params.holdout_every as u64)
+        {
+            return Some(sample);
+        }
+        if self.held.len() == self.params.holdout_size {
+            self.held.pop_front();
+        }
+        self.held.push_back(Held {
+            sample,
+            frozen: None,
+            accepted: None,
+            candidate: f64::NAN,
+        });
+        self.counts.held_out += 1;
+        None
+    }
+
+    /// True when a check is due after learning step `step`.
+    pub fn due(&self, step: u64) -> bool {
+        self.params.enabled
+            && step > 0
+            && step.is_multiple_of(self.params.check_every.max(1) as u64)
+    }
+
+    /// Scores the candidate (the adapter's variables now), the accepted and the frozen state,
+    /// decides, and leaves the adapter's variables at the state to go on training from (the
+    /// candidate, or the rolled-back one with fresh optimiser moments). `step` labels the report.
+    pub fn check(
+        &mut self,
+        adapter: &mut Adapter,
+        net: &dyn TrainableDepth,
+        step: u64,
+    ) -> Result<GuardReport> {
+        let vars = adapter.vars().to_vec();
+        let mut report = GuardReport {
+            step,
+            decision: GuardDecision::Waiting,
+            candidate: f64::NAN,
+            accepted: f64::NAN,
+            frozen: f64::NAN,
+            holdout: self.held.len(),
+        };
+        if self.held.len() < self.params.min_holdout.max(1) {
+            self.counts.add(report.decision);
+            return Ok(report);
+        }
+        self.score_missing(adapter, net, &vars)?;
+        for h in self.held.iter_mut() {
+            h.candidate = adapter.validation_loss(net, &h.sample)?;
+        }
+        let n = self.held.len() as f64;
+        let mean = |f: &dyn Fn(&Held) -> f64| self.held.iter().map(f).sum::<f64>() / n;
+        let (cand, acc, frz) = (
+            mean(&|h| h.candidate),
+            mean(&|h| h.accepted.unwrap_or(f64::NAN)),
+            mean(&|h| h.frozen.unwrap_or(f64::NAN)),
+        );
+        (report.candidate, report.accepted, report.frozen) = (cand, acc, frz);
+        report.decision = decide(cand, acc, frz, self.params.margin);
+        match report.decision {
+            GuardDecision::Accepted => {
+                assign(&self.accepted, &vars)?;
+                self.accepted_is_frozen = false;
+                self.held
+                    .iter_mut()
+                    .for_each(|h| h.accepted = Some(h.candidate));
+            }
+            GuardDecision::RolledBack => {
+                assign(&vars, &self.accepted)?;
+                adapter.reset_optimizer()?;
+            }
+            GuardDecision::RolledBackToFrozen => {
+                assign(&self.accepted, &self.frozen)?;
+                assign(&vars, &self.frozen)?;
+                self.accepted_is_frozen = true;
+                self.held.iter_mut().for_each(|h| h.accepted = h.frozen);
+                adapter.reset_optimizer()?;
+            }
+            GuardDecision::Waiting => {}
+        }
+        self.counts.add(report.decision);
+        Ok(report)
+    }
+
+    /// Runs `f` with the adapter's variables set to the accepted state (e.g. to snapshot what
+    /// inference should use while the candidate is not judged yet), then restores the candidate.
+    pub fn with_accepted<T>(&mut self, vars: &[Var], f: impl FnOnce() -> T) -> Result<T> {
+        assign(&self.candidate, vars)?;
+        assign(vars, &self.accepted)?;
+        let out = f();
+        assign(vars, &self.candidate)?;
+        Ok(out)
+    }
+
+    /// Scores the frozen and accepted states on held-out pairs that lack them; restores the
+    /// candidate afterwards.
+    fn score_missing(
+        &mut self,
+        adapter: &Adapter,
+        net: &dyn TrainableDepth,
+        vars: &[Var],
+    ) -> Result<()> {
+        let need_frozen = self.held.iter().any(|h| h.frozen.is_none());
+        let need_accepted =
+            !self.accepted_is_frozen && self.held.iter().any(|h| h.accepted.is_none());
+        if !need_frozen && !need_accepted {
+            return Ok(());
+        }
+        assign(&self.candidate, vars)?;
+        let result = (|| {
+            if need_frozen {
+                assign(vars, &self.frozen)?;
+                for h in self.held.iter_mut().filter(|h| h.frozen.is_none()) {
+                    h.frozen = Some(adapter.validation_loss(net, &h.sample)?);
+                }
+            }
+            if self.accepted_is_frozen {
+                self.held.iter_mut().for_each(|h| h.accepted = h.frozen);
+            } else if need_accepted {
+                assign(vars, &self.accepted)?;
+                for h in self.held.iter_mut().filter(|h| h.accepted.is_none()) {
+                    h.accepted = Some(adapter.validation_loss(net, &h.sample)?);
+                }
+            }
+            Ok(())
+        })();
+        assign(vars, &self.candidate)?;
+        result
+    }
+}
+
+/// The decision rule (module docs) on mean validation losses; a non-finite candidate loss
+/// never wins.
+pub fn decide(candidate: f64, accepted: f64, frozen: f64, margin: f64) -> GuardDecision {
+    let beats_accepted = candidate < (1.0 - margin) * accepted;
+    if candidate.is_finite() && beats_accepted && candidate <= frozen {
+        GuardDecision::Accepted
+    } else if frozen < accepted {
+        GuardDecision::RolledBackToFrozen
+    } else {
+        GuardDecision::RolledBack
+    }
+}
+
+#[cfg(test)]
+mod tests;

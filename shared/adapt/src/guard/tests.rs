@@ -1,0 +1,249 @@
+use super::*;
+use crate::adapter::AdapterParams;
+use crate::sample::{PairInputs, SampleBuilder, SampleOptions};
+use crate::test_util::{plane_matches, render, Slant, H, W};
+use candle_core::Device;
+use nalgebra::{Isometry3, Translation3};
+use sol_geometry::camera::PinholeCamera;
+
+fn cam() -> PinholeCamera {
+    PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap()
+}
+
+/// A keyframe pair on the plane Z = 2 (keyframe at x = tx, neighbour at the origin).
+fn sample(k: u64) -> Sample {
+    let cam = cam();
+    let tx = 0.15 + 0.02 * k as f64;
+    let ones = vec![1f32; H * W];
+    let (rgb_t, rgb_s) = (render(&cam, tx), render(&cam, 0.0));
+    let matches = plane_matches(&cam, tx);
+    let t = Isometry3::from_parts(Translation3::new(-tx, 0.0, 0.0), Default::default());
+    let mut b = SampleBuilder::new(SampleOptions::default()).unwrap();
+    b.build(&PairInputs {
+        seq_t: k + 1,
+        seq_s: 0,
+        camera: &cam,
+        rgb_t: &rgb_t,
+        rgb_s: &rgb_s,
+        depth_t: &ones,
+        depth_s: &ones,
+        classes_t: None,
+        instances_t: None,
+        instances_s: None,
+        matches: &matches,
+        t_t_from_s: &t,
+    })
+    .unwrap()
+}
+
+fn adapter(net: &Slant) -> Adapter {
+    let params = AdapterParams {
+        lr: 2e-2,
+        lr_decay_every: 1000,
+        batch_size: 2,
+        buffer_size: 2,
+        ..Default::default()
+    };
+    Adapter::new(
+        params,
+        [30.0, 30.0, 15.5, 11.5],
+        W,
+        H,
+        net.trainable_vars(),
+        &Device::Cpu,
+    )
+    .unwrap()
+}
+
+fn params() -> GuardParams {
+    GuardParams {
+        enabled: true,
+        holdout_every: 2,
+        holdout_size: 3,
+        min_holdout: 2,
+        check_every: 2,
+        margin: 0.01,
+    }
+}
+
+fn set(net: &Slant, c0: f32, c1: f32) {
+    let t = Tensor::from_vec(vec![c0, c1], 2, &Device::Cpu).unwrap();
+    net.trainable_vars()[0].set(&t).unwrap();
+}
+
+fn values(net: &Slant) -> Vec<f32> {
+    net.trainable_vars()[0].as_tensor().to_vec1().unwrap()
+}
+
+/// Held out: every 2nd pair, into a ring of 3; the others come back to be trained on.
+#[test]
+fn every_kth_pair_is_held_out_in_a_ring() {
+    let net = Slant::new(0.4);
+    let mut g = RegressionGuard::new(params(), &net.trainable_vars(), None).unwrap();
+    let routed: Vec<bool> = (0..8).map(|k| g.route(sample(k)).is_some()).collect();
+    assert_eq!(routed, [true, false, true, false, true, false, true, false]);
+    assert_eq!(g.holdout_len(), 3);
+    assert_eq!(g.counts().held_out, 4);
+    assert!(g.due(2) && g.due(4) && !g.due(3) && !g.due(0));
+    let off = GuardParams {
+        enabled: false,
+        ..params()
+    };
+    let mut g = RegressionGuard::new(off, &net.trainable_vars(), None).unwrap();
+    assert!((0..4).all(|k| g.route(sample(k)).is_some()));
+    assert!(!g.due(2));
+}
+
+/// Too few held-out pairs: waiting, the candidate is left as it is.
+#[test]
+fn nothing_is_judged_before_enough_pairs_are_held_out() {
+    let net = Slant::new(0.4);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(params(), &net.trainable_vars(), None).unwrap();
+    assert!(g.route(sample(0)).is_some());
+    assert!(g.route(sample(1)).is_none());
+    set(&net, 1.0, 1.0);
+    let r = g.check(&mut ad, &net, 2).unwrap();
+    assert_eq!(r.decision, GuardDecision::Waiting);
+    assert!(r.candidate.is_nan());
+    assert_eq!(values(&net), [1.0, 1.0]);
+    // The accepted state (the initial one) is what a snapshot taken meanwhile sees.
+    let seen = g
+        .with_accepted(&net.trainable_vars(), || values(&net))
+        .unwrap();
+    assert_eq!(seen, [0.5, 0.4]);
+    assert_eq!(values(&net), [1.0, 1.0], "candidate restored");
+}
+
+/// The true plane (ln 2, 0) beats the frozen slant: accepted. A worse candidate afterwards is
+/// rolled back to exactly the accepted values.
+#[test]
+fn a_better_candidate_is_accepted_and_a_worse_one_rolled_back() {
+    let net = Slant::new(0.4);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(params(), &net.trainable_vars(), None).unwrap();
+    for k in 0..4 {
+        g.route(sample(k));
+    }
+    let good = [2f32.ln(), 0.0];
+    set(&net, good[0], good[1]);
+    let r = g.check(&mut ad, &net, 2).unwrap();
+    assert_eq!(r.decision, GuardDecision::Accepted, "{r:?}");
+    assert!(r.candidate < r.frozen && r.accepted == r.frozen, "{r:?}");
+    assert_eq!(values(&net), good);
+    set(&net, 0.3, 0.9);
+    let r = g.check(&mut ad, &net, 4).unwrap();
+    assert_eq!(r.decision, GuardDecision::RolledBack, "{r:?}");
+    assert!(r.candidate > r.accepted, "{r:?}");
+    assert_eq!(
+        values(&net),
+        good,
+        "training copy back at the accepted state"
+    );
+    let c = g.counts();
+    assert_eq!(
+        (c.accepted, c.rolled_back, c.rolled_back_to_frozen),
+        (1, 1, 0)
+    );
+}
+
+/// Accepted state worse than the frozen network (e.g. a restarted learner that reloaded bad
+/// refiners): back to the frozen values.
+#[test]
+fn the_frozen_network_wins_when_it_scores_best() {
+    let frozen = Slant::new(0.4);
+    let frozen_vals = vec![frozen.trainable_vars()[0].as_tensor().copy().unwrap()];
+    let net = Slant::new(0.4);
+    set(&net, 0.2, 1.2);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(params(), &net.trainable_vars(), Some(frozen_vals)).unwrap();
+    for k in 0..4 {
+        g.route(sample(k));
+    }
+    set(&net, 0.2, 1.3);
+    let r = g.check(&mut ad, &net, 2).unwrap();
+    assert_eq!(r.decision, GuardDecision::RolledBackToFrozen, "{r:?}");
+    assert!(r.frozen < r.accepted, "{r:?}");
+    assert_eq!(values(&net), [0.5, 0.4]);
+    // The frozen state is now the accepted one: a candidate must beat it to be published.
+    let r = g.check(&mut ad, &net, 4).unwrap();
+    assert_eq!(
+        r.decision,
+        GuardDecision::RolledBack,
+        "equal is not better: {r:?}"
+    );
+    assert_eq!(r.accepted, r.frozen);
+}
+
+/// The same candidate, the same pairs: the same report (bit for bit).
+#[test]
+fn checks_are_deterministic() {
+    let run = || {
+        let net = Slant::new(0.4);
+        let mut ad = adapter(&net);
+        let mut g = RegressionGuard::new(params(), &net.trainable_vars(), None).unwrap();
+        for k in 0..6 {
+            g.route(sample(k));
+        }
+        set(&net, 0.6, 0.2);
+        g.check(&mut ad, &net, 2).unwrap()
+    };
+    assert_eq!(run(), run());
+}
+
+/// After a rollback the optimiser starts afresh: the next step moves the variables exactly as
+/// a new optimiser from the same values does (Adam's first step: about lr per coordinate).
+#[test]
+fn a_rollback_resets_the_optimiser_moments() {
+    let net = Slant::new(0.4);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(params(), &net.trainable_vars(), None).unwrap();
+    for k in 0..4 {
+        if let Some(s) = g.route(sample(k)) {
+            ad.push(s).unwrap();
+        }
+    }
+    for _ in 0..3 {
+        ad.step(&net).unwrap().unwrap();
+    }
+    set(&net, 0.3, 0.9);
+    assert_eq!(
+        g.check(&mut ad, &net, 4).unwrap().decision,
+        GuardDecision::RolledBack
+    );
+    ad.step(&net).unwrap().unwrap();
+    let after_reset = values(&net);
+    let fresh_net = Slant::new(0.4);
+    let mut fresh = adapter(&fresh_net);
+    for k in [0, 2] {
+        fresh.push(sample(k)).unwrap();
+    }
+    fresh.step(&fresh_net).unwrap().unwrap();
+    let from_fresh = values(&fresh_net);
+    for (a, b) in after_reset.iter().zip(&from_fresh) {
+        assert!((a - b).abs() < 1e-6, "{after_reset:?} vs {from_fresh:?}");
+    }
+}
+
+#[test]
+fn decision_rule() {
+    use GuardDecision::*;
+    assert_eq!(decide(0.9, 1.0, 1.0, 0.01), Accepted);
+    assert_eq!(
+        decide(0.995, 1.0, 1.0, 0.01),
+        RolledBack,
+        "within the margin"
+    );
+    assert_eq!(
+        decide(0.9, 1.0, 0.8, 0.01),
+        RolledBackToFrozen,
+        "frozen best"
+    );
+    assert_eq!(decide(1.2, 1.0, 1.1, 0.01), RolledBack);
+    assert_eq!(decide(f64::NAN, 1.0, 1.1, 0.0), RolledBack);
+    assert_eq!(decide(f64::INFINITY, 1.2, 1.1, 0.0), RolledBackToFrozen);
+    for d in [Waiting, Accepted, RolledBack, RolledBackToFrozen] {
+        assert_eq!(GuardDecision::from_code(d.code()), Some(d));
+    }
+    assert_eq!(GuardDecision::from_code(0), None);
+}
