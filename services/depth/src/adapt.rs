@@ -4,7 +4,10 @@
 //! learner needs the network-resolution image and the depth the frame got), then
 //! [`AdaptHalf::between_frames`] before the next inference, which swaps in the newest refiner
 //! weights and returns the loss reports to publish. Keyframe events from the SLAM go to
-//! [`AdaptHalf::on_keyframe`]; the supervisor's stop command to [`AdaptHalf::stop`]. Learning
+//! [`AdaptHalf::on_keyframe`], which first applies the supervision gate
+//! ([`sol_adapt::gate`]: the pair's tracking quality, judged from the keyframe event's quality
+//! fields and the neighbour's as remembered from its own keyframe event); the supervisor's stop
+//! command to [`AdaptHalf::stop`]. Learning
 //! runs on its own thread ([`sol_adapt::AdaptWorker`]) with its own copy of R-DepthNet, so
 //! inference never waits for a learning step; after a stop the refiners are checkpointed.
 #![allow(dead_code)]
@@ -13,40 +16,79 @@ use crate::resume::{CheckpointFiles, LearnState, CHECKPOINT_EVERY_STEPS};
 use anyhow::{Context, Result};
 use candle_core::{Tensor, Var};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use sol_adapt::gate::{GateMatch, PairEvidence};
 use sol_adapt::sdd::PixelMatch;
 use sol_adapt::{
-    AdaptEvent, AdaptJob, AdaptWorker, AdapterParams, SampleOptions, SnapshotDepth, TrainableDepth,
-    WorkerParams,
+    AdaptEvent, AdaptJob, AdaptWorker, AdapterParams, GateParams, GateReason, GuardParams,
+    GuardReport, PoseQuality, PoseTrust, SampleOptions, SnapshotDepth, SupervisionGate,
+    TrainableDepth, WorkerParams,
 };
 use sol_config::adapt::LEARNER_PACED_WAIT_MS;
 use sol_config::SolConfig;
 use sol_geometry::camera::PinholeCamera;
-use sol_messages::{FeatureMatch, KeyframeHeader, LossReport};
+use sol_messages::{FeatureMatch, KeyframeHeader, LossReport, TrackingState};
 use sol_networks::{DepthNet, RefinerState};
 use std::collections::VecDeque;
 use std::path::Path;
 
 /// The training copy of R-DepthNet as the learner sees it (`[0, 1]` images in, metres out).
-pub struct NetLearner(pub DepthNet);
+pub struct NetLearner {
+    /// The network.
+    pub net: DepthNet,
+    /// Its fresh refiner values (the frozen network) when checkpointed refiners were loaded
+    /// over them; `None` = the current values are the fresh ones.
+    pub frozen: Option<Vec<Tensor>>,
+}
+
+impl NetLearner {
+    /// Loads the network; with `reload`, the checkpointed refiners replace the fresh ones
+    /// (whose values are kept as the frozen state for the regression guard).
+    fn load(
+        dir: &Path,
+        cfg: &sol_config::depth::DepthConfig,
+        reload: Option<&Path>,
+    ) -> Result<Self, String> {
+        let net = DepthNet::load(dir, cfg).map_err(|e| e.to_string())?;
+        let Some(path) = reload else {
+            return Ok(Self { net, frozen: None });
+        };
+        let frozen = net
+            .refiner_vars()
+            .iter()
+            .map(|v| v.as_tensor().copy())
+            .collect::<candle_core::Result<Vec<_>>>()
+            .map_err(|e| format!("copying the fresh refiners: {e}"))?;
+        net.load_refiners(path, None)
+            .map_err(|e| format!("reloading {}: {e}", path.display()))?;
+        Ok(Self {
+            net,
+            frozen: Some(frozen),
+        })
+    }
+}
 
 impl TrainableDepth for NetLearner {
     fn forward_train(&self, images: &Tensor) -> candle_core::Result<Tensor> {
-        let n = self.0.normalization();
+        let n = self.net.normalization();
         let x = images.affine(255.0 * n.scale as f64, -(n.offset as f64) * n.scale as f64)?;
-        self.0
+        self.net
             .forward(&x)
             .map_err(|e| candle_core::Error::Msg(e.to_string()))
     }
 
     fn trainable_vars(&self) -> Vec<Var> {
-        self.0.refiner_vars()
+        self.net.refiner_vars()
+    }
+
+    fn frozen_values(&self) -> Option<Vec<Tensor>> {
+        self.frozen.clone()
     }
 }
 
 impl SnapshotDepth for NetLearner {
     type Snapshot = RefinerState;
     fn snapshot(&self) -> candle_core::Result<RefinerState> {
-        self.0
+        self.net
             .refiner_state()
             .map_err(|e| candle_core::Error::Msg(e.to_string()))
     }
@@ -76,6 +118,44 @@ pub struct AdaptHalf {
     applied_step: u64,
     /// Step of the newest checkpoint written (or resumed from).
     saved_step: u64,
+    gate: SupervisionGate,
+    /// Pose quality of recent keyframes (from their own events), to judge neighbours by.
+    qualities: VecDeque<(u64, PoseQuality)>,
+    gate_matches: Vec<GateMatch>,
+}
+
+/// Keyframe qualities remembered for judging later pairs' neighbours.
+const QUALITY_MEMORY: usize = 256;
+
+/// What became of one keyframe event.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KeyframeOutcome {
+    /// Handed to the learner.
+    Submitted,
+    /// Refused by the supervision gate.
+    Gated(GateReason),
+    /// The keyframe or its neighbour is no longer buffered.
+    NotBuffered,
+    /// The learner's queue was full.
+    Busy,
+    /// Learning has stopped.
+    Stopped,
+}
+
+/// The gate's view of a keyframe event's pose quality.
+fn pose_quality(state: TrackingState, inliers: u32, rmse_px: f32) -> PoseQuality {
+    let trust = match state {
+        TrackingState::Ok => PoseTrust::Tracked,
+        TrackingState::Recovering => PoseTrust::Recovering,
+        TrackingState::NotInitialised | TrackingState::RecentlyLost | TrackingState::Lost => {
+            PoseTrust::NoPose
+        }
+    };
+    PoseQuality {
+        trust,
+        inliers,
+        reproj_rmse_px: rmse_px as f64,
+    }
 }
 
 impl AdaptHalf {
@@ -113,6 +193,7 @@ impl AdaptHalf {
             min_points: 20,
             replay_when_idle: replay,
             start_step,
+            guard: GuardParams::from(&cfg.adapt.guard),
         };
         tracing::info!(
             steps_per_keyframe = params.steps_per_job,
@@ -123,12 +204,7 @@ impl AdaptHalf {
         let (dir, depth_cfg) = (models_dir.to_path_buf(), cfg.depth.clone());
         let reload = resume.map(|_| checkpoint.refiners.clone());
         let worker = AdaptWorker::spawn(params, move || {
-            let net = DepthNet::load(&dir, &depth_cfg).map_err(|e| e.to_string())?;
-            if let Some(path) = &reload {
-                net.load_refiners(path, None)
-                    .map_err(|e| format!("reloading {}: {e}", path.display()))?;
-            }
-            Ok(NetLearner(net))
+            NetLearner::load(&dir, &depth_cfg, reload.as_deref())
         })
         .context("spawning the learning thread")?;
         let mut half = Self {
@@ -143,6 +219,9 @@ impl AdaptHalf {
             stopped: false,
             applied_step: start_step,
             saved_step: start_step,
+            gate: SupervisionGate::new(GateParams::from(&cfg.adapt.gate)),
+            qualities: VecDeque::with_capacity(QUALITY_MEMORY),
+            gate_matches: Vec::new(),
         };
         if resume.is_some_and(|r| r.stopped) {
             half.stop();
@@ -220,12 +299,58 @@ impl AdaptHalf {
         h: &KeyframeHeader,
         matches: &[FeatureMatch],
         keep_alive: &mut dyn FnMut(&[LossReport]) -> Waiting,
-    ) -> bool {
-        let accepted = self.submit_keyframe(h, matches);
-        if accepted && self.wait_for_learning && !self.stopped {
+    ) -> KeyframeOutcome {
+        let outcome = self.submit_keyframe(h, matches);
+        if outcome == KeyframeOutcome::Submitted && self.wait_for_learning && !self.stopped {
             self.wait_job(h.keyframe_seq, keep_alive);
         }
-        accepted
+        outcome
+    }
+
+    /// The supervision gate on one keyframe event (remembering the keyframe's quality for
+    /// later pairs that take it as their neighbour).
+    fn judge(&mut self, h: &KeyframeHeader, matches: &[FeatureMatch]) -> Result<(), GateReason> {
+        let keyframe = pose_quality(h.state, h.inliers, h.reproj_rmse_px);
+        let neighbour = self
+            .qualities
+            .iter()
+            .rev()
+            .find(|(s, _)| *s == h.neighbour_seq)
+            .map(|(_, q)| *q);
+        if self.qualities.len() == QUALITY_MEMORY {
+            self.qualities.pop_front();
+        }
+        self.qualities.push_back((h.keyframe_seq, keyframe));
+        self.gate_matches.clear();
+        self.gate_matches.extend(matches.iter().map(|f| GateMatch {
+            u_kf: f.u_kf,
+            v_kf: f.v_kf,
+            depth_kf: f.depth_kf,
+        }));
+        let t_t_from_s = isometry_3x4(&h.t_kf_from_neighbour);
+        let verdict = self.gate.judge(&PairEvidence {
+            seq_t: h.keyframe_seq,
+            seq_s: h.neighbour_seq,
+            keyframe,
+            neighbour,
+            camera: &self.cam_full,
+            t_t_from_s: &t_t_from_s,
+            matches: &self.gate_matches,
+        });
+        if let Err(reason) = verdict {
+            tracing::debug!(
+                keyframe = h.keyframe_seq,
+                neighbour = h.neighbour_seq,
+                reason = reason.name(),
+                "keyframe pair gated"
+            );
+        }
+        verdict
+    }
+
+    /// Used and gated keyframe pairs so far.
+    pub fn gate_counts(&self) -> sol_adapt::GateCounts {
+        self.gate.counts()
     }
 
     /// Collects learner events until the job of `keyframe_seq` is done (or learning stops,
@@ -262,8 +387,9 @@ impl AdaptHalf {
                 AdaptEvent::Step {
                     report,
                     keyframe_seq,
+                    guard,
                 } => {
-                    reports.push(loss_report(report, *keyframe_seq));
+                    reports.push(loss_report(report, *keyframe_seq, guard.as_ref()));
                     false
                 }
                 _ => false,
@@ -279,13 +405,16 @@ impl AdaptHalf {
         tracing::warn!(keyframe_seq, "stopped waiting for the learner");
     }
 
-    fn submit_keyframe(&mut self, h: &KeyframeHeader, matches: &[FeatureMatch]) -> bool {
+    fn submit_keyframe(&mut self, h: &KeyframeHeader, matches: &[FeatureMatch]) -> KeyframeOutcome {
         if self.stopped {
-            return false;
+            return KeyframeOutcome::Stopped;
+        }
+        if let Err(reason) = self.judge(h, matches) {
+            return KeyframeOutcome::Gated(reason);
         }
         let find = |s: u64| self.frames.iter().find(|k| k.seq == s);
         let (Some(t), Some(s)) = (find(h.keyframe_seq), find(h.neighbour_seq)) else {
-            return false;
+            return KeyframeOutcome::NotBuffered;
         };
         let sx = self.cam_net.width as f32 / self.cam_full.width as f32;
         let sy = self.cam_net.height as f32 / self.cam_full.height as f32;
@@ -311,7 +440,10 @@ impl AdaptHalf {
                 .collect(),
             t_t_from_s: isometry_3x4(&h.t_kf_from_neighbour),
         };
-        self.worker.submit(job)
+        match self.worker.submit(job) {
+            true => KeyframeOutcome::Submitted,
+            false => KeyframeOutcome::Busy,
+        }
     }
 
     /// The supervisor's stop command: no more learning; refiners are checkpointed when the
@@ -336,7 +468,8 @@ impl AdaptHalf {
                 AdaptEvent::Step {
                     report,
                     keyframe_seq,
-                } => reports.push(loss_report(&report, keyframe_seq)),
+                    guard,
+                } => reports.push(loss_report(&report, keyframe_seq, guard.as_ref())),
                 AdaptEvent::Weights { step, snapshot } => newest = Some((step, snapshot)),
                 AdaptEvent::Stopped { .. } => finished = true,
                 AdaptEvent::Error(e) => tracing::warn!(error = %e, "adaptation job failed"),
@@ -381,9 +514,28 @@ pub enum Waiting {
     Shutdown,
 }
 
-/// The loss-report message of one learning step.
-fn loss_report(r: &sol_adapt::StepReport, keyframe_seq: u64) -> LossReport {
+/// The loss-report message of one learning step (with the guard's check after it, if any).
+fn loss_report(
+    r: &sol_adapt::StepReport,
+    keyframe_seq: u64,
+    guard: Option<&GuardReport>,
+) -> LossReport {
+    let (val_candidate, val_accepted, val_frozen, code, holdout) = match guard {
+        Some(g) => (
+            g.candidate,
+            g.accepted,
+            g.frozen,
+            g.decision.code(),
+            g.holdout as u32,
+        ),
+        None => (f64::NAN, f64::NAN, f64::NAN, 0, 0),
+    };
     LossReport {
+        val_candidate,
+        val_accepted,
+        val_frozen,
+        guard: code,
+        holdout,
         step: r.step,
         total: r.total,
         photometric: r.photometric,

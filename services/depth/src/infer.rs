@@ -4,7 +4,7 @@
 //! inference and may swap new refiner weights into the network (`DepthNet::set_refiner_state`);
 //! nothing else in this file knows about learning.
 
-use crate::adapt::{AdaptHalf, Waiting};
+use crate::adapt::{AdaptHalf, KeyframeOutcome, Waiting};
 use crate::resume::CheckpointFiles;
 use anyhow::{Context, Result};
 use sol_config::run::RunMode;
@@ -376,9 +376,8 @@ impl DepthService {
                         Waiting::Continue
                     }
                 };
-                if !a.on_keyframe(&h, kf.payload(), &mut keep_alive) {
-                    ctx.stats.add("keyframes_not_learned", 1);
-                }
+                let outcome = a.on_keyframe(&h, kf.payload(), &mut keep_alive);
+                count_outcome(ctx, outcome);
             }
         }
         Ok(())
@@ -414,6 +413,29 @@ impl DepthService {
         }
         ctx.stats.add("frames_processed", self.processed);
         Ok(())
+    }
+}
+
+/// Counts what became of a keyframe event: `adapt_gate_passed` / `adapt_gate_<reason>` (the
+/// supervision gate's verdict), `adapt_pairs_submitted` (handed to the learner), and
+/// `keyframes_not_learned` for every event that did not reach the learner (gated, frames no
+/// longer buffered, learner busy or stopped). The supervisor copies these counters into
+/// `report.json`'s `learning.gate`.
+fn count_outcome(ctx: &mut ServiceContext, outcome: KeyframeOutcome) {
+    match outcome {
+        KeyframeOutcome::Gated(reason) => {
+            ctx.stats.add(&format!("adapt_gate_{}", reason.name()), 1);
+        }
+        KeyframeOutcome::Stopped => {}
+        KeyframeOutcome::Submitted | KeyframeOutcome::NotBuffered | KeyframeOutcome::Busy => {
+            ctx.stats.add("adapt_gate_passed", 1);
+        }
+    }
+    if outcome == KeyframeOutcome::Submitted {
+        ctx.stats.add("adapt_pairs_submitted", 1);
+    }
+    if outcome != KeyframeOutcome::Submitted {
+        ctx.stats.add("keyframes_not_learned", 1);
     }
 }
 

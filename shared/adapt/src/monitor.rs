@@ -1,5 +1,13 @@
 //! The supervisor's side of learning: feed each loss report to the [`StopRule`] and append a
-//! row to `loss.csv` (step, terms, lr, EMA, variance, stopped).
+//! row to `loss.csv` (step, terms, lr, EMA, variance, stopped, and the regression guard's
+//! check after that step, if any: decision and the three mean validation losses).
+//!
+//! `loss.csv` columns ([`LOSS_CSV_HEADER`]): `step,total,photometric,smoothness,geometric,
+//! depth,lr,step_ms,keyframe_seq,ema,variance,stopped,guard,val_candidate,val_accepted,
+//! val_frozen,holdout`. `guard` is empty on steps without a check, else `waiting`, `accepted`,
+//! `rolled_back` or `rolled_back_to_frozen`; the `val_*` columns are the mean self-supervised
+//! loss over the `holdout` held-out pairs of the candidate, the last accepted refiners (before
+//! the decision) and the frozen network (empty while waiting).
 //!
 //! Integration in the supervisor (about ten lines):
 //! ```ignore
@@ -15,6 +23,7 @@
 //! ```
 
 use crate::adapter::StepReport;
+use crate::guard::{GuardDecision, GuardReport};
 use crate::stop::{StopDecision, StopParams, StopRule};
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -41,6 +50,8 @@ pub struct LossRow {
     pub step_ms: f64,
     /// Keyframe the step trained on (newest sample).
     pub keyframe_seq: u64,
+    /// The regression guard's check after this step, if one ran.
+    pub guard: Option<GuardReport>,
 }
 
 impl From<&StepReport> for LossRow {
@@ -55,13 +66,46 @@ impl From<&StepReport> for LossRow {
             lr: r.lr,
             step_ms: r.step_ms,
             keyframe_seq: 0,
+            guard: None,
         }
     }
 }
 
 /// The header line of `loss.csv`.
 pub const LOSS_CSV_HEADER: &str =
-    "step,total,photometric,smoothness,geometric,depth,lr,step_ms,keyframe_seq,ema,variance,stopped";
+    "step,total,photometric,smoothness,geometric,depth,lr,step_ms,keyframe_seq,ema,variance,stopped,guard,val_candidate,val_accepted,val_frozen,holdout";
+
+/// Name of a guard decision in `loss.csv` and `report.json`.
+pub fn decision_name(d: GuardDecision) -> &'static str {
+    match d {
+        GuardDecision::Waiting => "waiting",
+        GuardDecision::Accepted => "accepted",
+        GuardDecision::RolledBack => "rolled_back",
+        GuardDecision::RolledBackToFrozen => "rolled_back_to_frozen",
+    }
+}
+
+/// The guard columns of one row (all empty without a check; losses empty when not finite).
+fn guard_columns(g: Option<&GuardReport>) -> String {
+    let Some(g) = g else {
+        return ",,,,".into();
+    };
+    let v = |x: f64| {
+        if x.is_finite() {
+            format!("{x:.6}")
+        } else {
+            String::new()
+        }
+    };
+    format!(
+        "{},{},{},{},{}",
+        decision_name(g.decision),
+        v(g.candidate),
+        v(g.accepted),
+        v(g.frozen),
+        g.holdout
+    )
+}
 
 /// Stop rule + CSV log of every loss.
 #[derive(Debug)]
@@ -95,7 +139,7 @@ impl<W: Write> LearningMonitor<W> {
         self.step_ms.push(r.step_ms);
         writeln!(
             self.out,
-            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:e},{:.2},{},{:.6},{},{}",
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:e},{:.2},{},{:.6},{},{},{}",
             r.step,
             r.total,
             r.photometric,
@@ -107,7 +151,8 @@ impl<W: Write> LearningMonitor<W> {
             r.keyframe_seq,
             d.ema,
             d.variance.map_or(String::new(), |v| format!("{v:.6e}")),
-            d.stop as u8
+            d.stop as u8,
+            guard_columns(r.guard.as_ref()),
         )?;
         self.out.flush()?;
         Ok(d)
@@ -162,6 +207,47 @@ mod tests {
         let lines: Vec<_> = text.lines().collect();
         assert_eq!(lines.len(), 7);
         assert_eq!(lines[0], LOSS_CSV_HEADER);
-        assert!(lines[6].ends_with(",1"), "{}", lines[6]);
+        assert!(lines[6].ends_with(",1,,,,,"), "{}", lines[6]);
+    }
+
+    #[test]
+    fn guard_checks_fill_the_guard_columns() {
+        let mut m = LearningMonitor::new(Vec::new(), StopParams::default()).unwrap();
+        let g = |decision, candidate| GuardReport {
+            step: 4,
+            decision,
+            candidate,
+            accepted: 0.5,
+            frozen: 0.6,
+            holdout: 3,
+        };
+        for guard in [
+            None,
+            Some(g(GuardDecision::Accepted, 0.25)),
+            Some(g(GuardDecision::Waiting, f64::NAN)),
+        ] {
+            let row = LossRow {
+                step: 4,
+                total: 1.0,
+                guard,
+                ..Default::default()
+            };
+            m.on_loss(&row).unwrap();
+        }
+        let text = String::from_utf8(m.out.clone()).unwrap();
+        let lines: Vec<_> = text.lines().collect();
+        let cols = LOSS_CSV_HEADER.split(',').count();
+        assert!(lines.iter().all(|l| l.split(',').count() == cols), "{text}");
+        assert!(lines[1].ends_with(",0,,,,,"), "{}", lines[1]);
+        assert!(
+            lines[2].ends_with(",accepted,0.250000,0.500000,0.600000,3"),
+            "{}",
+            lines[2]
+        );
+        assert!(
+            lines[3].ends_with(",waiting,,0.500000,0.600000,3"),
+            "{}",
+            lines[3]
+        );
     }
 }

@@ -139,7 +139,8 @@ impl Default for KeyframeHeader {
     }
 }
 
-/// Losses of one adaptation step (fixed size), consumed by the supervisor's stop rule.
+/// Losses of one adaptation step (fixed size), consumed by the supervisor's stop rule, with
+/// the regression guard's check after the step, if any.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("sol::LossReport")]
@@ -166,6 +167,18 @@ pub struct LossReport {
     pub publish_ns: u64,
     /// Random id of the publisher instance (stamped by the transport).
     pub origin: u64,
+    /// Mean validation loss of the candidate refiners at the regression guard's check after
+    /// this step (NaN: no check, or too few held-out pairs).
+    pub val_candidate: f64,
+    /// Mean validation loss of the last accepted refiners at that check.
+    pub val_accepted: f64,
+    /// Mean validation loss of the frozen network at that check.
+    pub val_frozen: f64,
+    /// The check's decision: 0 no check at this step, 1 waiting (too few held-out pairs),
+    /// 2 accepted, 3 rolled back, 4 rolled back to the frozen network.
+    pub guard: u32,
+    /// Held-out pairs the check scored.
+    pub holdout: u32,
 }
 impl_header!(LossReport, step);
 
@@ -188,7 +201,8 @@ mod tests {
         assert_eq!(offset_of!(KeyframeHeader, state), 148);
         assert_eq!(offset_of!(KeyframeHeader, inliers), 152);
         assert_eq!(offset_of!(KeyframeHeader, reproj_rmse_px), 156);
-        assert_eq!(size_of::<LossReport>(), 88);
+        assert_eq!(size_of::<LossReport>(), 88 + 24 + 8);
+        assert_eq!(offset_of!(LossReport, guard), 112);
     }
 
     #[test]

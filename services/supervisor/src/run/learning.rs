@@ -3,6 +3,7 @@
 //! `Control { StopLearning }` to the depth service.
 
 use serde_json::{json, Value};
+use sol_adapt::guard::{GuardCounts, GuardDecision, GuardReport};
 use sol_adapt::monitor::{LearningMonitor, LossRow};
 use sol_adapt::stop::StopParams;
 use sol_ipc::{topics, IpcNode, MsgSubscriber, TopicOptions};
@@ -17,6 +18,20 @@ pub struct Learning {
     monitor: LearningMonitor<BufWriter<File>>,
     reports: u64,
     stop_sent_at: Option<u64>,
+    guard: GuardCounts,
+    last_check: Option<GuardReport>,
+}
+
+/// The guard's check carried by a loss report, if any.
+fn guard_of(r: &LossReport) -> Option<GuardReport> {
+    Some(GuardReport {
+        step: r.step,
+        decision: GuardDecision::from_code(r.guard)?,
+        candidate: r.val_candidate,
+        accepted: r.val_accepted,
+        frozen: r.val_frozen,
+        holdout: r.holdout as usize,
+    })
 }
 
 impl Learning {
@@ -34,6 +49,8 @@ impl Learning {
             monitor,
             reports: 0,
             stop_sent_at: None,
+            guard: GuardCounts::default(),
+            last_check: None,
         })
     }
 
@@ -42,6 +59,11 @@ impl Learning {
         let mut stop = None;
         while let Some(r) = self.sub.try_recv()? {
             self.reports += 1;
+            let guard = guard_of(&r);
+            if let Some(g) = guard {
+                self.guard.add(g.decision);
+                self.last_check = Some(g);
+            }
             let row = LossRow {
                 step: r.step,
                 total: r.total,
@@ -52,6 +74,7 @@ impl Learning {
                 lr: r.lr,
                 step_ms: r.step_ms,
                 keyframe_seq: r.keyframe_seq,
+                guard,
             };
             let d = self.monitor.on_loss(&row)?;
             if d.stop && self.stop_sent_at.is_none() {
@@ -62,13 +85,35 @@ impl Learning {
         Ok(stop)
     }
 
-    /// Summary for the report.
+    /// Summary for the report: the stop rule, and the regression guard's decisions (counted
+    /// from the loss reports; the validation losses over time are `loss.csv`'s `val_*`
+    /// columns) with its last check.
     pub fn summary(&self) -> Value {
+        let finite = |x: f64| x.is_finite().then_some(x);
+        let last = self.last_check.map(|g| {
+            json!({
+                "step": g.step,
+                "decision": sol_adapt::monitor::decision_name(g.decision),
+                "val_candidate": finite(g.candidate),
+                "val_accepted": finite(g.accepted),
+                "val_frozen": finite(g.frozen),
+                "holdout": g.holdout,
+            })
+        });
+        let g = &self.guard;
         json!({
             "loss_reports": self.reports,
             "stop_learning_sent_at_step": self.stop_sent_at,
             "stopped_at_step": self.monitor.stopped_at(),
             "step_time_ms_median_p90": self.monitor.step_time_ms(),
+            "guard": {
+                "checks": g.waiting + g.accepted + g.rolled_back + g.rolled_back_to_frozen,
+                "waiting": g.waiting,
+                "accepted": g.accepted,
+                "rolled_back": g.rolled_back,
+                "rolled_back_to_frozen": g.rolled_back_to_frozen,
+                "last_check": last,
+            },
         })
     }
 }

@@ -92,6 +92,13 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
     let cam = services.get("camera").and_then(|c| c.get("counters"));
     let counter = |k: &str| cam.and_then(|c| c.get(k)).cloned().unwrap_or(json!(0));
     let tracking = tracking_summary(services.get("slam").and_then(|c| c.get("counters")));
+    let mut learning = s.learning.clone();
+    if let Some(l) = learning.as_object_mut() {
+        l.insert(
+            "gate".into(),
+            gate_summary(services.get("depth").and_then(|c| c.get("counters"))),
+        );
+    }
     json!({
         "run_id": s.run_id,
         "config_file": s.config_file.display().to_string(),
@@ -111,7 +118,7 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
         "tracking": tracking,
         "services": services,
         "latency_us": latency,
-        "learning": s.learning,
+        "learning": learning,
         "ipc_cleanup": { "dead_nodes_cleaned": s.cleanup.0, "files_removed": s.cleanup.1 },
     })
 }
@@ -137,9 +144,50 @@ fn tracking_summary(slam_counters: Option<&Value>) -> Value {
     })
 }
 
+/// The supervision gate's counts from the depth service's counters: pairs that passed, pairs
+/// handed to the learner, and refused pairs per reason (`adapt_gate_<reason>`).
+fn gate_summary(depth_counters: Option<&Value>) -> Value {
+    let get = |k: &str| {
+        depth_counters
+            .and_then(|c| c.get(k))
+            .and_then(Value::as_u64)
+            .unwrap_or(0)
+    };
+    let mut gated = Map::new();
+    let mut total = 0;
+    for r in sol_adapt::GateReason::ALL {
+        let n = get(&format!("adapt_gate_{}", r.name()));
+        total += n;
+        gated.insert(r.name().into(), json!(n));
+    }
+    json!({
+        "passed": get("adapt_gate_passed"),
+        "submitted": get("adapt_pairs_submitted"),
+        "gated": total,
+        "gated_by_reason": gated,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gate_summary_reads_the_depth_counters() {
+        let c = json!({
+            "adapt_gate_passed": 7,
+            "adapt_pairs_submitted": 6,
+            "adapt_gate_few_inliers": 2,
+            "adapt_gate_recovering": 1,
+        });
+        let g = gate_summary(Some(&c));
+        assert_eq!(g["passed"], 7);
+        assert_eq!(g["submitted"], 6);
+        assert_eq!(g["gated"], 3);
+        assert_eq!(g["gated_by_reason"]["few_inliers"], 2);
+        assert_eq!(g["gated_by_reason"]["low_parallax"], 0);
+        assert_eq!(gate_summary(None)["gated"], 0);
+    }
 
     #[test]
     fn tracking_summary_reads_the_slam_counters() {

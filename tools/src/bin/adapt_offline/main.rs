@@ -10,6 +10,11 @@
 //! ```text
 //! adapt_offline --dataset ../shared/data/7scenes-redkitchen --frames 1000 --out /tmp/adapt
 //! ```
+//!
+//! Poisoned supervision (issue 11, item 5): `--poison-from K --poison-count 20 --poison-deg 5`
+//! rotates the relative pose of 20 consecutive keyframe events by 5°; with `--baseline` the
+//! report's `poison` section compares the online AbsRel with the frozen network's over the
+//! frames from the first corrupted keyframe on (see `tools/poison_bench.sh`).
 
 mod matching;
 mod net;
@@ -56,6 +61,21 @@ pub struct Args {
     /// Also run the frozen network on every frame for a paired baseline.
     #[arg(long)]
     pub baseline: bool,
+    /// Learn without the regression guard even if the config enables it (`[adapt.guard]`).
+    #[arg(long)]
+    pub no_guard: bool,
+    /// Poisoned supervision: corrupt the relative pose of keyframe events from this one on
+    /// (counted from 0 over the keyframe events that reach the learner).
+    #[arg(long)]
+    pub poison_from: Option<usize>,
+    /// Poisoned supervision: number of consecutive corrupted keyframe events.
+    #[arg(long, default_value_t = 20)]
+    pub poison_count: usize,
+    /// Poisoned supervision: rotation error (degrees, about the camera's y axis) added to each
+    /// corrupted relative pose. The matches are still found with the true pose (as the SLAM's
+    /// feature matches are right while its pose is wrong).
+    #[arg(long, default_value_t = 5.0)]
+    pub poison_deg: f64,
     /// Kernel threads.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,

@@ -5,10 +5,12 @@ use crate::net::{infer, to_rgb8, to_unit, Trainable};
 use crate::Args;
 use anyhow::{Context, Result};
 use candle_core::{Device, Var};
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use serde::Serialize;
+use sol_adapt::guard::GuardCounts;
 use sol_adapt::sdd::PixelMatch;
 use sol_adapt::{Adapter, AdapterParams, PairInputs, SampleBuilder, SampleOptions};
+use sol_adapt::{GuardParams, RegressionGuard};
 use sol_adapt::{LearningMonitor, LossRow, StopParams};
 use sol_config::SolConfig;
 use sol_datasets::{open_dataset, Frame, FrameSource, OpenOptions, OutputFormat, Trajectory};
@@ -46,6 +48,60 @@ pub struct Report {
     pub matches_mean: f64,
     /// Mean triangulated points per keyframe pair.
     pub triangulated_mean: f64,
+    /// Regression guard decisions (`None` without the guard).
+    pub guard: Option<GuardSummary>,
+    /// Poisoned-supervision window (`None` without `--poison-from`).
+    pub poison: Option<PoisonSummary>,
+}
+
+/// The guard's decisions over the run.
+#[derive(Debug, Serialize)]
+pub struct GuardSummary {
+    /// Pairs held out for validation (never trained on).
+    pub held_out: u64,
+    /// Checks without enough held-out pairs.
+    pub waiting: u64,
+    /// Candidates accepted (published to inference).
+    pub accepted: u64,
+    /// Rollbacks to the last accepted refiners.
+    pub rolled_back: u64,
+    /// Rollbacks to the frozen network.
+    pub rolled_back_to_frozen: u64,
+}
+
+impl From<GuardCounts> for GuardSummary {
+    fn from(c: GuardCounts) -> Self {
+        Self {
+            held_out: c.held_out,
+            waiting: c.waiting,
+            accepted: c.accepted,
+            rolled_back: c.rolled_back,
+            rolled_back_to_frozen: c.rolled_back_to_frozen,
+        }
+    }
+}
+
+/// Depth over the frames of the poisoned window and after it.
+#[derive(Debug, Default, Serialize)]
+pub struct PoisonSummary {
+    /// Keyframe events corrupted.
+    pub corrupted_events: usize,
+    /// Frame of the first corrupted keyframe.
+    pub first_frame: Option<u64>,
+    /// Frame of the last corrupted keyframe.
+    pub last_frame: Option<u64>,
+    /// Online depth from the first corrupted keyframe to the last (inclusive).
+    pub during_online: DepthSummary,
+    /// The frozen network over the same frames (with `--baseline`).
+    pub during_baseline: DepthSummary,
+    /// Online depth from the first corrupted keyframe to the end of the run.
+    pub from_start_online: DepthSummary,
+    /// The frozen network over the same frames.
+    pub from_start_baseline: DepthSummary,
+    /// `during_online.abs_rel / during_baseline.abs_rel − 1` (with `--baseline`).
+    pub during_abs_rel_change: Option<f64>,
+    /// `from_start_online.abs_rel / from_start_baseline.abs_rel − 1`.
+    pub from_start_abs_rel_change: Option<f64>,
 }
 
 struct Kept {
@@ -87,6 +143,31 @@ struct Loop<'a> {
     up: Vec<f32>,
     frames_csv: BufWriter<File>,
     counts: (usize, usize, usize),
+    guard: Option<RegressionGuard>,
+    poison: Option<PoisonSummary>,
+}
+
+/// Keyframe event number `k` inside the poisoned window (`--poison-from`, `--poison-count`):
+/// the relative pose gets `--poison-deg` of extra rotation about the y axis, and the window's
+/// frames are recorded in `summary`.
+fn poison(
+    args: &Args,
+    summary: &mut Option<PoisonSummary>,
+    k: usize,
+    seq: u64,
+    t_t_from_s: Isometry3<f64>,
+) -> Isometry3<f64> {
+    let (Some(from), Some(p)) = (args.poison_from, summary.as_mut()) else {
+        return t_t_from_s;
+    };
+    if k < from || k >= from + args.poison_count {
+        return t_t_from_s;
+    }
+    p.corrupted_events += 1;
+    p.first_frame.get_or_insert(seq);
+    p.last_frame = Some(seq);
+    let err = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), args.poison_deg.to_radians());
+    Isometry3::from_parts(Default::default(), err) * t_t_from_s
 }
 
 fn nearest_pose(gt: &Trajectory, t: f64) -> Option<Isometry3<f64>> {
@@ -153,6 +234,14 @@ impl<'a> Loop<'a> {
         let intr = [ncam.fx, ncam.fy, ncam.cx, ncam.cy];
         let params = AdapterParams::from(&cfg.adapt);
         let adapter = Adapter::new(params, intr, w, h, vars.clone(), &Device::Cpu)?;
+        let guard = match cfg.adapt.guard.enabled && !args.no_guard {
+            true => Some(RegressionGuard::new(
+                GuardParams::from(&cfg.adapt.guard),
+                &vars,
+                None,
+            )?),
+            false => None,
+        };
         let mut frames_csv = BufWriter::new(File::create(args.out.join("frames.csv"))?);
         writeln!(
             frames_csv,
@@ -182,6 +271,8 @@ impl<'a> Loop<'a> {
             up: Vec::new(),
             frames_csv,
             counts: (0, 0, 0),
+            guard,
+            poison: args.poison_from.map(|_| PoisonSummary::default()),
         })
     }
 
@@ -198,7 +289,11 @@ impl<'a> Loop<'a> {
             net: &self.net,
             vars: self.vars.clone(),
         };
-        let depth = infer(&trainable, &unit, h, w)?;
+        // Inference uses the accepted refiners (with the guard: never an unjudged candidate).
+        let depth = match self.guard.as_mut() {
+            Some(g) => g.with_accepted(&self.vars, || infer(&trainable, &unit, h, w))??,
+            None => infer(&trainable, &unit, h, w)?,
+        };
         let opts = DepthOptions::default();
         let (mut on, mut base) = (None, None);
         if frame.has_depth() {
@@ -212,6 +307,16 @@ impl<'a> Loop<'a> {
         }
         on.iter().for_each(|r| self.online.add(r));
         base.iter().for_each(|r| self.baseline.add(r));
+        if let Some(p) = self.poison.as_mut().filter(|p| p.first_frame.is_some()) {
+            let during = p.corrupted_events < self.args.poison_count
+                || p.last_frame.is_some_and(|l| frame.seq <= l);
+            if during {
+                on.iter().for_each(|r| p.during_online.add(r));
+                base.iter().for_each(|r| p.during_baseline.add(r));
+            }
+            on.iter().for_each(|r| p.from_start_online.add(r));
+            base.iter().for_each(|r| p.from_start_baseline.add(r));
+        }
         let f = |r: Option<sol_metrics::depth::ImageDepthResult>| {
             r.map_or((String::new(), String::new()), |r| {
                 (
@@ -261,7 +366,8 @@ impl<'a> Loop<'a> {
         let (mut rgb_t, mut rgb_s) = (Vec::new(), Vec::new());
         to_rgb8(&cur.unit, w * h, &mut rgb_t);
         to_rgb8(&s.unit, w * h, &mut rgb_s);
-        let t_t_from_s = t_s_from_t.inverse();
+        let k = self.counts.0;
+        let t_t_from_s = poison(a, &mut self.poison, k, cur.seq, t_s_from_t.inverse());
         let sample = self.builder.build(&PairInputs {
             seq_t: cur.seq,
             seq_s: s.seq,
@@ -288,7 +394,13 @@ impl<'a> Loop<'a> {
         self.counts.1 += matches.len();
         self.counts.2 += sample.triangulation.accepted;
         if sample.triangulation.accepted >= 20 {
-            self.adapter.push(sample)?;
+            let train = match self.guard.as_mut() {
+                Some(g) => g.route(sample),
+                None => Some(sample),
+            };
+            if let Some(s) = train {
+                self.adapter.push(s)?;
+            }
         }
         self.learn(cur.seq)
     }
@@ -329,8 +441,19 @@ impl<'a> Loop<'a> {
             let Some(rep) = self.net.install(|| adapter.step(&trainable))? else {
                 break;
             };
+            let guard = match self.guard.as_mut().filter(|g| g.due(rep.step)) {
+                Some(g) => Some(g.check(&mut self.adapter, &trainable, rep.step)?),
+                None => None,
+            };
+            if let Some(g) = &guard {
+                eprintln!(
+                    "guard step {}: {:?} candidate {:.5} accepted {:.5} frozen {:.5} ({} pairs)",
+                    g.step, g.decision, g.candidate, g.accepted, g.frozen, g.holdout
+                );
+            }
             let row = LossRow {
                 keyframe_seq: seq,
+                guard,
                 ..LossRow::from(&rep)
             };
             let d = self.monitor.on_loss(&row)?;
@@ -365,6 +488,15 @@ impl<'a> Loop<'a> {
         let _ = self.frames_csv.flush();
         let (kf, nm, nt) = self.counts;
         let times = self.monitor.step_time_ms();
+        let poison = self.poison.take().map(|mut p| {
+            let change = |on: &DepthSummary, base: &DepthSummary| {
+                (base.images > 0 && base.mean.abs_rel > 0.0)
+                    .then(|| on.mean.abs_rel / base.mean.abs_rel - 1.0)
+            };
+            p.during_abs_rel_change = change(&p.during_online, &p.during_baseline);
+            p.from_start_abs_rel_change = change(&p.from_start_online, &p.from_start_baseline);
+            p
+        });
         Report {
             supervision: "dataset ground-truth poses + epipolar NCC matches (no SLAM, no segmenter, no dataset depth in training)",
             frames,
@@ -377,6 +509,8 @@ impl<'a> Loop<'a> {
             step_ms_p90: times.map(|t| t.1),
             matches_mean: nm as f64 / kf.max(1) as f64,
             triangulated_mean: nt as f64 / kf.max(1) as f64,
+            guard: self.guard.as_ref().map(|g| g.counts().into()),
+            poison,
         }
     }
 }
