@@ -18,7 +18,10 @@ pub const CHECKPOINT_EVERY_STEPS: u64 = 10;
 pub struct LearnState {
     /// Run the checkpoint belongs to.
     pub run_id: String,
-    /// Learning steps contained in the checkpointed refiners.
+    /// Learning steps the learner had taken when the refiners were checkpointed (the
+    /// learning-rate schedule resumes here). With the regression guard the refiners are the
+    /// accepted state at that step (possibly from an earlier step, or the frozen network),
+    /// never a candidate the guard had not accepted.
     pub step: u64,
     /// Learning had been stopped (stop rule): the restarted service only infers.
     pub stopped: bool,
