@@ -45,7 +45,7 @@ pub struct GateParams {
     pub enabled: bool,
     /// Fewest inliers.
     pub min_inliers: u32,
-    /// Largest inlier reprojection RMSE (px).
+    /// Largest inlier reprojection RMSE (px); 0 = not checked.
     pub max_reproj_rmse_px: f64,
     /// Smallest median parallax of the matched points (degrees).
     pub min_median_parallax_deg: f64,
@@ -240,7 +240,7 @@ impl SupervisionGate {
         let bad_fit = |q: PoseQuality| {
             !(q.reproj_rmse_px.is_finite() && q.reproj_rmse_px <= p.max_reproj_rmse_px)
         };
-        if poses.clone().any(bad_fit) {
+        if p.max_reproj_rmse_px > 0.0 && poses.clone().any(bad_fit) {
             return Err(GateReason::HighReprojection);
         }
         if p.min_median_parallax_deg > 0.0 {

@@ -93,9 +93,12 @@ pub struct GateConfig {
     /// known). Default 30 = the tracker's `min_local_map_inliers` (ORB-SLAM's: below it a frame
     /// counts as lost).
     pub min_inliers: u32,
-    /// Largest reprojection RMSE (level-0 px) of those inliers. Default 2.45 = √5.991, the
-    /// tracker's level-0 inlier radius (χ² 95 % with 2 degrees of freedom at σ = 1 px): a pose
-    /// whose inliers fit worse on average than the inlier gate itself is poorly constrained.
+    /// Largest reprojection RMSE (level-0 px) of those inliers; 0 = off (default). The
+    /// tracker's inliers pass a χ² test scaled by their pyramid level (2.45 px at level 0,
+    /// × 1.2 per level), so their RMSE in level-0 pixels has no fixed bound. 2.45 px (the
+    /// level-0 radius) was tried and refused 11 of the 15 keyframes of the first 165 frames of
+    /// 7-Scenes redkitchen (pseudo-depth SLAM, `tests/fault_depth.rs`); a measured threshold
+    /// still needs confirming on KITTI-07, so the check is off until then.
     pub max_reproj_rmse_px: f64,
     /// Smallest median parallax (degrees) of the pair's matched map points, seen from the two
     /// camera centres. Default 1.0 = `adapt.sdd.min_parallax_deg`'s default: below it most of
@@ -113,7 +116,7 @@ impl Default for GateConfig {
         Self {
             enabled: true,
             min_inliers: 30,
-            max_reproj_rmse_px: 2.45,
+            max_reproj_rmse_px: 0.0,
             min_median_parallax_deg: 1.0,
             reject_recovering: true,
         }

@@ -75,7 +75,10 @@ fn parallax_is_the_angle_at_the_points() {
 
 #[test]
 fn each_check_refuses_its_case_and_counts_it() {
-    let mut g = SupervisionGate::new(GateParams::default());
+    let mut g = SupervisionGate::new(GateParams {
+        max_reproj_rmse_px: 2.45,
+        ..GateParams::default()
+    });
     assert_eq!(judge(&mut g, (10, 5), good(), Some(good()), 0.1), Ok(()));
     let lost = PoseQuality {
         trust: PoseTrust::NoPose,
@@ -175,4 +178,15 @@ fn a_disabled_gate_passes_everything_but_still_remembers_recoveries() {
     assert_eq!(judge(&mut g, (20, 10), bad, None, 0.0), Ok(()));
     assert_eq!(g.counts().used, 1);
     assert_eq!(g.last_recovery_seq, Some(20));
+}
+
+#[test]
+fn the_reprojection_check_is_off_at_zero() {
+    let mut g = SupervisionGate::new(GateParams::default());
+    assert_eq!(GateParams::default().max_reproj_rmse_px, 0.0);
+    let loose = PoseQuality {
+        reproj_rmse_px: 9.0,
+        ..good()
+    };
+    assert_eq!(judge(&mut g, (10, 5), loose, None, 0.1), Ok(()));
 }
