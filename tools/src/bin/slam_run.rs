@@ -104,6 +104,9 @@ struct Args {
     /// How far new keyframe depth is rescaled to the map (0..=1).
     #[arg(long)]
     scale_align: Option<f32>,
+    /// `TrackerParams::verify_inlier_drop` (0 = off).
+    #[arg(long)]
+    verify_drop: Option<f32>,
     /// Run twice and compare the trajectories bit for bit.
     #[arg(long)]
     determinism: bool,
@@ -161,6 +164,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     }
     if let Some(w) = args.ba_window {
         params.local_ba_keyframes = w;
+    }
+    if let Some(d) = args.verify_drop {
+        params.verify_inlier_drop = d;
     }
     if let Some(a) = args.scale_align {
         params.depth_scale_align = a;
@@ -326,8 +332,15 @@ fn main() -> Result<()> {
     );
     let c = out.counters;
     println!(
-        "stride {} losses {} relocalisations {} new-maps {} bridged {} frames-without-pose {}",
-        args.stride, c.losses, c.relocalisations, c.new_maps, c.bridged_maps, c.frames_without_pose
+        "stride {} losses {} relocalisations {} new-maps {} bridged {} frames-without-pose {} \
+         motion-checks {}",
+        args.stride,
+        c.losses,
+        c.relocalisations,
+        c.new_maps,
+        c.bridged_maps,
+        c.frames_without_pose,
+        c.motion_checks
     );
     println!(
         "tracking ms: median {:.2} p90 {:.2} p99 {:.2} max {:.2} mean {:.2}",

@@ -181,9 +181,11 @@ fn gauss_newton(
             let c = cost(cam, &candidate, obs, outlier, kernel);
             if c <= current {
                 *pose_cw = candidate;
-                // Converged when the step no longer changes the cost by a millionth (well
-                // below a pixel's noise) or the pose by 10 nm / 10 nrad.
-                let converged = (current - c) <= 1e-6 * current.max(1e-12) || dx.norm() < 1e-8;
+                // Converged when the step no longer changes the cost (relative 1e-10) or the
+                // pose (1e-10). Stopping earlier (1e-6 / 1e-8) saved ~1 ms of pose time but
+                // moved 7-Scenes RGB-D stride 6 from 4.55 to 11.24 cm ATE (a less converged
+                // motion-model pose passed local-map tracking with half the inliers).
+                let converged = (current - c) <= 1e-10 * current.max(1e-12) || dx.norm() < 1e-10;
                 current = c;
                 lambda = (lambda * 0.3).max(1e-7);
                 accepted = true;

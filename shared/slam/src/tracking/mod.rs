@@ -138,6 +138,8 @@ pub struct Tracker {
     pub(crate) last_kf_seq: u64,
     pub(crate) last_ok: Option<(u64, Isometry3<f64>)>,
     pub(crate) failed_frames: usize,
+    /// Local-map inliers of the previous tracked frame (0 after a failure).
+    pub(crate) prev_inliers: usize,
     pub(crate) breaks: Vec<TrackBreak>,
     pub(crate) scratch: MatchScratch,
     pub(crate) queries: Vec<ProjectionQuery>,
@@ -202,6 +204,7 @@ impl Tracker {
             last_kf_seq: 0,
             last_ok: None,
             failed_frames: 0,
+            prev_inliers: 0,
             breaks: Vec::new(),
             scratch: MatchScratch::default(),
             queries: Vec::new(),
@@ -358,6 +361,7 @@ impl Tracker {
             }
             self.state = TrackingState::Ok;
             self.failed_frames = 0;
+            self.prev_inliers = inliers;
             self.velocity = Some(normalized(
                 &(self.current.pose_cw * self.last.pose_cw.inverse()),
             ));
@@ -384,6 +388,7 @@ impl Tracker {
             self.counters.losses += 1;
         }
         self.failed_frames += 1;
+        self.prev_inliers = 0;
         self.velocity = None;
         // Keep the last good pose as the prior of the next attempt.
         self.current.pose_cw = self.last.pose_cw;

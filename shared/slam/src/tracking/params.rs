@@ -40,6 +40,14 @@ pub struct TrackerParams {
     /// RPE rot 0.242 → 0.395°; stride 3 2.68 m / 6 frames without pose → 3.92 m / 4. Not
     /// confirmed on KITTI: mixed there.
     pub verify_below_inliers: usize,
+    /// Also check a motion-model pose whose local-map inliers fell below this fraction of the
+    /// previous frame's (0 = never): a sudden drop is what a converged-but-wrong pose looks
+    /// like at any absolute inlier count. 0.5 was set before measuring, then checked on both
+    /// dev datasets (`slam_run`, lockstep; 0.5 vs 0): 7-Scenes RGB-D strides 1/3/6/10/15
+    /// unchanged (4.64/4.74/4.55/5.39/5.33 cm ATE SE(3)); 7-Scenes pseudo RGB-D (FastDepth)
+    /// stride 10 12.15 vs 19.45 cm ATE Sim(3); KITTI-07 (FastDepth) strides 1/2/3 unchanged
+    /// (28.9/75.1/372 cm).
+    pub verify_inlier_drop: f32,
     /// Consecutive failed frames (state recently-lost) before the map is dropped.
     pub lost_after_frames: usize,
     /// Keyframes taken into the local map (ORB-SLAM: 80).
@@ -79,6 +87,7 @@ impl Default for TrackerParams {
             max_frames_between_keyframes: 30,
             close_depth: 3.5,
             verify_below_inliers: 60,
+            verify_inlier_drop: 0.5,
             lost_after_frames: 5,
             local_map_keyframes: 40,
             local_ba_keyframes: 4,

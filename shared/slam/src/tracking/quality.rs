@@ -54,4 +54,8 @@ pub struct TrackCounters {
     pub new_maps: u64,
     /// Of those, maps whose first pose came from PnP against the last tracked frame.
     pub bridged_maps: u64,
+    /// Motion-model poses checked against the reference keyframe before acceptance (too few
+    /// local-map inliers, or a drop to below `TrackerParams::verify_inlier_drop` of the
+    /// previous frame's).
+    pub motion_checks: u64,
 }

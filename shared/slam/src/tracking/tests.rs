@@ -351,3 +351,56 @@ fn restored_map_is_relocalised_without_an_offset() {
         Err(SlamError::Restore(_))
     ));
 }
+
+/// Tracks the first `n` frames, setting the previous frame's inlier count to `prev_inliers`
+/// (when given) before each frame after the 10th; returns the counters.
+fn run_with_prev_inliers(
+    root: &std::path::Path,
+    n: usize,
+    params: TrackerParams,
+    prev_inliers: Option<usize>,
+) -> TrackCounters {
+    let opts = OpenOptions {
+        format: OutputFormat::Gray8,
+        depth: true,
+        ..Default::default()
+    };
+    let mut src = open_dataset(root, &opts).unwrap();
+    let mut tracker = Tracker::new(src.info().camera.unwrap(), params).unwrap();
+    let mut frame = Frame::default();
+    for i in 0..n {
+        assert!(src.read_next(&mut frame).unwrap());
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let image = GrayImageView::new(&frame.pixels, w, h).unwrap();
+        let depth = DepthView::new(&frame.depth, w, h).unwrap();
+        if let (Some(p), true) = (prev_inliers, i >= 10) {
+            tracker.prev_inliers = p;
+        }
+        let r = tracker
+            .track(frame.seq, frame.timestamp, &image, Some(&depth), None)
+            .unwrap();
+        assert!(r.pose.is_some(), "frame {i} lost");
+    }
+    tracker.counters()
+}
+
+#[test]
+fn inlier_collapse_sends_the_motion_model_pose_to_the_check() {
+    let Some(root) = dataset() else { return };
+    let n = 30;
+    let plain = run_with_prev_inliers(&root, n, TrackerParams::default(), None);
+    // Every frame after the 10th looks like a collapse from 100 000 inliers.
+    let collapsed = run_with_prev_inliers(&root, n, TrackerParams::default(), Some(100_000));
+    let off = TrackerParams {
+        verify_inlier_drop: 0.0,
+        ..TrackerParams::default()
+    };
+    let collapsed_off = run_with_prev_inliers(&root, n, off, Some(100_000));
+    assert!(
+        collapsed.motion_checks >= plain.motion_checks + 15,
+        "checks with a collapse {} vs without {}",
+        collapsed.motion_checks,
+        plain.motion_checks
+    );
+    assert_eq!(collapsed_off.motion_checks, plain.motion_checks);
+}

@@ -5,7 +5,8 @@
 //! points and the pose optimisation converges to a wrong pose that still passes the floor
 //! (seen at stride 10 of 7-Scenes as single frames with 2–4° rotation error and 35–50
 //! local-map inliers). So a motion-model pose whose local-map tracking ends below
-//! `verify_below_inliers` is checked: the reference keyframe is matched by descriptors, RANSAC
+//! `verify_below_inliers`, or below `verify_inlier_drop` of the previous frame's (a sudden
+//! collapse, the same symptom at any absolute count), is checked: the reference keyframe is matched by descriptors, RANSAC
 //! PnP gives a pose without any prior, that pose is tracked against the local map too, and the
 //! one with more local-map inliers is kept.
 
@@ -48,9 +49,12 @@ impl Tracker {
         if self.state == TrackingState::Ok {
             if self.velocity.is_some() && self.track_motion_model(map) {
                 let n = self.track_local_map(map);
-                if n >= self.params.verify_below_inliers {
+                let dropped =
+                    (n as f32) < self.params.verify_inlier_drop * self.prev_inliers as f32;
+                if n >= self.params.verify_below_inliers && !dropped {
                     return (PoseSource::MotionModel, n);
                 }
+                self.counters.motion_checks += 1;
                 self.save_candidate(PoseSource::MotionModel, n);
             }
             if self.track_reference_keyframe(map) {
