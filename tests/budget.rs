@@ -121,6 +121,21 @@ fn learner_is_idle_class_and_the_report_states_the_budget() {
         Some(tracked),
         "{r}"
     );
+    // Every frame's time is split into the tracker's stages; extraction always runs.
+    for stage in ["extract", "prepare", "pose", "keyframe"] {
+        assert_eq!(
+            r["tracking"]["stage_ms"][stage]["count"].as_u64(),
+            Some(tracked),
+            "{stage}: {r}"
+        );
+    }
+    assert!(
+        r["tracking"]["stage_ms"]["extract"]["p50"]
+            .as_f64()
+            .unwrap()
+            > 0.0,
+        "{r}"
+    );
     assert!(rt["cpu_s"]["slam"].as_f64().unwrap() > 0.0, "{rt}");
     assert!(rt["cpu_s"]["depth"].as_f64().unwrap() > 0.0, "{rt}");
     let frames = &rt["skipped"]["camera/frames"];

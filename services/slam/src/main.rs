@@ -143,6 +143,8 @@ fn count_recoveries(ctx: &mut ServiceContext, seen: &mut TrackCounters, now: Tra
     ctx.stats.add("new_maps", now.new_maps - seen.new_maps);
     ctx.stats
         .add("bridged_maps", now.bridged_maps - seen.bridged_maps);
+    ctx.stats
+        .add("motion_checks", now.motion_checks - seen.motion_checks);
     *seen = now;
 }
 
@@ -403,7 +405,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             reproj_rmse_px: r.quality.rmse_px as f32,
             reserved: 0,
         })?;
-        timing.record(&mut ctx, hdr.publish_ns, tracking_ns);
+        timing.record(&mut ctx, hdr.publish_ns, tracking_ns, &r.timings);
         count_recoveries(&mut ctx, &mut counters_seen, tracker.counters());
         writer.write(hdr.seq, hdr.dataset_time_s, r.pose.as_ref())?;
         if let Some(ev) = &r.keyframe_event {

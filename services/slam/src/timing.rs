@@ -1,20 +1,20 @@
-//! Per-frame timing of the SLAM service for the run report: tracking time, glass-to-pose
-//! latency (the camera's publish stamp → this pose's publish) and whether the pose was out
-//! within one frame period (the frame's deadline).
+//! Per-frame timing of the SLAM service for the run report: tracking time and its stages,
+//! glass-to-pose latency (the camera's publish stamp → this pose's publish) and whether the
+//! pose was out within one frame period (the frame's deadline).
 
 use sol_ipc::clock::monotonic_ns;
 use sol_ipc::service::ServiceContext;
 use sol_ipc::stats::{histogram, SharedHistogram};
 
-/// Histogram names (the supervisor reads them from the stats file).
-pub const GLASS_TO_POSE: &str = "glass_to_pose";
-/// See [`GLASS_TO_POSE`].
-pub const TRACKING_TIME: &str = "tracking_time";
+use sol_messages::slam_histograms::{GLASS_TO_POSE, TRACKING_STAGES, TRACKING_TIME};
+use sol_slam::TrackTimings;
 
 /// The histograms and the deadline of one SLAM instance.
 pub struct FrameTiming {
     glass: SharedHistogram,
     tracking: SharedHistogram,
+    /// One per [`TRACKING_STAGES`] entry, in its order.
+    stages: [SharedHistogram; 4],
     period_ns: u64,
 }
 
@@ -33,20 +33,39 @@ impl FrameTiming {
         Self {
             glass: histogram(GLASS_TO_POSE),
             tracking: histogram(TRACKING_TIME),
+            stages: TRACKING_STAGES.map(|(name, _)| histogram(name)),
             period_ns: (period_s * 1e9) as u64,
         }
     }
 
     /// Records one frame after its pose was published: `frame_publish_ns` is the camera's
-    /// stamp, `tracking_ns` the tracker's time on it. A frame within one period of its
-    /// publication counts as `frames_within_deadline` (no deadline when the rate is unknown).
-    pub fn record(&self, ctx: &mut ServiceContext, frame_publish_ns: u64, tracking_ns: u64) {
+    /// stamp, `tracking_ns` the tracker's time on it and `stages` how that time divided. A
+    /// frame within one period of its publication counts as `frames_within_deadline` (no
+    /// deadline when the rate is unknown).
+    pub fn record(
+        &self,
+        ctx: &mut ServiceContext,
+        frame_publish_ns: u64,
+        tracking_ns: u64,
+        stages: &TrackTimings,
+    ) {
         let glass = monotonic_ns().saturating_sub(frame_publish_ns);
         if let Ok(mut h) = self.glass.lock() {
             h.record(glass);
         }
         if let Ok(mut h) = self.tracking.lock() {
             h.record(tracking_ns);
+        }
+        let stage_s = [
+            stages.extract_s,
+            stages.prepare_s,
+            stages.pose_s,
+            stages.keyframe_s,
+        ];
+        for (hist, s) in self.stages.iter().zip(stage_s) {
+            if let Ok(mut h) = hist.lock() {
+                h.record((s * 1e9) as u64);
+            }
         }
         if self.period_ns == 0 || glass <= self.period_ns {
             ctx.stats.add("frames_within_deadline", 1);

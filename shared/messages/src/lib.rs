@@ -35,6 +35,23 @@ pub use slam::{FeatureMatch, KeyframeHeader, LossReport, PoseMsg, TrackingState}
 /// Re-export so downstream crates can name the trait without depending on iceoryx2 directly.
 pub use iceoryx2::prelude::ZeroCopySend;
 
+/// Names of the SLAM service's latency histograms in its stats file: written by the service,
+/// read by the supervisor's run report, so both sides name them from here.
+pub mod slam_histograms {
+    /// Camera publish → pose publish of one frame.
+    pub const GLASS_TO_POSE: &str = "glass_to_pose";
+    /// The tracker's whole time on one frame.
+    pub const TRACKING_TIME: &str = "tracking_time";
+    /// The tracker's stages (`sol_slam::TrackTimings`): histogram name and the key the report
+    /// gives it under `tracking.stage_ms`.
+    pub const TRACKING_STAGES: [(&str, &str); 4] = [
+        ("tracking_extract", "extract"),
+        ("tracking_prepare", "prepare"),
+        ("tracking_pose", "pose"),
+        ("tracking_keyframe", "keyframe"),
+    ];
+}
+
 /// Sentinel for "no sequence number" (e.g. a heartbeat before the first frame).
 pub const NO_SEQ: u64 = u64::MAX;
 

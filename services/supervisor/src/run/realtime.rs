@@ -7,9 +7,9 @@ use sol_ipc::stats::LatencyHistogram;
 use std::collections::BTreeMap;
 
 /// Name of the SLAM's glass-to-pose histogram (camera publish → pose publish).
-pub const GLASS_TO_POSE: &str = "glass_to_pose";
+pub use sol_messages::slam_histograms::GLASS_TO_POSE;
 /// Name of the SLAM's per-frame tracking-time histogram.
-pub const TRACKING_TIME: &str = "tracking_time";
+pub use sol_messages::slam_histograms::TRACKING_TIME;
 
 /// What the section is computed from (all instances of every service merged).
 pub struct RealtimeInputs<'a> {

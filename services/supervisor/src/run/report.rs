@@ -5,6 +5,7 @@ use super::realtime;
 use serde_json::{json, Map, Value};
 use sol_ipc::service::ServiceStats;
 use sol_ipc::stats::LatencyHistogram;
+use sol_messages::slam_histograms::TRACKING_STAGES;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -103,13 +104,22 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
     let cam = services.get("camera").and_then(|c| c.get("counters"));
     let counter = |k: &str| cam.and_then(|c| c.get(k)).cloned().unwrap_or(json!(0));
     let mut tracking = tracking_summary(services.get("slam").and_then(|c| c.get("counters")));
-    if let (Some(h), Some(t)) = (
-        all_hists
-            .get("slam")
-            .and_then(|h| h.get(realtime::TRACKING_TIME)),
-        tracking.as_object_mut(),
-    ) {
-        t.insert("time_ms".into(), realtime::ms_summary(h));
+    if let (Some(hists), Some(t)) = (all_hists.get("slam"), tracking.as_object_mut()) {
+        if let Some(h) = hists.get(realtime::TRACKING_TIME) {
+            t.insert("time_ms".into(), realtime::ms_summary(h));
+        }
+        // Where the tracking time goes: one summary per stage of the tracker.
+        let stages: Map<String, Value> = TRACKING_STAGES
+            .iter()
+            .filter_map(|(name, key)| {
+                hists
+                    .get(*name)
+                    .map(|h| (key.to_string(), realtime::ms_summary(h)))
+            })
+            .collect();
+        if !stages.is_empty() {
+            t.insert("stage_ms".into(), Value::Object(stages));
+        }
     }
     let frame_period_ms = services
         .get("slam")
@@ -226,6 +236,7 @@ fn tracking_summary(slam_counters: Option<&Value>) -> Value {
         "relocalisations": get("relocalisations"),
         "new_maps": get("new_maps"),
         "bridged_maps": get("bridged_maps"),
+        "motion_checks": get("motion_checks"),
         "trajectory_breaks": get("trajectory_breaks"),
     })
 }
