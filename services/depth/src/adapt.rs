@@ -27,7 +27,7 @@ use sol_config::adapt::LEARNER_PACED_WAIT_MS;
 use sol_config::SolConfig;
 use sol_geometry::camera::PinholeCamera;
 use sol_messages::{FeatureMatch, KeyframeHeader, LossReport, TrackingState};
-use sol_networks::{DepthNet, RefinerState};
+use sol_networks::{AdamState, DepthNet, RefinerState};
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -38,6 +38,9 @@ pub struct NetLearner {
     /// Its fresh refiner values (the frozen network) when checkpointed refiners were loaded
     /// over them; `None` = the current values are the fresh ones.
     pub frozen: Option<Vec<Tensor>>,
+    /// The optimiser state checkpointed with the reloaded refiners, until the learner's
+    /// optimiser takes it.
+    pub resumed_optimizer: Option<AdamState>,
 }
 
 impl NetLearner {
@@ -50,7 +53,11 @@ impl NetLearner {
     ) -> Result<Self, String> {
         let net = DepthNet::load(dir, cfg).map_err(|e| e.to_string())?;
         let Some(path) = reload else {
-            return Ok(Self { net, frozen: None });
+            return Ok(Self {
+                net,
+                frozen: None,
+                resumed_optimizer: None,
+            });
         };
         let frozen = net
             .refiner_vars()
@@ -58,11 +65,13 @@ impl NetLearner {
             .map(|v| v.as_tensor().copy())
             .collect::<candle_core::Result<Vec<_>>>()
             .map_err(|e| format!("copying the fresh refiners: {e}"))?;
-        net.load_refiners(path, None)
+        let resumed_optimizer = net
+            .load_refiners(path)
             .map_err(|e| format!("reloading {}: {e}", path.display()))?;
         Ok(Self {
             net,
             frozen: Some(frozen),
+            resumed_optimizer,
         })
     }
 }
@@ -92,6 +101,9 @@ impl SnapshotDepth for NetLearner {
             .refiner_state()
             .map_err(|e| candle_core::Error::Msg(e.to_string()))
     }
+    fn take_resumed_optimizer(&mut self) -> Option<AdamState> {
+        self.resumed_optimizer.take()
+    }
 }
 
 struct Kept {
@@ -118,6 +130,9 @@ pub struct AdaptHalf {
     applied_step: u64,
     /// Step of the newest checkpoint written (or resumed from).
     saved_step: u64,
+    /// The learner's optimiser state belonging to the applied refiners (checkpointed with
+    /// them); `None` before the first snapshot or when the snapshot came without one.
+    optimizer: Option<AdamState>,
     gate: SupervisionGate,
     /// Pose quality of recent keyframes (from their own events), to judge neighbours by.
     qualities: VecDeque<(u64, PoseQuality)>,
@@ -234,6 +249,7 @@ impl AdaptHalf {
             stopped: false,
             applied_step: start_step,
             saved_step: start_step,
+            optimizer: None,
             gate: SupervisionGate::new(GateParams::from(&cfg.adapt.gate)),
             qualities: VecDeque::with_capacity(QUALITY_MEMORY),
             gate_matches: Vec::new(),
@@ -474,7 +490,7 @@ impl AdaptHalf {
     /// the loss reports of the steps finished since the last call.
     pub fn between_frames(&mut self, net: &DepthNet) -> Result<Vec<LossReport>> {
         let mut reports = Vec::new();
-        let mut newest: Option<(u64, RefinerState)> = None;
+        let mut newest: Option<(u64, RefinerState, Option<AdamState>)> = None;
         let mut finished = false;
         let mut events = std::mem::take(&mut self.pending);
         events.extend(self.worker.poll());
@@ -485,21 +501,26 @@ impl AdaptHalf {
                     keyframe_seq,
                     guard,
                 } => reports.push(loss_report(&report, keyframe_seq, guard.as_ref())),
-                AdaptEvent::Weights { step, snapshot } => newest = Some((step, snapshot)),
+                AdaptEvent::Weights {
+                    step,
+                    snapshot,
+                    optimizer,
+                } => newest = Some((step, snapshot, optimizer)),
                 AdaptEvent::Stopped { .. } => finished = true,
                 AdaptEvent::Error(e) => tracing::warn!(error = %e, "adaptation job failed"),
                 AdaptEvent::JobDone { .. } => {}
             }
         }
-        if let Some((step, state)) = newest {
+        if let Some((step, state, optimizer)) = newest {
             net.set_refiner_state(&state)
                 .context("swapping adapted refiners")?;
             self.applied_step = step;
+            self.optimizer = optimizer;
         }
         let periodic = self.applied_step >= self.saved_step + CHECKPOINT_EVERY_STEPS;
         if finished || periodic {
             self.checkpoint
-                .save(net, self.applied_step, finished)
+                .save(net, self.optimizer.as_ref(), self.applied_step, finished)
                 .context("checkpointing the refiners")?;
             self.saved_step = self.applied_step;
             tracing::info!(step = self.applied_step, stopped = finished, path = %self.checkpoint.refiners.display(), "refiners checkpointed");

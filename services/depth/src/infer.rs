@@ -97,7 +97,7 @@ impl DepthService {
             let files = CheckpointFiles::new(&ctx.out_dir, ctx.node.run_id());
             let resume = files.resume_state()?;
             if let Some(r) = &resume {
-                net.load_refiners(&files.refiners, None)
+                net.load_refiners(&files.refiners)
                     .with_context(|| format!("reloading {}", files.refiners.display()))?;
                 tracing::warn!(
                     step = r.step,

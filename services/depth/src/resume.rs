@@ -1,12 +1,12 @@
 //! Learning progress persisted beside the run's outputs, so a depth service that dies and is
-//! restarted keeps what it learned: the refiners (`<out>/refiners.safetensors`) and the step
-//! they belong to (`<out>/state/depth.json`, scoped by run id so a new run in the same folder
+//! restarted keeps what it learned: the refiners with the learner's Adam moments
+//! (`<out>/refiners.safetensors`) and the step they belong to (`<out>/state/depth.json`, scoped by run id so a new run in the same folder
 //! starts fresh). Both files are replaced atomically (write to a temporary file, then rename),
 //! so a kill in the middle of a write leaves the previous checkpoint intact.
 
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
-use sol_networks::DepthNet;
+use sol_networks::{AdamState, DepthNet};
 use std::path::{Path, PathBuf};
 
 /// Learning steps between two periodic checkpoints: at most this many steps are redone after
@@ -62,11 +62,18 @@ impl CheckpointFiles {
         Ok((st.run_id == self.run_id && self.refiners.exists()).then_some(st))
     }
 
-    /// Writes `net`'s refiners and the state for `step`, each atomically, refiners first (a
-    /// state never names steps its refiners file does not hold).
-    pub fn save(&self, net: &DepthNet, step: u64, stopped: bool) -> Result<()> {
+    /// Writes `net`'s refiners with the learner's optimiser state (`optimizer`, when it
+    /// belongs to them) and the state for `step`, each atomically, refiners first (a state
+    /// never names steps its refiners file does not hold).
+    pub fn save(
+        &self,
+        net: &DepthNet,
+        optimizer: Option<&AdamState>,
+        step: u64,
+        stopped: bool,
+    ) -> Result<()> {
         let tmp = self.refiners.with_extension("safetensors.tmp");
-        net.save_refiners(&tmp, None)
+        net.save_refiners(&tmp, optimizer)
             .with_context(|| format!("checkpointing {}", tmp.display()))?;
         std::fs::rename(&tmp, &self.refiners).with_context(|| {
             format!("renaming {} to {}", tmp.display(), self.refiners.display())

@@ -9,7 +9,7 @@ use crate::error::{AdaptError, Result};
 use crate::loss::{median_scale, self_supervised_loss, LossParams, PairBatch, PixelGrid};
 use crate::sample::Sample;
 use candle_core::{DType, Device, Tensor, Var};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use sol_networks::{Adam, AdamParams, AdamState};
 use std::collections::VecDeque;
 use std::time::Instant;
 
@@ -135,7 +135,7 @@ pub struct Adapter {
     device: Device,
     buffer: VecDeque<Sample>,
     vars: Vec<Var>,
-    optimizer: AdamW,
+    optimizer: Adam,
     steps: u64,
     cursor: usize,
     width: usize,
@@ -221,10 +221,23 @@ impl Adapter {
     }
 
     /// Continues the step count (and so the learning-rate schedule) of an earlier learner
-    /// whose refiners were reloaded; the optimiser's moments start afresh.
+    /// whose refiners were reloaded; the optimiser's moments start afresh unless
+    /// [`Adapter::restore_optimizer`] gives them back.
     pub fn resumed_at(mut self, steps: u64) -> Self {
         self.steps = steps;
         self
+    }
+
+    /// A deep copy of the optimiser's state (moments, its step, learning rate): what a
+    /// checkpoint needs so that a restarted learner continues with the same momentum.
+    pub fn optimizer_state(&self) -> Result<AdamState> {
+        self.optimizer.state().map_err(AdaptError::from)
+    }
+
+    /// Continues with the optimiser state of an earlier learner (its checkpoint); refused,
+    /// with the optimiser unchanged, when it does not fit these variables.
+    pub fn restore_optimizer(&mut self, state: &AdamState) -> Result<()> {
+        self.optimizer.restore(state).map_err(AdaptError::from)
     }
 
     /// The variables the optimiser updates.
@@ -235,10 +248,7 @@ impl Adapter {
     /// Forgets the optimiser's moments (after the variables were set back to an earlier
     /// state); the step count and so the learning-rate schedule continue.
     pub fn reset_optimizer(&mut self) -> Result<()> {
-        let lr = self.optimizer.learning_rate();
-        self.optimizer = new_optimizer(&self.params, &self.vars)?;
-        self.optimizer.set_learning_rate(lr);
-        Ok(())
+        self.optimizer.reset().map_err(AdaptError::from)
     }
 
     /// The self-supervised loss of `net` on one pair, without a backward pass or an update
@@ -279,7 +289,7 @@ impl Adapter {
         let picks = self.pick_batch();
         let step = self.steps + 1;
         let lr = self.lr_at(step);
-        self.optimizer.set_learning_rate(lr);
+        self.optimizer.set_lr(lr);
         let out = self.train_on(net, &picks)?;
         self.steps = step;
         Ok(Some(StepReport {
@@ -377,9 +387,8 @@ impl Adapter {
         let total = scalar(&out.total)?;
         let t2 = Instant::now();
         if total.is_finite() {
-            self.optimizer
-                .backward_step(&out.total)
-                .map_err(terr("backward"))?;
+            let grads = out.total.backward().map_err(terr("backward"))?;
+            self.optimizer.step(&grads)?;
         }
         Ok(StepReport {
             step: 0,
@@ -404,18 +413,22 @@ fn scalar(t: &Tensor) -> Result<f64> {
         .map_err(terr("total"))
 }
 
-fn new_optimizer(params: &AdapterParams, vars: &[Var]) -> Result<AdamW> {
-    AdamW::new(
-        vars.to_vec(),
-        ParamsAdamW {
+/// Adam over `vars`, named by position (their order is the network's, fixed for a run).
+fn new_optimizer(params: &AdapterParams, vars: &[Var]) -> Result<Adam> {
+    let named = vars
+        .iter()
+        .enumerate()
+        .map(|(i, v)| (format!("var{i}"), v.clone()))
+        .collect();
+    Ok(Adam::new(
+        named,
+        AdamParams {
             lr: params.lr,
             beta1: params.beta1,
             beta2: params.beta2,
             eps: 1e-8,
-            weight_decay: 0.0,
         },
-    )
-    .map_err(terr("adam"))
+    )?)
 }
 
 fn ms(d: std::time::Duration) -> f64 {

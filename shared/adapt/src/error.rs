@@ -45,6 +45,16 @@ pub enum AdaptError {
         /// candle's error.
         source: candle_core::Error,
     },
+    /// The optimiser failed or refused a state (e.g. a checkpoint's moments that do not fit).
+    #[error("optimiser: {0}")]
+    Optimizer(#[source] Box<sol_networks::NetError>),
+}
+
+impl From<sol_networks::NetError> for AdaptError {
+    fn from(e: sol_networks::NetError) -> Self {
+        // Boxed: the network's error is large and this one travels on every Result.
+        Self::Optimizer(Box::new(e))
+    }
 }
 
 /// Shorthand for results of this crate.

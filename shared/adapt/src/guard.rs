@@ -31,6 +31,7 @@ use crate::adapter::{Adapter, TrainableDepth};
 use crate::error::{AdaptError, Result};
 use crate::sample::Sample;
 use candle_core::{Tensor, Var};
+use sol_networks::AdamState;
 use std::collections::VecDeque;
 
 /// Settings of the guard (see `sol_config::adapt::GuardConfig` for the defaults).
@@ -167,6 +168,9 @@ pub struct RegressionGuard {
     /// Scratch copy of the candidate while other states are scored.
     candidate: Vec<Var>,
     accepted_is_frozen: bool,
+    /// The optimiser state of the accepted refiners, taken when they were accepted (`None`
+    /// = fresh moments: the initial state, or after a roll-back).
+    accepted_optimizer: Option<AdamState>,
     counts: GuardCounts,
 }
 
@@ -237,6 +241,7 @@ impl RegressionGuard {
             accepted,
             frozen,
             accepted_is_frozen,
+            accepted_optimizer: None,
             counts: GuardCounts::default(),
         })
     }
@@ -327,6 +332,7 @@ impl RegressionGuard {
             GuardDecision::Accepted => {
                 assign(&self.accepted, &vars)?;
                 self.accepted_is_frozen = false;
+                self.accepted_optimizer = Some(adapter.optimizer_state()?);
                 self.held
                     .iter_mut()
                     .for_each(|h| h.accepted = Some(h.candidate));
@@ -334,6 +340,7 @@ impl RegressionGuard {
             GuardDecision::RolledBack => {
                 assign(&vars, &self.accepted)?;
                 adapter.reset_optimizer()?;
+                self.accepted_optimizer = None;
             }
             GuardDecision::RolledBackToFrozen => {
                 assign(&self.accepted, &self.frozen)?;
@@ -341,11 +348,18 @@ impl RegressionGuard {
                 self.accepted_is_frozen = true;
                 self.held.iter_mut().for_each(|h| h.accepted = h.frozen);
                 adapter.reset_optimizer()?;
+                self.accepted_optimizer = None;
             }
             GuardDecision::Waiting => {}
         }
         self.counts.add(report.decision);
         Ok(report)
+    }
+
+    /// The optimiser state that belongs to the accepted refiners (`None` = fresh moments), for
+    /// a checkpoint of the accepted state.
+    pub fn accepted_optimizer(&self) -> Option<&AdamState> {
+        self.accepted_optimizer.as_ref()
     }
 
     /// Runs `f` with the adapter's variables set to the accepted state (e.g. to snapshot what

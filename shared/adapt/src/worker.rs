@@ -14,6 +14,7 @@ use crate::sdd::PixelMatch;
 use candle_core::Device;
 use nalgebra::Isometry3;
 use sol_geometry::camera::PinholeCamera;
+use sol_networks::AdamState;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError, TrySendError};
 use std::sync::Arc;
@@ -25,6 +26,11 @@ pub trait SnapshotDepth: TrainableDepth {
     type Snapshot: Send + 'static;
     /// Copies the current refiner weights out.
     fn snapshot(&self) -> candle_core::Result<Self::Snapshot>;
+    /// The optimiser state checkpointed with the refiners this network was loaded from (a
+    /// restarted learner), handed over once to the learner's optimiser; `None` = fresh.
+    fn take_resumed_optimizer(&mut self) -> Option<AdamState> {
+        None
+    }
 }
 
 /// An owned keyframe pair (network resolution), as the service assembles it from its frame
@@ -73,6 +79,10 @@ pub enum AdaptEvent<S> {
         step: u64,
         /// The weights.
         snapshot: S,
+        /// The optimiser state these weights belong to, for a checkpoint (with the guard:
+        /// the state taken when they were accepted); `None` = fresh moments (nothing accepted
+        /// yet, or just rolled back), which is what a restart from them then starts with.
+        optimizer: Option<AdamState>,
     },
     /// Learning stopped (stop command); the last `Weights` are final: checkpoint them.
     Stopped {
@@ -220,9 +230,10 @@ fn learner<N, F, S>(
 {
     type Setup<N> = (N, Adapter, SampleBuilder, Option<RegressionGuard>);
     let setup = || -> Result<Setup<N>, String> {
-        let net = make_net()?;
+        let mut net = make_net()?;
+        let resumed = net.take_resumed_optimizer();
         let c = &params.camera;
-        let adapter = Adapter::new(
+        let mut adapter = Adapter::new(
             params.adapter,
             [c.fx, c.fy, c.cx, c.cy],
             c.width as usize,
@@ -232,6 +243,22 @@ fn learner<N, F, S>(
         )
         .map_err(|e| e.to_string())?
         .resumed_at(params.start_step);
+        if let Some(state) = resumed {
+            // A checkpoint whose moments do not fit is reported; learning goes on with fresh
+            // moments rather than not at all.
+            match adapter.restore_optimizer(&state) {
+                // At the level of the service's own "resuming" line: both say a restart.
+                Ok(()) => tracing::warn!(
+                    adam_step = state.step,
+                    "resuming: optimiser moments restored from the checkpoint"
+                ),
+                Err(e) => {
+                    let _ = events.send(AdaptEvent::Error(format!(
+                        "checkpointed optimiser state not restored: {e}"
+                    )));
+                }
+            }
+        }
         let builder = SampleBuilder::new(params.sample).map_err(|e| e.to_string())?;
         let guard = match params.guard.enabled {
             true => Some(
@@ -416,19 +443,44 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
     /// After a check: the accepted refiners (the training copy itself unless the candidate is
     /// still waiting to be judged, then the accepted values swapped in for the snapshot).
     fn send_guarded_weights(&mut self, decision: GuardDecision) {
-        let snap = match (decision, self.guard.as_deref_mut()) {
+        let (snap, optimizer) = match (decision, self.guard.as_deref_mut()) {
             (GuardDecision::Waiting, Some(g)) => {
                 let net = self.net;
-                g.with_accepted(self.adapter.vars(), || net.snapshot())
+                let snap = g
+                    .with_accepted(self.adapter.vars(), || net.snapshot())
                     .map_err(|e| e.to_string())
-                    .and_then(|r| r.map_err(|e| e.to_string()))
+                    .and_then(|r| r.map_err(|e| e.to_string()));
+                (snap, g.accepted_optimizer().cloned())
             }
-            _ => self.net.snapshot().map_err(|e| e.to_string()),
+            // Accepted or rolled back: the training copy is the accepted state and the
+            // optimiser's moments are its own (fresh after a roll-back).
+            _ => (
+                self.net.snapshot().map_err(|e| e.to_string()),
+                self.optimizer_state(),
+            ),
         };
+        self.send_snapshot(snap, optimizer);
+    }
+
+    /// The optimiser state for a checkpoint (a failure is reported; the weights still go).
+    fn optimizer_state(&self) -> Option<AdamState> {
+        match self.adapter.optimizer_state() {
+            Ok(s) => Some(s),
+            Err(e) => {
+                let _ = self
+                    .events
+                    .send(AdaptEvent::Error(format!("optimiser state: {e}")));
+                None
+            }
+        }
+    }
+
+    fn send_snapshot(&self, snap: Result<N::Snapshot, String>, optimizer: Option<AdamState>) {
         let ev = match snap {
             Ok(snapshot) => AdaptEvent::Weights {
                 step: self.adapter.steps(),
                 snapshot,
+                optimizer,
             },
             Err(e) => AdaptEvent::Error(format!("snapshot: {e}")),
         };
@@ -440,14 +492,9 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
         if self.guard.is_some() {
             return;
         }
-        let ev = match self.net.snapshot() {
-            Ok(snapshot) => AdaptEvent::Weights {
-                step: self.adapter.steps(),
-                snapshot,
-            },
-            Err(e) => AdaptEvent::Error(format!("snapshot: {e}")),
-        };
-        let _ = self.events.send(ev);
+        let snap = self.net.snapshot().map_err(|e| e.to_string());
+        let optimizer = self.optimizer_state();
+        self.send_snapshot(snap, optimizer);
     }
 }
 

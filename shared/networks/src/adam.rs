@@ -1,7 +1,8 @@
 //! Adam over the refiner variables (β1 = 0.9, β2 = 0.99 as in the paper), with a settable
-//! learning rate so the caller can run its own schedule.
+//! learning rate so the caller can run its own schedule: sol's one optimiser (the online
+//! learner in sol-adapt uses it too), whose whole state goes into refiner checkpoints.
 
-use crate::error::Result;
+use crate::error::{NetError, Result};
 use candle_core::{backprop::GradStore, Tensor, Var};
 
 /// Adam hyper-parameters.
@@ -106,11 +107,67 @@ impl Adam {
             .map(|((n, _), (m, v))| (n.as_str(), m, v))
     }
 
-    /// Restores moments and the step count (shapes are checked by the caller).
-    pub(crate) fn restore(&mut self, step: u64, lr: f64, m: Vec<Tensor>, v: Vec<Tensor>) {
-        self.step = step;
-        self.params.lr = lr;
-        self.m = m;
-        self.v = v;
+    /// A deep copy of the whole state (step, learning rate, moments), safe to send to another
+    /// thread and to checkpoint while this optimiser goes on.
+    pub fn state(&self) -> Result<AdamState> {
+        let moments = self
+            .moments()
+            .map(|(n, m, v)| Ok((n.to_string(), m.copy()?, v.copy()?)))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(AdamState {
+            step: self.step,
+            lr: self.params.lr,
+            moments,
+        })
     }
+
+    /// Continues from `state` (e.g. a checkpoint of an earlier instance): its step count
+    /// (bias correction), learning rate and moments. Refused, with this optimiser unchanged,
+    /// when the variables' names or shapes differ.
+    pub fn restore(&mut self, state: &AdamState) -> Result<()> {
+        if state.moments.len() != self.vars.len() {
+            return Err(NetError::OptimizerMismatch(format!(
+                "{} moment pairs for {} variables",
+                state.moments.len(),
+                self.vars.len()
+            )));
+        }
+        for ((name, var), (n, m, v)) in self.vars.iter().zip(&state.moments) {
+            if name != n || m.dims() != var.dims() || v.dims() != var.dims() {
+                return Err(NetError::OptimizerMismatch(format!(
+                    "moments of `{n}` {:?} for variable `{name}` {:?}",
+                    m.dims(),
+                    var.dims()
+                )));
+            }
+        }
+        self.step = state.step;
+        self.params.lr = state.lr;
+        self.m = state.moments.iter().map(|(_, m, _)| m.clone()).collect();
+        self.v = state.moments.iter().map(|(_, _, v)| v.clone()).collect();
+        Ok(())
+    }
+
+    /// Forgets the moments and the step count (after the variables were set back to an
+    /// earlier state); the learning rate stays.
+    pub fn reset(&mut self) -> Result<()> {
+        for (i, (_, var)) in self.vars.iter().enumerate() {
+            self.m[i] = var.zeros_like()?;
+            self.v[i] = var.zeros_like()?;
+        }
+        self.step = 0;
+        Ok(())
+    }
+}
+
+/// Everything an [`Adam`] needs to continue exactly where it was: written into refiner
+/// checkpoints beside the refiners, so a restarted learner keeps its momentum.
+#[derive(Debug, Clone)]
+pub struct AdamState {
+    /// Updates taken (the bias correction's step).
+    pub step: u64,
+    /// Learning rate of the last update.
+    pub lr: f64,
+    /// `(variable name, first moment, second moment)` in the optimiser's order.
+    pub moments: Vec<(String, Tensor, Tensor)>,
 }

@@ -3,7 +3,7 @@
 //! Loading refuses a checkpoint written for another base model, rank, α, gain or layer set (a
 //! file without a gain entry was written before the gain existed, i.e. with gain 1).
 
-use crate::adam::Adam;
+use crate::adam::AdamState;
 use crate::error::{NetError, Result};
 use crate::fastdepth::DepthNet;
 use candle_core::{Device, Tensor};
@@ -103,8 +103,8 @@ impl DepthNet {
         Ok(())
     }
 
-    /// Writes the refiners (and `adam`'s moments, step and lr if given) to `path`.
-    pub fn save_refiners(&self, path: &Path, adam: Option<&Adam>) -> Result<()> {
+    /// Writes the refiners (and the optimiser's moments, step and lr if given) to `path`.
+    pub fn save_refiners(&self, path: &Path, adam: Option<&AdamState>) -> Result<()> {
         let state = self.refiner_state()?;
         let mut named: Vec<(String, Tensor)> = state
             .tensors
@@ -125,18 +125,23 @@ impl DepthNet {
         );
         meta.insert("model".to_string(), self.model_dir().display().to_string());
         if let Some(a) = adam {
-            for (n, m, v) in a.moments() {
+            let names: Vec<&str> = a.moments.iter().map(|(n, _, _)| n.as_str()).collect();
+            for (n, m, v) in &a.moments {
                 named.push((format!("adam_m/{n}"), m.clone()));
                 named.push((format!("adam_v/{n}"), v.clone()));
             }
-            meta.insert("adam_step".to_string(), a.step_count().to_string());
-            meta.insert("adam_lr".to_string(), format!("{:?}", a.lr()));
+            meta.insert("adam_step".to_string(), a.step.to_string());
+            meta.insert("adam_lr".to_string(), format!("{:?}", a.lr));
+            // Names may be anything the optimiser chose; the order is the optimiser's.
+            meta.insert("adam_vars".to_string(), names.join("\n"));
         }
         write_safetensors(path, &named, meta)
     }
 
-    /// Loads refiners (and, if `adam` is given and the file has them, its moments) from `path`.
-    pub fn load_refiners(&self, path: &Path, adam: Option<&mut Adam>) -> Result<()> {
+    /// Loads refiners from `path` into the network and returns the optimiser state saved
+    /// with them (`None` when the file holds none). The state is checked against an
+    /// optimiser by [`crate::Adam::restore`].
+    pub fn load_refiners(&self, path: &Path) -> Result<Option<AdamState>> {
         let bytes = std::fs::read(path).map_err(|source| NetError::Read {
             path: path.to_path_buf(),
             source,
@@ -202,29 +207,31 @@ impl DepthNet {
                 })?,
         };
         self.check_compatible(&state, path)?;
-        if let (Some(adam), Ok(step)) = (adam, get("adam_step")) {
-            let mut m = Vec::new();
-            let mut v = Vec::new();
-            for (n, var) in adam.vars() {
-                let (tm, tv) = (read(&format!("adam_m/{n}"))?, read(&format!("adam_v/{n}"))?);
-                if tm.dims() != var.dims() || tv.dims() != var.dims() {
-                    return Err(NetError::CheckpointMismatch {
-                        path: path.to_path_buf(),
-                        reason: format!("Adam moment {n} has the wrong shape"),
-                    });
-                }
-                m.push(tm);
-                v.push(tv);
+        let adam = match (get("adam_step"), meta.get("adam_vars")) {
+            (Ok(step), Some(vars)) => {
+                let moments = vars
+                    .split('\n')
+                    .filter(|n| !n.is_empty())
+                    .map(|n| {
+                        let m = read(&format!("adam_m/{n}"))?;
+                        let v = read(&format!("adam_v/{n}"))?;
+                        Ok((n.to_string(), m, v))
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                Some(AdamState {
+                    step: step
+                        .parse()
+                        .map_err(|e: std::num::ParseIntError| fmt(e.to_string()))?,
+                    lr: get("adam_lr")?
+                        .parse()
+                        .map_err(|e: std::num::ParseFloatError| fmt(e.to_string()))?,
+                    moments,
+                })
             }
-            let step = step
-                .parse()
-                .map_err(|e: std::num::ParseIntError| fmt(e.to_string()))?;
-            let lr = get("adam_lr")?
-                .parse()
-                .map_err(|e: std::num::ParseFloatError| fmt(e.to_string()))?;
-            adam.restore(step, lr, m, v);
-        }
-        self.set_refiner_state(&state)
+            _ => None,
+        };
+        self.set_refiner_state(&state)?;
+        Ok(adam)
     }
 }
 

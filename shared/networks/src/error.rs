@@ -63,6 +63,9 @@ pub enum NetError {
         /// What did not match.
         message: String,
     },
+    /// Optimiser state that does not fit the optimiser's variables (names or shapes).
+    #[error("optimiser state does not match its variables: {0}")]
+    OptimizerMismatch(String),
     /// A refiner checkpoint belongs to another base model, rank or layout.
     #[error("refiner checkpoint {path} does not fit this network: {reason}")]
     CheckpointMismatch {

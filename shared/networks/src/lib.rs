@@ -54,7 +54,7 @@
 //! let grads = net.install(|| loss.backward())?;          // run backward in the net's pool
 //! adam.step(&grads)?;
 //! adam.set_lr(1e-5);
-//! net.save_refiners(std::path::Path::new("refiners.safetensors"), Some(&adam))?;
+//! net.save_refiners(std::path::Path::new("refiners.safetensors"), Some(&adam.state()?))?;
 //! let state = net.refiner_state()?;                        // swap between two inferences:
 //! net.set_refiner_state(&state)?;
 //! let mut seg = Segmenter::load(models, &cfg.segmenter, 1)?;
@@ -82,7 +82,7 @@ pub mod refiner;
 pub mod segmenter;
 pub mod weights;
 
-pub use adam::{Adam, AdamParams};
+pub use adam::{Adam, AdamParams, AdamState};
 pub use checkpoint::RefinerState;
 pub use error::{NetError, Result};
 pub use fastdepth::{DepthMap, DepthNet};

@@ -37,11 +37,13 @@ fn checkpoint_round_trips_refiners_and_adam_exactly() {
     adam.step(&grads).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("refiners.safetensors");
-    a.save_refiners(&path, Some(&adam)).unwrap();
+    a.save_refiners(&path, Some(&adam.state().unwrap()))
+        .unwrap();
 
     let b = net(8, 2);
     let mut adam_b = Adam::new(b.named_refiner_vars(), AdamParams::default()).unwrap();
-    b.load_refiners(&path, Some(&mut adam_b)).unwrap();
+    let saved = b.load_refiners(&path).unwrap().expect("moments saved");
+    adam_b.restore(&saved).unwrap();
     for ((na, va), (nb, vb)) in a
         .named_refiner_vars()
         .iter()
@@ -81,16 +83,21 @@ fn checkpoint_round_trips_refiners_and_adam_exactly() {
         .to_vec1()
         .unwrap();
     assert!(ya.iter().zip(&yb).all(|(p, q)| p.to_bits() == q.to_bits()));
+    // Moments of another refiner layout are refused and leave the optimiser as it was.
+    let c = net(4, 3);
+    let mut adam_c = Adam::new(c.named_refiner_vars(), AdamParams::default()).unwrap();
+    let err = adam_c.restore(&saved).err().unwrap().to_string();
+    assert!(err.contains("does not match"), "{err}");
+    assert_eq!(adam_c.step_count(), 0);
+    // A checkpoint written without an optimiser holds none.
+    a.save_refiners(&path, None).unwrap();
+    assert!(net(8, 4).load_refiners(&path).unwrap().is_none());
 
-    let err = net(4, 1)
-        .load_refiners(&path, None)
-        .err()
-        .unwrap()
-        .to_string();
+    let err = net(4, 1).load_refiners(&path).err().unwrap().to_string();
     assert!(err.contains("rank"), "{err}");
     // Stored scale-and-shift values mean something else under another gain.
     let err = net_with_gain(8, 1, 4.0)
-        .load_refiners(&path, None)
+        .load_refiners(&path)
         .err()
         .unwrap()
         .to_string();

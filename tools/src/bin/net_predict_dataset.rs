@@ -84,7 +84,7 @@ fn predict(a: &Args, models: &std::path::Path, dir: &std::path::Path) -> Result<
                 scale_shift_gain: r.scale_shift_gain,
             };
             let net = DepthNet::load_dir(&models.join(&a.model), Some(init), a.threads)?;
-            net.load_refiners(path, None)
+            net.load_refiners(path)
                 .with_context(|| format!("loading {}", path.display()))?;
             net
         }

@@ -62,7 +62,7 @@ fn learner_thread_reports_steps_weights_and_stops() {
                 steps += 1;
                 assert_eq!(report.step, steps);
             }
-            AdaptEvent::Weights { step, snapshot } => last_weights = Some((step, snapshot)),
+            AdaptEvent::Weights { step, snapshot, .. } => last_weights = Some((step, snapshot)),
             AdaptEvent::Error(_) => errors += 1,
             AdaptEvent::Stopped { .. } => panic!("not stopped yet"),
             AdaptEvent::JobDone { .. } => {}
@@ -75,7 +75,7 @@ fn learner_thread_reports_steps_weights_and_stops() {
     let (step, c) = rest
         .into_iter()
         .filter_map(|e| match e {
-            AdaptEvent::Weights { step, snapshot } => Some((step, snapshot)),
+            AdaptEvent::Weights { step, snapshot, .. } => Some((step, snapshot)),
             _ => None,
         })
         .next_back()
@@ -195,15 +195,34 @@ fn guarded_learner_publishes_only_checked_states() {
     events.extend(w.shutdown());
     let mut checks = Vec::new();
     let mut weights = Vec::new();
+    let mut moments = Vec::new();
     for ev in &events {
         match ev {
             AdaptEvent::Step { report, guard, .. } => {
                 assert_eq!(guard.is_some(), report.step % 2 == 0, "check every 2 steps");
                 checks.extend(*guard);
             }
-            AdaptEvent::Weights { step, snapshot } => weights.push((*step, snapshot.clone())),
+            AdaptEvent::Weights {
+                step,
+                snapshot,
+                optimizer,
+            } => {
+                weights.push((*step, snapshot.clone()));
+                moments.push(optimizer.is_some());
+            }
             _ => {}
         }
+    }
+    // The optimiser state for a checkpoint comes with an accepted state and with the waiting
+    // snapshot of one; fresh moments (none) before the first acceptance and after roll-backs.
+    let mut accepted_yet = false;
+    for (c, has) in checks.iter().zip(&moments) {
+        match c.decision {
+            GuardDecision::Accepted => accepted_yet = true,
+            GuardDecision::Waiting => {}
+            _ => accepted_yet = false,
+        }
+        assert_eq!(*has, accepted_yet, "{c:?}");
     }
     // Jobs 1, 3, 5, ... train (the batch of 2 is there from job 3); 2, 4, ... are held out.
     assert!(!checks.is_empty());
