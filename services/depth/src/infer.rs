@@ -6,6 +6,7 @@
 
 use crate::adapt::{AdaptHalf, KeyframeOutcome, Waiting};
 use crate::resume::CheckpointFiles;
+use crate::schedule::{DemandScheduler, Next};
 use anyhow::{Context, Result};
 use sol_config::run::RunMode;
 use sol_datasets::{open_dataset, FrameSource, OpenOptions};
@@ -32,6 +33,26 @@ struct Cached {
     pixels: Vec<u8>,
 }
 
+/// A requested frame copied out of shared memory (slots are reused).
+struct Requested {
+    header: FrameHeader,
+    pixels: Vec<u8>,
+}
+
+/// Realtime: the SLAM's requests and what to infer next (see [`crate::schedule`]).
+struct Demand {
+    requests: Subscriber<FrameHeader, u8>,
+    waiting: VecDeque<Requested>,
+    free: Vec<Requested>,
+    seqs: Vec<u64>,
+    scheduler: DemandScheduler,
+}
+
+/// Requests kept waiting at most (the oldest is dropped beyond).
+const WAITING_REQUESTS: usize = 8;
+/// How long an idle realtime step waits for a request before it looks at the newest frame.
+const REQUEST_WAIT: Duration = Duration::from_millis(15);
+
 /// Ports, networks and reusable buffers of the depth service.
 pub struct DepthService {
     net: DepthNet,
@@ -57,6 +78,7 @@ pub struct DepthService {
     small_instances: Vec<u8>,
     processed: u64,
     last_seq: Option<u64>,
+    demand: Option<Demand>,
 }
 
 const CACHE_FRAMES: usize = 32;
@@ -117,7 +139,26 @@ impl DepthService {
         } else {
             None
         };
+        let demand = if cfg.run.mode == RunMode::Realtime {
+            // --save-depth: every frame the service can take (evaluation), off the SLAM's path:
+            // requests still come first.
+            let spare = if cfg.run.save_depth {
+                1
+            } else {
+                u64::from(cfg.depth.spare_every_frames)
+            };
+            Some(Demand {
+                requests: node.subscriber(topics::DEPTH_REQUESTS, &TopicOptions::requests(cfg))?,
+                waiting: VecDeque::with_capacity(WAITING_REQUESTS),
+                free: Vec::new(),
+                seqs: Vec::with_capacity(WAITING_REQUESTS),
+                scheduler: DemandScheduler::new(spare),
+            })
+        } else {
+            None
+        };
         Ok(Self {
+            demand,
             frames: node.subscriber(topics::FRAMES, &opts)?,
             keyframes: node.subscriber(topics::KEYFRAMES, &opts)?,
             depth_pub: node.publisher(topics::DEPTH, &opts.with_max_slice_len(640 * 480))?,
@@ -156,6 +197,9 @@ impl DepthService {
                 self.loss_pub.send(r)?;
             }
         }
+        if self.demand.is_some() {
+            return self.step_on_demand(ctx);
+        }
         let Some(mut frame) = self.frames.recv_timeout(Duration::from_millis(100))? else {
             return Ok(());
         };
@@ -176,15 +220,11 @@ impl DepthService {
                 return Ok(());
             }
         }
-        let layout = match h.format {
-            PixelFormat::Rgb8 => PixelLayout::Rgb8,
-            PixelFormat::Gray8 => PixelLayout::Gray8,
-        };
         let img = ImageRef {
             width: h.width as usize,
             height: h.height as usize,
             stride: h.stride as usize,
-            layout,
+            layout: layout_of(h.format),
             data: frame.payload(),
         };
         self.process(ctx, &h, &img)?;
@@ -196,6 +236,92 @@ impl DepthService {
         ctx.set_last_seq(h.seq);
         self.last_seq = Some(h.seq);
         Ok(())
+    }
+
+    /// Realtime: a requested frame first, else the newest frame when spare time allows it.
+    fn step_on_demand(&mut self, ctx: &mut ServiceContext) -> Result<()> {
+        let Some(d) = &mut self.demand else {
+            return Ok(());
+        };
+        take_requests(ctx, d, true)?;
+        if d.waiting.is_empty() {
+            take_requests(ctx, d, false)?;
+        }
+        d.seqs.clear();
+        d.seqs.extend(d.waiting.iter().map(|r| r.header.seq));
+        // The newest camera frame is looked at only when no request waits.
+        let frame = if d.waiting.is_empty() {
+            let mut newest = self.frames.try_recv()?;
+            while let Some(newer) = self.frames.try_recv()? {
+                ctx.stats.add("frames_skipped", 1);
+                newest = Some(newer);
+            }
+            newest
+        } else {
+            None
+        };
+        let next = d
+            .scheduler
+            .next(&d.seqs, frame.as_ref().map(|f| f.header().seq));
+        match next {
+            Next::Drop(i) => {
+                if let Some(r) = d.waiting.remove(i) {
+                    d.free.push(r);
+                }
+                ctx.stats.add("depth_requests_already_inferred", 1);
+            }
+            Next::Serve(i) => {
+                let Some(r) = d.waiting.remove(i) else {
+                    return Ok(());
+                };
+                let img = ImageRef {
+                    width: r.header.width as usize,
+                    height: r.header.height as usize,
+                    stride: r.header.stride as usize,
+                    layout: layout_of(r.header.format),
+                    data: &r.pixels,
+                };
+                self.process(ctx, &r.header, &img)?;
+                self.cache_frame(&r.header, &img);
+                ctx.stats.add("depth_requests_served", 1);
+                self.after_inference(ctx, r.header.seq);
+                if let Some(d) = &mut self.demand {
+                    d.free.push(r);
+                }
+            }
+            Next::Spare => {
+                let Some(frame) = frame else {
+                    return Ok(());
+                };
+                let h = *frame.header();
+                let img = ImageRef {
+                    width: h.width as usize,
+                    height: h.height as usize,
+                    stride: h.stride as usize,
+                    layout: layout_of(h.format),
+                    data: frame.payload(),
+                };
+                self.process(ctx, &h, &img)?;
+                self.cache_frame(&h, &img);
+                drop(frame);
+                ctx.stats.add("frames_spare_inferred", 1);
+                self.after_inference(ctx, h.seq);
+            }
+            Next::Idle => {
+                if frame.is_some() {
+                    ctx.stats.add("frames_not_inferred", 1);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn after_inference(&mut self, ctx: &mut ServiceContext, seq: u64) {
+        if let Some(d) = &mut self.demand {
+            d.scheduler.done(seq);
+        }
+        ctx.set_last_seq(seq);
+        self.last_seq = Some(seq);
     }
 
     fn process(
@@ -346,6 +472,15 @@ impl DepthService {
     fn handle_keyframes(&mut self, ctx: &mut ServiceContext) -> Result<()> {
         while let Some(kf) = self.keyframes.try_recv()? {
             let h = *kf.header();
+            if let Some(d) = &self.demand {
+                // Depth on demand: the SLAM makes keyframes only from frames inferred here.
+                let counter = if d.scheduler.inferred(h.keyframe_seq) {
+                    "keyframes_depth_inferred"
+                } else {
+                    "keyframes_depth_missing"
+                };
+                ctx.stats.add(counter, 1);
+            }
             // Labels first: the learner's sample needs the keyframe's classes (SDD) and both
             // frames' instances (DCE); the neighbour is an earlier keyframe, normally
             // labelled already.
@@ -436,6 +571,45 @@ fn count_outcome(ctx: &mut ServiceContext, outcome: KeyframeOutcome) {
     }
     if outcome != KeyframeOutcome::Submitted {
         ctx.stats.add("keyframes_not_learned", 1);
+    }
+}
+
+/// Copies the waiting requests into `d.waiting` (`poll`: without waiting; otherwise waits up
+/// to [`REQUEST_WAIT`] for the first).
+fn take_requests(ctx: &mut ServiceContext, d: &mut Demand, poll: bool) -> Result<()> {
+    let mut got = false;
+    loop {
+        let r = if poll || got {
+            d.requests.try_recv()?
+        } else {
+            d.requests.recv_timeout(REQUEST_WAIT)?
+        };
+        let Some(r) = r else {
+            return Ok(());
+        };
+        got = true;
+        ctx.stats.add("depth_requests_received", 1);
+        let mut slot = if d.waiting.len() == WAITING_REQUESTS {
+            ctx.stats.add("depth_requests_dropped", 1);
+            d.waiting.pop_front()
+        } else {
+            d.free.pop()
+        }
+        .unwrap_or(Requested {
+            header: FrameHeader::default(),
+            pixels: Vec::new(),
+        });
+        slot.header = *r.header();
+        slot.pixels.clear();
+        slot.pixels.extend_from_slice(r.payload());
+        d.waiting.push_back(slot);
+    }
+}
+
+fn layout_of(f: PixelFormat) -> PixelLayout {
+    match f {
+        PixelFormat::Rgb8 => PixelLayout::Rgb8,
+        PixelFormat::Gray8 => PixelLayout::Gray8,
     }
 }
 

@@ -3,12 +3,13 @@
 //! Subscribes to camera frames, publishes a depth map (metres, image resolution) per processed
 //! frame, segmentation labels for the frames the adaptation needs, and — with `--save-depth` —
 //! writes `<out>/depth/<timestamp>.png` (metres × 5000) for `sol eval depth`. In realtime mode
-//! it always takes the newest frame (skipping older ones under load); in lockstep mode it
-//! processes every frame and acknowledges it.
+//! it serves the frames the SLAM requests first and infers the newest other frame only with
+//! spare time ([`schedule`]); in lockstep mode it processes every frame and acknowledges it.
 
 mod adapt;
 mod infer;
 mod resume;
+mod schedule;
 
 use anyhow::Result;
 use clap::Parser;

@@ -12,12 +12,16 @@
 //!   for new keyframes). Lockstep mode waits (up to `slam.lockstep_depth_timeout_ms`; in a
 //!   learner-paced run at least 30 s longer than the depth service waits for learning) for the
 //!   exact frame's depth, then acknowledges the frame.
+//! - Depth on demand (realtime, predicted depth, `slam.depth_on_demand`): the service asks the
+//!   depth service for the frames it needs — keyframe candidates, which wait for their own
+//!   depth map while tracking goes on, and a frame to start a map from ([`demand`]).
 //! - Resume after restart: the trajectory written so far is kept, and the map saved every
 //!   `slam.map_save_every_keyframes` keyframes ([`map_file`]) is reloaded; the next frames
 //!   relocalise against it, so the trajectory continues in the same world frame. Without a
 //!   usable map the new map starts from the next frame with depth, placed at the last written
 //!   pose (a possible jump is recorded in the log and the stats).
 
+mod demand;
 mod map_file;
 mod params;
 mod timing;
@@ -35,13 +39,9 @@ use sol_messages::{
     PoseMsg, ServiceKind, TrackingState as MsgState,
 };
 use sol_slam::features::{rgb_to_gray, GrayImageView};
-use sol_slam::{DepthView, KeyframeEvent, TrackCounters, TrackResult, Tracker, TrackingState};
-use std::collections::VecDeque;
+use sol_slam::{KeyframeEvent, TrackCounters, TrackResult, Tracker, TrackingState};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-
-/// Depth maps kept for late frames.
-const DEPTH_RING: usize = 8;
 
 #[derive(Parser, Debug)]
 #[command(name = "sol-slam-service")]
@@ -59,63 +59,6 @@ fn main() -> ExitCode {
             tracing::error!("slam: {e:#}");
             ExitCode::FAILURE
         }
-    }
-}
-
-/// A depth map copied out of shared memory.
-struct DepthMap {
-    seq: u64,
-    width: usize,
-    height: usize,
-    data: Vec<f32>,
-}
-
-/// Depth maps received so far (newest last).
-#[derive(Default)]
-struct DepthRing {
-    maps: VecDeque<DepthMap>,
-}
-
-impl DepthRing {
-    fn drain(&mut self, sub: &mut Subscriber<DepthHeader, f32>) -> anyhow::Result<()> {
-        while let Some(d) = sub.try_recv()? {
-            self.push(d.header(), d.payload());
-        }
-        Ok(())
-    }
-
-    fn push(&mut self, h: &DepthHeader, payload: &[f32]) {
-        let mut m = if self.maps.len() >= DEPTH_RING {
-            self.maps.pop_front().unwrap_or_else(empty_map)
-        } else {
-            empty_map()
-        };
-        m.seq = h.frame_seq;
-        m.width = h.width as usize;
-        m.height = h.height as usize;
-        m.data.clear();
-        m.data.extend_from_slice(payload);
-        self.maps.push_back(m);
-    }
-
-    /// The exact frame's map, or the newest one at most `max_age` frames older.
-    fn for_frame(&self, seq: u64, max_age: u64) -> Option<&DepthMap> {
-        if let Some(m) = self.maps.iter().find(|m| m.seq == seq) {
-            return Some(m);
-        }
-        self.maps
-            .iter()
-            .filter(|m| m.seq <= seq && seq - m.seq <= max_age)
-            .max_by_key(|m| m.seq)
-    }
-}
-
-fn empty_map() -> DepthMap {
-    DepthMap {
-        seq: 0,
-        width: 0,
-        height: 0,
-        data: Vec::new(),
     }
 }
 
@@ -273,7 +216,14 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut map_saver = map_file::MapSaver::start(&out, cfg.slam.map_save_every_keyframes)?;
     let mut writer = trajectory::TrajectoryWriter::open(&out, kitti)?;
-    let mut ring = DepthRing::default();
+    let mut ring = demand::DepthRing::default();
+    let on_demand = !lockstep && !cfg.camera.publish_depth && cfg.slam.depth_on_demand;
+    let mut demand = if on_demand {
+        tracker.set_defer_keyframes(true);
+        Some(demand::DepthDemand::new(&ctx)?)
+    } else {
+        None
+    };
     let mut gray = vec![0u8; w * h];
     let mut mask: Vec<u8> = Vec::new();
     let max_age = cfg.slam.max_depth_age_frames;
@@ -335,9 +285,26 @@ fn run(args: Args) -> anyhow::Result<()> {
                 }
             }
         }
-        let depth = ring
-            .for_frame(hdr.seq, if lockstep { 0 } else { max_age })
-            .filter(|m| m.width > 0 && m.height > 0 && m.data.len() == m.width * m.height);
+        // A keyframe waiting for its depth is made before this frame is tracked against it.
+        let deferred_event = match demand.as_mut() {
+            Some(d) => d.before_track(&mut ctx, &mut tracker, &ring, hdr.seq)?,
+            None => None,
+        };
+        if let Some(ev) = &deferred_event {
+            publish_keyframe(&ports.keyframes, ev)?;
+            ctx.stats.add("keyframes", 1);
+            if let Some(saver) = map_saver.as_mut() {
+                saver.on_keyframe(&tracker, &mut ctx.stats)?;
+            }
+        }
+        let age = if lockstep { 0 } else { max_age };
+        let depth = match demand.as_ref() {
+            Some(d) => d.depth_for(&ring, &tracker, hdr.seq, age),
+            None => ring.for_frame(hdr.seq, age),
+        }
+        .filter(|m| m.view().is_some());
+        let depth_exact = depth.is_some_and(|m| m.seq == hdr.seq);
+        tracker.set_depth_exact(depth_exact);
         if lockstep && depth.is_none() {
             // Keyframes made from this frame get no depth points; visible in report.json.
             ctx.stats.add("frames_without_depth", 1);
@@ -346,10 +313,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 "no depth within slam.lockstep_depth_timeout_ms"
             );
         }
-        let depth_view = match depth {
-            Some(m) => Some(DepthView::new(&m.data, m.width, m.height)?),
-            None => None,
-        };
+        let depth_view = depth.and_then(demand::DepthMap::view);
         // Masks: only the exact frame's dynamic mask at the image size.
         let mut use_mask = false;
         if cfg.slam.use_masks {
@@ -386,6 +350,16 @@ fn run(args: Args) -> anyhow::Result<()> {
             use_mask.then_some(mask.as_slice()),
         )?;
         let tracking_ns = track_start.elapsed().as_nanos() as u64;
+        if let Some(d) = demand.as_mut() {
+            d.after_track(
+                &mut ctx,
+                &tracker,
+                &ring,
+                &hdr,
+                frame.payload(),
+                r.keyframe_deferred,
+            )?;
+        }
         drop(frame);
         ctx.stats.add("frames_tracked", 1);
         if r.pose.is_none() {
@@ -409,6 +383,12 @@ fn run(args: Args) -> anyhow::Result<()> {
         if let Some(ev) = &r.keyframe_event {
             publish_keyframe(&ports.keyframes, ev)?;
             ctx.stats.add("keyframes", 1);
+            let with = if depth_exact {
+                "keyframes_with_depth"
+            } else {
+                "keyframes_without_depth"
+            };
+            ctx.stats.add(with, 1);
             if let Some(saver) = map_saver.as_mut() {
                 saver.on_keyframe(&tracker, &mut ctx.stats)?;
             }

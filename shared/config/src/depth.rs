@@ -23,6 +23,12 @@ pub struct DepthConfig {
     pub labels_on_keyframes: bool,
     /// Also publish labels for every k-th processed frame (0 = never).
     pub labels_every: u32,
+    /// Realtime mode: frames the SLAM requests (`slam/depth_requests`: keyframe candidates,
+    /// initialisation) are always served first; a frame nobody asked for is inferred only
+    /// when no request waits and at least this many frames came since the last inferred one
+    /// (0 = requested frames only). With `--save-depth` every frame the service can take is
+    /// inferred (evaluation), whatever this says. Lockstep infers every frame.
+    pub spare_every_frames: u32,
 }
 
 impl Default for DepthConfig {
@@ -35,6 +41,7 @@ impl Default for DepthConfig {
             segmenter: SegmenterConfig::default(),
             labels_on_keyframes: true,
             labels_every: 0,
+            spare_every_frames: 6,
         }
     }
 }

@@ -37,6 +37,17 @@ pub struct SlamConfig {
     /// against it and continues in the same world frame instead of starting a new map.
     /// 0 = never.
     pub map_save_every_keyframes: u32,
+    /// Realtime mode with predicted depth: the SLAM asks the depth service for the frames it
+    /// needs (`slam/depth_requests`, the frame's pixels attached) — a keyframe candidate, and
+    /// a frame while it has no map and no depth — and makes a keyframe only from a frame with
+    /// its own depth map: the keyframe waits (tracking goes on) until that map arrives.
+    /// false = keyframes use the newest depth at most `max_depth_age_frames` old, as in
+    /// lockstep-less runs before. Ignored in lockstep (every frame has its own depth) and with
+    /// the camera's dataset depth.
+    pub depth_on_demand: bool,
+    /// How many frames a keyframe candidate waits for its depth before it is given up (the
+    /// tracker then decides again on a later frame, which asks again).
+    pub keyframe_depth_wait_frames: u64,
 }
 
 impl Default for SlamConfig {
@@ -51,6 +62,8 @@ impl Default for SlamConfig {
             use_masks: true,
             sdd_neighbour_min_parallax_deg: 0.0,
             map_save_every_keyframes: 5,
+            depth_on_demand: true,
+            keyframe_depth_wait_frames: 30,
         }
     }
 }
@@ -88,6 +101,14 @@ impl SlamConfig {
             return Err(crate::invalid(
                 origin,
                 "slam.lockstep_depth_timeout_ms",
+                0,
+                "must be positive",
+            ));
+        }
+        if self.keyframe_depth_wait_frames == 0 {
+            return Err(crate::invalid(
+                origin,
+                "slam.keyframe_depth_wait_frames",
                 0,
                 "must be positive",
             ));

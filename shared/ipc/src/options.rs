@@ -97,6 +97,16 @@ impl TopicOptions {
         }
     }
 
+    /// Options of the depth-request topic (`topics::DEPTH_REQUESTS`): a never-blocking queue
+    /// of 4 frames (a request is never overwritten by the next frame, unlike [`DeliveryMode::Latest`];
+    /// the SLAM asks for a few frames per second at most).
+    pub fn requests(cfg: &SolConfig) -> Self {
+        Self {
+            mode: DeliveryMode::Queue { buffer: 4 },
+            ..Self::from_config(cfg)
+        }
+    }
+
     /// Options of the control / heartbeat / ack topics: a never-blocking queue of 64, up to 16
     /// publishers and subscribers.
     pub fn control() -> Self {

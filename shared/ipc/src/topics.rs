@@ -17,6 +17,10 @@ pub const LABELS: &str = "depth/labels";
 pub const POSE: &str = "slam/pose";
 /// Keyframe bundles for adaptation: `KeyframeHeader` + `[FeatureMatch]`.
 pub const KEYFRAMES: &str = "slam/keyframes";
+/// Depth wanted for a frame, SLAM → depth service (realtime, `slam.depth_on_demand`): the
+/// frame itself, `FrameHeader` + `[u8]`, so the request never depends on the depth service
+/// having seen the frame. Opened with `TopicOptions::requests(&cfg)`.
+pub const DEPTH_REQUESTS: &str = "slam/depth_requests";
 /// Adaptation losses: `LossReport`.
 pub const LOSS: &str = "adapt/loss";
 /// Heartbeats of every service: `Heartbeat`.

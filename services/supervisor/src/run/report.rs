@@ -166,6 +166,10 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
         "services": services,
         "latency_us": latency,
         "learning": learning,
+        "depth_demand": demand_summary(
+            services.get("slam").and_then(|c| c.get("counters")),
+            services.get("depth").and_then(|c| c.get("counters")),
+        ),
         "ipc_cleanup": { "dead_nodes_cleaned": s.cleanup.0, "files_removed": s.cleanup.1 },
     })
 }
@@ -254,6 +258,57 @@ fn gate_summary(depth_counters: Option<&Value>) -> Value {
     })
 }
 
+/// Depth on demand (realtime): the SLAM's requests and keyframes, and how the depth service
+/// served them.
+/// - `requests_sent`: keyframe candidates + map starts the SLAM asked depth for;
+/// - `requests_served`: inferred for a request; `requests_already_inferred`: the frame had
+///   been inferred as a spare frame; `requests_dropped`: overflowed the depth service's queue;
+/// - `keyframe_requests_late`: the depth came after the candidate had given up waiting;
+///   `keyframe_requests_expired`: candidates given up (the tracker decided again later);
+/// - `keyframes_with_depth` / `keyframes_without_depth`: keyframes made from their own frame's
+///   depth map or not; `keyframe_mean_wait_frames`: frames a deferred keyframe waited;
+/// - `keyframes_depth_inferred` / `keyframes_depth_missing`: keyframe events whose frame the
+///   depth service had inferred (its depth, hence learnable) or not, counted by the depth service;
+/// - `frames_inferred`: depth maps published, of which `frames_spare_inferred` unrequested.
+fn demand_summary(slam: Option<&Value>, depth: Option<&Value>) -> Value {
+    let get = |c: Option<&Value>, k: &str| {
+        c.and_then(|c| c.get(k))
+            .and_then(Value::as_u64)
+            .unwrap_or(0)
+    };
+    let (kf_req, init_req) = (
+        get(slam, "depth_requests_keyframe"),
+        get(slam, "depth_requests_init"),
+    );
+    let with = get(slam, "keyframes_with_depth");
+    let waited = get(slam, "keyframe_depth_waited_frames");
+    let completed =
+        get(slam, "keyframes_deferred").saturating_sub(get(slam, "keyframe_requests_expired"));
+    json!({
+        "requests_sent": kf_req + init_req,
+        "requests_keyframe": kf_req,
+        "requests_init": init_req,
+        "requests_received": get(depth, "depth_requests_received"),
+        "requests_served": get(depth, "depth_requests_served"),
+        "requests_already_inferred": get(depth, "depth_requests_already_inferred"),
+        "requests_dropped": get(depth, "depth_requests_dropped"),
+        "keyframe_requests_late": get(slam, "depth_requests_late"),
+        "keyframe_requests_expired": get(slam, "keyframe_requests_expired"),
+        "keyframes": get(slam, "keyframes"),
+        "keyframes_with_depth": with,
+        "keyframes_without_depth": get(slam, "keyframes_without_depth"),
+        "keyframe_mean_wait_frames": if completed > 0 {
+            json!(waited as f64 / completed as f64)
+        } else {
+            Value::Null
+        },
+        "keyframes_depth_inferred": get(depth, "keyframes_depth_inferred"),
+        "keyframes_depth_missing": get(depth, "keyframes_depth_missing"),
+        "frames_inferred": get(depth, "depth_published"),
+        "frames_spare_inferred": get(depth, "frames_spare_inferred"),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -273,6 +328,28 @@ mod tests {
         assert_eq!(g["gated_by_reason"]["few_inliers"], 2);
         assert_eq!(g["gated_by_reason"]["low_parallax"], 0);
         assert_eq!(gate_summary(None)["gated"], 0);
+    }
+
+    #[test]
+    fn demand_summary_reads_both_services() {
+        let slam = json!({
+            "depth_requests_keyframe": 10,
+            "depth_requests_init": 2,
+            "keyframes_deferred": 10,
+            "keyframe_requests_expired": 1,
+            "keyframe_depth_waited_frames": 27,
+            "keyframes": 9,
+            "keyframes_with_depth": 9,
+        });
+        let depth = json!({"depth_requests_served": 11, "depth_published": 40});
+        let d = demand_summary(Some(&slam), Some(&depth));
+        assert_eq!(d["requests_sent"], 12);
+        assert_eq!(d["requests_served"], 11);
+        assert_eq!(d["keyframes_with_depth"], 9);
+        assert_eq!(d["keyframes_without_depth"], 0);
+        assert_eq!(d["keyframe_mean_wait_frames"], 3.0);
+        assert_eq!(d["frames_inferred"], 40);
+        assert!(demand_summary(None, None)["keyframe_mean_wait_frames"].is_null());
     }
 
     #[test]

@@ -14,6 +14,7 @@
 //! - [`local_map`]: projection of the local map's points, second pose optimisation;
 //! - [`keyframe`]: the keyframe decision, keyframe creation with new points from depth, and the
 //!   [`KeyframeEvent`] handed to SDD;
+//! - [`deferred`]: a keyframe that waits for its own frame's depth (depth on demand);
 //! - [`quality`]: where each pose came from, its inliers and RMSE, and the loss counters.
 //!
 //! States follow ORB-SLAM: `NotInitialised` → `Ok`; a failed frame is `RecentlyLost` (no pose
@@ -22,6 +23,7 @@
 //! map placed by PnP against the last tracked frame (else at the last good pose); the break is
 //! recorded in [`Tracker::breaks`]. A frame without a pose always says so (`pose: None`).
 
+pub mod deferred;
 pub mod frame;
 pub mod init;
 pub mod keyframe;
@@ -80,6 +82,9 @@ pub struct TrackResult {
     pub state: TrackingState,
     /// Set when this frame became a keyframe with a covisible neighbour.
     pub keyframe_event: Option<KeyframeEvent>,
+    /// Set when this frame was chosen as a keyframe but waits for its own depth map
+    /// ([`Tracker::complete_keyframe`]; only with [`Tracker::set_defer_keyframes`]).
+    pub keyframe_deferred: bool,
     /// True when this frame started a new map (first initialisation or after loss).
     pub initialised: bool,
     /// Inlier map points of the final pose optimisation.
@@ -167,6 +172,8 @@ pub struct Tracker {
     pub(crate) counters: TrackCounters,
     /// The pose candidate kept while a second stage is tried (see [`verify`]).
     pub(crate) saved: verify::Candidate,
+    /// The keyframe candidate waiting for its depth (see [`deferred`]).
+    pub(crate) deferred: deferred::Deferred,
 }
 
 impl Tracker {
@@ -224,6 +231,7 @@ impl Tracker {
             bridge_points: Vec::new(),
             counters: TrackCounters::default(),
             saved: verify::Candidate::default(),
+            deferred: deferred::Deferred::default(),
             params,
         })
     }
@@ -306,6 +314,7 @@ impl Tracker {
             pose: None,
             state: self.state,
             keyframe_event: None,
+            keyframe_deferred: false,
             initialised: false,
             inliers: 0,
             quality: TrackQuality::default(),
@@ -369,13 +378,7 @@ impl Tracker {
                 rmse_px: self.pose_rmse_px,
             };
             let t_keyframe = Instant::now();
-            if self.need_new_keyframe(&map, inliers) {
-                let quality = result.quality;
-                result.keyframe_event = self.create_keyframe(&mut map).map(|mut e| {
-                    e.quality = quality;
-                    e
-                });
-            }
+            self.keyframe_step(&mut map, result);
             result.timings.keyframe_s = t_keyframe.elapsed().as_secs_f64();
             self.update_anchor(&map);
             return Ok(());

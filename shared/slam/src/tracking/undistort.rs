@@ -60,6 +60,15 @@ impl KeypointUndistorter {
         }
     }
 
+    /// The raw (distorted) image pixel of an undistorted one.
+    pub fn raw_pixel(&self, u: f32, v: f32) -> (f32, f32) {
+        if !self.is_active() {
+            return (u, v);
+        }
+        let (x, y) = self.raw.distort_pixel(u as f64, v as f64);
+        (x as f32, y as f32)
+    }
+
     /// Maps an event's (undistorted) keypoint pixels back to raw image pixels, in place.
     pub fn distort_event(&self, event: &mut KeyframeEvent) {
         if !self.is_active() {

@@ -1,0 +1,283 @@
+//! Keyframes that wait for their frame's own depth map (depth on demand).
+//!
+//! In real time the depth network cannot keep up with every frame, so the depth map at hand
+//! when a frame is tracked is usually an older frame's. With deferral on
+//! ([`Tracker::set_defer_keyframes`]), a keyframe decided on such a frame is not made at once:
+//! the frame (keypoints, descriptors, associations, pose) is kept, [`TrackResult::keyframe_deferred`]
+//! tells the caller to ask for that frame's depth, and tracking goes on against the current
+//! reference keyframe. When the depth arrives, [`Tracker::complete_keyframe`] samples it at the
+//! kept keypoints and makes the keyframe exactly as [`Tracker::track`] would have; no new
+//! decision is taken while one waits. [`Tracker::cancel_keyframe`] gives it up (the next
+//! decision asks again). A map lost or restarted meanwhile drops the waiting keyframe.
+//!
+//! [`TrackResult::keyframe_deferred`]: super::TrackResult::keyframe_deferred
+
+use super::{Frame, KeyframeEvent, TrackQuality, TrackResult, Tracker, TrackingState};
+use crate::depth::DepthView;
+use crate::error::SlamError;
+use crate::map::Map;
+
+/// The waiting keyframe candidate (buffers reused from one candidate to the next).
+#[derive(Debug, Clone)]
+pub(crate) struct Deferred {
+    /// Deferral on (realtime with on-demand depth).
+    pub(crate) enabled: bool,
+    /// The depth map given to the next `track` call is that frame's own.
+    pub(crate) depth_exact: bool,
+    /// A candidate waits.
+    pub(crate) active: bool,
+    /// The candidate frame (its `depth` is refilled from its own map on completion).
+    pub(crate) frame: Frame,
+    /// Its pose quality (copied into the event).
+    pub(crate) quality: TrackQuality,
+    /// `counters.new_maps` when it was kept: a different value means the map it refers to is gone.
+    pub(crate) map_epoch: u64,
+}
+
+impl Default for Deferred {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            depth_exact: true,
+            active: false,
+            frame: Frame::new(0, 0, 1.0),
+            quality: TrackQuality::default(),
+            map_epoch: 0,
+        }
+    }
+}
+
+impl Tracker {
+    /// Turns deferral on or off (off by default: every keyframe is made on the frame that
+    /// decided it, with whatever depth that frame was given). Turning it off drops a waiting
+    /// keyframe.
+    pub fn set_defer_keyframes(&mut self, on: bool) {
+        self.deferred.enabled = on;
+        if !on {
+            self.deferred.active = false;
+        }
+    }
+
+    /// Says whether the depth map passed to the next [`Tracker::track`] call is that frame's own
+    /// (true) or an older frame's (false; it still serves the keyframe decision and an
+    /// initialisation). Stays until set again.
+    pub fn set_depth_exact(&mut self, exact: bool) {
+        self.deferred.depth_exact = exact;
+    }
+
+    /// Sequence number of the keyframe candidate waiting for its depth, if any.
+    pub fn pending_keyframe(&self) -> Option<u64> {
+        self.deferred.active.then_some(self.deferred.frame.seq)
+    }
+
+    /// Gives up the waiting keyframe candidate; returns its sequence number.
+    pub fn cancel_keyframe(&mut self) -> Option<u64> {
+        let seq = self.pending_keyframe();
+        self.deferred.active = false;
+        seq
+    }
+
+    /// Makes the waiting keyframe from its frame's own depth map `depth` (any resolution, raw
+    /// image pixels like [`Tracker::track`]'s). Returns the keyframe event (None when nothing
+    /// waited, the map it belonged to is gone, or the keyframe has no covisible neighbour).
+    pub fn complete_keyframe(
+        &mut self,
+        depth: &DepthView<'_>,
+    ) -> Result<Option<KeyframeEvent>, SlamError> {
+        if !self.deferred.active {
+            return Ok(None);
+        }
+        self.deferred.active = false;
+        let tracking = matches!(self.state, TrackingState::Ok | TrackingState::RecentlyLost);
+        if !tracking || self.deferred.map_epoch != self.counters.new_maps {
+            return Ok(None);
+        }
+        let (w, h) = (self.cam.width as usize, self.cam.height as usize);
+        let (lo, hi) = (self.params.min_depth, self.params.max_depth);
+        let d = &mut self.deferred.frame;
+        d.depth.clear();
+        d.depth.extend(d.features.keypoints.iter().map(|k| {
+            let (u, v) = self.lens.raw_pixel(k.x, k.y);
+            depth
+                .at(u, v, w, h)
+                .filter(|&z| z >= lo && z <= hi)
+                .unwrap_or(0.0)
+        }));
+        let map_arc = self.map.clone();
+        let mut map = Self::lock_map(&map_arc)?;
+        // create_keyframe works on `current`; between two track calls `current` is scratch.
+        std::mem::swap(&mut self.current, &mut self.deferred.frame);
+        let quality = self.deferred.quality;
+        let event = self.create_keyframe(&mut map).map(|mut e| {
+            e.quality = quality;
+            e
+        });
+        std::mem::swap(&mut self.current, &mut self.deferred.frame);
+        Ok(event)
+    }
+
+    /// The keyframe step of a tracked frame: decide, then make the keyframe now or keep the
+    /// frame until its own depth arrives.
+    pub(crate) fn keyframe_step(&mut self, map: &mut Map, result: &mut TrackResult) {
+        if self.deferred.active || !self.need_new_keyframe(map, result.inliers) {
+            return;
+        }
+        if self.deferred.enabled && !self.deferred.depth_exact {
+            keep_frame(&mut self.deferred.frame, &self.current);
+            self.deferred.quality = result.quality;
+            self.deferred.map_epoch = self.counters.new_maps;
+            self.deferred.active = true;
+            result.keyframe_deferred = true;
+            return;
+        }
+        let quality = result.quality;
+        result.keyframe_event = self.create_keyframe(map).map(|mut e| {
+            e.quality = quality;
+            e
+        });
+    }
+}
+
+/// Copies what keyframe creation reads from `src` into `dst`, reusing `dst`'s buffers.
+fn keep_frame(dst: &mut Frame, src: &Frame) {
+    dst.seq = src.seq;
+    dst.timestamp = src.timestamp;
+    dst.features.keypoints.clone_from(&src.features.keypoints);
+    dst.features
+        .descriptors
+        .clone_from(&src.features.descriptors);
+    dst.depth.clone_from(&src.depth);
+    dst.map_points.clone_from(&src.map_points);
+    dst.outlier.clone_from(&src.outlier);
+    dst.pose_cw = src.pose_cw;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::GrayImageView;
+    use crate::TrackerParams;
+    use sol_datasets::{open_dataset, Frame as DataFrame, FrameSource, OpenOptions, OutputFormat};
+    use std::collections::VecDeque;
+    use std::path::PathBuf;
+
+    fn dataset() -> Option<PathBuf> {
+        let shared = std::env::var_os("SOL_SHARED")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"));
+        let p = shared.join("data/7scenes-redkitchen");
+        if p.join("associations.txt").exists() {
+            Some(p)
+        } else {
+            eprintln!("skipping: {} not found", p.display());
+            None
+        }
+    }
+
+    /// What a run produced.
+    #[derive(Default)]
+    struct Outcome {
+        deferred: Vec<u64>,
+        /// Keyframe events: (frame that produced it, keyframe seq).
+        events: Vec<(u64, u64)>,
+        immediate: usize,
+        posed: usize,
+        deferred_while_pending: usize,
+    }
+
+    /// Tracks `n` frames with dataset depth. `exact` = what the tracker is told about the
+    /// depth of each frame; a waiting keyframe gets its own depth `delay` frames later
+    /// (`cancel_first`: the first candidate is given up instead).
+    fn run(n: usize, exact: bool, delay: u64, cancel_first: bool) -> Option<Outcome> {
+        let root = dataset()?;
+        let opts = OpenOptions {
+            format: OutputFormat::Gray8,
+            depth: true,
+            ..Default::default()
+        };
+        let mut src = open_dataset(&root, &opts).unwrap();
+        let cam = src.info().camera.unwrap();
+        let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
+        tracker.set_defer_keyframes(true);
+        tracker.set_depth_exact(exact);
+        let mut frame = DataFrame::default();
+        let mut recent: VecDeque<(u64, Vec<f32>)> = VecDeque::new();
+        let mut out = Outcome::default();
+        let mut cancelled = false;
+        for _ in 0..n {
+            assert!(src.read_next(&mut frame).unwrap());
+            let (w, h) = (frame.width as usize, frame.height as usize);
+            if let Some(p) = tracker.pending_keyframe() {
+                if cancel_first && !cancelled {
+                    assert_eq!(tracker.cancel_keyframe(), Some(p));
+                    assert_eq!(tracker.pending_keyframe(), None);
+                    cancelled = true;
+                } else if frame.seq >= p + delay {
+                    let (_, d) = recent.iter().find(|(s, _)| *s == p).unwrap();
+                    let view = DepthView::new(d, w, h).unwrap();
+                    if let Some(e) = tracker.complete_keyframe(&view).unwrap() {
+                        out.events.push((p, e.keyframe_seq));
+                    }
+                }
+            }
+            let pending_before = tracker.pending_keyframe().is_some();
+            let image = GrayImageView::new(&frame.pixels, w, h).unwrap();
+            let depth = DepthView::new(&frame.depth, w, h).unwrap();
+            let r = tracker
+                .track(frame.seq, frame.timestamp, &image, Some(&depth), None)
+                .unwrap();
+            out.posed += usize::from(r.pose.is_some());
+            if let Some(e) = &r.keyframe_event {
+                out.immediate += 1;
+                out.events.push((frame.seq, e.keyframe_seq));
+            }
+            if r.keyframe_deferred {
+                out.deferred.push(frame.seq);
+                out.deferred_while_pending += usize::from(pending_before);
+                assert_eq!(tracker.pending_keyframe(), Some(frame.seq));
+            }
+            if recent.len() == 8 {
+                recent.pop_front();
+            }
+            recent.push_back((frame.seq, frame.depth.clone()));
+        }
+        Some(out)
+    }
+
+    #[test]
+    fn keyframes_wait_for_their_own_depth() {
+        let Some(o) = run(120, false, 3, false) else {
+            return;
+        };
+        assert_eq!(o.immediate, 0, "no keyframe is made without its own depth");
+        assert!(o.deferred.len() >= 2, "deferred {:?}", o.deferred);
+        assert_eq!(o.deferred_while_pending, 0, "one candidate at a time");
+        // Every completed keyframe is the frame that was kept, not the frame completing it.
+        assert!(o.events.len() >= 2, "events {:?}", o.events);
+        for (kept, kf) in &o.events {
+            assert_eq!(kept, kf);
+            assert!(o.deferred.contains(kf));
+        }
+        assert!(o.posed >= 114, "posed {} of 120", o.posed);
+    }
+
+    #[test]
+    fn exact_depth_makes_keyframes_at_once() {
+        let Some(o) = run(120, true, 3, false) else {
+            return;
+        };
+        assert!(o.deferred.is_empty(), "deferred {:?}", o.deferred);
+        assert!(o.immediate >= 2, "immediate {}", o.immediate);
+    }
+
+    #[test]
+    fn a_cancelled_candidate_is_decided_again() {
+        let Some(o) = run(120, false, 3, true) else {
+            return;
+        };
+        // The first candidate was given up: a later frame became the next candidate.
+        assert!(o.deferred.len() >= 2, "deferred {:?}", o.deferred);
+        assert!(!o.events.iter().any(|(_, kf)| *kf == o.deferred[0]));
+        assert!(!o.events.is_empty());
+    }
+}

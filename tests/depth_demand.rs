@@ -1,0 +1,55 @@
+//! Depth where it is needed: in a realtime run with predicted depth, every keyframe the SLAM
+//! makes comes from a frame the depth service inferred, because the SLAM asked for it
+//! (`slam/depth_requests`) and the keyframe waited for its own depth map.
+//!
+//! Free of timing luck: `slam.keyframe_depth_wait_frames` is larger than the run, so a
+//! keyframe candidate waits for its depth however slow the machine is, and the assertions are
+//! on counts that hold at any speed (how many keyframes there are depends on load, that every
+//! one has depth does not).
+
+use sol_integration_tests as it;
+use std::time::Duration;
+
+const FRAMES: u64 = 200;
+
+#[test]
+fn every_keyframe_of_a_realtime_run_has_its_own_depth() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = it::write_config(
+        tmp.path(),
+        &["camera", "depth", "slam"],
+        "[slam]\nkeyframe_depth_wait_frames = 100000\n",
+    );
+    let run_id = it::test_run_id("demand");
+    let frames = FRAMES.to_string();
+    let mut run = it::SolRun::start(&cfg, &run_id, &["--max-frames", &frames]);
+    let code = run.wait(Duration::from_secs(300));
+    assert_eq!(code, Some(0), "sol run exit");
+    it::assert_no_processes(&run_id);
+    let r = run.report();
+    assert_eq!(r["mode"], "realtime", "{r}");
+    let d = &r["depth_demand"];
+    let n = |k: &str| d[k].as_u64().unwrap_or_else(|| panic!("{k} missing: {d}"));
+    let keyframes = n("keyframes");
+    assert!(keyframes >= 1, "no keyframe at all: {r}");
+    // The SLAM side: each keyframe was made from its own frame's depth map.
+    assert_eq!(n("keyframes_with_depth"), keyframes, "{d}");
+    assert_eq!(n("keyframes_without_depth"), 0, "{d}");
+    assert_eq!(n("keyframe_requests_expired"), 0, "{d}");
+    assert!(n("requests_keyframe") >= 1, "{d}");
+    // The depth service side: it inferred every keyframe it was told about ...
+    assert_eq!(n("keyframes_depth_missing"), 0, "{d}");
+    assert!(n("keyframes_depth_inferred") >= 1, "{d}");
+    // ... because it served the requests (or had inferred the frame already).
+    assert!(n("requests_received") <= n("requests_sent"), "{d}");
+    assert!(
+        n("requests_served") + n("requests_already_inferred") + n("requests_dropped")
+            <= n("requests_received"),
+        "{d}"
+    );
+    assert!(n("requests_served") >= 1, "{d}");
+    assert_eq!(n("requests_dropped"), 0, "{d}");
+    // Frames nobody asked for are inferred with spare time only: at most every
+    // `depth.spare_every_frames` (6) frames, so never more than a sixth of them plus one.
+    assert!(n("frames_spare_inferred") <= FRAMES / 6 + 1, "{d}");
+}
