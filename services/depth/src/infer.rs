@@ -260,9 +260,15 @@ impl DepthService {
         } else {
             None
         };
-        let next = d
-            .scheduler
-            .next(&d.seqs, frame.as_ref().map(|f| f.header().seq));
+        let newest = frame.as_ref().map(|f| f.header().seq);
+        let next = d.scheduler.next(&d.seqs, newest);
+        if let Some(seq) = newest {
+            // A frame looked at is finished, inferred or not: the supervisor's end-of-stream
+            // wait follows this (it waits for every consumer to reach the last frame).
+            let seen = self.last_seq.map_or(seq, |l| l.max(seq));
+            self.last_seq = Some(seen);
+            ctx.set_last_seq(seen);
+        }
         match next {
             Next::Drop(i) => {
                 if let Some(r) = d.waiting.remove(i) {
@@ -320,8 +326,14 @@ impl DepthService {
         if let Some(d) = &mut self.demand {
             d.scheduler.done(seq);
         }
-        ctx.set_last_seq(seq);
-        self.last_seq = Some(seq);
+        self.mark_seen(ctx, seq);
+    }
+
+    /// Realtime: the newest frame handled so far (requests may be older than it).
+    fn mark_seen(&mut self, ctx: &mut ServiceContext, seq: u64) {
+        let newest = self.last_seq.map_or(seq, |l| l.max(seq));
+        self.last_seq = Some(newest);
+        ctx.set_last_seq(newest);
     }
 
     fn process(
