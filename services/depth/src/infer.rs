@@ -141,8 +141,8 @@ impl DepthService {
         };
         let demand = if cfg.run.mode == RunMode::Realtime {
             // --save-depth: every frame the service can take (evaluation), off the SLAM's path:
-            // requests still come first.
-            let spare = if cfg.run.save_depth {
+            // requests still come first. Likewise when the SLAM asks for nothing.
+            let spare = if cfg.run.save_depth || !cfg.slam.depth_on_demand {
                 1
             } else {
                 u64::from(cfg.depth.spare_every_frames)

@@ -26,8 +26,9 @@ pub struct DepthConfig {
     /// Realtime mode: frames the SLAM requests (`slam/depth_requests`: keyframe candidates,
     /// initialisation) are always served first; a frame nobody asked for is inferred only
     /// when no request waits and at least this many frames came since the last inferred one
-    /// (0 = requested frames only). With `--save-depth` every frame the service can take is
-    /// inferred (evaluation), whatever this says. Lockstep infers every frame.
+    /// (0 = requested frames only). With `--save-depth` or `slam.depth_on_demand = false`
+    /// every frame the service can take is inferred (evaluation, or the SLAM's newest-depth
+    /// rule), whatever this says. Lockstep infers every frame.
     pub spare_every_frames: u32,
 }
 
