@@ -187,6 +187,10 @@ impl DepthService {
 
     /// One iteration: keyframe events, weight swap, then at most one frame.
     pub fn step(&mut self, ctx: &mut ServiceContext) -> Result<()> {
+        if self.demand.is_some() {
+            // A waiting request goes before the keyframes' segmentation.
+            self.step_on_demand(ctx, true)?;
+        }
         self.handle_keyframes(ctx)?;
         if let Some(a) = &mut self.adapt {
             if ctx.stop_learning_requested() && !a.stopped() {
@@ -198,7 +202,7 @@ impl DepthService {
             }
         }
         if self.demand.is_some() {
-            return self.step_on_demand(ctx);
+            return self.step_on_demand(ctx, false);
         }
         let Some(mut frame) = self.frames.recv_timeout(Duration::from_millis(100))? else {
             return Ok(());
@@ -238,12 +242,16 @@ impl DepthService {
         Ok(())
     }
 
-    /// Realtime: a requested frame first, else the newest frame when spare time allows it.
-    fn step_on_demand(&mut self, ctx: &mut ServiceContext) -> Result<()> {
+    /// Realtime: a requested frame first, else the newest frame when spare time allows it
+    /// (`requests_only`: only a request that waits already, nothing else).
+    fn step_on_demand(&mut self, ctx: &mut ServiceContext, requests_only: bool) -> Result<()> {
         let Some(d) = &mut self.demand else {
             return Ok(());
         };
         take_requests(ctx, d, true)?;
+        if requests_only && d.waiting.is_empty() {
+            return Ok(());
+        }
         if d.waiting.is_empty() {
             take_requests(ctx, d, false)?;
         }
