@@ -160,7 +160,7 @@ impl DepthService {
         Ok(Self {
             demand,
             frames: node.subscriber(topics::FRAMES, &opts)?,
-            keyframes: node.subscriber(topics::KEYFRAMES, &opts)?,
+            keyframes: node.subscriber(topics::KEYFRAMES, &TopicOptions::events(cfg))?,
             depth_pub: node.publisher(topics::DEPTH, &opts.with_max_slice_len(640 * 480))?,
             labels_pub: node.publisher(topics::LABELS, &opts.with_max_slice_len(640 * 480))?,
             loss_pub: node.msg_publisher(topics::LOSS, &TopicOptions::control())?,

@@ -178,9 +178,10 @@ fn run(args: Args) -> anyhow::Result<()> {
         depth: ctx.node.subscriber(depth_topic, &topt)?,
         labels: ctx.node.subscriber(topics::LABELS, &topt)?,
         pose: ctx.node.msg_publisher(topics::POSE, &topt)?,
-        keyframes: ctx
-            .node
-            .publisher(topics::KEYFRAMES, &topt.with_max_slice_len(4096))?,
+        keyframes: ctx.node.publisher(
+            topics::KEYFRAMES,
+            &TopicOptions::events(&cfg).with_max_slice_len(4096),
+        )?,
     };
     let mut acker = if lockstep {
         Some(Acker::new(&ctx.node, ServiceKind::Slam)?)

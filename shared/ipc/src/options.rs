@@ -107,6 +107,21 @@ impl TopicOptions {
         }
     }
 
+    /// Options of an event topic (`topics::KEYFRAMES`): every event matters, not only the
+    /// newest, so where data topics keep only the newest sample ([`DeliveryMode::Latest`],
+    /// realtime) events get a never-blocking queue of 8 (a keyframe or two per second against
+    /// a consumer busy for a second at most); lossless data topics (lockstep) stay lossless.
+    pub fn events(cfg: &SolConfig) -> Self {
+        let data = Self::from_config(cfg);
+        match data.mode {
+            DeliveryMode::Latest => Self {
+                mode: DeliveryMode::Queue { buffer: 8 },
+                ..data
+            },
+            _ => data,
+        }
+    }
+
     /// Options of the control / heartbeat / ack topics: a never-blocking queue of 64, up to 16
     /// publishers and subscribers.
     pub fn control() -> Self {

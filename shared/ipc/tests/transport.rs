@@ -68,6 +68,36 @@ fn latest_mode_delivers_newest_and_payload_in_place() {
     assert_eq!(s.latency().count(), 1);
 }
 
+/// Keyframe events in a realtime run: where the data topics keep only the newest sample, a
+/// burst of events published while the consumer is busy is delivered whole, in order.
+#[test]
+fn event_topic_keeps_a_burst_that_latest_data_topics_drop() {
+    let run = run_id("events");
+    let mut cfg = sol_config::SolConfig::default();
+    cfg.run.mode = sol_config::run::RunMode::Realtime;
+    let data = TopicOptions::from_config(&cfg);
+    assert_eq!(data.mode, DeliveryMode::Latest);
+    let opts = TopicOptions::events(&cfg).with_max_slice_len(16);
+    let a = IpcNode::new(&run, "pub").unwrap();
+    let b = IpcNode::new(&run, "sub").unwrap();
+    let p = a.publisher::<FrameHeader, u8>("keyframes", &opts).unwrap();
+    let mut s = b.subscriber::<FrameHeader, u8>("keyframes", &opts).unwrap();
+    for seq in 0..5 {
+        send(&p, seq);
+    }
+    let mut got = Vec::new();
+    while let Some(r) = s.try_recv().unwrap() {
+        got.push(r.header().seq);
+    }
+    assert_eq!(got, vec![0, 1, 2, 3, 4]);
+    // Lockstep runs keep their lossless data mode for events too.
+    cfg.run.mode = sol_config::run::RunMode::Lockstep;
+    assert_eq!(
+        TopicOptions::events(&cfg).mode,
+        TopicOptions::from_config(&cfg).mode
+    );
+}
+
 #[test]
 fn recv_timeout_blocks_on_event_and_wakes_on_send() {
     let run = run_id("wake");
