@@ -4,6 +4,7 @@
 
 mod budget;
 mod children;
+mod faults;
 mod keptup;
 mod learning;
 mod outcome;
@@ -52,6 +53,11 @@ pub struct RunArgs {
     /// Disable online adaptation.
     #[arg(long)]
     pub no_adapt: bool,
+    /// Fault schedule, e.g. `kill:depth@10s, stall:slam@12s+800ms, kill:camera@frame:200`
+    /// (SIGKILL / SIGSTOP then SIGCONT; times after start or camera frame numbers); each
+    /// fault's detection and restart go into `report.json` `faults`.
+    #[arg(long, value_parser = faults::parse_arg)]
+    pub faults: Option<faults::FaultSchedule>,
 }
 
 impl RunArgs {
@@ -170,7 +176,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     );
 
     let started = Instant::now();
-    let (end, learning_summary) = {
+    let (end, learning_summary, fault_report) = {
         let node = IpcNode::new(&run_id, "supervisor")?;
         let mut ports = Ports::new(&node)?;
         let mut learning = if cfg.run.adapt {
@@ -183,11 +189,30 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         for p in procs.iter_mut() {
             p.spawn(&child_args)?;
         }
-        let end = supervise(&cfg, &mut procs, &mut ports, learning.as_mut(), &child_args);
+        let mut faults = args
+            .faults
+            .as_ref()
+            .map(|f| faults::FaultRunner::new(f.0.clone(), Instant::now()));
+        let end = supervise(
+            &cfg,
+            &mut procs,
+            &mut ports,
+            learning.as_mut(),
+            faults.as_mut(),
+            &child_args,
+        );
         tracing::info!(?end, "stopping services");
+        if let Some(f) = faults.as_mut() {
+            f.resume_all(&procs);
+        }
+        let fault_report = faults.map(|f| f.to_json());
         ports.send(ControlCommand::Shutdown, ServiceKind::Any, 0);
         children::stop_all(&mut procs, Duration::from_millis(cfg.run.shutdown_grace_ms));
-        (end, learning.map(|l| l.summary()).unwrap_or_default())
+        (
+            end,
+            learning.map(|l| l.summary()).unwrap_or_default(),
+            fault_report,
+        )
     }; // supervisor node and ports dropped here, before the cleanup
     let cleanup = sol_ipc::cleanup::remove_run_resources(&run_id).unwrap_or_else(|e| {
         tracing::warn!(error = %e, "cleanup failed");
@@ -232,6 +257,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     if let (Some(o), Some(obj)) = (&outcome, report.as_object_mut()) {
         obj.insert("outcome".to_string(), o.to_json());
     }
+    if let (Some(f), Some(obj)) = (fault_report, report.as_object_mut()) {
+        obj.insert("faults".to_string(), f);
+    }
     let path = out_dir.join("report.json");
     sol_ipc::service::write_json_atomic(&path, &report)?;
     tracing::info!(report = %path.display(), reason, "run finished");
@@ -274,6 +302,7 @@ fn supervise(
     procs: &mut [ServiceProc],
     ports: &mut Ports,
     mut learning: Option<&mut learning::Learning>,
+    mut faults: Option<&mut faults::FaultRunner>,
     child_args: &[String],
 ) -> RunEnd {
     let hb_timeout = Duration::from_millis(cfg.run.heartbeat_timeout_ms);
@@ -310,6 +339,9 @@ fn supervise(
         }
         if let Some(end) = check_children(cfg, procs, child_args, hb_timeout, &mut eos) {
             return end;
+        }
+        if let Some(f) = faults.as_deref_mut() {
+            f.poll(procs);
         }
         if let Some((last_seq, at)) = eos {
             let caught_up = procs
