@@ -224,13 +224,7 @@ impl DepthService {
                 return Ok(());
             }
         }
-        let img = ImageRef {
-            width: h.width as usize,
-            height: h.height as usize,
-            stride: h.stride as usize,
-            layout: layout_of(h.format),
-            data: frame.payload(),
-        };
+        let img = image_of(&h, frame.payload());
         self.process(ctx, &h, &img)?;
         self.cache_frame(&h, &img);
         drop(frame);
@@ -288,13 +282,7 @@ impl DepthService {
                 let Some(r) = d.waiting.remove(i) else {
                     return Ok(());
                 };
-                let img = ImageRef {
-                    width: r.header.width as usize,
-                    height: r.header.height as usize,
-                    stride: r.header.stride as usize,
-                    layout: layout_of(r.header.format),
-                    data: &r.pixels,
-                };
+                let img = image_of(&r.header, &r.pixels);
                 self.process(ctx, &r.header, &img)?;
                 self.cache_frame(&r.header, &img);
                 ctx.stats.add("depth_requests_served", 1);
@@ -308,13 +296,7 @@ impl DepthService {
                     return Ok(());
                 };
                 let h = *frame.header();
-                let img = ImageRef {
-                    width: h.width as usize,
-                    height: h.height as usize,
-                    stride: h.stride as usize,
-                    layout: layout_of(h.format),
-                    data: frame.payload(),
-                };
+                let img = image_of(&h, frame.payload());
                 self.process(ctx, &h, &img)?;
                 self.cache_frame(&h, &img);
                 drop(frame);
@@ -623,6 +605,17 @@ fn take_requests(ctx: &mut ServiceContext, d: &mut Demand, poll: bool) -> Result
         slot.pixels.clear();
         slot.pixels.extend_from_slice(r.payload());
         d.waiting.push_back(slot);
+    }
+}
+
+/// The network's view of a frame's pixels, described by its header.
+fn image_of<'a>(h: &FrameHeader, data: &'a [u8]) -> ImageRef<'a> {
+    ImageRef {
+        width: h.width as usize,
+        height: h.height as usize,
+        stride: h.stride as usize,
+        layout: layout_of(h.format),
+        data,
     }
 }
 

@@ -156,23 +156,10 @@ fn keep_frame(dst: &mut Frame, src: &Frame) {
 mod tests {
     use super::*;
     use crate::features::GrayImageView;
+    use crate::tracking::tests::dataset;
     use crate::TrackerParams;
     use sol_datasets::{open_dataset, Frame as DataFrame, FrameSource, OpenOptions, OutputFormat};
     use std::collections::VecDeque;
-    use std::path::PathBuf;
-
-    fn dataset() -> Option<PathBuf> {
-        let shared = std::env::var_os("SOL_SHARED")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"));
-        let p = shared.join("data/7scenes-redkitchen");
-        if p.join("associations.txt").exists() {
-            Some(p)
-        } else {
-            eprintln!("skipping: {} not found", p.display());
-            None
-        }
-    }
 
     /// What a run produced.
     #[derive(Default)]

@@ -7,7 +7,8 @@ use super::*;
 use sol_datasets::{open_dataset, Frame, FrameSource, OpenOptions, OutputFormat, Trajectory};
 use std::path::PathBuf;
 
-fn dataset() -> Option<PathBuf> {
+/// The 7-Scenes redkitchen folder, or `None` (with a message) when it is absent.
+pub(crate) fn dataset() -> Option<PathBuf> {
     let shared = std::env::var_os("SOL_SHARED")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"));
