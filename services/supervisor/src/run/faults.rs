@@ -281,12 +281,11 @@ impl FaultRunner {
             .iter()
             .zip(&self.records)
             .map(|(f, r)| {
-                let base = json!({
+                let mut o = json!({
                     "fault": f.text,
                     "service": f.service.name(),
                     "action": match f.action { FaultAction::Kill => "kill", FaultAction::Stall(_) => "stall" },
                 });
-                let mut o = base;
                 if let Some(obj) = o.as_object_mut() {
                     match r.injected_at {
                         Some(at) => {
