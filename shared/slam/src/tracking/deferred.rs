@@ -156,9 +156,9 @@ fn keep_frame(dst: &mut Frame, src: &Frame) {
 mod tests {
     use super::*;
     use crate::features::GrayImageView;
-    use crate::tracking::tests::dataset;
+    use crate::tracking::tests::{dataset, open_gray_depth};
     use crate::TrackerParams;
-    use sol_datasets::{open_dataset, Frame as DataFrame, FrameSource, OpenOptions, OutputFormat};
+    use sol_datasets::{Frame as DataFrame, FrameSource};
     use std::collections::VecDeque;
 
     /// What a run produced.
@@ -177,12 +177,7 @@ mod tests {
     /// (`cancel_first`: the first candidate is given up instead).
     fn run(n: usize, exact: bool, delay: u64, cancel_first: bool) -> Option<Outcome> {
         let root = dataset()?;
-        let opts = OpenOptions {
-            format: OutputFormat::Gray8,
-            depth: true,
-            ..Default::default()
-        };
-        let mut src = open_dataset(&root, &opts).unwrap();
+        let mut src = open_gray_depth(&root);
         let cam = src.info().camera.unwrap();
         let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
         tracker.set_defer_keyframes(true);

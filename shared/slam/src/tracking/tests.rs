@@ -7,6 +7,16 @@ use super::*;
 use sol_datasets::{open_dataset, Frame, FrameSource, OpenOptions, OutputFormat, Trajectory};
 use std::path::PathBuf;
 
+/// The dataset at `root` read as greyscale with depth, as the tracker tests track it.
+pub(crate) fn open_gray_depth(root: &std::path::Path) -> sol_datasets::IndexedSource {
+    let opts = OpenOptions {
+        format: OutputFormat::Gray8,
+        depth: true,
+        ..Default::default()
+    };
+    open_dataset(root, &opts).unwrap()
+}
+
 /// The 7-Scenes redkitchen folder, or `None` (with a message) when it is absent.
 pub(crate) fn dataset() -> Option<PathBuf> {
     let shared = std::env::var_os("SOL_SHARED")
@@ -33,12 +43,7 @@ fn run_with(
     params: TrackerParams,
     depth_scale: impl Fn(u64) -> f32,
 ) -> (Trajectory, Vec<TrackingState>) {
-    let opts = OpenOptions {
-        format: OutputFormat::Gray8,
-        depth: true,
-        ..Default::default()
-    };
-    let mut src = open_dataset(root, &opts).unwrap();
+    let mut src = open_gray_depth(root);
     let cam = src.info().camera.unwrap();
     let mut tracker = Tracker::new(cam, params).unwrap();
     let mut frame = Frame::default();
@@ -169,12 +174,7 @@ fn frame_without_depth_does_not_initialise() {
 /// Feeds the first `n` frames of the dataset, replacing those for which `blank(seq)` holds by
 /// a featureless image without depth (a covered lens); returns every result.
 fn run_blanked(root: &std::path::Path, n: usize, blank: impl Fn(u64) -> bool) -> Vec<TrackResult> {
-    let opts = OpenOptions {
-        format: OutputFormat::Gray8,
-        depth: true,
-        ..Default::default()
-    };
-    let mut src = open_dataset(root, &opts).unwrap();
+    let mut src = open_gray_depth(root);
     let cam = src.info().camera.unwrap();
     let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
     let mut frame = Frame::default();
@@ -287,12 +287,7 @@ fn restored_map_is_relocalised_without_an_offset() {
     let Some(root) = dataset() else {
         return;
     };
-    let opts = OpenOptions {
-        format: OutputFormat::Gray8,
-        depth: true,
-        ..Default::default()
-    };
-    let mut src = open_dataset(&root, &opts).unwrap();
+    let mut src = open_gray_depth(&root);
     let cam = src.info().camera.unwrap();
     let mut whole = Tracker::new(cam, TrackerParams::default()).unwrap();
     let mut frames = Vec::new();
@@ -361,12 +356,7 @@ fn run_with_prev_inliers(
     params: TrackerParams,
     prev_inliers: Option<usize>,
 ) -> TrackCounters {
-    let opts = OpenOptions {
-        format: OutputFormat::Gray8,
-        depth: true,
-        ..Default::default()
-    };
-    let mut src = open_dataset(root, &opts).unwrap();
+    let mut src = open_gray_depth(root);
     let mut tracker = Tracker::new(src.info().camera.unwrap(), params).unwrap();
     let mut frame = Frame::default();
     for i in 0..n {
