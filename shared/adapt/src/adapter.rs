@@ -128,6 +128,21 @@ pub struct StepReport {
     pub backward_ms: f64,
 }
 
+/// Fewest triangulated points with a usable prediction for a pair's sparse depth error to
+/// count (below it the error is +∞: the pair cannot tell states apart). The sample builder's
+/// own acceptance needs 20 triangulated points.
+pub const VALIDATION_MIN_POINTS: usize = 20;
+
+/// One refiner state's validation scores on one held-out pair ([`Adapter::validate`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Validation {
+    /// The self-supervised loss (the training objective), +∞ when not finite.
+    pub loss: f64,
+    /// Scale-invariant relative depth error at the pair's triangulated points, +∞ when
+    /// there are too few.
+    pub sparse_rel: f64,
+}
+
 /// The online learner: owns the sample buffer and the optimiser; borrows the network per step.
 pub struct Adapter {
     params: AdapterParams,
@@ -251,15 +266,31 @@ impl Adapter {
         self.optimizer.reset().map_err(AdaptError::from)
     }
 
-    /// The self-supervised loss of `net` on one pair, without a backward pass or an update
-    /// (the regression guard's validation score). Non-finite losses come back as +∞.
-    pub fn validation_loss(&self, net: &dyn TrainableDepth, sample: &Sample) -> Result<f64> {
-        let (out, _, _) = self.batch_loss(net, &[sample])?;
+    /// The validation scores of `net` on one pair, without a backward pass or an update (the
+    /// regression guard's input): the self-supervised loss (non-finite comes back as +∞) and
+    /// the scale-invariant relative depth error at the pair's triangulated points
+    /// ([`crate::sample::sparse_rel_error`]; +∞ when too few points have a usable prediction).
+    pub fn validate(&self, net: &dyn TrainableDepth, sample: &Sample) -> Result<Validation> {
+        let (out, depth_t, _, _) = self.batch_loss(net, &[sample])?;
         let total = scalar(&out.total)?;
-        Ok(if total.is_finite() {
-            total
-        } else {
-            f64::INFINITY
+        let depth: Vec<f32> = depth_t
+            .flatten_all()
+            .and_then(|t| t.to_vec1())
+            .map_err(terr("validation depth"))?;
+        let mut ratios = Vec::with_capacity(sample.sparse.len());
+        let sparse = crate::sample::sparse_rel_error(
+            &depth,
+            &sample.sparse,
+            VALIDATION_MIN_POINTS,
+            &mut ratios,
+        );
+        Ok(Validation {
+            loss: if total.is_finite() {
+                total
+            } else {
+                f64::INFINITY
+            },
+            sparse_rel: sparse.filter(|e| e.is_finite()).unwrap_or(f64::INFINITY),
         })
     }
 
@@ -339,7 +370,7 @@ impl Adapter {
         &self,
         net: &dyn TrainableDepth,
         samples: &[&Sample],
-    ) -> Result<(crate::loss::LossOutput, f64, f64)> {
+    ) -> Result<(crate::loss::LossOutput, Tensor, f64, f64)> {
         let (h, w) = (self.height, self.width);
         let b = samples.len();
         let stack = |f: &dyn Fn(&Sample) -> &Vec<f32>, c: usize| -> Result<Tensor> {
@@ -378,12 +409,12 @@ impl Adapter {
         };
         let t1 = Instant::now();
         let out = self_supervised_loss(&self.grid, &batch, &self.params.loss)?;
-        Ok((out, ms(t1 - t0), ms(t1.elapsed())))
+        Ok((out, depth_t, ms(t1 - t0), ms(t1.elapsed())))
     }
 
     fn train_on(&mut self, net: &dyn TrainableDepth, picks: &[usize]) -> Result<StepReport> {
         let samples: Vec<&Sample> = picks.iter().map(|&i| &self.buffer[i]).collect();
-        let (out, forward_ms, loss_ms) = self.batch_loss(net, &samples)?;
+        let (out, _, forward_ms, loss_ms) = self.batch_loss(net, &samples)?;
         let total = scalar(&out.total)?;
         let t2 = Instant::now();
         if total.is_finite() {

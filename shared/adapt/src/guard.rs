@@ -2,32 +2,47 @@
 //!
 //! A robot cannot check ground truth, so the learner checks itself on data it never trained
 //! on. Every `holdout_every`-th pair that reaches the learner is held out in a small ring
-//! (newest replace oldest). Every `check_every` learning steps the guard scores, with the
-//! same self-supervised loss the learner minimises (photometric + SDD consistency, no ground
-//! truth), three refiner states on every held-out pair:
+//! (newest replace oldest, so the set follows the scene). Every `check_every` learning steps
+//! the guard scores three refiner states on every held-out pair ([`Adapter::validate`]):
 //!
 //! * the **candidate** (the training copy as it is now),
 //! * the **last accepted** refiners (what inference uses),
 //! * the **frozen** network (fresh refiners: the network as shipped).
 //!
-//! Decision ([`GuardDecision`]), on the means over the held-out pairs:
-//! * candidate ≤ frozen and candidate < (1 − margin) · accepted → **Accepted**: the candidate
-//!   becomes the accepted state and is published;
-//! * else, frozen < accepted → **RolledBackToFrozen**: accepted and training copy become the
-//!   frozen network;
-//! * else → **RolledBack**: the training copy returns to the accepted state.
+//! Each state gets two scores per pair: the **sparse depth error**, the scale-invariant
+//! relative error of its depth at the pair's triangulated SLAM points (the AbsRel of depth
+//! evaluation with SDD's points in place of ground truth), and the **self-supervised loss**
+//! the learner minimises. The sparse error decides: the photometric loss alone had let the
+//! guard accept refiners that scored 5 % better on it and were 14 % worse in AbsRel than the
+//! frozen network on the frames they then served (poison bench, issue 11). States are
+//! compared pair by pair ([`Paired`]: mean and standard error of the relative change), so
+//! the bar scales with how much the held-out pairs disagree.
+//!
+//! Decision ([`GuardDecision`], [`decide`]):
+//! * candidate better than the accepted state by `margin` plus one standard error, better
+//!   than the frozen network by one standard error, and its self-supervised loss not worse
+//!   than the accepted state's by more than `margin` → **Accepted**: published;
+//! * else, the accepted state worse than the frozen network on the current pairs →
+//!   **RolledBackToFrozen**: accepted state and training copy become the frozen network;
+//! * else, the candidate worse than the accepted state (or non-finite) → **RolledBack**:
+//!   the training copy returns to the accepted state;
+//! * else (better, but not by enough yet) → **Pending**: nothing is published and training
+//!   goes on from the candidate. Rolling such a candidate back every check locked learning
+//!   in at an early state (each restart from the accepted state with fresh optimiser moments
+//!   got only `check_every` steps to beat it): measured on the poison bench, 37 of 46 checks.
 //!
 //! A rollback also resets the optimiser's moments (they belong to the abandoned trajectory);
-//! the step count and so the learning-rate schedule continue. Until `min_holdout` pairs are
-//! held out nothing can be judged: the decision is **Waiting**, the candidate keeps training
-//! and inference keeps the accepted (initially frozen) refiners.
+//! the step count and so the learning-rate schedule continue. Until `min_holdout` pairs with
+//! enough triangulated points are held out nothing can be judged: the decision is
+//! **Waiting**, the candidate keeps training and inference keeps the accepted (initially
+//! frozen) refiners.
 //!
 //! Scores of the frozen and the accepted state are kept per held-out pair and only computed
 //! for pairs that are new (or after an accepted state changed), so a check costs about one
 //! forward pass per held-out pair. All state copies go into variables allocated once
 //! (`Var::set` copies in place). Everything is deterministic and runs in one thread.
 
-use crate::adapter::{Adapter, TrainableDepth};
+use crate::adapter::{Adapter, TrainableDepth, Validation};
 use crate::error::{AdaptError, Result};
 use crate::sample::Sample;
 use candle_core::{Tensor, Var};
@@ -81,17 +96,21 @@ pub enum GuardDecision {
     RolledBack,
     /// The frozen network scored best: accepted state and training copy are the frozen one.
     RolledBackToFrozen,
+    /// The candidate is better than the accepted state, but not by enough: not published,
+    /// training goes on from it.
+    Pending,
 }
 
 impl GuardDecision {
     /// Code used in `loss.csv`'s `guard` column: 1 waiting, 2 accepted, 3 rolled back,
-    /// 4 rolled back to frozen (0 = no check at that step).
+    /// 4 rolled back to frozen, 5 pending (0 = no check at that step).
     pub fn code(self) -> u32 {
         match self {
             Self::Waiting => 1,
             Self::Accepted => 2,
             Self::RolledBack => 3,
             Self::RolledBackToFrozen => 4,
+            Self::Pending => 5,
         }
     }
 
@@ -102,25 +121,27 @@ impl GuardDecision {
             2 => Some(Self::Accepted),
             3 => Some(Self::RolledBack),
             4 => Some(Self::RolledBackToFrozen),
+            5 => Some(Self::Pending),
             _ => None,
         }
     }
 }
 
-/// One check: the decision and the three mean validation losses (NaN while waiting).
+/// One check: the decision and the three states' mean sparse depth errors over the held-out
+/// pairs that can judge (NaN while waiting). `loss.csv`'s `val_*` columns.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GuardReport {
     /// Learning step of the check.
     pub step: u64,
     /// What was decided.
     pub decision: GuardDecision,
-    /// Mean validation loss of the candidate.
+    /// Mean sparse depth error of the candidate.
     pub candidate: f64,
-    /// Mean validation loss of the last accepted state (before the decision).
+    /// Mean sparse depth error of the last accepted state (before the decision).
     pub accepted: f64,
-    /// Mean validation loss of the frozen network.
+    /// Mean sparse depth error of the frozen network.
     pub frozen: f64,
-    /// Held-out pairs scored.
+    /// Held-out pairs that could judge (enough triangulated points).
     pub holdout: usize,
 }
 
@@ -135,6 +156,8 @@ pub struct GuardCounts {
     pub rolled_back: u64,
     /// Rollbacks to the frozen network.
     pub rolled_back_to_frozen: u64,
+    /// Checks that found the candidate better but not by enough (training went on).
+    pub pending: u64,
     /// Pairs held out (never trained on).
     pub held_out: u64,
 }
@@ -147,16 +170,23 @@ impl GuardCounts {
             GuardDecision::Accepted => self.accepted += 1,
             GuardDecision::RolledBack => self.rolled_back += 1,
             GuardDecision::RolledBackToFrozen => self.rolled_back_to_frozen += 1,
+            GuardDecision::Pending => self.pending += 1,
         }
     }
 }
 
 struct Held {
     sample: Sample,
-    frozen: Option<f64>,
-    accepted: Option<f64>,
-    candidate: f64,
+    frozen: Option<Validation>,
+    accepted: Option<Validation>,
+    candidate: Validation,
 }
+
+/// Not scored yet.
+const UNSCORED: Validation = Validation {
+    loss: f64::NAN,
+    sparse_rel: f64::NAN,
+};
 
 /// The guard's state: held-out pairs and the accepted / frozen refiner values.
 pub struct RegressionGuard {
@@ -280,7 +310,7 @@ impl RegressionGuard {
             sample,
             frozen: None,
             accepted: None,
-            candidate: f64::NAN,
+            candidate: UNSCORED,
         });
         self.counts.held_out += 1;
         None
@@ -317,17 +347,20 @@ impl RegressionGuard {
         }
         self.score_missing(adapter, net, &vars)?;
         for h in self.held.iter_mut() {
-            h.candidate = adapter.validation_loss(net, &h.sample)?;
+            h.candidate = adapter.validate(net, &h.sample)?;
         }
-        let n = self.held.len() as f64;
-        let mean = |f: &dyn Fn(&Held) -> f64| self.held.iter().map(f).sum::<f64>() / n;
-        let (cand, acc, frz) = (
-            mean(&|h| h.candidate),
-            mean(&|h| h.accepted.unwrap_or(f64::NAN)),
-            mean(&|h| h.frozen.unwrap_or(f64::NAN)),
-        );
-        (report.candidate, report.accepted, report.frozen) = (cand, acc, frz);
-        report.decision = decide(cand, acc, frz, self.params.margin);
+        let scores: Vec<[Validation; 3]> = self
+            .held
+            .iter()
+            .map(|h| {
+                let f = h.frozen.unwrap_or(UNSCORED);
+                [h.candidate, h.accepted.unwrap_or(f), f]
+            })
+            .collect();
+        let judged = decide(&scores, self.accepted_is_frozen, &self.params);
+        report.decision = judged.decision;
+        report.holdout = judged.pairs;
+        (report.candidate, report.accepted, report.frozen) = judged.means;
         match report.decision {
             GuardDecision::Accepted => {
                 assign(&self.accepted, &vars)?;
@@ -350,7 +383,7 @@ impl RegressionGuard {
                 adapter.reset_optimizer()?;
                 self.accepted_optimizer = None;
             }
-            GuardDecision::Waiting => {}
+            GuardDecision::Waiting | GuardDecision::Pending => {}
         }
         self.counts.add(report.decision);
         Ok(report)
@@ -391,7 +424,7 @@ impl RegressionGuard {
             if need_frozen {
                 assign(vars, &self.frozen)?;
                 for h in self.held.iter_mut().filter(|h| h.frozen.is_none()) {
-                    h.frozen = Some(adapter.validation_loss(net, &h.sample)?);
+                    h.frozen = Some(adapter.validate(net, &h.sample)?);
                 }
             }
             if self.accepted_is_frozen {
@@ -399,7 +432,7 @@ impl RegressionGuard {
             } else if need_accepted {
                 assign(vars, &self.accepted)?;
                 for h in self.held.iter_mut().filter(|h| h.accepted.is_none()) {
-                    h.accepted = Some(adapter.validation_loss(net, &h.sample)?);
+                    h.accepted = Some(adapter.validate(net, &h.sample)?);
                 }
             }
             Ok(())
@@ -409,17 +442,111 @@ impl RegressionGuard {
     }
 }
 
-/// The decision rule (module docs) on mean validation losses; a non-finite candidate loss
-/// never wins.
-pub fn decide(candidate: f64, accepted: f64, frozen: f64, margin: f64) -> GuardDecision {
-    let beats_accepted = candidate < (1.0 - margin) * accepted;
-    if candidate.is_finite() && beats_accepted && candidate <= frozen {
-        GuardDecision::Accepted
-    } else if frozen < accepted {
-        GuardDecision::RolledBackToFrozen
-    } else {
-        GuardDecision::RolledBack
+/// A paired comparison of state A with state B over the held-out pairs: the relative
+/// change `a / b − 1` of the sparse depth error per pair, its mean and the standard error of
+/// that mean. Pairs where either error is not finite are left out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Paired {
+    /// Mean relative change (negative: A is better).
+    pub mean: f64,
+    /// Standard error of the mean (0 with one pair).
+    pub se: f64,
+    /// Pairs compared.
+    pub n: usize,
+}
+
+impl Paired {
+    /// Compares `a` with `b`, pair by pair.
+    pub fn of(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> Self {
+        let (mut n, mut sum, mut sq) = (0usize, 0f64, 0f64);
+        for (x, y) in a.zip(b) {
+            if x.is_finite() && y.is_finite() {
+                let r = (x - y) / y.max(1e-9);
+                n += 1;
+                sum += r;
+                sq += r * r;
+            }
+        }
+        if n == 0 {
+            return Self {
+                mean: f64::NAN,
+                se: f64::NAN,
+                n,
+            };
+        }
+        let mean = sum / n as f64;
+        let var = if n > 1 {
+            ((sq - n as f64 * mean * mean) / (n - 1) as f64).max(0.0)
+        } else {
+            0.0
+        };
+        Self {
+            mean,
+            se: (var / n as f64).sqrt(),
+            n,
+        }
     }
+
+    /// A is better than B by more than `margin` plus one standard error.
+    pub fn better_by(&self, margin: f64) -> bool {
+        self.mean + self.se < -margin
+    }
+}
+
+/// What [`decide`] concluded, with the figures it used.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Judged {
+    /// The decision.
+    pub decision: GuardDecision,
+    /// Pairs whose three sparse errors are finite (the ones that judged).
+    pub pairs: usize,
+    /// Mean sparse depth error of candidate, accepted and frozen over those pairs.
+    pub means: (f64, f64, f64),
+}
+
+/// The decision rule (module docs) on per-pair `[candidate, accepted, frozen]` scores.
+/// `accepted_is_frozen`: the accepted state is the frozen network (nothing to roll back
+/// to but itself). Fewer than `params.min_holdout` pairs that can judge: Waiting.
+pub fn decide(
+    scores: &[[Validation; 3]],
+    accepted_is_frozen: bool,
+    params: &GuardParams,
+) -> Judged {
+    let usable: Vec<&[Validation; 3]> = scores
+        .iter()
+        .filter(|s| s.iter().all(|v| v.sparse_rel.is_finite()))
+        .collect();
+    let n = usable.len();
+    let mean = |k: usize| usable.iter().map(|s| s[k].sparse_rel).sum::<f64>() / n as f64;
+    let mut judged = Judged {
+        decision: GuardDecision::Waiting,
+        pairs: n,
+        means: (f64::NAN, f64::NAN, f64::NAN),
+    };
+    if n < params.min_holdout.max(1) {
+        return judged;
+    }
+    judged.means = (mean(0), mean(1), mean(2));
+    let err = |k: usize| usable.iter().map(move |s| s[k].sparse_rel);
+    let cand_vs_acc = Paired::of(err(0), err(1));
+    let cand_vs_frozen = Paired::of(err(0), err(2));
+    let acc_vs_frozen = Paired::of(err(1), err(2));
+    let loss = |k: usize| usable.iter().map(|s| s[k].loss).sum::<f64>() / n as f64;
+    let (cand_loss, acc_loss) = (loss(0), loss(1));
+    let loss_ok = cand_loss.is_finite() && cand_loss <= (1.0 + params.margin) * acc_loss;
+    judged.decision = if loss_ok
+        && cand_vs_acc.better_by(params.margin)
+        && cand_vs_frozen.better_by(0.0)
+    {
+        GuardDecision::Accepted
+    } else if !accepted_is_frozen && acc_vs_frozen.mean > 0.0 {
+        GuardDecision::RolledBackToFrozen
+    } else if !cand_loss.is_finite() || !(cand_vs_acc.mean < 0.0) {
+        GuardDecision::RolledBack
+    } else {
+        GuardDecision::Pending
+    };
+    judged
 }
 
 #[cfg(test)]

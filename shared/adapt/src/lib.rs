@@ -35,7 +35,7 @@ pub use error::{AdaptError, Result};
 pub use gate::{GateCounts, GateParams, GateReason, PoseQuality, PoseTrust, SupervisionGate};
 pub use guard::{GuardDecision, GuardParams, GuardReport, RegressionGuard};
 pub use monitor::{LearningMonitor, LossRow, LOSS_CSV_HEADER};
-pub use sample::{PairInputs, Sample, SampleBuilder, SampleOptions};
+pub use sample::{sparse_rel_error, PairInputs, Sample, SampleBuilder, SampleOptions, SparseDepth};
 
 pub use stop::{StopDecision, StopParams, StopRule};
 pub use worker::{AdaptEvent, AdaptJob, AdaptWorker, SnapshotDepth, WorkerParams};

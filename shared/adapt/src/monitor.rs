@@ -1,13 +1,14 @@
 //! The supervisor's side of learning: feed each loss report to the [`StopRule`] and append a
 //! row to `loss.csv` (step, terms, lr, EMA, variance, stopped, and the regression guard's
-//! check after that step, if any: decision and the three mean validation losses).
+//! check after that step, if any: decision and the three mean validation scores).
 //!
 //! `loss.csv` columns ([`LOSS_CSV_HEADER`]): `step,total,photometric,smoothness,geometric,
 //! depth,lr,step_ms,keyframe_seq,ema,variance,stopped,guard,val_candidate,val_accepted,
 //! val_frozen,holdout`. `guard` is empty on steps without a check, else `waiting`, `accepted`,
-//! `rolled_back` or `rolled_back_to_frozen`; the `val_*` columns are the mean self-supervised
-//! loss over the `holdout` held-out pairs of the candidate, the last accepted refiners (before
-//! the decision) and the frozen network (empty while waiting).
+//! `rolled_back`, `rolled_back_to_frozen` or `pending`; the `val_*` columns are the mean sparse
+//! depth error (scale-invariant relative error at the triangulated points, see
+//! [`crate::guard`]) over the `holdout` held-out pairs that could judge, of the candidate, the
+//! last accepted refiners (before the decision) and the frozen network (empty while waiting).
 //!
 //! Integration in the supervisor (about ten lines):
 //! ```ignore
@@ -82,6 +83,7 @@ pub fn decision_name(d: GuardDecision) -> &'static str {
         GuardDecision::Accepted => "accepted",
         GuardDecision::RolledBack => "rolled_back",
         GuardDecision::RolledBackToFrozen => "rolled_back_to_frozen",
+        GuardDecision::Pending => "pending",
     }
 }
 

@@ -34,6 +34,19 @@ pub struct Sample {
     pub scale_hint: f64,
     /// Triangulation counts (for logs).
     pub triangulation: TriangulationStats,
+    /// The triangulated points themselves (pixel index, SLAM-unit depth), before
+    /// densification: the regression guard scores a depth map against them
+    /// ([`sparse_rel_error`]).
+    pub sparse: Vec<SparseDepth>,
+}
+
+/// One triangulated point of a sample: where it is and how deep (SLAM units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SparseDepth {
+    /// Row-major pixel index at the network resolution.
+    pub index: u32,
+    /// Depth along the keyframe's optical axis, SLAM units.
+    pub depth: f32,
 }
 
 /// Raw inputs of one pair (borrowed from the caller's buffers).
@@ -192,6 +205,7 @@ impl SampleBuilder {
             mask,
             scale_hint: scale.unwrap_or(1.0),
             triangulation: tri,
+            sparse: sparse_depths(&self.points, w as usize, h as usize),
         })
     }
 }
@@ -205,6 +219,50 @@ fn planar01(rgb: &[u8], n: usize) -> Vec<f32> {
         }
     }
     out
+}
+
+/// The points inside the image as (pixel index, depth), nearest pixel.
+fn sparse_depths(points: &[SparsePoint], w: usize, h: usize) -> Vec<SparseDepth> {
+    points
+        .iter()
+        .filter_map(|p| {
+            let (x, y) = (p.u.round(), p.v.round());
+            let inside = x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h;
+            (inside && p.depth.is_finite() && p.depth > 0.0).then(|| SparseDepth {
+                index: (y as usize * w + x as usize) as u32,
+                depth: p.depth,
+            })
+        })
+        .collect()
+}
+
+/// Scale-invariant relative error of a depth map at triangulated points: the map is brought
+/// to the points' scale by the median ratio `s = median(z / d)`, then `mean |s·d − z| / z`.
+/// This is the median-scaled AbsRel of depth evaluation with the SLAM's triangulated points
+/// in place of ground truth: it needs no ground truth and, unlike the photometric loss, it
+/// does not reward a map for being right only where the image is flat. `None` with fewer
+/// than `min_points` usable points (a non-finite or non-positive prediction is unusable).
+/// `ratios` is scratch space.
+pub fn sparse_rel_error(
+    depth: &[f32],
+    points: &[SparseDepth],
+    min_points: usize,
+    ratios: &mut Vec<f64>,
+) -> Option<f64> {
+    ratios.clear();
+    ratios.extend(points.iter().filter_map(|p| {
+        let d = *depth.get(p.index as usize)?;
+        (d.is_finite() && d > 0.0).then(|| p.depth as f64 / d as f64)
+    }));
+    let n = ratios.len();
+    if n < min_points.max(1) {
+        return None;
+    }
+    // The mean below does not depend on the order select_nth leaves behind.
+    let (_, s, _) = ratios.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let s = *s;
+    // |s·d − z| / z = |s / r − 1| with r = z / d.
+    Some(ratios.iter().map(|r| (s / r - 1.0).abs()).sum::<f64>() / n as f64)
 }
 
 /// Median of SLAM depth / network depth at the sparse points (`None` without points).

@@ -441,10 +441,11 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
     }
 
     /// After a check: the accepted refiners (the training copy itself unless the candidate is
-    /// still waiting to be judged, then the accepted values swapped in for the snapshot).
+    /// still waiting to be judged or pending, then the accepted values swapped in for the
+    /// snapshot).
     fn send_guarded_weights(&mut self, decision: GuardDecision) {
         let (snap, optimizer) = match (decision, self.guard.as_deref_mut()) {
-            (GuardDecision::Waiting, Some(g)) => {
+            (GuardDecision::Waiting | GuardDecision::Pending, Some(g)) => {
                 let net = self.net;
                 let snap = g
                     .with_accepted(self.adapter.vars(), || net.snapshot())

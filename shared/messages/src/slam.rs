@@ -167,15 +167,17 @@ pub struct LossReport {
     pub publish_ns: u64,
     /// Random id of the publisher instance (stamped by the transport).
     pub origin: u64,
-    /// Mean validation loss of the candidate refiners at the regression guard's check after
-    /// this step (NaN: no check, or too few held-out pairs).
+    /// Mean validation score (sparse depth error, `sol_adapt::guard`) of the candidate
+    /// refiners at the regression guard's check after this step (NaN: no check, or too few
+    /// held-out pairs).
     pub val_candidate: f64,
-    /// Mean validation loss of the last accepted refiners at that check.
+    /// Mean validation score of the last accepted refiners at that check.
     pub val_accepted: f64,
-    /// Mean validation loss of the frozen network at that check.
+    /// Mean validation score of the frozen network at that check.
     pub val_frozen: f64,
     /// The check's decision: 0 no check at this step, 1 waiting (too few held-out pairs),
-    /// 2 accepted, 3 rolled back, 4 rolled back to the frozen network.
+    /// 2 accepted, 3 rolled back, 4 rolled back to the frozen network, 5 pending (better,
+    /// not by enough; training goes on).
     pub guard: u32,
     /// Held-out pairs the check scored.
     pub holdout: u32,

@@ -86,7 +86,7 @@ impl Learning {
     }
 
     /// Summary for the report: the stop rule, and the regression guard's decisions (counted
-    /// from the loss reports; the validation losses over time are `loss.csv`'s `val_*`
+    /// from the loss reports; the validation scores over time are `loss.csv`'s `val_*`
     /// columns) with its last check.
     pub fn summary(&self) -> Value {
         let finite = |x: f64| x.is_finite().then_some(x);
@@ -107,11 +107,13 @@ impl Learning {
             "stopped_at_step": self.monitor.stopped_at(),
             "step_time_ms_median_p90": self.monitor.step_time_ms(),
             "guard": {
-                "checks": g.waiting + g.accepted + g.rolled_back + g.rolled_back_to_frozen,
+                "checks": g.waiting + g.accepted + g.rolled_back + g.rolled_back_to_frozen
+                    + g.pending,
                 "waiting": g.waiting,
                 "accepted": g.accepted,
                 "rolled_back": g.rolled_back,
                 "rolled_back_to_frozen": g.rolled_back_to_frozen,
+                "pending": g.pending,
                 "last_check": last,
             },
         })

@@ -225,25 +225,92 @@ fn a_rollback_resets_the_optimiser_moments() {
     }
 }
 
+fn v(loss: f64, sparse_rel: f64) -> Validation {
+    Validation { loss, sparse_rel }
+}
+
+/// `[candidate, accepted, frozen]` sparse errors per pair, every loss 1.
+fn pairs(errs: &[[f64; 3]]) -> Vec<[Validation; 3]> {
+    errs.iter()
+        .map(|e| [v(1.0, e[0]), v(1.0, e[1]), v(1.0, e[2])])
+        .collect()
+}
+
+fn rule(errs: &[[f64; 3]], accepted_is_frozen: bool) -> GuardDecision {
+    decide(&pairs(errs), accepted_is_frozen, &params()).decision
+}
+
 #[test]
 fn decision_rule() {
     use GuardDecision::*;
-    assert_eq!(decide(0.9, 1.0, 1.0, 0.01), Accepted);
+    // 10 % better on both pairs: accepted.
+    assert_eq!(rule(&[[0.18, 0.2, 0.2], [0.27, 0.3, 0.3]], true), Accepted);
+    // Better on the mean, but one pair says worse: the standard error keeps it pending.
+    assert_eq!(rule(&[[0.12, 0.2, 0.2], [0.31, 0.3, 0.3]], true), Pending);
+    // Better, but within the margin: pending (training goes on), not rolled back.
+    assert_eq!(rule(&[[0.199, 0.2, 0.2], [0.2985, 0.3, 0.3]], true), Pending);
+    // Worse than the accepted state: rolled back.
+    assert_eq!(rule(&[[0.22, 0.2, 0.2], [0.33, 0.3, 0.3]], true), RolledBack);
+    // Equal is not better.
+    assert_eq!(rule(&[[0.2, 0.2, 0.2], [0.3, 0.3, 0.3]], true), RolledBack);
+    // The accepted state has become worse than the frozen network on the current pairs.
     assert_eq!(
-        decide(0.995, 1.0, 1.0, 0.01),
-        RolledBack,
-        "within the margin"
+        rule(&[[0.19, 0.2, 0.19], [0.29, 0.3, 0.29]], false),
+        RolledBackToFrozen
     );
-    assert_eq!(
-        decide(0.9, 1.0, 0.8, 0.01),
-        RolledBackToFrozen,
-        "frozen best"
+    // Better than the accepted state but not than the frozen network: not accepted.
+    assert_eq!(rule(&[[0.15, 0.2, 0.1], [0.25, 0.3, 0.2]], true), Pending);
+    // A better sparse error with a self-supervised loss 5 % worse than the accepted state's
+    // is not accepted.
+    let mut worse_loss = pairs(&[[0.18, 0.2, 0.2], [0.27, 0.3, 0.3]]);
+    worse_loss.iter_mut().for_each(|p| p[0].loss = 1.05);
+    assert_eq!(decide(&worse_loss, true, &params()).decision, Pending);
+    // A non-finite candidate loss is rolled back.
+    let mut nan = pairs(&[[0.18, 0.2, 0.2], [0.27, 0.3, 0.3]]);
+    nan.iter_mut().for_each(|p| p[0].loss = f64::INFINITY);
+    assert_eq!(decide(&nan, true, &params()).decision, RolledBack);
+    // Pairs without enough points do not judge: one usable pair < min_holdout (2).
+    let j = decide(
+        &pairs(&[[0.18, 0.2, 0.2], [f64::INFINITY, 0.3, 0.3]]),
+        true,
+        &params(),
     );
-    assert_eq!(decide(1.2, 1.0, 1.1, 0.01), RolledBack);
-    assert_eq!(decide(f64::NAN, 1.0, 1.1, 0.0), RolledBack);
-    assert_eq!(decide(f64::INFINITY, 1.2, 1.1, 0.0), RolledBackToFrozen);
-    for d in [Waiting, Accepted, RolledBack, RolledBackToFrozen] {
+    assert_eq!((j.decision, j.pairs), (Waiting, 1));
+    for d in [Waiting, Accepted, RolledBack, RolledBackToFrozen, Pending] {
         assert_eq!(GuardDecision::from_code(d.code()), Some(d));
     }
     assert_eq!(GuardDecision::from_code(0), None);
+}
+
+#[test]
+fn paired_comparison() {
+    let p = Paired::of([0.9, 1.8].into_iter(), [1.0, 2.0].into_iter());
+    assert_eq!(p.n, 2);
+    assert!((p.mean + 0.1).abs() < 1e-12 && p.se < 1e-12, "{p:?}");
+    let p = Paired::of([0.8, 1.2, f64::NAN].into_iter(), [1.0, 1.0, 1.0].into_iter());
+    assert_eq!(p.n, 2, "a non-finite pair is left out");
+    assert!(p.mean.abs() < 1e-12 && (p.se - 0.2).abs() < 1e-12, "{p:?}");
+    assert!(!p.better_by(0.0));
+}
+
+/// The sparse error is the median-scaled AbsRel at the points: a map off by a constant factor
+/// scores 0, a map wrong at one point in four scores that point's relative error / 4.
+#[test]
+fn sparse_error_is_scale_invariant() {
+    use crate::sample::{sparse_rel_error, SparseDepth};
+    let pts: Vec<SparseDepth> = (0..4)
+        .map(|i| SparseDepth {
+            index: i,
+            depth: 1.0 + i as f32,
+        })
+        .collect();
+    let mut scratch = Vec::new();
+    let scaled = [3.0f32, 6.0, 9.0, 12.0];
+    assert_eq!(sparse_rel_error(&scaled, &pts, 4, &mut scratch), Some(0.0));
+    let one_off = [1.0f32, 2.0, 3.0, 8.0];
+    let e = sparse_rel_error(&one_off, &pts, 4, &mut scratch).unwrap();
+    assert!((e - 1.0 / 4.0).abs() < 1e-9, "{e}");
+    assert_eq!(sparse_rel_error(&one_off, &pts, 5, &mut scratch), None);
+    let bad = [f32::NAN, 0.0, -1.0, 4.0];
+    assert_eq!(sparse_rel_error(&bad, &pts, 2, &mut scratch), None);
 }

@@ -67,6 +67,8 @@ pub struct GuardSummary {
     pub rolled_back: u64,
     /// Rollbacks to the frozen network.
     pub rolled_back_to_frozen: u64,
+    /// Checks that found the candidate better but not by enough (training went on).
+    pub pending: u64,
 }
 
 impl From<GuardCounts> for GuardSummary {
@@ -77,6 +79,7 @@ impl From<GuardCounts> for GuardSummary {
             accepted: c.accepted,
             rolled_back: c.rolled_back,
             rolled_back_to_frozen: c.rolled_back_to_frozen,
+            pending: c.pending,
         }
     }
 }
