@@ -49,6 +49,22 @@ fn every_keyframe_of_a_realtime_run_has_its_own_depth() {
     );
     assert!(n("requests_served") >= 1, "{d}");
     assert_eq!(n("requests_dropped"), 0, "{d}");
+    // The map starts from the first frame, with that frame's own depth: it was held until
+    // its depth came (not tracked without depth and so left without a pose).
+    let t = &r["tracking"];
+    assert!(t["frames_held_for_depth"].as_u64().unwrap() >= 1, "{t}");
+    assert_eq!(t["frames_held_given_up"], 0, "{t}");
+    let first_time = |path: std::path::PathBuf| -> f64 {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let line = text.lines().find(|l| !l.starts_with('#')).unwrap();
+        line.split_whitespace().next().unwrap().parse().unwrap()
+    };
+    let first_pose = first_time(run.out.join("trajectory.tum"));
+    let first_frame = first_time(it::shared_dir().join("data/7scenes-redkitchen/rgb.txt"));
+    assert!(
+        (first_pose - first_frame).abs() < 1e-4,
+        "first pose at {first_pose}, first frame at {first_frame}"
+    );
     // Frames nobody asked for are inferred with spare time only: at most every
     // `depth.spare_every_frames` (6) frames, so never more than a sixth of them plus one.
     assert!(n("frames_spare_inferred") <= FRAMES / 6 + 1, "{d}");

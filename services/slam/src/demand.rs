@@ -7,8 +7,8 @@
 //!   ([`Tracker::complete_keyframe`]) until that frame's own map arrives, at most
 //!   `slam.keyframe_depth_wait_frames` frames, and is given up otherwise (the tracker decides
 //!   again later and the new candidate asks again);
-//! - the tracker has no map and no depth map is recent enough to start one (one request at a
-//!   time; its answer starts the map whatever its age, up to the wait limit).
+//! - the tracker has no map yet: the frames are held until one has its own depth
+//!   ([`crate::held`]), and the service asks for a held frame's depth (one request at a time).
 //!
 //! Counters (`report.json`'s `depth_demand`): `depth_requests_keyframe`,
 //! `depth_requests_init`, `keyframes_deferred`, `keyframe_depth_waited_frames` (sum over the
@@ -16,6 +16,7 @@
 //! candidate was given up), `keyframes_with_depth` / `keyframes_without_depth` (a keyframe made
 //! from its own frame's map, or not).
 
+use crate::held::HeldFrames;
 use anyhow::Context;
 use sol_ipc::service::ServiceContext;
 use sol_ipc::{topics, Publisher, Subscriber, TopicOptions};
@@ -171,33 +172,11 @@ impl DepthDemand {
         Ok(None)
     }
 
-    /// The depth map frame `seq` is tracked with: its own, else (no map yet) the answer to
-    /// the initialisation request or one at most `max_age` frames old.
-    pub fn depth_for<'r>(
-        &self,
-        ring: &'r DepthRing,
-        tracker: &Tracker,
-        seq: u64,
-        max_age: u64,
-    ) -> Option<&'r DepthMap> {
-        let own = ring.for_frame(seq, max_age);
-        if own.is_some() || !tracker.needs_depth() {
-            return own;
-        }
-        let r = self.init_request?;
-        ring.exact(r)
-            .filter(|_| seq.saturating_sub(r) <= self.wait_frames)
-    }
-
     /// After frame `hdr` was tracked (its pixels still at hand): asks for its depth when the
-    /// tracker keeps it as a keyframe candidate, or when the tracker still has no map and no
-    /// initialisation request is outstanding (one whose answer has come and did not start a
-    /// map is not).
+    /// tracker keeps it as a keyframe candidate.
     pub fn after_track(
         &mut self,
         ctx: &mut ServiceContext,
-        tracker: &Tracker,
-        ring: &DepthRing,
         hdr: &FrameHeader,
         pixels: &[u8],
         keyframe_deferred: bool,
@@ -207,13 +186,23 @@ impl DepthDemand {
             ctx.stats.add("depth_requests_keyframe", 1);
             return self.send(hdr, pixels);
         }
-        if !tracker.needs_depth() {
-            self.init_request = None;
-            return Ok(());
-        }
-        let outstanding = self.init_request.is_some_and(|r| {
-            hdr.seq.saturating_sub(r) <= self.wait_frames && ring.exact(r).is_none()
-        });
+        Ok(())
+    }
+
+    /// Frame `hdr` was held to start the map from ([`crate::held`]): asks for its depth unless
+    /// a request for a frame still held is outstanding (one request at a time; a request whose
+    /// frame was given up, or answered with a map that cannot start one, is not outstanding).
+    pub fn request_init(
+        &mut self,
+        ctx: &mut ServiceContext,
+        ring: &DepthRing,
+        held: &HeldFrames,
+        hdr: &FrameHeader,
+        pixels: &[u8],
+    ) -> anyhow::Result<()> {
+        let outstanding = self
+            .init_request
+            .is_some_and(|r| held.contains(r) && ring.exact(r).is_none());
         if !outstanding {
             self.init_request = Some(hdr.seq);
             ctx.stats.add("depth_requests_init", 1);

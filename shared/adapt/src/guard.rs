@@ -534,18 +534,16 @@ pub fn decide(
     let loss = |k: usize| usable.iter().map(|s| s[k].loss).sum::<f64>() / n as f64;
     let (cand_loss, acc_loss) = (loss(0), loss(1));
     let loss_ok = cand_loss.is_finite() && cand_loss <= (1.0 + params.margin) * acc_loss;
-    judged.decision = if loss_ok
-        && cand_vs_acc.better_by(params.margin)
-        && cand_vs_frozen.better_by(0.0)
-    {
-        GuardDecision::Accepted
-    } else if !accepted_is_frozen && acc_vs_frozen.mean > 0.0 {
-        GuardDecision::RolledBackToFrozen
-    } else if !cand_loss.is_finite() || !(cand_vs_acc.mean < 0.0) {
-        GuardDecision::RolledBack
-    } else {
-        GuardDecision::Pending
-    };
+    judged.decision =
+        if loss_ok && cand_vs_acc.better_by(params.margin) && cand_vs_frozen.better_by(0.0) {
+            GuardDecision::Accepted
+        } else if !accepted_is_frozen && acc_vs_frozen.mean > 0.0 {
+            GuardDecision::RolledBackToFrozen
+        } else if !cand_loss.is_finite() || !(cand_vs_acc.mean < 0.0) {
+            GuardDecision::RolledBack
+        } else {
+            GuardDecision::Pending
+        };
     judged
 }
 

@@ -225,7 +225,9 @@ fn budget_json(s: &RunSummary<'_>) -> Value {
 
 /// The SLAM service's tracking counters summed over its instances: frames tracked and without
 /// pose, losses (a tracked frame followed by a failed one), relocalisations, new maps after a
-/// loss and how many of them were bridged to the old trajectory by PnP.
+/// loss and how many of them were bridged to the old trajectory by PnP; in realtime, frames
+/// held before the first map until one had its own depth (`frames_held_for_depth`) and
+/// those given up after `slam.keyframe_depth_wait_frames` (`frames_held_given_up`).
 fn tracking_summary(slam_counters: Option<&Value>) -> Value {
     let get = |k: &str| {
         slam_counters
@@ -242,6 +244,8 @@ fn tracking_summary(slam_counters: Option<&Value>) -> Value {
         "bridged_maps": get("bridged_maps"),
         "motion_checks": get("motion_checks"),
         "trajectory_breaks": get("trajectory_breaks"),
+        "frames_held_for_depth": get("frames_held"),
+        "frames_held_given_up": get("frames_held_given_up"),
     })
 }
 

@@ -248,9 +248,15 @@ fn decision_rule() {
     // Better on the mean, but one pair says worse: the standard error keeps it pending.
     assert_eq!(rule(&[[0.12, 0.2, 0.2], [0.31, 0.3, 0.3]], true), Pending);
     // Better, but within the margin: pending (training goes on), not rolled back.
-    assert_eq!(rule(&[[0.199, 0.2, 0.2], [0.2985, 0.3, 0.3]], true), Pending);
+    assert_eq!(
+        rule(&[[0.199, 0.2, 0.2], [0.2985, 0.3, 0.3]], true),
+        Pending
+    );
     // Worse than the accepted state: rolled back.
-    assert_eq!(rule(&[[0.22, 0.2, 0.2], [0.33, 0.3, 0.3]], true), RolledBack);
+    assert_eq!(
+        rule(&[[0.22, 0.2, 0.2], [0.33, 0.3, 0.3]], true),
+        RolledBack
+    );
     // Equal is not better.
     assert_eq!(rule(&[[0.2, 0.2, 0.2], [0.3, 0.3, 0.3]], true), RolledBack);
     // The accepted state has become worse than the frozen network on the current pairs.
@@ -287,7 +293,10 @@ fn paired_comparison() {
     let p = Paired::of([0.9, 1.8].into_iter(), [1.0, 2.0].into_iter());
     assert_eq!(p.n, 2);
     assert!((p.mean + 0.1).abs() < 1e-12 && p.se < 1e-12, "{p:?}");
-    let p = Paired::of([0.8, 1.2, f64::NAN].into_iter(), [1.0, 1.0, 1.0].into_iter());
+    let p = Paired::of(
+        [0.8, 1.2, f64::NAN].into_iter(),
+        [1.0, 1.0, 1.0].into_iter(),
+    );
     assert_eq!(p.n, 2, "a non-finite pair is left out");
     assert!(p.mean.abs() < 1e-12 && (p.se - 0.2).abs() < 1e-12, "{p:?}");
     assert!(!p.better_by(0.0));
