@@ -180,7 +180,6 @@ pub fn parse_npy_f32(b: &[u8], out: &mut Vec<f32>) -> Result<Shape2, String> {
         [r, c, 1] => Shape2 { rows: r, cols: c },
         _ => return Err(format!("expected a 2-D array, shape is {shape}")),
     };
-    let n = shape2.rows * shape2.cols;
     let data = &b[hstart + hlen..];
     let elem = match descr {
         "<f4" => 4,
@@ -188,14 +187,20 @@ pub fn parse_npy_f32(b: &[u8], out: &mut Vec<f32>) -> Result<Shape2, String> {
         "<u2" => 2,
         d => return Err(format!("unsupported dtype {d}")),
     };
-    if data.len() < n * elem {
+    // A shape whose size overflows would wrap in release builds and read a short buffer.
+    let (n, bytes) = shape2
+        .rows
+        .checked_mul(shape2.cols)
+        .and_then(|n| Some((n, n.checked_mul(elem)?)))
+        .ok_or_else(|| format!("shape {shape} is too large"))?;
+    if data.len() < bytes {
         return Err(format!(
             "array data truncated: {} bytes for {n} × {elem}",
             data.len()
         ));
     }
     out.clear();
-    let data = &data[..n * elem];
+    let data = &data[..bytes];
     match elem {
         4 => out.extend(
             data.chunks_exact(4)
@@ -261,6 +266,25 @@ mod tests {
         assert_eq!(s, Shape2 { rows: 2, cols: 3 });
         assert_eq!(out, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.5]);
         assert!(parse_npy_f32(&b[..b.len() - 4], &mut out).is_err());
+    }
+
+    /// A shape whose element count overflows is an error, not a wrapped size and a short read.
+    #[test]
+    fn rejects_a_shape_that_overflows() {
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        let h = "{'descr': '<f4', 'fortran_order': False, 'shape': (4294967296, 4294967297), }\n";
+        b.extend_from_slice(&(h.len() as u16).to_le_bytes());
+        b.extend_from_slice(h.as_bytes());
+        b.extend_from_slice(&[0u8; 16]);
+        let mut out = Vec::new();
+        let e = parse_npy_f32(&b, &mut out).unwrap_err();
+        assert!(e.contains("too large"), "{e}");
+        let h = "{'descr': '<f8', 'fortran_order': False, 'shape': (2305843009213693952, 1), }\n";
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        b.extend_from_slice(&(h.len() as u16).to_le_bytes());
+        b.extend_from_slice(h.as_bytes());
+        let e = parse_npy_f32(&b, &mut out).unwrap_err();
+        assert!(e.contains("too large"), "{e}");
     }
 
     #[test]

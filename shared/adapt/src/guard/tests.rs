@@ -259,7 +259,10 @@ fn decision_rule() {
     );
     // Equal, or a little worse, is neither: pending (not published, training goes on).
     assert_eq!(rule(&[[0.2, 0.2, 0.2], [0.3, 0.3, 0.3]], true), Pending);
-    assert_eq!(rule(&[[0.201, 0.2, 0.2], [0.3006, 0.3, 0.3]], true), Pending);
+    assert_eq!(
+        rule(&[[0.201, 0.2, 0.2], [0.3006, 0.3, 0.3]], true),
+        Pending
+    );
     // The accepted state has become worse than the frozen network on the current pairs.
     assert_eq!(
         rule(&[[0.19, 0.2, 0.19], [0.29, 0.3, 0.29]], false),
