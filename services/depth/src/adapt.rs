@@ -85,6 +85,10 @@ impl TrainableDepth for NetLearner {
             .map_err(|e| candle_core::Error::Msg(e.to_string()))
     }
 
+    fn in_pool(&self, f: &mut (dyn FnMut() + Send)) {
+        self.net.install(f)
+    }
+
     fn trainable_vars(&self) -> Vec<Var> {
         self.net.refiner_vars()
     }

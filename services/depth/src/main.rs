@@ -27,7 +27,16 @@ fn main() -> Result<()> {
         // Before any thread exists, so no other thread reads the environment concurrently.
         std::env::set_var(CANDLE_THREADS, "1");
     }
+    // The learner rebuilds its tensors every step: keep freed memory for reuse rather than
+    // page-faulting it back in (see `sol_ipc::alloc`).
+    let alloc = sol_ipc::alloc::retain_freed_memory();
     let mut ctx = ServiceContext::start(ServiceKind::Depth, ServiceArgs::parse())?;
+    if !alloc.applied() {
+        tracing::warn!(
+            ?alloc,
+            "allocator settings refused: freed memory is returned to the kernel"
+        );
+    }
     let mut svc = infer::DepthService::new(&ctx)?;
     while ctx.running() {
         svc.step(&mut ctx)?;

@@ -25,6 +25,12 @@ pub trait TrainableDepth {
     fn frozen_values(&self) -> Option<Vec<Tensor>> {
         None
     }
+    /// Runs `f` where the network's own kernels run (its thread pool), so that the backward
+    /// pass uses the learner's threads of the CPU budget as the forward pass does, not
+    /// whatever pool the calling thread falls back to. Default: on the calling thread.
+    fn in_pool(&self, f: &mut (dyn FnMut() + Send)) {
+        f()
+    }
 }
 
 /// Optimiser and schedule (paper §IV-A).
@@ -387,7 +393,11 @@ impl Adapter {
         let total = scalar(&out.total)?;
         let t2 = Instant::now();
         if total.is_finite() {
-            let grads = out.total.backward().map_err(terr("backward"))?;
+            let mut grads = None;
+            net.in_pool(&mut || grads = Some(out.total.backward()));
+            let grads = grads
+                .unwrap_or_else(|| Err(candle_core::Error::Msg("backward did not run".into())))
+                .map_err(terr("backward"))?;
             self.optimizer.step(&grads)?;
         }
         Ok(StepReport {

@@ -38,6 +38,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod alloc;
 pub mod cleanup;
 pub mod clock;
 mod error;

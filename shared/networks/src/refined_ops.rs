@@ -110,6 +110,23 @@ fn with_data<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> CResult<R>) -> CResult<R> 
     }
 }
 
+/// The output gradient times the activation's derivative (from the op's output `res`), as
+/// an owned vector: one pass over the gradient instead of a copy and a masking pass.
+fn masked_grad(grad: &Tensor, res: &Tensor, act: Activation, op: &str) -> CResult<Vec<f32>> {
+    with_data(grad, |g| {
+        with_data(res, |y| {
+            if g.len() != y.len() {
+                bail!(
+                    "{op} bwd: gradient has {} values, output {}",
+                    g.len(),
+                    y.len()
+                )
+            }
+            Ok(act.masked_grad(y, g))
+        })
+    })
+}
+
 /// Whether a LoRA conv is 1×1 or k×k (im2col).
 #[derive(Debug, Clone, Copy)]
 pub enum LoraShape {
@@ -136,6 +153,9 @@ pub struct LoraConvOp {
     pub scale: f32,
     /// Fused activation.
     pub act: Activation,
+    /// Whether the input needs a gradient (false for the network's input image: its
+    /// gradient, one transposed convolution per image, would be computed and dropped).
+    pub input_grad: bool,
 }
 
 impl LoraConvOp {
@@ -153,6 +173,46 @@ impl LoraConvOp {
             bail!("lora: refiner shapes do not match the layer")
         }
         Ok(w)
+    }
+
+    /// `dx = (W0 + s·B·A)ᵀ ∗ g` for the masked output gradient `g` of an `(n, c, h, w)` input.
+    fn input_gradient(
+        &self,
+        g: &[f32],
+        a: &[f32],
+        b: &[f32],
+        (n, c, h, w): (usize, usize, usize, usize),
+    ) -> CResult<Tensor> {
+        let wm = self.merged(a, b)?;
+        let mut dx = vec![0.0f32; n * c * h * w];
+        let ok = match self.shape {
+            LoraShape::Pointwise => {
+                let sh = PwShape {
+                    n,
+                    cin: c,
+                    cout: self.cout,
+                    hw: h * w,
+                };
+                pointwise::backward_input(&sh, g, &wm, &mut dx)
+            }
+            LoraShape::Dense(win) => {
+                let sh = DenseShape {
+                    n,
+                    cin: c,
+                    cout: self.cout,
+                    h,
+                    w,
+                    win,
+                };
+                let (ho, wo) = win.output_size(h, w);
+                let mut cols = output_buffer(self.k() * ho * wo);
+                im2col::backward_input(&sh, g, &wm, &mut cols, &mut dx)
+            }
+        };
+        if !ok {
+            bail!("sol-lora-conv bwd: operand size mismatch")
+        }
+        Tensor::from_vec(dx, (n, c, h, w), &Device::Cpu)
     }
 
     fn out_hw(&self, h: usize, w: usize) -> (usize, usize) {
@@ -227,17 +287,11 @@ impl CustomOp3 for LoraConvOp {
         let (n, c, h, w) = x.dims4()?;
         let (ho, wo) = self.out_hw(h, w);
         let (k, r, co, hw) = (self.k(), self.rank, self.cout, ho * wo);
-        let mut g = grad.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
-        with_data(res, |y| {
-            self.act.mask_grad(y, &mut g);
-            Ok(())
-        })?;
+        let g = masked_grad(grad, res, self.act, self.name())?;
         let (av, bv) = (
             a.flatten_all()?.to_vec1::<f32>()?,
             b.flatten_all()?.to_vec1::<f32>()?,
         );
-        let wm = self.merged(&av, &bv)?;
-        let mut dx = vec![0.0f32; n * c * h * w];
         let mut da = vec![0.0f32; r * k];
         let mut db = vec![0.0f32; co * r];
         let (mut ax, mut u, mut cols) = (vec![0.0f32; r * hw], vec![0.0f32; r * hw], Vec::new());
@@ -332,38 +386,16 @@ impl CustomOp3 for LoraConvOp {
             }
             Ok(())
         })?;
-        let ok = match self.shape {
-            LoraShape::Pointwise => {
-                let sh = PwShape {
-                    n,
-                    cin: c,
-                    cout: co,
-                    hw,
-                };
-                pointwise::backward_input(&sh, &g, &wm, &mut dx)
-            }
-            LoraShape::Dense(win) => {
-                let sh = DenseShape {
-                    n,
-                    cin: c,
-                    cout: co,
-                    h,
-                    w,
-                    win,
-                };
-                let mut cols = output_buffer(k * hw);
-                im2col::backward_input(&sh, &g, &wm, &mut cols, &mut dx)
-            }
+        let dx = match self.input_grad {
+            true => Some(self.input_gradient(&g, &av, &bv, (n, c, h, w))?),
+            false => None,
         };
-        if !ok {
-            return Err(fail());
-        }
         da.iter_mut()
             .chain(db.iter_mut())
             .for_each(|v| *v *= self.scale);
         let dev = Device::Cpu;
         Ok((
-            Some(Tensor::from_vec(dx, (n, c, h, w), &dev)?),
+            dx,
             Some(Tensor::from_vec(da, (r, k), &dev)?),
             Some(Tensor::from_vec(db, (co, r), &dev)?),
         ))
@@ -383,6 +415,8 @@ pub struct ScaleShiftDwOp {
     pub act: Activation,
     /// Gain g: the op applies `s = 1 + g·(s̃ − 1)` and `t = g·t̃` of its inputs `s̃`, `t̃`.
     pub gain: f32,
+    /// Whether the input needs a gradient (see [`LoraConvOp::input_grad`]).
+    pub input_grad: bool,
 }
 
 impl ScaleShiftDwOp {
@@ -450,17 +484,12 @@ impl CustomOp3 for ScaleShiftDwOp {
         let (n, c, h, w) = x.dims4()?;
         let (ho, wo) = self.win.output_size(h, w);
         let plane = ho * wo;
-        let mut g = grad.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
-        with_data(res, |y| {
-            self.act.mask_grad(y, &mut g);
-            Ok(())
-        })?;
-        let (sv, tv) = (s.to_vec1::<f32>()?, t.to_vec1::<f32>()?);
-        let (wm, _) = self.merged(&sv, &tv)?;
+        let g = masked_grad(grad, res, self.act, self.name())?;
+        let (stored_s, stored_t) = (s.to_vec1::<f32>()?, t.to_vec1::<f32>()?);
         // The applied scale and shift; the stored values' gradients are theirs times the gain.
         let g_ss = self.gain;
-        let sv: Vec<f32> = sv.iter().map(|&v| applied_scale(v, g_ss)).collect();
-        let tv: Vec<f32> = tv.iter().map(|&v| g_ss * v).collect();
+        let sv: Vec<f32> = stored_s.iter().map(|&v| applied_scale(v, g_ss)).collect();
+        let tv: Vec<f32> = stored_t.iter().map(|&v| g_ss * v).collect();
         let sh = DwShape {
             planes: n * c,
             channels: c,
@@ -468,8 +497,15 @@ impl CustomOp3 for ScaleShiftDwOp {
             w,
             win: self.win,
         };
-        let mut dx = vec![0.0f32; n * c * h * w];
-        depthwise::backward_input(&sh, &g, &wm, &mut dx);
+        let dx = match self.input_grad {
+            true => {
+                let (wm, _) = self.merged(&stored_s, &stored_t)?;
+                let mut dx = vec![0.0f32; n * c * h * w];
+                depthwise::backward_input(&sh, &g, &wm, &mut dx);
+                Some(Tensor::from_vec(dx, (n, c, h, w), &Device::Cpu)?)
+            }
+            false => None,
+        };
         // ds = Σ g·z with z = w ∗ x + b. Wherever the masked gradient is non-zero the output is
         // unclamped, y = s·z + t, so z = (y − t) / s there: no second convolution. A scale
         // near zero falls back to recomputing z.
@@ -517,7 +553,7 @@ impl CustomOp3 for ScaleShiftDwOp {
         }
         let dev = Device::Cpu;
         Ok((
-            Some(Tensor::from_vec(dx, (n, c, h, w), &dev)?),
+            dx,
             Some(Tensor::from_vec(ds, c, &dev)?),
             Some(Tensor::from_vec(dt, c, &dev)?),
         ))

@@ -136,6 +136,7 @@ impl RefinedConv {
                     win: c.win,
                     act: c.act,
                     gain: ss.gain,
+                    input_grad: x.track_op(),
                 };
                 x.apply_op3(ss.scale.as_tensor(), ss.shift.as_tensor(), op)?
             }
@@ -148,6 +149,7 @@ impl RefinedConv {
                     rank: lr.a.dims()[0],
                     scale: lr.scale as f32,
                     act: c.act,
+                    input_grad: x.track_op(),
                 };
                 x.apply_op3(lr.a.as_tensor(), lr.b.as_tensor(), op)?
             }

@@ -473,3 +473,64 @@ fn depthwise_on_upsampled_sum_equals_resize_add_then_depthwise() {
         );
     }
 }
+
+#[test]
+fn refiner_gradients_skip_an_input_that_needs_none() {
+    // The network's input image needs no gradient: the fused ops then skip the transposed
+    // convolution for it, and the refiners' gradients are bit for bit those computed with a
+    // tracked input.
+    for (kind, w, cin) in [
+        (ConvKind::Pointwise, win(1, 1, 1, [0; 4]), 5),
+        (ConvKind::Depthwise, win(3, 1, 1, [1, 1, 1, 1]), 4),
+        (ConvKind::Dense, win(3, 2, 1, [0, 1, 0, 1]), 3),
+    ] {
+        let init = RefinerInit {
+            rank: 3,
+            alpha: 6.0,
+            seed: 1,
+            scale_shift_gain: 2.0,
+        };
+        let layer =
+            RefinedConv::new(conv(kind, cin, 4, w, Activation::Relu, 7), Some(&init), 1).unwrap();
+        let mut vars = Vec::new();
+        layer.collect_vars(&mut vars);
+        for (i, (_, v)) in vars.iter().enumerate() {
+            let n = v.elem_count();
+            let vals: Vec<f32> = rand_vec(n, 40 + i as u64).iter().map(|x| 1.0 + x).collect();
+            v.set(&Tensor::from_vec(vals, v.dims(), &Device::Cpu).unwrap())
+                .unwrap();
+        }
+        let data = rand_vec(2 * cin * 36, 5);
+        let plain = Tensor::from_vec(data.clone(), (2, cin, 6, 6), &Device::Cpu).unwrap();
+        let tracked = Var::from_vec(data, (2, cin, 6, 6), &Device::Cpu).unwrap();
+        let loss = |x: &Tensor| {
+            let y = layer.forward(x).unwrap();
+            let r = Tensor::from_vec(rand_vec(y.elem_count(), 6), y.dims(), &Device::Cpu).unwrap();
+            (y * r).unwrap().sum_all().unwrap()
+        };
+        let g_plain = loss(&plain).backward().unwrap();
+        let g_tracked = loss(tracked.as_tensor()).backward().unwrap();
+        assert!(
+            g_plain.get(&plain).is_none(),
+            "{kind:?}: a gradient was computed for an input that needs none"
+        );
+        assert!(g_tracked.get(tracked.as_tensor()).is_some(), "{kind:?}");
+        for (name, v) in &vars {
+            let a: Vec<f32> = g_plain
+                .get(v.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let b: Vec<f32> = g_tracked
+                .get(v.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            assert_eq!(a, b, "{kind:?} {name}");
+        }
+    }
+}

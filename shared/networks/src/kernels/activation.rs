@@ -32,6 +32,24 @@ impl Activation {
         }
     }
 
+    /// [`Self::mask_grad`] into a new vector: `grad` copied and masked in one pass (bit for
+    /// bit the same values as copying, then masking in place).
+    pub fn masked_grad(self, out: &[f32], grad: &[f32]) -> Vec<f32> {
+        let keep = |o: f32| match self {
+            Self::None => true,
+            Self::Relu => o > 0.0,
+            Self::Relu6 => o > 0.0 && o < 6.0,
+        };
+        match self {
+            Self::None => grad.to_vec(),
+            _ => grad
+                .iter()
+                .zip(out)
+                .map(|(&g, &o)| if keep(o) { g } else { 0.0 })
+                .collect(),
+        }
+    }
+
     /// Multiplies `grad` by the activation's derivative, evaluated from the activation's
     /// output `out` (a unit outside the clamped region, zero inside it).
     pub fn mask_grad(self, out: &[f32], grad: &mut [f32]) {
