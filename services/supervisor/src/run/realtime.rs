@@ -78,6 +78,14 @@ pub fn skipped(
     Value::Object(out)
 }
 
+/// CPU time of the learner threads (`depth_learner`) per learning step, ms: everything the
+/// learner does (samples, steps, the regression guard's checks) over the steps it made; `None`
+/// without steps or without the learner's CPU time.
+fn learner_ms_per_step(cpu_s: &[(String, f64)], steps: u64) -> Option<f64> {
+    let (_, s) = cpu_s.iter().find(|(n, _)| n == "depth_learner")?;
+    (steps > 0).then(|| (s * 1e3 / steps as f64 * 10.0).round() / 10.0)
+}
+
 /// Builds the section.
 pub fn section(i: &RealtimeInputs<'_>) -> Value {
     let published = counter(i.counters, "camera", "frames_published");
@@ -125,6 +133,7 @@ pub fn section(i: &RealtimeInputs<'_>) -> Value {
         "learning": {
             "steps": i.learning_steps,
             "steps_per_s": per_s(i.learning_steps as f64),
+            "cpu_ms_per_step": learner_ms_per_step(&i.cpu_s, i.learning_steps),
         },
         "cpu_s": cpu,
         "cpu_cores_used": per_s(total),
@@ -191,6 +200,8 @@ mod tests {
         assert_eq!(v["deadline"]["misses"], 25);
         assert_eq!(v["deadline"]["miss_pct"], 25.0);
         assert_eq!(v["learning"]["steps_per_s"], 2.0);
+        // 1 s of learner CPU over 20 steps.
+        assert_eq!(v["learning"]["cpu_ms_per_step"], 50.0);
         assert_eq!(v["cpu_s"]["total"], 8.0);
         assert_eq!(v["cpu_cores_used"], 0.8);
         let p99 = v["glass_to_pose_ms"]["p99"].as_f64().unwrap();
