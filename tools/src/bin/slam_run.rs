@@ -1,6 +1,7 @@
 //! Offline SLAM runner: one process, no IPC. Reads a TUM or KITTI dataset, tracks every frame
 //! with the chosen depth source, writes the trajectory (TUM; KITTI too for KITTI sources) and
-//! prints ATE against the ground truth plus per-frame tracking time statistics.
+//! prints ATE against the ground truth plus per-frame tracking time statistics (wall clock, and
+//! the tracking thread's CPU time, which other processes on the machine do not inflate).
 //!
 //! Depth sources: `dataset` (RGB-D mode), `corrupt` (dataset depth × scale, multiplicative
 //! Gaussian noise, random holes; seeded per frame), `constant` (a crude prior: every pixel the
@@ -112,10 +113,28 @@ struct Args {
     determinism: bool,
 }
 
+/// CPU time (s) this thread has used so far (`CLOCK_THREAD_CPUTIME_ID`): unlike wall-clock time
+/// it does not grow when other processes take the cores, so old and new code compare on a
+/// loaded machine.
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant the kernel knows.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
 /// One run's output.
 struct RunOutput {
     traj: Trajectory,
     times_ms: Vec<f64>,
+    /// Tracking thread CPU time per frame (ms), `Tracker::track` only.
+    cpu_ms: Vec<f64>,
     stages: Vec<sol_slam::TrackTimings>,
     lost: usize,
     breaks: usize,
@@ -192,6 +211,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     let mut out = RunOutput {
         traj: Trajectory::default(),
         times_ms: Vec::new(),
+        cpu_ms: Vec::new(),
         stages: Vec::new(),
         lost: 0,
         breaks: 0,
@@ -257,7 +277,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
             }
             _ => None,
         };
+        let cpu0 = thread_cpu_s();
         let r = tracker.track(frame.seq, frame.timestamp, &image, depth.as_ref(), None)?;
+        out.cpu_ms.push((thread_cpu_s() - cpu0) * 1e3);
         out.times_ms.push(r.tracking_s * 1e3);
         out.stages.push(r.timings);
         if let Some(log) = frame_log.as_mut() {
@@ -349,6 +371,15 @@ fn main() -> Result<()> {
         percentile(&t, 0.99),
         t.last().copied().unwrap_or(f64::NAN),
         t.iter().sum::<f64>() / t.len().max(1) as f64
+    );
+    let mut cpu = out.cpu_ms.clone();
+    cpu.sort_by(|a, b| a.total_cmp(b));
+    println!(
+        "tracking thread cpu ms: median {:.2} p90 {:.2} p99 {:.2} total {:.0}",
+        percentile(&cpu, 0.5),
+        percentile(&cpu, 0.9),
+        percentile(&cpu, 0.99),
+        cpu.iter().sum::<f64>()
     );
     let stage = |f: fn(&sol_slam::TrackTimings) -> f64| {
         let mut v: Vec<f64> = out.stages.iter().map(|s| f(s) * 1e3).collect();
