@@ -1,10 +1,25 @@
-//! A uniform grid over the image holding feature indices, so a window search touches only the
-//! features of the cells it overlaps (ORB-SLAM's `GetFeaturesInArea`).
+//! Features binned for window search (ORB-SLAM's `GetFeaturesInArea`): one bucket per pyramid
+//! level and image row band, each bucket sorted by column, so a window search visits only the
+//! levels it asks for and, per row band, the contiguous run of features inside the window's
+//! columns (two binary searches) instead of every cell of the window, most of them empty.
 
 use super::Keypoint;
 
-/// Features of one frame binned by level-0 position (cells of `cell_px` px). Rebuilt per frame
-/// into the same buffers (counting sort, no allocation once warmed up).
+/// Slack (px) of the column binary search; the exact window test runs on every visited entry,
+/// so the result does not depend on how `x − r` and `x + r` round.
+const SEARCH_SLACK: f32 = 1.0;
+
+/// One binned feature: its level-0 position and index.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Entry {
+    x: f32,
+    y: f32,
+    index: u32,
+}
+
+/// Features of one frame binned by level and level-0 row band (bands of `cell_px` px), sorted
+/// by column within a band. Rebuilt per frame into the same buffers (counting sort, then a sort
+/// of each small band; no allocation once warmed up).
 #[derive(Debug, Clone, Default)]
 pub struct FeatureGrid {
     /// Left edge of the covered area (0 for the image; negative for undistorted bounds).
@@ -14,19 +29,19 @@ pub struct FeatureGrid {
     width: f32,
     height: f32,
     cell: f32,
-    cols: usize,
     rows: usize,
-    /// `cell_start[c]..cell_start[c + 1]` indexes `entries` for cell `c` (row-major).
-    cell_start: Vec<u32>,
-    entries: Vec<u32>,
-    /// Copy of (x, y, level) per feature, for the exact window test.
-    points: Vec<(f32, f32, u8)>,
-    /// Scratch write cursor per cell.
+    /// Levels binned (largest keypoint level + 1).
+    levels: usize,
+    /// `bucket_start[b]..bucket_start[b + 1]` indexes `entries` for bucket
+    /// `b = level · rows + row`.
+    bucket_start: Vec<u32>,
+    entries: Vec<Entry>,
+    /// Scratch write cursor per bucket.
     fill: Vec<u32>,
 }
 
 impl FeatureGrid {
-    /// An empty grid over a `width × height` image with square cells of `cell_px` px.
+    /// An empty grid over a `width × height` image with row bands of `cell_px` px.
     pub fn new(width: usize, height: usize, cell_px: f32) -> Self {
         Self::with_bounds((0.0, 0.0), (width as f32, height as f32), cell_px)
     }
@@ -36,7 +51,6 @@ impl FeatureGrid {
     pub fn with_bounds(min: (f32, f32), max: (f32, f32), cell_px: f32) -> Self {
         let cell = cell_px.max(1.0);
         let (width, height) = ((max.0 - min.0).max(1.0), (max.1 - min.1).max(1.0));
-        let cols = ((width / cell).ceil() as usize).max(1);
         let rows = ((height / cell).ceil() as usize).max(1);
         Self {
             x0: min.0,
@@ -44,61 +58,74 @@ impl FeatureGrid {
             width,
             height,
             cell,
-            cols,
             rows,
-            cell_start: vec![0; cols * rows + 1],
+            levels: 0,
+            bucket_start: Vec::new(),
             entries: Vec::new(),
-            points: Vec::new(),
             fill: Vec::new(),
         }
     }
 
+    /// Row band of level-0 row `y` (positions outside the area go to the border bands).
     #[inline]
-    fn cell_of(&self, x: f32, y: f32) -> (usize, usize) {
-        let cx = (((x - self.x0) / self.cell).floor().max(0.0) as usize).min(self.cols - 1);
-        let cy = (((y - self.y0) / self.cell).floor().max(0.0) as usize).min(self.rows - 1);
-        (cx, cy)
+    fn row_of(&self, y: f32) -> usize {
+        (((y - self.y0) / self.cell).floor().max(0.0) as usize).min(self.rows.max(1) - 1)
     }
 
-    /// Re-bins `keypoints` (positions outside the covered area go to the border cells).
+    /// Re-bins `keypoints` (positions outside the covered area go to the border bands).
     pub fn rebuild(&mut self, keypoints: &[Keypoint]) {
-        self.points.clear();
-        self.points
-            .extend(keypoints.iter().map(|k| (k.x, k.y, k.level)));
-        let n_cells = self.cols * self.rows;
-        self.cell_start.clear();
-        self.cell_start.resize(n_cells + 1, 0);
-        for &(x, y, _) in &self.points {
-            let (cx, cy) = self.cell_of(x, y);
-            self.cell_start[cy * self.cols + cx + 1] += 1;
+        let rows = self.rows.max(1);
+        self.levels = keypoints
+            .iter()
+            .map(|k| k.level as usize + 1)
+            .max()
+            .unwrap_or(0);
+        let n_buckets = self.levels * rows;
+        self.bucket_start.clear();
+        self.bucket_start.resize(n_buckets + 1, 0);
+        for k in keypoints {
+            let b = k.level as usize * rows + self.row_of(k.y);
+            self.bucket_start[b + 1] += 1;
         }
-        for c in 0..n_cells {
-            self.cell_start[c + 1] += self.cell_start[c];
+        for b in 0..n_buckets {
+            self.bucket_start[b + 1] += self.bucket_start[b];
         }
         self.entries.clear();
-        self.entries.resize(self.points.len(), 0);
+        self.entries.resize(keypoints.len(), Entry::default());
         self.fill.clear();
-        self.fill.extend_from_slice(&self.cell_start[..n_cells]);
-        for (i, &(x, y, _)) in self.points.iter().enumerate() {
-            let (cx, cy) = self.cell_of(x, y);
-            let c = cy * self.cols + cx;
-            self.entries[self.fill[c] as usize] = i as u32;
-            self.fill[c] += 1;
+        self.fill.extend_from_slice(&self.bucket_start[..n_buckets]);
+        for (i, k) in keypoints.iter().enumerate() {
+            let b = k.level as usize * rows + self.row_of(k.y);
+            self.entries[self.fill[b] as usize] = Entry {
+                x: k.x,
+                y: k.y,
+                index: i as u32,
+            };
+            self.fill[b] += 1;
+        }
+        for b in 0..n_buckets {
+            let (s, e) = (
+                self.bucket_start[b] as usize,
+                self.bucket_start[b + 1] as usize,
+            );
+            // Stable sort on a total order: NaN columns go last and never pass the window test.
+            self.entries[s..e].sort_by(|a, b| a.x.total_cmp(&b.x));
         }
     }
 
     /// Number of binned features.
     pub fn len(&self) -> usize {
-        self.points.len()
+        self.entries.len()
     }
 
     /// True when no feature is binned.
     pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
+        self.entries.is_empty()
     }
 
     /// Indices of the features with `|x − fx| < r`, `|y − fy| < r` (a square window, as
     /// ORB-SLAM) and level in `min_level..=max_level`, in ascending order, written to `out`.
+    /// A window entirely outside the covered area finds nothing.
     pub fn features_in_area(
         &self,
         x: f32,
@@ -109,7 +136,7 @@ impl FeatureGrid {
         out: &mut Vec<u32>,
     ) {
         out.clear();
-        if self.points.is_empty() || r.is_nan() || r <= 0.0 || !x.is_finite() || !y.is_finite() {
+        if self.entries.is_empty() || r.is_nan() || r <= 0.0 || !x.is_finite() || !y.is_finite() {
             return;
         }
         if x + r < self.x0
@@ -119,17 +146,25 @@ impl FeatureGrid {
         {
             return;
         }
-        let (c0, r0) = self.cell_of(x - r, y - r);
-        let (c1, r1) = self.cell_of(x + r, y + r);
-        for cy in r0..=r1 {
-            let row = cy * self.cols;
-            for cx in c0..=c1 {
-                let (s, e) = (self.cell_start[row + cx], self.cell_start[row + cx + 1]);
-                for &i in &self.entries[s as usize..e as usize] {
-                    let (fx, fy, l) = self.points[i as usize];
-                    if l >= min_level && l <= max_level && (fx - x).abs() < r && (fy - y).abs() < r
-                    {
-                        out.push(i);
+        let rows = self.rows.max(1);
+        let (r0, r1) = (self.row_of(y - r), self.row_of(y + r));
+        let (lo_x, hi_x) = (x - r - SEARCH_SLACK, x + r + SEARCH_SLACK);
+        let last_level = (max_level as usize).min(self.levels.saturating_sub(1));
+        for level in min_level as usize..=last_level {
+            for row in r0..=r1 {
+                let b = level * rows + row;
+                let (s, e) = (
+                    self.bucket_start[b] as usize,
+                    self.bucket_start[b + 1] as usize,
+                );
+                let band = &self.entries[s..e];
+                let first = band.partition_point(|p| p.x < lo_x);
+                for p in &band[first..] {
+                    if p.x > hi_x {
+                        break;
+                    }
+                    if (p.x - x).abs() < r && (p.y - y).abs() < r {
+                        out.push(p.index);
                     }
                 }
             }

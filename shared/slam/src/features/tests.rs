@@ -348,6 +348,52 @@ fn grid_search_equals_brute_force() {
     }
 }
 
+/// The banded grid equals the plain window test (plus the outside-the-area early exit) on a
+/// real frame's features, over an area offset from the image (undistorted bounds), with
+/// keypoints outside it, large level-scaled radii and every level range.
+#[test]
+fn grid_with_bounds_equals_brute_force() {
+    let (img, w, h) = frame(40);
+    let mut f = extract(&img, w, h, None);
+    // Shift some features outside the covered area [-30, w - 50) x [-20, h - 40).
+    for (i, k) in f.keypoints.iter_mut().enumerate() {
+        if i % 7 == 0 {
+            k.x -= 45.0;
+        }
+        if i % 11 == 0 {
+            k.y += 30.0;
+        }
+    }
+    let mut grid =
+        FeatureGrid::with_bounds((-30.0, -20.0), (w as f32 - 50.0, h as f32 - 40.0), 10.0);
+    grid.rebuild(&f.keypoints);
+    let mut out = Vec::new();
+    let mut s = 99u64;
+    for _ in 0..2000 {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let x = (s >> 40) as f32 % (w as f32 + 120.0) - 80.0 + 0.37;
+        let y = (s >> 20 & 0xfffff) as f32 % (h as f32 + 120.0) - 80.0 + 0.61;
+        let r = 0.5 + (s & 0x7f) as f32 * 0.41;
+        let (lo, hi) = (((s >> 8) % 8) as u8, ((s >> 8) % 8 + (s >> 12) % 4) as u8);
+        grid.features_in_area(x, y, r, lo, hi, &mut out);
+        let outside =
+            x + r < -30.0 || y + r < -20.0 || x - r > w as f32 - 50.0 || y - r > h as f32 - 40.0;
+        let expect: Vec<u32> = (0..f.len() as u32)
+            .filter(|&i| {
+                let k = f.keypoints[i as usize];
+                !outside
+                    && (k.x - x).abs() < r
+                    && (k.y - y).abs() < r
+                    && k.level >= lo
+                    && k.level <= hi
+            })
+            .collect();
+        assert_eq!(out, expect, "window ({x}, {y}) r {r} levels {lo}..={hi}");
+    }
+}
+
 #[test]
 fn hamming_counts_differing_bits() {
     let a = Descriptor([0, 0, 0, 0]);
