@@ -1,11 +1,19 @@
 //! Features binned for window search (ORB-SLAM's `GetFeaturesInArea`): one bucket per pyramid
-//! level and image row band, each bucket sorted by column, so a window search visits only the
-//! levels it asks for and, per row band, the contiguous run of features inside the window's
-//! columns (two binary searches) instead of every cell of the window, most of them empty.
+//! level and row band, each bucket sorted by column, so a window search visits only the levels
+//! it asks for and, per row band, the contiguous run of features inside the window's columns
+//! instead of every cell of the window, most of them empty. Bands are `cell_px × level scale`
+//! tall (the scale read from the keypoints' patch size), like the level-scaled search windows,
+//! so a window spans about the same few bands at every level.
 
 use super::Keypoint;
 
-/// Slack (px) of the column binary search; the exact window test runs on every visited entry,
+/// Patch diameter of a level-0 keypoint (`Keypoint::size = 31 × level scale`).
+const PATCH_SIZE: f32 = 31.0;
+
+/// Buckets at most this long are scanned from their start instead of binary-searched.
+const LINEAR_SCAN: usize = 8;
+
+/// Slack (px) of the column search; the exact window test runs on every visited entry,
 /// so the result does not depend on how `x − r` and `x + r` round.
 const SEARCH_SLACK: f32 = 1.0;
 
@@ -15,6 +23,25 @@ struct Entry {
     x: f32,
     y: f32,
     index: u32,
+}
+
+/// The row bands of one level.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct LevelBands {
+    /// Bucket index of band 0.
+    first: usize,
+    /// Number of bands covering the area.
+    rows: usize,
+    /// Band height (px).
+    band: f32,
+}
+
+impl LevelBands {
+    /// Band of level-0 row `y` (positions outside the area go to the border bands).
+    #[inline]
+    fn row_of(&self, y: f32, y0: f32) -> usize {
+        (((y - y0) / self.band).floor().max(0.0) as usize).min(self.rows - 1)
+    }
 }
 
 /// Features of one frame binned by level and level-0 row band (bands of `cell_px` px), sorted
@@ -29,11 +56,10 @@ pub struct FeatureGrid {
     width: f32,
     height: f32,
     cell: f32,
-    rows: usize,
-    /// Levels binned (largest keypoint level + 1).
-    levels: usize,
+    /// Per binned level (largest keypoint level + 1 of them): its bands.
+    levels: Vec<LevelBands>,
     /// `bucket_start[b]..bucket_start[b + 1]` indexes `entries` for bucket
-    /// `b = level · rows + row`.
+    /// `b = levels[l].first + row`.
     bucket_start: Vec<u32>,
     entries: Vec<Entry>,
     /// Scratch write cursor per bucket.
@@ -51,40 +77,47 @@ impl FeatureGrid {
     pub fn with_bounds(min: (f32, f32), max: (f32, f32), cell_px: f32) -> Self {
         let cell = cell_px.max(1.0);
         let (width, height) = ((max.0 - min.0).max(1.0), (max.1 - min.1).max(1.0));
-        let rows = ((height / cell).ceil() as usize).max(1);
         Self {
             x0: min.0,
             y0: min.1,
             width,
             height,
             cell,
-            rows,
-            levels: 0,
+            levels: Vec::new(),
             bucket_start: Vec::new(),
             entries: Vec::new(),
             fill: Vec::new(),
         }
     }
 
-    /// Row band of level-0 row `y` (positions outside the area go to the border bands).
-    #[inline]
-    fn row_of(&self, y: f32) -> usize {
-        (((y - self.y0) / self.cell).floor().max(0.0) as usize).min(self.rows.max(1) - 1)
-    }
-
     /// Re-bins `keypoints` (positions outside the covered area go to the border bands).
     pub fn rebuild(&mut self, keypoints: &[Keypoint]) {
-        let rows = self.rows.max(1);
-        self.levels = keypoints
+        let n_levels = keypoints
             .iter()
             .map(|k| k.level as usize + 1)
             .max()
             .unwrap_or(0);
-        let n_buckets = self.levels * rows;
+        self.levels.clear();
+        self.levels.resize(n_levels, LevelBands::default());
+        for k in keypoints {
+            let l = &mut self.levels[k.level as usize];
+            let scale = k.size / PATCH_SIZE;
+            if scale.is_finite() && scale > l.band {
+                l.band = scale;
+            }
+        }
+        let mut first = 0;
+        for l in &mut self.levels {
+            l.band = self.cell * l.band.max(1.0);
+            l.rows = ((self.height / l.band).ceil() as usize).max(1);
+            l.first = first;
+            first += l.rows;
+        }
+        let n_buckets = first;
         self.bucket_start.clear();
         self.bucket_start.resize(n_buckets + 1, 0);
         for k in keypoints {
-            let b = k.level as usize * rows + self.row_of(k.y);
+            let b = self.bucket_of(k);
             self.bucket_start[b + 1] += 1;
         }
         for b in 0..n_buckets {
@@ -95,7 +128,7 @@ impl FeatureGrid {
         self.fill.clear();
         self.fill.extend_from_slice(&self.bucket_start[..n_buckets]);
         for (i, k) in keypoints.iter().enumerate() {
-            let b = k.level as usize * rows + self.row_of(k.y);
+            let b = self.bucket_of(k);
             self.entries[self.fill[b] as usize] = Entry {
                 x: k.x,
                 y: k.y,
@@ -108,9 +141,17 @@ impl FeatureGrid {
                 self.bucket_start[b] as usize,
                 self.bucket_start[b + 1] as usize,
             );
-            // Stable sort on a total order: NaN columns go last and never pass the window test.
+            // Stable sort on a total order: NaN columns go to the ends and never pass the
+            // window test.
             self.entries[s..e].sort_by(|a, b| a.x.total_cmp(&b.x));
         }
+    }
+
+    /// Bucket of a keypoint whose level is binned.
+    #[inline]
+    fn bucket_of(&self, k: &Keypoint) -> usize {
+        let l = &self.levels[k.level as usize];
+        l.first + l.row_of(k.y, self.y0)
     }
 
     /// Number of binned features.
@@ -146,19 +187,21 @@ impl FeatureGrid {
         {
             return;
         }
-        let rows = self.rows.max(1);
-        let (r0, r1) = (self.row_of(y - r), self.row_of(y + r));
         let (lo_x, hi_x) = (x - r - SEARCH_SLACK, x + r + SEARCH_SLACK);
-        let last_level = (max_level as usize).min(self.levels.saturating_sub(1));
-        for level in min_level as usize..=last_level {
-            for row in r0..=r1 {
-                let b = level * rows + row;
+        let last = (max_level as usize).min(self.levels.len().saturating_sub(1));
+        for l in self.levels.get(min_level as usize..=last).unwrap_or(&[]) {
+            let (r0, r1) = (l.row_of(y - r, self.y0), l.row_of(y + r, self.y0));
+            for b in l.first + r0..=l.first + r1 {
                 let (s, e) = (
                     self.bucket_start[b] as usize,
                     self.bucket_start[b + 1] as usize,
                 );
                 let band = &self.entries[s..e];
-                let first = band.partition_point(|p| p.x < lo_x);
+                let first = if band.len() <= LINEAR_SCAN {
+                    0
+                } else {
+                    band.partition_point(|p| p.x < lo_x)
+                };
                 for p in &band[first..] {
                     if p.x > hi_x {
                         break;
