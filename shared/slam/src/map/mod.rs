@@ -127,6 +127,29 @@ impl Map {
         self.points.get(id).and_then(Option::as_ref)
     }
 
+    /// Asks the CPU to start loading map point `id` into the cache (a hint with no effect on
+    /// the result; nothing for an unknown id or off x86-64). Loops over many scattered points
+    /// (the local map's frustum test) call it a few points ahead to hide the memory latency.
+    #[inline]
+    pub fn prefetch_point(&self, id: MapPointId) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(slot) = self.points.get(id) {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            let p = (slot as *const Option<MapPoint>).cast::<i8>();
+            let size = std::mem::size_of::<Option<MapPoint>>();
+            let mut off = 0;
+            // SAFETY: SSE is part of the x86-64 baseline; a prefetch never faults and reads
+            // nothing observable, and every address is inside the slot.
+            unsafe {
+                while off < size {
+                    _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(off));
+                    off += 64;
+                }
+                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(size - 1));
+            }
+        }
+    }
+
     /// Mutable map point by id.
     pub fn point_mut(&mut self, id: MapPointId) -> Option<&mut MapPoint> {
         self.points.get_mut(id).and_then(Option::as_mut)

@@ -10,6 +10,10 @@ use std::collections::BTreeMap;
 /// Covisible neighbours added per local keyframe (ORB-SLAM: 10).
 const NEIGHBOURS_PER_KEYFRAME: usize = 10;
 
+/// How many local points ahead the frustum test prefetches (the local map holds ~25k points on
+/// 7-Scenes, scattered over the map's storage: without it the loop waits on memory).
+const PREFETCH_AHEAD: usize = 8;
+
 impl Tracker {
     /// Builds the local map, matches its points into the frame, re-optimises the pose, and
     /// updates the points' visible/found counters. Returns the inliers.
@@ -62,7 +66,7 @@ impl Tracker {
         }
     }
 
-    /// Map points of the local keyframes, each once.
+    /// Map point ids of the local keyframes, each once (possibly of points removed since).
     fn update_local_points(&mut self, map: &Map) {
         let stamp = 2 * self.current.seq + 1;
         self.local_points.clear();
@@ -74,7 +78,10 @@ impl Tracker {
                 if p >= self.point_stamp.len() {
                     self.point_stamp.resize(p + 1, 0);
                 }
-                if self.point_stamp[p] != stamp && map.point(p).is_some() {
+                // Whether the point still exists is checked once, by the frustum test of
+                // `search_local_points` (which reads the point anyway): one memory access per
+                // point instead of two.
+                if self.point_stamp[p] != stamp {
                     self.point_stamp[p] = stamp;
                     self.local_points.push(p);
                 }
@@ -99,7 +106,10 @@ impl Tracker {
         let pose = self.current.pose_cw;
         let center = pose.inverse_transform_point(&Point3::origin()).coords;
         let (sf, nl) = (map.scale_factor, map.n_levels);
-        for &p in &self.local_points {
+        for (i, &p) in self.local_points.iter().enumerate() {
+            if let Some(&ahead) = self.local_points.get(i + PREFETCH_AHEAD) {
+                map.prefetch_point(ahead);
+            }
             if self.point_stamp.get(p) == Some(&already) {
                 continue;
             }
