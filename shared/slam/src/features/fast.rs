@@ -109,13 +109,57 @@ pub(crate) fn detect(
     scores: &mut [u8],
     out: &mut Vec<Corner>,
 ) {
-    detect_impl(img, stride, origin, xs, ys, t, scores, out);
+    detect_impl::<true>(img, stride, origin, xs, ys, t, scores, out, wide_simd());
 }
 
-/// Row loop of [`detect`].
-#[inline(always)]
+/// [`detect`] with the SIMD width chosen by the caller (`wide` is ignored without AVX2), and
+/// the plain per-pixel reference, for tests comparing the paths.
+#[cfg(test)]
 #[allow(clippy::too_many_arguments)]
-fn detect_impl(
+pub(crate) fn detect_with_width(
+    img: &[u8],
+    stride: usize,
+    origin: usize,
+    xs: (usize, usize),
+    ys: (usize, usize),
+    t: u8,
+    scores: &mut [u8],
+    out: &mut Vec<Corner>,
+    wide: bool,
+) {
+    detect_impl::<true>(
+        img,
+        stride,
+        origin,
+        xs,
+        ys,
+        t,
+        scores,
+        out,
+        wide && wide_simd(),
+    );
+}
+
+/// True when the 32-lane AVX2 path can run (detected at run time; the result is cached by
+/// `std`). The 16-lane SSE2 path and the scalar path give the same corners.
+#[inline]
+fn wide_simd() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// [`detect`] for a range whose `scores` entries are all zero (the first pass over a level:
+/// the suppression clears every entry it set): the score map is only written, never read, so
+/// a corner costs a store instead of a load that misses the cache (20 % of `detect`'s samples
+/// on 7-Scenes were that load).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn detect_unscored(
     img: &[u8],
     stride: usize,
     origin: usize,
@@ -125,13 +169,38 @@ fn detect_impl(
     scores: &mut [u8],
     out: &mut Vec<Corner>,
 ) {
+    debug_assert!((ys.0..ys.1).all(|y| scores
+        [origin + y * stride + xs.0..origin + y * stride + xs.1]
+        .iter()
+        .all(|&s| s == 0)));
+    detect_impl::<false>(img, stride, origin, xs, ys, t, scores, out, wide_simd());
+}
+
+/// Row loop of [`detect`] (`SKIP_SCORED`: skip pixels whose score entry is non-zero) and of
+/// [`detect_unscored`]; `wide`: use the 32-lane AVX2 kernel (the caller checked the CPU has
+/// AVX2), else the 16-lane SSE2 one.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn detect_impl<const SKIP_SCORED: bool>(
+    img: &[u8],
+    stride: usize,
+    origin: usize,
+    xs: (usize, usize),
+    ys: (usize, usize),
+    t: u8,
+    scores: &mut [u8],
+    out: &mut Vec<Corner>,
+    wide: bool,
+) {
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = wide;
     let offs = circle_offsets(stride);
     let reach = 3 * stride + 3;
     for y in ys.0..ys.1 {
         let row = origin + y * stride;
         let push = |x: usize, scores: &mut [u8], out: &mut Vec<Corner>| {
             let idx = row + x;
-            if scores[idx] != 0 {
+            if SKIP_SCORED && scores[idx] != 0 {
                 return;
             }
             let s = corner_score(img, idx, &offs);
@@ -148,22 +217,30 @@ fn detect_impl(
         #[cfg(target_arch = "x86_64")]
         {
             let fits = row + xs.0 >= reach && row + xs.1 + reach <= img.len();
-            let lanes = 16;
+            let wide = wide && xs.1 >= xs.0 + 32;
+            let lanes = if wide { 32 } else { 16 };
             if xs.1 >= xs.0 + lanes && fits {
                 while x < xs.1 {
                     let start = x.min(xs.1 - lanes);
                     let p = img.as_ptr().wrapping_add(row + start);
-                    let mut lane_scores = [0u8; 16];
+                    let mut lane_scores = [0u8; 32];
                     // SAFETY: `start ≥ xs.0` and `start + lanes ≤ xs.1`, and `fits` checked that
                     // every byte within `reach` of the columns `[xs.0, xs.1)` of this row is
-                    // inside `img`, which covers all loads of `corner_scores16`.
-                    let mut m = unsafe { simd::corner_scores16(p, &offs, t, &mut lane_scores) };
+                    // inside `img`, which covers all loads of the kernels; `wide` only when
+                    // the caller detected AVX2.
+                    let mut m = unsafe {
+                        if wide {
+                            simd::corner_scores32(p, &offs, t, &mut lane_scores)
+                        } else {
+                            simd::corner_scores16(p, &offs, t, &mut lane_scores)
+                        }
+                    };
                     m &= !((1u32 << (x - start)) - 1);
                     while m != 0 {
                         let lane = m.trailing_zeros() as usize;
                         m &= m - 1;
                         let idx = row + start + lane;
-                        if scores[idx] == 0 {
+                        if !SKIP_SCORED || scores[idx] == 0 {
                             let s = lane_scores[lane];
                             scores[idx] = s;
                             out.push(Corner {
@@ -190,8 +267,8 @@ fn detect_impl(
 mod simd {
     use std::arch::x86_64::*;
 
-    /// FAST scores of the 16 pixels at `p` (written to `out`, valid where the returned bit is
-    /// set) and the mask of those that are corners with threshold `t`. Uses saturating
+    /// FAST scores of the 16 pixels at `p` (written to `out[..16]`, valid where the returned
+    /// bit is set) and the mask of those that are corners with threshold `t`. Uses saturating
     /// differences `max(p_k − c, 0)` and `max(c − p_k, 0)`, sliding minima over arcs of 9 and
     /// the maximum over arcs — the same value as [`super::corner_score`], for 16 lanes at once.
     ///
@@ -202,7 +279,7 @@ mod simd {
         p: *const u8,
         offs: &[isize; 16],
         t: u8,
-        out: &mut [u8; 16],
+        out: &mut [u8; 32],
     ) -> u32 {
         // SAFETY: SSE2 is part of the x86-64 baseline; the loads are covered by the caller's
         // contract.
@@ -276,6 +353,96 @@ mod simd {
             (!_mm_movemask_epi8(not_corner) as u32) & 0xffff
         }
     }
+
+    /// [`corner_scores16`] for the 32 pixels at `p` with AVX2: FAST scores (written to `out`,
+    /// valid where the returned bit is set) and the mask of those that are corners with threshold `t`. Uses saturating
+    /// differences `max(p_k − c, 0)` and `max(c − p_k, 0)`, sliding minima over arcs of 9 and
+    /// the maximum over arcs — the same value as [`super::corner_score`], for 32 lanes at once.
+    ///
+    /// # Safety
+    /// Every byte `p + i + o` for `i ∈ [0, 32)` and `o ∈ offs` must be readable, and the CPU
+    /// must support AVX2.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn corner_scores32(
+        p: *const u8,
+        offs: &[isize; 16],
+        t: u8,
+        out: &mut [u8; 32],
+    ) -> u32 {
+        // SAFETY: AVX2 and the loads are covered by the caller's contract.
+        unsafe {
+            let delta = _mm256_set1_epi8(i8::MIN);
+            let tv = _mm256_set1_epi8(t as i8);
+            let c = _mm256_loadu_si256(p as *const __m256i);
+            let hi = _mm256_xor_si256(_mm256_adds_epu8(c, tv), delta);
+            let lo = _mm256_xor_si256(_mm256_subs_epu8(c, tv), delta);
+            let ld = |k: usize| _mm256_loadu_si256(p.offset(offs[k]) as *const __m256i);
+            let b = |x| _mm256_cmpgt_epi8(_mm256_xor_si256(x, delta), hi);
+            let d = |x| _mm256_cmpgt_epi8(lo, _mm256_xor_si256(x, delta));
+            // An arc of 9 holds two neighbouring pixels of every residue class mod 4 of the
+            // circle; test classes 0 (pixels 1, 5, 9, 13) and 2 first, then 1 and 3.
+            let class = |r: usize| {
+                let (x0, x1, x2, x3) = (ld(r), ld(r + 4), ld(r + 8), ld(r + 12));
+                let qb =
+                    _mm256_and_si256(_mm256_or_si256(b(x0), b(x2)), _mm256_or_si256(b(x1), b(x3)));
+                let qd =
+                    _mm256_and_si256(_mm256_or_si256(d(x0), d(x2)), _mm256_or_si256(d(x1), d(x3)));
+                (qb, qd)
+            };
+            let (b0, d0) = class(0);
+            if _mm256_movemask_epi8(_mm256_or_si256(b0, d0)) == 0 {
+                return 0;
+            }
+            let (b2, d2) = class(2);
+            let (qb, qd) = (_mm256_and_si256(b0, b2), _mm256_and_si256(d0, d2));
+            if _mm256_movemask_epi8(_mm256_or_si256(qb, qd)) == 0 {
+                return 0;
+            }
+            let (b1, d1) = class(1);
+            let (b3, d3) = class(3);
+            let qb = _mm256_and_si256(qb, _mm256_and_si256(b1, b3));
+            let qd = _mm256_and_si256(qd, _mm256_and_si256(d1, d3));
+            if _mm256_movemask_epi8(_mm256_or_si256(qb, qd)) == 0 {
+                return 0;
+            }
+            let best = |up: bool| {
+                let mut e = [_mm256_setzero_si256(); 24];
+                for k in 0..16 {
+                    let x = ld(k);
+                    let v = if up {
+                        _mm256_subs_epu8(x, c)
+                    } else {
+                        _mm256_subs_epu8(c, x)
+                    };
+                    e[k] = v;
+                    if k < 8 {
+                        e[k + 16] = v;
+                    }
+                }
+                let mut n2 = [_mm256_setzero_si256(); 23];
+                for k in 0..23 {
+                    n2[k] = _mm256_min_epu8(e[k], e[k + 1]);
+                }
+                let mut n4 = [_mm256_setzero_si256(); 21];
+                for k in 0..21 {
+                    n4[k] = _mm256_min_epu8(n2[k], n2[k + 2]);
+                }
+                let mut m = _mm256_setzero_si256();
+                for s in 0..16 {
+                    let n9 = _mm256_min_epu8(_mm256_min_epu8(n4[s], n4[s + 4]), e[s + 8]);
+                    m = _mm256_max_epu8(m, n9);
+                }
+                m
+            };
+            // score + 1 = largest arc minimum; corner ⇔ score + 1 > t.
+            let s1 = _mm256_max_epu8(best(true), best(false));
+            let score = _mm256_subs_epu8(s1, _mm256_set1_epi8(1));
+            _mm256_storeu_si256(out.as_mut_ptr() as *mut __m256i, score);
+            let not_corner = _mm256_cmpeq_epi8(_mm256_subs_epu8(s1, tv), _mm256_setzero_si256());
+            !(_mm256_movemask_epi8(not_corner) as u32)
+        }
+    }
 }
 
 #[cfg(test)]
@@ -338,16 +505,32 @@ mod tests {
         let offs = circle_offsets(w);
         for t in [7u8, 20] {
             for y in 3..h - 3 {
-                for x0 in [3usize, 40, 60] {
+                for x0 in [3usize, 40, 60, 90] {
                     let idx = y * w + x0;
                     let exact: u32 = (0..16)
                         .filter(|&i| corner_score(&img, idx + i, &offs) >= t)
                         .map(|i| 1u32 << i)
                         .sum();
-                    let mut sc = [0u8; 16];
+                    let mut sc = [0u8; 32];
                     // SAFETY: rows 3..h-3 and columns x0-3..x0+19 keep every load inside `img`.
                     let m =
                         unsafe { simd::corner_scores16(img.as_ptr().add(idx), &offs, t, &mut sc) };
+                    assert_eq!(m, exact);
+                    for (i, &v) in sc.iter().enumerate().take(16) {
+                        if m >> i & 1 == 1 {
+                            assert_eq!(v, corner_score(&img, idx + i, &offs));
+                        }
+                    }
+                    if !std::arch::is_x86_feature_detected!("avx2") {
+                        continue;
+                    }
+                    let exact: u32 = (0..32)
+                        .filter(|&i| corner_score(&img, idx + i, &offs) >= t)
+                        .map(|i| 1u32 << i)
+                        .sum();
+                    // SAFETY: columns x0-3..x0+35 are inside the 128-pixel rows; AVX2 detected.
+                    let m =
+                        unsafe { simd::corner_scores32(img.as_ptr().add(idx), &offs, t, &mut sc) };
                     assert_eq!(m, exact);
                     for (i, &v) in sc.iter().enumerate() {
                         if m >> i & 1 == 1 {

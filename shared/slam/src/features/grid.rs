@@ -177,6 +177,22 @@ impl FeatureGrid {
         out: &mut Vec<u32>,
     ) {
         out.clear();
+        self.for_each_in_area(x, y, r, min_level, max_level, |i| out.push(i));
+        out.sort_unstable();
+    }
+
+    /// Calls `f` with the index of every feature [`FeatureGrid::features_in_area`] finds, in no
+    /// particular order (level, then row band, then column), without collecting them.
+    #[inline]
+    pub fn for_each_in_area(
+        &self,
+        x: f32,
+        y: f32,
+        r: f32,
+        min_level: u8,
+        max_level: u8,
+        mut f: impl FnMut(u32),
+    ) {
         if self.entries.is_empty() || r.is_nan() || r <= 0.0 || !x.is_finite() || !y.is_finite() {
             return;
         }
@@ -207,11 +223,10 @@ impl FeatureGrid {
                         break;
                     }
                     if (p.x - x).abs() < r && (p.y - y).abs() < r {
-                        out.push(p.index);
+                        f(p.index);
                     }
                 }
             }
         }
-        out.sort_unstable();
     }
 }

@@ -121,7 +121,8 @@ impl LevelWork {
             (FAST_EDGE, g.height - FAST_EDGE),
         );
         self.candidates.clear();
-        fast::detect(
+        // `suppress` left every score entry zero.
+        fast::detect_unscored(
             img,
             stride,
             g.origin,

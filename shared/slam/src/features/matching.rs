@@ -144,18 +144,52 @@ fn best_two(
     all: &[Descriptor],
     candidates: impl Iterator<Item = u32>,
 ) -> (u32, u32, u32) {
-    let (mut b1, mut b2, mut bi) = (NONE, NONE, NONE);
+    let mut b = BestTwo::new();
     for i in candidates {
-        let dist = hamming(d, &all[i as usize]);
-        if dist < b1 {
-            b2 = b1;
-            b1 = dist;
-            bi = i;
-        } else if dist < b2 {
-            b2 = dist;
+        b.offer(hamming(d, &all[i as usize]), i);
+    }
+    b.get()
+}
+
+/// Running best / second-best distance and the best index, independent of the order the
+/// candidates come in: the smallest distance, the second smallest of the multiset (equal to
+/// the best on a tie) and the lowest index among those at the best distance — what a scan in
+/// ascending index order keeping the first best gives.
+#[derive(Debug, Clone, Copy)]
+struct BestTwo {
+    b1: u32,
+    b2: u32,
+    bi: u32,
+}
+
+impl BestTwo {
+    #[inline]
+    fn new() -> Self {
+        Self {
+            b1: NONE,
+            b2: NONE,
+            bi: NONE,
         }
     }
-    (b1, b2, bi)
+
+    #[inline]
+    fn offer(&mut self, dist: u32, i: u32) {
+        if dist < self.b1 {
+            self.b2 = self.b1;
+            self.b1 = dist;
+            self.bi = i;
+        } else if dist == self.b1 {
+            self.b2 = dist;
+            self.bi = self.bi.min(i);
+        } else if dist < self.b2 {
+            self.b2 = dist;
+        }
+    }
+
+    #[inline]
+    fn get(&self) -> (u32, u32, u32) {
+        (self.b1, self.b2, self.bi)
+    }
 }
 
 #[inline]
@@ -184,13 +218,14 @@ pub fn match_by_projection(
         let s = scale_factors.get(q.level as usize).copied().unwrap_or(1.0);
         let lo = q.level.saturating_sub(search.level_below);
         let hi = q.level.saturating_add(search.level_above);
-        grid.features_in_area(q.x, q.y, q.radius * s, lo, hi, &mut scratch.area);
-        let cands = scratch
-            .area
-            .iter()
-            .copied()
-            .filter(|&i| (i as usize) < frame.len());
-        let (b1, b2, bi) = best_two(&q.descriptor, &frame.descriptors, cands);
+        // Candidates come in grid order; `BestTwo` gives what an ascending scan gives.
+        let mut best = BestTwo::new();
+        grid.for_each_in_area(q.x, q.y, q.radius * s, lo, hi, |i| {
+            if (i as usize) < frame.len() {
+                best.offer(hamming(&q.descriptor, &frame.descriptors[i as usize]), i);
+            }
+        });
+        let (b1, b2, bi) = best.get();
         if bi == NONE || !passes(b1, b2, search.max_distance, search.ratio) {
             continue;
         }

@@ -601,3 +601,47 @@ fn image_size_may_change_between_frames() {
     }
     assert_eq!(f, full, "back to the first size gives the first result");
 }
+
+/// FAST on real 7-Scenes frames: the 32-lane AVX2 path, the 16-lane SSE2 path (scalar
+/// elsewhere) and the first-pass variant that does not read the score map all give exactly the
+/// corners (positions, scores, order) of the plain per-pixel score, at the first-pass and the
+/// fallback threshold, over the whole image and over an odd-sized cell.
+#[test]
+fn fast_paths_equal_reference_on_real_frames() {
+    use super::fast::{circle_offsets, corner_score, detect_unscored, detect_with_width, Corner};
+    for i in [0usize, 500, 999] {
+        let (img, w, h) = frame(i);
+        let offs = circle_offsets(w);
+        for t in [7u8, 20] {
+            for (xs, ys) in [((3, w - 3), (3, h - 3)), ((37, 37 + 45), (101, 101 + 31))] {
+                let mut reference = Vec::new();
+                for y in ys.0..ys.1 {
+                    for x in xs.0..xs.1 {
+                        let s = corner_score(&img, y * w + x, &offs);
+                        if s >= t {
+                            reference.push(Corner {
+                                x: x as u16,
+                                y: y as u16,
+                                score: s,
+                            });
+                        }
+                    }
+                }
+                let whole = xs.1 - xs.0 > 100;
+                assert!(
+                    !whole || reference.len() > 100,
+                    "frame {i} t {t}: {} corners",
+                    reference.len()
+                );
+                for wide in [false, true] {
+                    let (mut scores, mut got) = (vec![0u8; w * h], Vec::new());
+                    detect_with_width(&img, w, 0, xs, ys, t, &mut scores, &mut got, wide);
+                    assert_eq!(got, reference, "frame {i} t {t} wide {wide} {xs:?} {ys:?}");
+                }
+                let (mut scores, mut got) = (vec![0u8; w * h], Vec::new());
+                detect_unscored(&img, w, 0, xs, ys, t, &mut scores, &mut got);
+                assert_eq!(got, reference, "frame {i} t {t} unscored {xs:?} {ys:?}");
+            }
+        }
+    }
+}
