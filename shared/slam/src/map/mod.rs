@@ -71,10 +71,17 @@ impl KeyFrame {
 
     /// Covisible keyframes sorted by decreasing weight (ties by id), at most `n`.
     pub fn best_covisible(&self, n: usize) -> Vec<KeyFrameId> {
-        let mut v: Vec<(KeyFrameId, usize)> =
-            self.covisibility.iter().map(|(&k, &w)| (k, w)).collect();
-        v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
-        v.into_iter().take(n).map(|(k, _)| k).collect()
+        let mut v = Vec::new();
+        self.best_covisible_into(n, &mut v);
+        v.into_iter().map(|(k, _)| k).collect()
+    }
+
+    /// [`KeyFrame::best_covisible`] with the weights, into a reused buffer (cleared first).
+    pub fn best_covisible_into(&self, n: usize, out: &mut Vec<(KeyFrameId, usize)>) {
+        out.clear();
+        out.extend(self.covisibility.iter().map(|(&k, &w)| (k, w)));
+        out.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        out.truncate(n);
     }
 }
 

@@ -3,9 +3,8 @@
 
 use super::Tracker;
 use crate::features::{match_by_projection, ProjectionQuery, ProjectionSearch};
-use crate::map::{KeyFrameId, Map};
+use crate::map::Map;
 use nalgebra::Point3;
-use std::collections::BTreeMap;
 
 /// Covisible neighbours added per local keyframe (ORB-SLAM: 10).
 const NEIGHBOURS_PER_KEYFRAME: usize = 10;
@@ -31,33 +30,46 @@ impl Tracker {
     }
 
     /// Keyframes observing the frame's points, their best covisible neighbours and the
-    /// reference keyframe (the one sharing the most points).
+    /// reference keyframe (the one sharing the most points). Counts per keyframe id in a
+    /// reused table (no per-frame map or vector allocation).
     fn update_local_keyframes(&mut self, map: &Map) {
-        let mut counts: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+        let counts = &mut self.kf_counts;
+        let order = &mut self.kf_order;
+        order.clear();
         for mp in self.current.map_points.iter().flatten() {
             if let Some(p) = map.point(*mp) {
                 for &kf in p.observations.keys() {
-                    *counts.entry(kf).or_insert(0) += 1;
+                    if kf >= counts.len() {
+                        counts.resize(kf + 1, 0);
+                    }
+                    if counts[kf] == 0 {
+                        order.push((kf, 0));
+                    }
+                    counts[kf] += 1;
                 }
             }
         }
-        let mut ordered: Vec<(KeyFrameId, usize)> = counts.into_iter().collect();
-        ordered.sort_by(|a, b| b.1.cmp(&a.1).then(b.0.cmp(&a.0)));
+        for e in order.iter_mut() {
+            e.1 = counts[e.0];
+            counts[e.0] = 0;
+        }
+        // Most shared points first, then the newer keyframe: a total order (ids are unique).
+        order.sort_by(|a, b| b.1.cmp(&a.1).then(b.0.cmp(&a.0)));
         self.local_kfs.clear();
-        if let Some(&(best, _)) = ordered.first() {
+        if let Some(&(best, _)) = order.first() {
             self.reference_kf = Some(best);
         }
         let limit = self.params.local_map_keyframes;
-        for &(kf, _) in ordered.iter().take(limit) {
-            self.local_kfs.push(kf);
-        }
-        let first = self.local_kfs.clone();
-        for kf in first {
+        self.local_kfs
+            .extend(order.iter().take(limit).map(|&(kf, _)| kf));
+        let first = self.local_kfs.len();
+        for i in 0..first {
             if self.local_kfs.len() >= limit {
                 break;
             }
-            if let Some(k) = map.keyframe(kf) {
-                for n in k.best_covisible(NEIGHBOURS_PER_KEYFRAME) {
+            if let Some(k) = map.keyframe(self.local_kfs[i]) {
+                k.best_covisible_into(NEIGHBOURS_PER_KEYFRAME, &mut self.kf_neighbours);
+                for &(n, _) in &self.kf_neighbours {
                     if !self.local_kfs.contains(&n) && self.local_kfs.len() < limit {
                         self.local_kfs.push(n);
                     }

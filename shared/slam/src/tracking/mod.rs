@@ -154,6 +154,11 @@ pub struct Tracker {
     pub(crate) point_stamp: Vec<u64>,
     pub(crate) local_points: Vec<usize>,
     pub(crate) local_kfs: Vec<KeyFrameId>,
+    /// Scratch of the local keyframe choice: shared points per keyframe id (all zero between
+    /// frames), the observing keyframes with their counts, one keyframe's best neighbours.
+    pub(crate) kf_counts: Vec<usize>,
+    pub(crate) kf_order: Vec<(KeyFrameId, usize)>,
+    pub(crate) kf_neighbours: Vec<(KeyFrameId, usize)>,
     /// Scratch of the pose optimisations and PnP: observations, their keypoints, outliers.
     pub(crate) obs: Vec<PoseObservation>,
     pub(crate) obs_kp: Vec<usize>,
@@ -220,6 +225,9 @@ impl Tracker {
             point_stamp: Vec::new(),
             local_points: Vec::new(),
             local_kfs: Vec::new(),
+            kf_counts: Vec::new(),
+            kf_order: Vec::new(),
+            kf_neighbours: Vec::new(),
             obs: Vec::new(),
             obs_kp: Vec::new(),
             obs_out: Vec::new(),
