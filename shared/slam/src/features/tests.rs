@@ -348,6 +348,52 @@ fn grid_search_equals_brute_force() {
     }
 }
 
+/// The banded grid equals the plain window test (plus the outside-the-area early exit) on a
+/// real frame's features, over an area offset from the image (undistorted bounds), with
+/// keypoints outside it, large level-scaled radii and every level range.
+#[test]
+fn grid_with_bounds_equals_brute_force() {
+    let (img, w, h) = frame(40);
+    let mut f = extract(&img, w, h, None);
+    // Shift some features outside the covered area [-30, w - 50) x [-20, h - 40).
+    for (i, k) in f.keypoints.iter_mut().enumerate() {
+        if i % 7 == 0 {
+            k.x -= 45.0;
+        }
+        if i % 11 == 0 {
+            k.y += 30.0;
+        }
+    }
+    let mut grid =
+        FeatureGrid::with_bounds((-30.0, -20.0), (w as f32 - 50.0, h as f32 - 40.0), 10.0);
+    grid.rebuild(&f.keypoints);
+    let mut out = Vec::new();
+    let mut s = 99u64;
+    for _ in 0..2000 {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let x = (s >> 40) as f32 % (w as f32 + 120.0) - 80.0 + 0.37;
+        let y = (s >> 20 & 0xfffff) as f32 % (h as f32 + 120.0) - 80.0 + 0.61;
+        let r = 0.5 + (s & 0x7f) as f32 * 0.41;
+        let (lo, hi) = (((s >> 8) % 8) as u8, ((s >> 8) % 8 + (s >> 12) % 4) as u8);
+        grid.features_in_area(x, y, r, lo, hi, &mut out);
+        let outside =
+            x + r < -30.0 || y + r < -20.0 || x - r > w as f32 - 50.0 || y - r > h as f32 - 40.0;
+        let expect: Vec<u32> = (0..f.len() as u32)
+            .filter(|&i| {
+                let k = f.keypoints[i as usize];
+                !outside
+                    && (k.x - x).abs() < r
+                    && (k.y - y).abs() < r
+                    && k.level >= lo
+                    && k.level <= hi
+            })
+            .collect();
+        assert_eq!(out, expect, "window ({x}, {y}) r {r} levels {lo}..={hi}");
+    }
+}
+
 #[test]
 fn hamming_counts_differing_bits() {
     let a = Descriptor([0, 0, 0, 0]);
@@ -554,4 +600,48 @@ fn image_size_may_change_between_frames() {
         assert!(f.keypoints.iter().all(|k| k.y < rows as f32));
     }
     assert_eq!(f, full, "back to the first size gives the first result");
+}
+
+/// FAST on real 7-Scenes frames: the 32-lane AVX2 path, the 16-lane SSE2 path (scalar
+/// elsewhere) and the first-pass variant that does not read the score map all give exactly the
+/// corners (positions, scores, order) of the plain per-pixel score, at the first-pass and the
+/// fallback threshold, over the whole image and over an odd-sized cell.
+#[test]
+fn fast_paths_equal_reference_on_real_frames() {
+    use super::fast::{circle_offsets, corner_score, detect_unscored, detect_with_width, Corner};
+    for i in [0usize, 500, 999] {
+        let (img, w, h) = frame(i);
+        let offs = circle_offsets(w);
+        for t in [7u8, 20] {
+            for (xs, ys) in [((3, w - 3), (3, h - 3)), ((37, 37 + 45), (101, 101 + 31))] {
+                let mut reference = Vec::new();
+                for y in ys.0..ys.1 {
+                    for x in xs.0..xs.1 {
+                        let s = corner_score(&img, y * w + x, &offs);
+                        if s >= t {
+                            reference.push(Corner {
+                                x: x as u16,
+                                y: y as u16,
+                                score: s,
+                            });
+                        }
+                    }
+                }
+                let whole = xs.1 - xs.0 > 100;
+                assert!(
+                    !whole || reference.len() > 100,
+                    "frame {i} t {t}: {} corners",
+                    reference.len()
+                );
+                for wide in [false, true] {
+                    let (mut scores, mut got) = (vec![0u8; w * h], Vec::new());
+                    detect_with_width(&img, w, 0, xs, ys, t, &mut scores, &mut got, wide);
+                    assert_eq!(got, reference, "frame {i} t {t} wide {wide} {xs:?} {ys:?}");
+                }
+                let (mut scores, mut got) = (vec![0u8; w * h], Vec::new());
+                detect_unscored(&img, w, 0, xs, ys, t, &mut scores, &mut got);
+                assert_eq!(got, reference, "frame {i} t {t} unscored {xs:?} {ys:?}");
+            }
+        }
+    }
 }

@@ -71,10 +71,17 @@ impl KeyFrame {
 
     /// Covisible keyframes sorted by decreasing weight (ties by id), at most `n`.
     pub fn best_covisible(&self, n: usize) -> Vec<KeyFrameId> {
-        let mut v: Vec<(KeyFrameId, usize)> =
-            self.covisibility.iter().map(|(&k, &w)| (k, w)).collect();
-        v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
-        v.into_iter().take(n).map(|(k, _)| k).collect()
+        let mut v = Vec::new();
+        self.best_covisible_into(n, &mut v);
+        v.into_iter().map(|(k, _)| k).collect()
+    }
+
+    /// [`KeyFrame::best_covisible`] with the weights, into a reused buffer (cleared first).
+    pub fn best_covisible_into(&self, n: usize, out: &mut Vec<(KeyFrameId, usize)>) {
+        out.clear();
+        out.extend(self.covisibility.iter().map(|(&k, &w)| (k, w)));
+        out.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        out.truncate(n);
     }
 }
 
@@ -125,6 +132,29 @@ impl Map {
     /// Map point by id, if it still exists.
     pub fn point(&self, id: MapPointId) -> Option<&MapPoint> {
         self.points.get(id).and_then(Option::as_ref)
+    }
+
+    /// Asks the CPU to start loading map point `id` into the cache (a hint with no effect on
+    /// the result; nothing for an unknown id or off x86-64). Loops over many scattered points
+    /// (the local map's frustum test) call it a few points ahead to hide the memory latency.
+    #[inline]
+    pub fn prefetch_point(&self, id: MapPointId) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(slot) = self.points.get(id) {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            let p = (slot as *const Option<MapPoint>).cast::<i8>();
+            let size = std::mem::size_of::<Option<MapPoint>>();
+            let mut off = 0;
+            // SAFETY: SSE is part of the x86-64 baseline; a prefetch never faults and reads
+            // nothing observable, and every address is inside the slot.
+            unsafe {
+                while off < size {
+                    _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(off));
+                    off += 64;
+                }
+                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(size - 1));
+            }
+        }
     }
 
     /// Mutable map point by id.

@@ -3,12 +3,15 @@
 
 use super::Tracker;
 use crate::features::{match_by_projection, ProjectionQuery, ProjectionSearch};
-use crate::map::{KeyFrameId, Map};
+use crate::map::Map;
 use nalgebra::Point3;
-use std::collections::BTreeMap;
 
 /// Covisible neighbours added per local keyframe (ORB-SLAM: 10).
 const NEIGHBOURS_PER_KEYFRAME: usize = 10;
+
+/// How many local points ahead the frustum test prefetches (the local map holds ~25k points on
+/// 7-Scenes, scattered over the map's storage: without it the loop waits on memory).
+const PREFETCH_AHEAD: usize = 8;
 
 impl Tracker {
     /// Builds the local map, matches its points into the frame, re-optimises the pose, and
@@ -27,33 +30,46 @@ impl Tracker {
     }
 
     /// Keyframes observing the frame's points, their best covisible neighbours and the
-    /// reference keyframe (the one sharing the most points).
+    /// reference keyframe (the one sharing the most points). Counts per keyframe id in a
+    /// reused table (no per-frame map or vector allocation).
     fn update_local_keyframes(&mut self, map: &Map) {
-        let mut counts: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+        let counts = &mut self.kf_counts;
+        let order = &mut self.kf_order;
+        order.clear();
         for mp in self.current.map_points.iter().flatten() {
             if let Some(p) = map.point(*mp) {
                 for &kf in p.observations.keys() {
-                    *counts.entry(kf).or_insert(0) += 1;
+                    if kf >= counts.len() {
+                        counts.resize(kf + 1, 0);
+                    }
+                    if counts[kf] == 0 {
+                        order.push((kf, 0));
+                    }
+                    counts[kf] += 1;
                 }
             }
         }
-        let mut ordered: Vec<(KeyFrameId, usize)> = counts.into_iter().collect();
-        ordered.sort_by(|a, b| b.1.cmp(&a.1).then(b.0.cmp(&a.0)));
+        for e in order.iter_mut() {
+            e.1 = counts[e.0];
+            counts[e.0] = 0;
+        }
+        // Most shared points first, then the newer keyframe: a total order (ids are unique).
+        order.sort_by(|a, b| b.1.cmp(&a.1).then(b.0.cmp(&a.0)));
         self.local_kfs.clear();
-        if let Some(&(best, _)) = ordered.first() {
+        if let Some(&(best, _)) = order.first() {
             self.reference_kf = Some(best);
         }
         let limit = self.params.local_map_keyframes;
-        for &(kf, _) in ordered.iter().take(limit) {
-            self.local_kfs.push(kf);
-        }
-        let first = self.local_kfs.clone();
-        for kf in first {
+        self.local_kfs
+            .extend(order.iter().take(limit).map(|&(kf, _)| kf));
+        let first = self.local_kfs.len();
+        for i in 0..first {
             if self.local_kfs.len() >= limit {
                 break;
             }
-            if let Some(k) = map.keyframe(kf) {
-                for n in k.best_covisible(NEIGHBOURS_PER_KEYFRAME) {
+            if let Some(k) = map.keyframe(self.local_kfs[i]) {
+                k.best_covisible_into(NEIGHBOURS_PER_KEYFRAME, &mut self.kf_neighbours);
+                for &(n, _) in &self.kf_neighbours {
                     if !self.local_kfs.contains(&n) && self.local_kfs.len() < limit {
                         self.local_kfs.push(n);
                     }
@@ -62,7 +78,7 @@ impl Tracker {
         }
     }
 
-    /// Map points of the local keyframes, each once.
+    /// Map point ids of the local keyframes, each once (possibly of points removed since).
     fn update_local_points(&mut self, map: &Map) {
         let stamp = 2 * self.current.seq + 1;
         self.local_points.clear();
@@ -74,7 +90,10 @@ impl Tracker {
                 if p >= self.point_stamp.len() {
                     self.point_stamp.resize(p + 1, 0);
                 }
-                if self.point_stamp[p] != stamp && map.point(p).is_some() {
+                // Whether the point still exists is checked once, by the frustum test of
+                // `search_local_points` (which reads the point anyway): one memory access per
+                // point instead of two.
+                if self.point_stamp[p] != stamp {
                     self.point_stamp[p] = stamp;
                     self.local_points.push(p);
                 }
@@ -99,7 +118,10 @@ impl Tracker {
         let pose = self.current.pose_cw;
         let center = pose.inverse_transform_point(&Point3::origin()).coords;
         let (sf, nl) = (map.scale_factor, map.n_levels);
-        for &p in &self.local_points {
+        for (i, &p) in self.local_points.iter().enumerate() {
+            if let Some(&ahead) = self.local_points.get(i + PREFETCH_AHEAD) {
+                map.prefetch_point(ahead);
+            }
             if self.point_stamp.get(p) == Some(&already) {
                 continue;
             }
