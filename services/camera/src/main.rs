@@ -328,6 +328,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             published,
         })?;
     }
+    // The stream is over: the heartbeats go on, the supervisor stops expecting progress.
+    ctx.stopping();
     if !stopped {
         let last = last_published.unwrap_or(sol_messages::NO_SEQ);
         if let Some(seq) = last_published {

@@ -473,6 +473,9 @@ impl DepthService {
 
     fn handle_keyframes(&mut self, ctx: &mut ServiceContext) -> Result<()> {
         while let Some(kf) = self.keyframes.try_recv()? {
+            // Up to 8 queued keyframes, each segmented: one unit of progress each, so the
+            // supervisor's watchdog sees the loop moving.
+            ctx.mark_progress();
             let h = *kf.header();
             if let Some(d) = &self.demand {
                 // Depth on demand: the SLAM makes keyframes only from frames inferred here.

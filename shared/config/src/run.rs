@@ -69,11 +69,28 @@ pub struct RunConfig {
     pub adapt: bool,
     /// Services the supervisor starts, in start order (default camera, depth, slam).
     pub services: Vec<String>,
-    /// Heartbeat period of every service, ms (default 200).
+    /// Heartbeat period of every service, ms (default 200). Heartbeats come from a thread of
+    /// their own, so a busy main loop does not delay them; they carry the main loop's progress.
     pub heartbeat_interval_ms: u64,
-    /// A service silent for this long is killed and restarted, ms (default 15000; long enough
-    /// for a slow network step on 2 cores).
+    /// Start-up allowance, ms (default 15000; model loading on a loaded 2-core machine): a
+    /// new instance that sends no first heartbeat, or does not begin its main loop, within
+    /// this long is killed and restarted. Also how long the end of the stream waits for the
+    /// consumers to finish the last frame.
     pub heartbeat_timeout_ms: u64,
+    /// The watchdog reports a service as stalled — a warning in the log, `report.json`'s
+    /// `watchdog` section and, for an injected fault, `faults` `detected_after_ms` — once its
+    /// heartbeats have been silent (process stopped, frozen or dead) or its main loop has not
+    /// turned while a frame waits for it (hung main loop) for this long, ms (default 600 =
+    /// three heartbeat periods, so a hang is visible within 600 ms + one period + the
+    /// supervisor's 50 ms poll < 1 s). Deliberate waits (lockstep acknowledgements, a
+    /// learner-paced wait for learning, a publish held back by a full subscriber) turn the
+    /// loop, so they never count. At least twice `heartbeat_interval_ms`.
+    pub stall_detect_ms: u64,
+    /// A stall that lasts this long (from the last heartbeat, or the last main-loop turn) gets
+    /// the service killed (SIGKILL) and restarted, ms (default 1200); a shorter stall is
+    /// reported and the service keeps its state (a SIGSTOP of 800 ms resumes, a restart costs
+    /// start-up, map reload and relocalisation). Greater than `stall_detect_ms`.
+    pub stall_restart_ms: u64,
     /// Restarts allowed per service before the run is aborted (default 5).
     pub max_restarts: u32,
     /// First restart delay, ms; doubles with every restart of the same service (default 100).
@@ -100,6 +117,8 @@ impl Default for RunConfig {
             services: vec!["camera".into(), "depth".into(), "slam".into()],
             heartbeat_interval_ms: 200,
             heartbeat_timeout_ms: 15_000,
+            stall_detect_ms: 600,
+            stall_restart_ms: 1_200,
             max_restarts: 5,
             restart_backoff_ms: 100,
             restart_backoff_max_ms: 5_000,
@@ -218,6 +237,22 @@ impl RunConfig {
                 "run.heartbeat_timeout_ms",
                 self.heartbeat_timeout_ms,
                 "must be at least twice run.heartbeat_interval_ms",
+            ));
+        }
+        if self.stall_detect_ms < 2 * self.heartbeat_interval_ms {
+            return Err(crate::invalid(
+                origin,
+                "run.stall_detect_ms",
+                self.stall_detect_ms,
+                "must be at least twice run.heartbeat_interval_ms",
+            ));
+        }
+        if self.stall_restart_ms <= self.stall_detect_ms {
+            return Err(crate::invalid(
+                origin,
+                "run.stall_restart_ms",
+                self.stall_restart_ms,
+                "must be greater than run.stall_detect_ms",
             ));
         }
         if self.frame_stride == 0 {
@@ -375,6 +410,33 @@ mod tests {
         assert_eq!(mix(0, 0), 0xE220_A839_7B1D_CDAF);
         let dropped: Vec<u64> = (0..100).filter(|&i| frame_dropped(0, 0.05, i)).collect();
         assert_eq!(dropped, vec![2, 32, 33, 42, 53, 94]);
+    }
+
+    #[test]
+    fn stall_thresholds_validate() {
+        let p = Path::new("w.toml");
+        let d = RunConfig::default();
+        assert_eq!((d.stall_detect_ms, d.stall_restart_ms), (600, 1_200));
+        assert!(d.stall_detect_ms >= 2 * d.heartbeat_interval_ms);
+        let ok = crate::SolConfig::from_toml_str(
+            "[run]\nstall_detect_ms = 500\nstall_restart_ms = 3000\n",
+            p,
+        )
+        .unwrap();
+        assert_eq!(ok.run.stall_restart_ms, 3_000);
+        for (bad, key) in [
+            ("stall_detect_ms = 300", "run.stall_detect_ms"),
+            ("stall_restart_ms = 600", "run.stall_restart_ms"),
+            (
+                "heartbeat_interval_ms = 400\nstall_restart_ms = 2000",
+                "run.stall_detect_ms",
+            ),
+        ] {
+            let e = crate::SolConfig::from_toml_str(&format!("[run]\n{bad}\n"), p)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key) && e.contains("w.toml"), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -42,6 +42,7 @@ pub mod cleanup;
 pub mod clock;
 mod error;
 mod fixed;
+pub mod heartbeat;
 pub mod lockstep;
 mod node;
 mod options;

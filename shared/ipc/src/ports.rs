@@ -156,7 +156,9 @@ const DEAD_NODE_CHECK: Duration = Duration::from_millis(50);
 /// The lossless backpressure handler: keep retrying while the subscriber's buffer is full, but
 /// every [`DEAD_NODE_CHECK`] remove stale resources of dead nodes of the run — a subscriber killed
 /// with a full buffer is then disconnected and the send goes on — and give up after
-/// `max_block` if set.
+/// `max_block` if set. Every retry counts as main-loop progress
+/// ([`crate::heartbeat::mark_progress`]): the publisher is waiting for a consumer, which the
+/// supervisor's watchdog follows on its own, not hanging.
 pub(crate) fn backpressure_handler(
     config: Config,
     topic: String,
@@ -170,6 +172,7 @@ pub(crate) fn backpressure_handler(
                 return BackpressureAction::DiscardData;
             }
         }
+        crate::heartbeat::mark_progress();
         let slot = (info.elapsed_time.as_millis() / DEAD_NODE_CHECK.as_millis()) as u64 + 1;
         if last_slot.swap(slot, Ordering::Relaxed) != slot {
             let cleaned = crate::cleanup::cleanup_dead_nodes(&config);

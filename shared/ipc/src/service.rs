@@ -1,5 +1,6 @@
 //! Service-side runtime shared by every service binary, so each `main` stays thin:
-//! command-line arguments, tracing init, heartbeats, control handling (Shutdown, StopLearning),
+//! command-line arguments, tracing init, heartbeats (from their own thread, with the main
+//! loop's progress: [`crate::heartbeat`]), control handling (Shutdown, StopLearning),
 //! the per-service stats file the supervisor merges into `report.json`, and persisted state
 //! (e.g. the camera's progress, so a restarted camera resumes after its last frame).
 //!
@@ -16,6 +17,7 @@
 
 use crate::error::IpcError;
 use crate::fixed::{MsgPublisher, MsgSubscriber};
+use crate::heartbeat::{self, HeartbeatThread};
 use crate::node::IpcNode;
 use crate::options::TopicOptions;
 use crate::stats::{HistogramSnapshot, LatencyHistogram};
@@ -23,7 +25,7 @@ use crate::topics;
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use sol_config::run::{RunMode, RunOverrides};
 use sol_config::SolConfig;
-use sol_messages::{Control, ControlCommand, Heartbeat, ServiceKind, NO_SEQ};
+use sol_messages::{Control, ControlCommand, ServiceKind, ServicePhase};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -219,20 +221,20 @@ pub struct ServiceContext {
     pub node: IpcNode,
     /// Stats reported to the supervisor.
     pub stats: ServiceStats,
-    heartbeat: MsgPublisher<Heartbeat>,
     control_pub: MsgPublisher<Control>,
     control_sub: MsgSubscriber<Control>,
     hb_interval: Duration,
-    last_hb: Option<Instant>,
     last_stats: Instant,
-    hb_counter: u64,
-    last_seq: u64,
     stop_learning: bool,
+    // Last field: dropped (stopped and joined) after everything else.
+    _heartbeat: HeartbeatThread,
 }
 
 impl ServiceContext {
-    /// Loads the config, installs signal handlers, creates the node, the heartbeat and control
-    /// ports, and announces `Ready` to the supervisor.
+    /// Loads the config, installs signal handlers, creates the node and the control ports,
+    /// starts the heartbeat thread ([`HeartbeatThread`]: one heartbeat every
+    /// `run.heartbeat_interval_ms`, whatever the main loop does) and announces `Ready` to the
+    /// supervisor.
     pub fn start(kind: ServiceKind, args: ServiceArgs) -> Result<Self, ServiceError> {
         init_tracing();
         install_signal_handlers();
@@ -240,13 +242,15 @@ impl ServiceContext {
         let out_dir = args.out_dir.clone().unwrap_or(config.run.out_dir.clone());
         let node = IpcNode::new(&args.run_id, kind.name())?;
         let ctl = TopicOptions::control();
-        let heartbeat = node.msg_publisher(topics::HEARTBEAT, &ctl)?;
         let control_pub = node.msg_publisher(topics::CONTROL, &ctl)?;
         let control_sub = node.msg_subscriber(topics::CONTROL, &ctl)?;
         let pid = std::process::id();
+        let hb_interval = Duration::from_millis(config.run.heartbeat_interval_ms);
+        heartbeat::set_phase(ServicePhase::Starting);
+        let heartbeat = HeartbeatThread::start(node.run_id(), kind, hb_interval)?;
         let mut ctx = Self {
             kind,
-            hb_interval: Duration::from_millis(config.run.heartbeat_interval_ms),
+            hb_interval,
             args,
             config,
             out_dir,
@@ -256,17 +260,13 @@ impl ServiceContext {
                 pid,
                 ..Default::default()
             },
-            heartbeat,
             control_pub,
             control_sub,
-            last_hb: None,
             last_stats: Instant::now(),
-            hb_counter: 0,
-            last_seq: NO_SEQ,
             stop_learning: false,
+            _heartbeat: heartbeat,
         };
         ctx.send_control(ControlCommand::Ready, ServiceKind::Supervisor, pid as u64)?;
-        ctx.beat()?;
         tracing::info!(
             service = kind.name(),
             run_id = ctx.node.run_id(),
@@ -276,28 +276,15 @@ impl ServiceContext {
         Ok(ctx)
     }
 
-    fn beat(&mut self) -> Result<(), IpcError> {
-        self.hb_counter += 1;
-        self.heartbeat.send(Heartbeat {
-            counter: self.hb_counter,
-            time_ns: crate::clock::monotonic_ns(),
-            last_seq: self.last_seq,
-            service: self.kind,
-            pid: std::process::id(),
-            ..Default::default()
-        })?;
-        self.last_hb = Some(Instant::now());
-        Ok(())
-    }
-
-    /// Call once per loop iteration (at least every heartbeat interval): sends a heartbeat when
-    /// due, handles control messages, rewrites the stats file every second. Returns false once
-    /// the service should stop (signal, or `Shutdown` addressed to it).
+    /// Call once per loop iteration (at least every heartbeat interval, also from inside
+    /// deliberate waits): counts a main-loop turn (the progress the supervisor's watchdog
+    /// follows), handles control messages, rewrites the stats file every second. Returns false
+    /// once the service should stop (signal, or `Shutdown` addressed to it); from then on the
+    /// heartbeats say [`ServicePhase::Stopping`] and the progress is no longer watched.
     pub fn running(&mut self) -> bool {
-        if self.last_hb.is_none_or(|t| t.elapsed() >= self.hb_interval) {
-            if let Err(e) = self.beat() {
-                tracing::warn!(error = %e, "heartbeat failed");
-            }
+        heartbeat::mark_progress();
+        if heartbeat::phase() == ServicePhase::Starting {
+            heartbeat::set_phase(ServicePhase::Running);
         }
         loop {
             match self.control_sub.try_recv() {
@@ -315,7 +302,24 @@ impl ServiceContext {
                 tracing::warn!(error = %e, "stats write failed");
             }
         }
-        !shutdown_requested()
+        if shutdown_requested() {
+            heartbeat::set_phase(ServicePhase::Stopping);
+            return false;
+        }
+        true
+    }
+
+    /// Counts one unit of work inside a long step of the main loop (e.g. each queued keyframe
+    /// the depth service segments), so a step made of many bounded units does not look like
+    /// a hang to the supervisor's progress watchdog.
+    pub fn mark_progress(&self) {
+        heartbeat::mark_progress();
+    }
+
+    /// Declares the main loop over (e.g. the camera reached the end of its stream): the
+    /// heartbeats go on, but the supervisor no longer expects progress.
+    pub fn stopping(&self) {
+        heartbeat::set_phase(ServicePhase::Stopping);
     }
 
     fn on_control(&mut self, m: Control) {
@@ -346,7 +350,7 @@ impl ServiceContext {
 
     /// Records the last finished sequence number (reported in heartbeats).
     pub fn set_last_seq(&mut self, seq: u64) {
-        self.last_seq = seq;
+        heartbeat::set_last_seq(seq);
     }
 
     /// Sends a control message from this service.
@@ -367,8 +371,8 @@ impl ServiceContext {
             .map(|_| ())
     }
 
-    /// The wait used for receives inside the loop: the heartbeat interval, so heartbeats and
-    /// control messages are never delayed by more than one interval.
+    /// The wait used for receives inside the loop: the heartbeat interval, so control messages
+    /// are never delayed, and main-loop turns never spaced, by more than one interval.
     pub fn poll_interval(&self) -> Duration {
         self.hb_interval
     }
@@ -401,6 +405,7 @@ impl ServiceContext {
 
     /// Marks the stats finished and writes them; call before returning from `main`.
     pub fn finish(mut self) -> Result<(), ServiceError> {
+        heartbeat::set_phase(ServicePhase::Stopping);
         self.stats.finished = true;
         self.write_stats()?;
         tracing::info!(service = self.kind.name(), "service finished");

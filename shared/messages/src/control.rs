@@ -79,8 +79,43 @@ pub struct Heartbeat {
     pub service: ServiceKind,
     /// OS process id of the sender.
     pub pid: u32,
+    /// Turns of the service's main loop so far (each call of its `running()` check, each unit
+    /// of work in a long loop, each retry while a full subscriber holds a publish back): the
+    /// supervisor's progress watchdog sees a hung main loop when this stops moving while a
+    /// frame waits for the service. 0 until the main loop starts.
+    pub progress: u64,
+    /// Where the service is in its life ([`ServicePhase`]).
+    pub phase: ServicePhase,
+    /// Explicit padding, keep 0.
+    pub reserved: u32,
 }
 impl_header!(Heartbeat, counter);
+
+/// The life phase a service reports in its heartbeats: the supervisor watches a main loop's
+/// progress only in [`ServicePhase::Running`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("sol::ServicePhase")]
+pub enum ServicePhase {
+    /// Started, main loop not begun yet (loading models, maps, opening the dataset).
+    #[default]
+    Starting = 0,
+    /// In its main loop.
+    Running = 1,
+    /// Main loop over (shutdown requested or stream finished): finishing, checkpointing.
+    Stopping = 2,
+}
+
+impl ServicePhase {
+    /// Parses the number stored by [`ServicePhase`] `as u32` (unknown values are `Starting`).
+    pub fn from_u32(v: u32) -> Self {
+        match v {
+            1 => ServicePhase::Running,
+            2 => ServicePhase::Stopping,
+            _ => ServicePhase::Starting,
+        }
+    }
+}
 
 /// What a [`Control`] asks for or reports.
 #[repr(C)]
@@ -132,8 +167,9 @@ mod tests {
     #[test]
     fn layouts_have_no_implicit_padding() {
         assert_eq!(size_of::<ServiceKind>(), 4);
-        assert_eq!(size_of::<Heartbeat>(), 48);
+        assert_eq!(size_of::<Heartbeat>(), 64);
         assert_eq!(offset_of!(Heartbeat, pid), 44);
+        assert_eq!(offset_of!(Heartbeat, reserved), 60);
         assert_eq!(size_of::<Control>(), 40);
         assert_eq!(offset_of!(Control, reserved), 36);
     }

@@ -28,7 +28,7 @@ mod control;
 mod images;
 mod slam;
 
-pub use control::{Control, ControlCommand, Heartbeat, ServiceKind};
+pub use control::{Control, ControlCommand, Heartbeat, ServiceKind, ServicePhase};
 pub use images::{DepthHeader, FrameHeader, LabelKind, LabelsHeader, PixelFormat};
 pub use slam::{FeatureMatch, KeyframeHeader, LossReport, PoseMsg, TrackingState};
 

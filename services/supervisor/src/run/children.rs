@@ -2,6 +2,7 @@
 //! exits, stop gracefully (SIGTERM then SIGKILL), reap.
 
 use super::budget::{learner_threads, observe, Applied, Launch};
+use super::watchdog::{StallEnd, Watch};
 use anyhow::Context;
 use sol_messages::ServiceKind;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -86,6 +87,8 @@ pub struct ServiceProc {
     pub learner_cpu: CpuAccount,
     /// The learner thread's `(policy, nice)` as last observed.
     pub learner_observed: Option<(&'static str, i64)>,
+    /// The stall watchdog's state and findings.
+    pub watch: Watch,
     last_task_scan: Option<Instant>,
 }
 
@@ -146,6 +149,7 @@ impl ServiceProc {
             cpu: CpuAccount::default(),
             learner_cpu: CpuAccount::default(),
             learner_observed: None,
+            watch: Watch::default(),
             last_task_scan: None,
         })
     }
@@ -188,6 +192,7 @@ impl ServiceProc {
         self.pid = child.id();
         self.child = Some(child);
         self.spawned_at = Instant::now();
+        self.watch.new_instance(self.spawned_at);
         self.last_heartbeat = None;
         self.restart_at = None;
         self.last_task_scan = None;
@@ -228,6 +233,7 @@ impl ServiceProc {
     }
 
     fn instance_ended(&mut self) {
+        self.watch.instance_ended(Instant::now(), StallEnd::Other);
         self.cpu.instance_ended();
         self.learner_cpu.instance_ended();
     }

@@ -142,9 +142,9 @@ struct FaultRecord {
     pid: u32,
     restarts_before: u32,
     camera_seq: Option<u64>,
-    /// SIGCONT sent (stalls that outlived no watchdog).
+    /// SIGCONT sent (a stall the watchdog did not kill first).
     resumed_at: Option<Instant>,
-    /// The supervisor saw the instance gone (exit reaped, or killed by the watchdog).
+    /// The watchdog reported the instance stalled, or the supervisor saw it gone (exit reaped).
     detected_at: Option<Instant>,
     /// A new instance was running.
     restarted_at: Option<Instant>,
@@ -222,6 +222,12 @@ impl FaultRunner {
                 }
                 Some(at) => {
                     let same_instance = p.is_running() && p.pid == r.pid;
+                    // The watchdog's stall report on this instance (it comes before the
+                    // SIGCONT below, in the same turn of the supervisor at the latest), or the
+                    // instance gone (an exit reaped, a watchdog kill), is the detection.
+                    if r.detected_at.is_none() && r.resumed_at.is_none() {
+                        r.detected_at = p.watch.detection_of(r.pid, at);
+                    }
                     if let FaultAction::Stall(d) = f.action {
                         if r.resumed_at.is_none() && same_instance && now >= at + d {
                             // SAFETY: as above: our running, unreaped child.
@@ -300,6 +306,9 @@ impl FaultRunner {
                             obj.insert("resumed_after_ms".into(), json!(ms(at, r.resumed_at)));
                             let outcome = match (r.detected_at, r.restarted_at) {
                                 (Some(_), Some(_)) => "restarted",
+                                (Some(_), None) if r.resumed_at.is_some() => {
+                                    "detected, resumed without restart"
+                                }
                                 (Some(_), None) => "detected, not restarted",
                                 (None, _) if r.resumed_at.is_some() => {
                                     "resumed without being detected"

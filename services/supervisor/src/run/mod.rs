@@ -10,6 +10,7 @@ mod learning;
 mod outcome;
 mod realtime;
 mod report;
+mod watchdog;
 
 use anyhow::Context;
 use children::{Exit, ServiceProc};
@@ -202,6 +203,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             &child_args,
         );
         tracing::info!(?end, "stopping services");
+        let now = Instant::now();
+        for p in procs.iter_mut() {
+            p.watch.run_ended(now);
+        }
         if let Some(f) = faults.as_mut() {
             f.resume_all(&procs);
         }
@@ -260,6 +265,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     if let (Some(f), Some(obj)) = (fault_report, report.as_object_mut()) {
         obj.insert("faults".to_string(), f);
     }
+    if let Some(obj) = report.as_object_mut() {
+        obj.insert(
+            "watchdog".to_string(),
+            watchdog::to_json(&cfg, &procs, started),
+        );
+    }
     let path = out_dir.join("report.json");
     sol_ipc::service::write_json_atomic(&path, &report)?;
     tracing::info!(report = %path.display(), reason, "run finished");
@@ -306,6 +317,7 @@ fn supervise(
     child_args: &[String],
 ) -> RunEnd {
     let hb_timeout = Duration::from_millis(cfg.run.heartbeat_timeout_ms);
+    let thresholds = watchdog::Thresholds::from_config(cfg);
     let mut eos: Option<(u64, Instant)> = None;
     loop {
         if shutdown_requested() {
@@ -337,7 +349,7 @@ fn supervise(
                 Err(e) => tracing::warn!(error = %e, "loss report handling failed"),
             }
         }
-        if let Some(end) = check_children(cfg, procs, child_args, hb_timeout, &mut eos) {
+        if let Some(end) = check_children(cfg, procs, child_args, &thresholds, &mut eos) {
             return end;
         }
         if let Some(f) = faults.as_deref_mut() {
@@ -364,33 +376,47 @@ fn supervise(
 fn on_heartbeat(procs: &mut [ServiceProc], hb: &Heartbeat) {
     if let Some(p) = procs
         .iter_mut()
-        .find(|p| p.kind == hb.service && p.pid == hb.pid)
+        .find(|p| p.kind == hb.service && p.pid == hb.pid && p.is_running())
     {
-        p.last_heartbeat = Some(Instant::now());
+        let now = Instant::now();
+        p.last_heartbeat = Some(now);
         p.last_seq = hb.last_seq;
+        p.watch.on_heartbeat(hb, now);
     }
 }
 
-/// Reaps exited children, kills silent ones, schedules and performs restarts.
+/// Reaps exited children, kills stalled ones ([`watchdog`]), schedules and performs restarts.
 fn check_children(
     cfg: &SolConfig,
     procs: &mut [ServiceProc],
     child_args: &[String],
-    hb_timeout: Duration,
+    thresholds: &watchdog::Thresholds,
     eos: &mut Option<(u64, Instant)>,
 ) -> Option<RunEnd> {
+    let camera_seq = procs
+        .iter()
+        .find(|p| p.kind == ServiceKind::Camera)
+        .map_or(NO_SEQ, |p| p.last_seq);
     for p in procs.iter_mut() {
         if p.is_running() {
-            let since = p.last_heartbeat.unwrap_or(p.spawned_at);
-            if since.elapsed() > hb_timeout {
+            let exit = p.poll_exit();
+            let verdict = if exit.is_none() {
+                let waiting = watchdog::input_waiting(p, camera_seq);
+                let inst = watchdog::Instance::of(p);
+                p.watch.check(thresholds, &inst, waiting, Instant::now())
+            } else {
+                watchdog::Verdict::Fine
+            };
+            if let watchdog::Verdict::Restart(why) = verdict {
                 tracing::warn!(
                     service = p.kind.name(),
                     pid = p.pid,
-                    "heartbeat timeout, killing"
+                    why,
+                    "watchdog: killing (SIGKILL) and restarting"
                 );
                 p.kill_and_reap();
                 schedule_restart(cfg, p);
-            } else if let Some(exit) = p.poll_exit() {
+            } else if let Some(exit) = exit {
                 match exit {
                     Exit::Finished => {
                         tracing::info!(service = p.kind.name(), "finished");

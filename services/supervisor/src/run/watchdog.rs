@@ -1,0 +1,548 @@
+//! The stall watchdog: notices a service that stopped (heartbeat silence) or whose main loop
+//! hangs (no progress while a frame waits for it) within `run.stall_detect_ms`, and restarts
+//! it once the stall has lasted `run.stall_restart_ms`.
+//!
+//! Every service sends a heartbeat every `run.heartbeat_interval_ms` from a thread of its own
+//! ([`sol_ipc::heartbeat`]), carrying its main loop's turn counter and its life phase, so:
+//!
+//! * **silent** — no heartbeat for `stall_detect_ms`: the process is stopped (SIGSTOP, a
+//!   debugger), frozen or dead. A long item in the main loop does not silence the thread.
+//! * **no progress** — heartbeats arrive, the service is in its main loop
+//!   ([`ServicePhase::Running`]) and a frame waits for it (the camera published a newer frame
+//!   than the service's last finished one; for the camera, its stream is not over), yet the
+//!   loop has not turned for `stall_detect_ms`. Deliberate waits turn the loop (lockstep
+//!   acknowledgements, a SLAM waiting for a frame's depth, a learner-paced depth service
+//!   waiting for learning, a publish held back by a full subscriber), so only a hung loop
+//!   stops it.
+//!
+//! A detected stall is logged (warning) and recorded (`report.json` `watchdog`, and the
+//! fault's `detected_after_ms` when it was injected). If it ends before `stall_restart_ms`
+//! the service keeps running with its state; if not, it is killed (SIGKILL) and restarted with
+//! the usual backoff — map and learning are reloaded as after any crash. Before its first
+//! heartbeat and before its main loop begins, a new instance has `run.heartbeat_timeout_ms`.
+
+use super::children::ServiceProc;
+use serde_json::{json, Map, Value};
+use sol_config::SolConfig;
+use sol_messages::{Heartbeat, ServiceKind, ServicePhase, NO_SEQ};
+use std::time::{Duration, Instant};
+
+/// The watchdog's thresholds (`[run]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Thresholds {
+    /// A stall is reported after this long (`run.stall_detect_ms`).
+    pub detect: Duration,
+    /// A stall this long restarts the service (`run.stall_restart_ms`).
+    pub restart: Duration,
+    /// Allowance of a new instance for its first heartbeat and its main loop
+    /// (`run.heartbeat_timeout_ms`).
+    pub startup: Duration,
+}
+
+impl Thresholds {
+    /// The thresholds of a configuration.
+    pub fn from_config(cfg: &SolConfig) -> Self {
+        Self {
+            detect: Duration::from_millis(cfg.run.stall_detect_ms),
+            restart: Duration::from_millis(cfg.run.stall_restart_ms),
+            startup: Duration::from_millis(cfg.run.heartbeat_timeout_ms),
+        }
+    }
+}
+
+/// What kind of stall was seen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StallKind {
+    /// No heartbeat: the process is stopped or dead.
+    Silent,
+    /// Heartbeats, but the main loop did not turn while a frame waited for it.
+    NoProgress,
+}
+
+impl StallKind {
+    fn name(self) -> &'static str {
+        match self {
+            StallKind::Silent => "silent",
+            StallKind::NoProgress => "no_progress",
+        }
+    }
+}
+
+/// How a stall ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StallEnd {
+    /// Heartbeats / progress came back before `stall_restart_ms`.
+    Resumed,
+    /// Killed and restarted by the watchdog.
+    Restarted,
+    /// The instance exited, or the run ended, while stalled.
+    Other,
+}
+
+/// One stall the watchdog detected.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StallEvent {
+    /// The stalled instance.
+    pub pid: u32,
+    /// Silent or no progress.
+    pub kind: StallKind,
+    /// The last sign of life: the last heartbeat, or the last main-loop turn seen.
+    pub since: Instant,
+    /// When the watchdog reported it.
+    pub detected_at: Instant,
+    /// When it ended, and how (`None` while it lasts).
+    pub ended: Option<(Instant, StallEnd)>,
+}
+
+/// The instance a check is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Instance {
+    /// Which service.
+    pub service: ServiceKind,
+    /// Its pid.
+    pub pid: u32,
+    /// When it was spawned.
+    pub spawned_at: Instant,
+    /// Its last heartbeat (`None` before the first).
+    pub last_heartbeat: Option<Instant>,
+}
+
+impl Instance {
+    /// The current instance of `p`.
+    pub fn of(p: &ServiceProc) -> Self {
+        Self {
+            service: p.kind,
+            pid: p.pid,
+            spawned_at: p.spawned_at,
+            last_heartbeat: p.last_heartbeat,
+        }
+    }
+}
+
+/// What the supervisor must do after a check.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Verdict {
+    /// Nothing.
+    Fine,
+    /// Kill the instance and restart it; the text says why.
+    Restart(String),
+}
+
+/// The watchdog state of one supervised service, over all its instances.
+#[derive(Debug, Clone, Default)]
+pub struct Watch {
+    phase: ServicePhase,
+    progress: u64,
+    /// Since when the main loop is overdue: its last turn, or the last check at which no
+    /// frame waited for it (the clock runs only while one does).
+    progress_at: Option<Instant>,
+    open: Option<usize>,
+    /// Every stall detected, over all instances.
+    pub events: Vec<StallEvent>,
+    /// Longest heartbeat silence that stayed below the detection threshold.
+    pub max_silence: Duration,
+    /// Longest main-loop pause (while a frame waited) that stayed below the threshold.
+    pub max_progress_gap: Duration,
+}
+
+impl Watch {
+    /// A new instance was started: its phase and progress start over (events are kept).
+    pub fn new_instance(&mut self, now: Instant) {
+        self.close(now, StallEnd::Other);
+        self.phase = ServicePhase::Starting;
+        self.progress = 0;
+        self.progress_at = Some(now);
+    }
+
+    /// The instance exited or was killed: a stall still open ends with it.
+    pub fn instance_ended(&mut self, now: Instant, how: StallEnd) {
+        self.close(now, how);
+    }
+
+    /// The run is over: a stall still open is closed as it is.
+    pub fn run_ended(&mut self, now: Instant) {
+        self.close(now, StallEnd::Other);
+    }
+
+    fn close(&mut self, now: Instant, how: StallEnd) {
+        if let Some(i) = self.open.take() {
+            if let Some(e) = self.events.get_mut(i) {
+                e.ended = Some((now, how));
+            }
+        }
+    }
+
+    fn open_kind(&self) -> Option<StallKind> {
+        self.open.and_then(|i| self.events.get(i)).map(|e| e.kind)
+    }
+
+    /// A heartbeat of the current instance arrived at `now`.
+    pub fn on_heartbeat(&mut self, hb: &Heartbeat, now: Instant) {
+        let moved = hb.progress != self.progress;
+        self.progress = hb.progress;
+        self.phase = hb.phase;
+        match self.open_kind() {
+            Some(StallKind::Silent) => {
+                // The process runs again: its main loop gets a fresh window to turn.
+                self.close(now, StallEnd::Resumed);
+                self.progress_at = Some(now);
+            }
+            Some(StallKind::NoProgress) if moved || hb.phase != ServicePhase::Running => {
+                self.close(now, StallEnd::Resumed);
+            }
+            _ => {}
+        }
+        if moved {
+            self.progress_at = Some(now);
+        }
+    }
+
+    /// Checks instance `inst` at `now`; `input_waiting` says whether a frame waits for it.
+    pub fn check(
+        &mut self,
+        t: &Thresholds,
+        inst: &Instance,
+        input_waiting: bool,
+        now: Instant,
+    ) -> Verdict {
+        let Instance {
+            service,
+            pid,
+            spawned_at,
+            last_heartbeat,
+        } = *inst;
+        let Some(last_hb) = last_heartbeat else {
+            return if now.duration_since(spawned_at) > t.startup {
+                Verdict::Restart(format!(
+                    "no first heartbeat within {} ms of its start (run.heartbeat_timeout_ms)",
+                    t.startup.as_millis()
+                ))
+            } else {
+                Verdict::Fine
+            };
+        };
+        if self.phase == ServicePhase::Starting && now.duration_since(spawned_at) > t.startup {
+            return Verdict::Restart(format!(
+                "main loop not begun within {} ms of its start (run.heartbeat_timeout_ms)",
+                t.startup.as_millis()
+            ));
+        }
+        let silence = now.duration_since(last_hb);
+        let watched = self.phase == ServicePhase::Running && input_waiting;
+        if !watched {
+            self.progress_at = Some(now);
+        }
+        let progress_at = *self.progress_at.get_or_insert(now);
+        let gap = now.duration_since(progress_at);
+        let stall = if silence >= t.detect {
+            Some((StallKind::Silent, last_hb))
+        } else if gap >= t.detect {
+            Some((StallKind::NoProgress, progress_at))
+        } else {
+            self.max_silence = self.max_silence.max(silence);
+            self.max_progress_gap = self.max_progress_gap.max(gap);
+            None
+        };
+        let Some((kind, since)) = stall else {
+            return Verdict::Fine;
+        };
+        if self.open_kind() != Some(kind) {
+            self.close(now, StallEnd::Resumed);
+            let what = match kind {
+                StallKind::Silent => "no heartbeat (process stopped or dead)",
+                StallKind::NoProgress => "main loop made no progress while a frame waits",
+            };
+            tracing::warn!(
+                service = service.name(),
+                pid,
+                stalled_ms = since_ms(since, now),
+                "watchdog: stalled, {what}"
+            );
+            self.open = Some(self.events.len());
+            self.events.push(StallEvent {
+                pid,
+                kind,
+                since,
+                detected_at: now,
+                ended: None,
+            });
+        }
+        let lasted = now.duration_since(since);
+        if lasted < t.restart {
+            return Verdict::Fine;
+        }
+        self.close(now, StallEnd::Restarted);
+        Verdict::Restart(format!(
+            "stalled ({}) for {} ms (run.stall_restart_ms {})",
+            kind.name(),
+            lasted.as_millis(),
+            t.restart.as_millis()
+        ))
+    }
+
+    /// The first stall of instance `pid` detected at or after `after`.
+    pub fn detection_of(&self, pid: u32, after: Instant) -> Option<Instant> {
+        self.events
+            .iter()
+            .find(|e| e.pid == pid && e.detected_at >= after)
+            .map(|e| e.detected_at)
+    }
+}
+
+fn since_ms(a: Instant, b: Instant) -> f64 {
+    (b.saturating_duration_since(a).as_secs_f64() * 1e4).round() / 10.0
+}
+
+/// Whether a frame waits for service `p`: for the camera, always (its input is the dataset;
+/// the phase says when its stream is over); for a consumer, when the camera's newest frame
+/// (`camera_seq`) is newer than the consumer's last finished one.
+pub fn input_waiting(p: &ServiceProc, camera_seq: u64) -> bool {
+    if p.kind == ServiceKind::Camera {
+        return true;
+    }
+    camera_seq != NO_SEQ && (p.last_seq == NO_SEQ || p.last_seq < camera_seq)
+}
+
+/// The `watchdog` section of `report.json`: the thresholds, per service the stalls detected
+/// and restarted and the closest calls (longest silence and main-loop pause that stayed below
+/// `stall_detect_ms`), and every stall (times in s after `started`, durations in ms).
+pub fn to_json(cfg: &SolConfig, procs: &[ServiceProc], started: Instant) -> Value {
+    let mut services = Map::new();
+    let mut events = Vec::new();
+    let (mut detections, mut restarts) = (0usize, 0usize);
+    for p in procs {
+        let w = &p.watch;
+        let restarted = w
+            .events
+            .iter()
+            .filter(|e| matches!(e.ended, Some((_, StallEnd::Restarted))))
+            .count();
+        detections += w.events.len();
+        restarts += restarted;
+        services.insert(
+            p.kind.name().to_string(),
+            json!({
+                "detections": w.events.len(),
+                "restarts": restarted,
+                "max_silence_ms": since_ms(started, started + w.max_silence),
+                "max_progress_gap_ms": since_ms(started, started + w.max_progress_gap),
+            }),
+        );
+        for e in &w.events {
+            let (lasted, outcome) = match e.ended {
+                Some((at, how)) => (
+                    Some(since_ms(e.since, at)),
+                    match how {
+                        StallEnd::Resumed => "resumed",
+                        StallEnd::Restarted => "restarted",
+                        StallEnd::Other => "exited or run ended",
+                    },
+                ),
+                None => (None, "ongoing"),
+            };
+            events.push(json!({
+                "service": p.kind.name(),
+                "pid": e.pid,
+                "kind": e.kind.name(),
+                "since_s": since_ms(started, e.since) / 1e3,
+                "detected_s": since_ms(started, e.detected_at) / 1e3,
+                "detected_after_ms": since_ms(e.since, e.detected_at),
+                "lasted_ms": lasted,
+                "outcome": outcome,
+            }));
+        }
+    }
+    json!({
+        "heartbeat_interval_ms": cfg.run.heartbeat_interval_ms,
+        "stall_detect_ms": cfg.run.stall_detect_ms,
+        "stall_restart_ms": cfg.run.stall_restart_ms,
+        "detections": detections,
+        "restarts": restarts,
+        "services": services,
+        "events": events,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const T: Thresholds = Thresholds {
+        detect: Duration::from_millis(600),
+        restart: Duration::from_millis(1200),
+        startup: Duration::from_millis(15_000),
+    };
+
+    fn hb(progress: u64, phase: ServicePhase) -> Heartbeat {
+        Heartbeat {
+            progress,
+            phase,
+            ..Default::default()
+        }
+    }
+
+    /// Feeds heartbeats every 200 ms from `t0` for `n` beats, progress from `f(i)`, checking
+    /// every 50 ms; returns the verdicts that were not `Fine` with their time.
+    fn drive(
+        w: &mut Watch,
+        t0: Instant,
+        ms: u64,
+        beat: impl Fn(u64) -> Option<(u64, ServicePhase)>,
+        waiting: bool,
+    ) -> Vec<(u64, Verdict)> {
+        let mut last_hb = None;
+        let mut out = Vec::new();
+        for t in (0..=ms).step_by(50) {
+            let now = t0 + Duration::from_millis(t);
+            if t % 200 == 0 {
+                if let Some((p, ph)) = beat(t) {
+                    w.on_heartbeat(&hb(p, ph), now);
+                    last_hb = Some(now);
+                }
+            }
+            let inst = Instance {
+                service: ServiceKind::Slam,
+                pid: 7,
+                spawned_at: t0,
+                last_heartbeat: last_hb,
+            };
+            let v = w.check(&T, &inst, waiting, now);
+            if v != Verdict::Fine {
+                out.push((t, v));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_healthy_service_and_deliberate_waits_are_never_flagged() {
+        let t0 = Instant::now();
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        // Turning loop, frames waiting: fine for a minute.
+        assert!(drive(
+            &mut w,
+            t0,
+            60_000,
+            |t| Some((t / 200 + 1, ServicePhase::Running)),
+            true
+        )
+        .is_empty());
+        // A loop that stops turning while no frame waits (end of the stream) or while stopping.
+        for (phase, waiting) in [
+            (ServicePhase::Running, false),
+            (ServicePhase::Stopping, true),
+        ] {
+            let mut w = Watch::default();
+            w.new_instance(t0);
+            assert!(drive(&mut w, t0, 10_000, |_| Some((5, phase)), waiting).is_empty());
+        }
+        // A long start-up (model loading) with heartbeats, under the start-up allowance.
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        assert!(drive(
+            &mut w,
+            t0,
+            10_000,
+            |_| Some((0, ServicePhase::Starting)),
+            true
+        )
+        .is_empty());
+        assert!(w.events.is_empty());
+        assert!(w.max_silence < T.detect && w.max_silence >= Duration::from_millis(150));
+    }
+
+    #[test]
+    fn silence_is_detected_within_the_threshold_and_restarts_after_the_restart_threshold() {
+        let t0 = Instant::now();
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        // Beats until 1000 ms, then silence (SIGSTOP) for good.
+        // (Driven up to the restart: the supervisor kills the instance there.)
+        let v = drive(
+            &mut w,
+            t0,
+            2_200,
+            |t| (t <= 1_000).then_some((t / 200 + 1, ServicePhase::Running)),
+            true,
+        );
+        let e = &w.events[0];
+        assert_eq!(e.kind, StallKind::Silent);
+        assert_eq!(
+            e.detected_at.duration_since(t0),
+            Duration::from_millis(1_600)
+        );
+        assert_eq!(v.len(), 1, "{v:?}");
+        assert_eq!(v[0].0, 2_200, "restart 1200 ms after the last heartbeat");
+        assert!(matches!(e.ended, Some((_, StallEnd::Restarted))));
+    }
+
+    #[test]
+    fn a_short_stall_is_reported_and_resumes_without_restart() {
+        let t0 = Instant::now();
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        // Stopped from 1000 to 1800 ms (beats at 1000, then 2000: 1000 ms of silence).
+        let v = drive(
+            &mut w,
+            t0,
+            6_000,
+            |t| (!(1_001..2_000).contains(&t)).then_some((t / 200 + 1, ServicePhase::Running)),
+            true,
+        );
+        assert!(v.is_empty(), "{v:?}");
+        assert_eq!(w.events.len(), 1, "one stall, not a second no-progress one");
+        assert!(matches!(w.events[0].ended, Some((_, StallEnd::Resumed))));
+    }
+
+    #[test]
+    fn a_hung_main_loop_is_detected_from_progress_while_a_frame_waits() {
+        let t0 = Instant::now();
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        // Heartbeats go on, the loop stops turning at 1000 ms.
+        let v = drive(
+            &mut w,
+            t0,
+            2_200,
+            |t| Some((t.min(1_000) / 200 + 1, ServicePhase::Running)),
+            true,
+        );
+        let e = &w.events[0];
+        assert_eq!(e.kind, StallKind::NoProgress);
+        assert_eq!(
+            e.detected_at.duration_since(t0),
+            Duration::from_millis(1_600)
+        );
+        assert_eq!(v.len(), 1);
+        assert!(matches!(&v[0].1, Verdict::Restart(why) if why.contains("no_progress")));
+    }
+
+    #[test]
+    fn a_new_instance_gets_the_startup_allowance() {
+        let t0 = Instant::now();
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        let late = t0 + Duration::from_millis(15_001);
+        let mut inst = Instance {
+            service: ServiceKind::Depth,
+            pid: 1,
+            spawned_at: t0,
+            last_heartbeat: None,
+        };
+        assert!(matches!(
+            w.check(&T, &inst, true, late),
+            Verdict::Restart(why) if why.contains("first heartbeat")
+        ));
+        assert_eq!(
+            w.check(&T, &inst, true, t0 + Duration::from_secs(14)),
+            Verdict::Fine
+        );
+        w.on_heartbeat(&hb(0, ServicePhase::Starting), late);
+        inst.last_heartbeat = Some(late);
+        assert!(matches!(
+            w.check(&T, &inst, true, late),
+            Verdict::Restart(why) if why.contains("main loop not begun")
+        ));
+    }
+}
