@@ -23,6 +23,10 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+/// Name of the heartbeat thread (`comm` in `/proc`; the supervisor leaves it out when it looks
+/// at what a service's threads do).
+pub const THREAD_NAME: &str = "sol-heartbeat";
+
 static PROGRESS: AtomicU64 = AtomicU64::new(0);
 static LAST_SEQ: AtomicU64 = AtomicU64::new(NO_SEQ);
 static PHASE: AtomicU32 = AtomicU32::new(ServicePhase::Starting as u32);
@@ -77,7 +81,7 @@ impl HeartbeatThread {
         };
         let thread_run_id = run_id.to_string();
         let handle = std::thread::Builder::new()
-            .name("heartbeat".into())
+            .name(THREAD_NAME.into())
             .spawn(move || {
                 let publisher = IpcNode::new(&thread_run_id, &format!("{}-heartbeat", kind.name()))
                     .and_then(|node| {

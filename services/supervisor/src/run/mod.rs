@@ -378,10 +378,14 @@ fn on_heartbeat(procs: &mut [ServiceProc], hb: &Heartbeat) {
         .iter_mut()
         .find(|p| p.kind == hb.service && p.pid == hb.pid && p.is_running())
     {
+        // When it was sent (CLOCK_MONOTONIC, like `Instant`): a supervisor slow to drain the
+        // topic must not turn its own delay into the service's silence.
+        let age = sol_ipc::clock::monotonic_ns().saturating_sub(hb.time_ns);
         let now = Instant::now();
-        p.last_heartbeat = Some(now);
+        let sent = now.checked_sub(Duration::from_nanos(age)).unwrap_or(now);
+        p.last_heartbeat = Some(sent);
         p.last_seq = hb.last_seq;
-        p.watch.on_heartbeat(hb, now);
+        p.watch.on_heartbeat(hb, sent);
     }
 }
 
@@ -397,13 +401,17 @@ fn check_children(
         .iter()
         .find(|p| p.kind == ServiceKind::Camera)
         .map_or(NO_SEQ, |p| p.last_seq);
+    // One instant for every check, taken right after the heartbeats were drained: a kill
+    // below that takes a while (reaping a large process) must not make the others look silent.
+    let now = Instant::now();
     for p in procs.iter_mut() {
         if p.is_running() {
             let exit = p.poll_exit();
             let verdict = if exit.is_none() {
                 let waiting = watchdog::input_waiting(p, camera_seq);
                 let inst = watchdog::Instance::of(p);
-                p.watch.check(thresholds, &inst, waiting, Instant::now())
+                let mut sample = || watchdog::sample_work(inst.pid);
+                p.watch.check(thresholds, &inst, waiting, now, &mut sample)
             } else {
                 watchdog::Verdict::Fine
             };

@@ -10,10 +10,14 @@
 //! * **no progress** — heartbeats arrive, the service is in its main loop
 //!   ([`ServicePhase::Running`]) and a frame waits for it (the camera published a newer frame
 //!   than the service's last finished one; for the camera, its stream is not over), yet the
-//!   loop has not turned for `stall_detect_ms`. Deliberate waits turn the loop (lockstep
-//!   acknowledgements, a SLAM waiting for a frame's depth, a learner-paced depth service
-//!   waiting for learning, a publish held back by a full subscriber), so only a hung loop
-//!   stops it.
+//!   loop has not turned for `stall_detect_ms` *and its threads do no work*: none of them
+//!   (the learner and the heartbeat thread aside) was runnable or used CPU time over the last
+//!   half of that (`/proc/<pid>/task/*/stat`). A long item — a segmentation or an inference
+//!   that takes a second on a loaded machine — keeps a thread running or runnable, so it is
+//!   not a stall; a deadlock or a wait that never ends is. A loop computing without a turn
+//!   for `run.heartbeat_timeout_ms` (an endless loop) is a stall too. Deliberate waits turn
+//!   the loop (lockstep acknowledgements, a SLAM waiting for a frame's depth, a learner-paced
+//!   depth service waiting for learning, a publish held back by a full subscriber).
 //!
 //! A detected stall is logged (warning) and recorded (`report.json` `watchdog`, and the
 //! fault's `detected_after_ms` when it was injected). If it ends before `stall_restart_ms`
@@ -128,6 +132,33 @@ pub enum Verdict {
     Restart(String),
 }
 
+/// What the service's threads were doing at a check: CPU time and state of every thread
+/// but the learner ([`super::budget::LEARNER_THREAD`]) and the heartbeat thread
+/// ([`sol_ipc::heartbeat::THREAD_NAME`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct WorkSample {
+    /// utime + stime summed, clock ticks.
+    pub cpu_ticks: u64,
+    /// Whether one of them is running or runnable (`R`).
+    pub runnable: bool,
+}
+
+/// Samples the work threads of process `pid` (`None` if it is gone).
+pub fn sample_work(pid: u32) -> Option<WorkSample> {
+    let tasks = sol_ipc::procfs::tasks(pid as i32);
+    if tasks.is_empty() {
+        return None;
+    }
+    let mut s = WorkSample::default();
+    for (_, t) in tasks.iter().filter(|(_, t)| {
+        t.comm != super::budget::LEARNER_THREAD && t.comm != sol_ipc::heartbeat::THREAD_NAME
+    }) {
+        s.cpu_ticks += t.utime_ticks + t.stime_ticks;
+        s.runnable |= t.state == 'R';
+    }
+    Some(s)
+}
+
 /// The watchdog state of one supervised service, over all its instances.
 #[derive(Debug, Clone, Default)]
 pub struct Watch {
@@ -137,11 +168,18 @@ pub struct Watch {
     /// frame waited for it (the clock runs only while one does).
     progress_at: Option<Instant>,
     open: Option<usize>,
+    last_beat: Option<Instant>,
+    /// While the loop is overdue: the previous work sample and the last time the threads
+    /// were seen working (runnable, or CPU time grew).
+    work: Option<WorkSample>,
+    busy_at: Option<Instant>,
     /// Every stall detected, over all instances.
     pub events: Vec<StallEvent>,
-    /// Longest heartbeat silence that stayed below the detection threshold.
+    /// Longest time between two heartbeats (send stamps) outside a stall: the margin below
+    /// `stall_detect_ms`.
     pub max_silence: Duration,
-    /// Longest main-loop pause (while a frame waited) that stayed below the threshold.
+    /// Longest main-loop pause while a frame waited, outside a stall (a long item that kept
+    /// a thread working may exceed `stall_detect_ms`), seen at heartbeat resolution.
     pub max_progress_gap: Duration,
 }
 
@@ -151,6 +189,7 @@ impl Watch {
         self.close(now, StallEnd::Other);
         self.phase = ServicePhase::Starting;
         self.progress = 0;
+        self.last_beat = None;
         self.progress_at = Some(now);
     }
 
@@ -176,9 +215,19 @@ impl Watch {
         self.open.and_then(|i| self.events.get(i)).map(|e| e.kind)
     }
 
-    /// A heartbeat of the current instance arrived at `now`.
+    /// A heartbeat of the current instance arrived; it was sent at `now` (its own stamp, so a
+    /// supervisor that was slow to read it does not count as the service's silence).
     pub fn on_heartbeat(&mut self, hb: &Heartbeat, now: Instant) {
         let moved = hb.progress != self.progress;
+        let previous = self.last_beat.replace(now);
+        if self.open.is_none() {
+            if let Some(p) = previous {
+                self.max_silence = self.max_silence.max(now.saturating_duration_since(p));
+            }
+            if let (true, Some(p)) = (moved, self.progress_at) {
+                self.max_progress_gap = self.max_progress_gap.max(now.saturating_duration_since(p));
+            }
+        }
         self.progress = hb.progress;
         self.phase = hb.phase;
         match self.open_kind() {
@@ -197,13 +246,15 @@ impl Watch {
         }
     }
 
-    /// Checks instance `inst` at `now`; `input_waiting` says whether a frame waits for it.
+    /// Checks instance `inst` at `now`; `input_waiting` says whether a frame waits for it;
+    /// `sample` reads what its threads do (called only while its loop is overdue).
     pub fn check(
         &mut self,
         t: &Thresholds,
         inst: &Instance,
         input_waiting: bool,
         now: Instant,
+        sample: &mut dyn FnMut() -> Option<WorkSample>,
     ) -> Verdict {
         let Instance {
             service,
@@ -234,13 +285,28 @@ impl Watch {
         }
         let progress_at = *self.progress_at.get_or_insert(now);
         let gap = now.duration_since(progress_at);
+        // Over the last half of the detection window, were the threads working?
+        let window = t.detect / 2;
+        let working = if gap >= window {
+            if let Some(w) = sample() {
+                if w.runnable || self.work.is_some_and(|p| w.cpu_ticks > p.cpu_ticks) {
+                    self.busy_at = Some(now);
+                }
+                self.work = Some(w);
+            }
+            self.busy_at.is_some_and(|b| now.duration_since(b) < window)
+        } else {
+            self.work = None;
+            self.busy_at = None;
+            // The first samples come half a window in; until then the loop counts as working.
+            true
+        };
+        let hung = gap >= t.detect && (!working || gap >= t.startup);
         let stall = if silence >= t.detect {
             Some((StallKind::Silent, last_hb))
-        } else if gap >= t.detect {
+        } else if hung {
             Some((StallKind::NoProgress, progress_at))
         } else {
-            self.max_silence = self.max_silence.max(silence);
-            self.max_progress_gap = self.max_progress_gap.max(gap);
             None
         };
         let Some((kind, since)) = stall else {
@@ -304,8 +370,8 @@ pub fn input_waiting(p: &ServiceProc, camera_seq: u64) -> bool {
 }
 
 /// The `watchdog` section of `report.json`: the thresholds, per service the stalls detected
-/// and restarted and the closest calls (longest silence and main-loop pause that stayed below
-/// `stall_detect_ms`), and every stall (times in s after `started`, durations in ms).
+/// and restarted and the closest calls (longest heartbeat gap and main-loop pause outside a
+/// stall), and every stall (times in s after `started`, durations in ms).
 pub fn to_json(cfg: &SolConfig, procs: &[ServiceProc], started: Instant) -> Value {
     let mut services = Map::new();
     let mut events = Vec::new();
@@ -390,6 +456,18 @@ mod tests {
         beat: impl Fn(u64) -> Option<(u64, ServicePhase)>,
         waiting: bool,
     ) -> Vec<(u64, Verdict)> {
+        drive_working(w, t0, ms, beat, waiting, |_| None)
+    }
+
+    /// [`drive`] with the threads' work at each time (`None`: nothing runs, no CPU).
+    fn drive_working(
+        w: &mut Watch,
+        t0: Instant,
+        ms: u64,
+        beat: impl Fn(u64) -> Option<(u64, ServicePhase)>,
+        waiting: bool,
+        work: impl Fn(u64) -> Option<WorkSample>,
+    ) -> Vec<(u64, Verdict)> {
         let mut last_hb = None;
         let mut out = Vec::new();
         for t in (0..=ms).step_by(50) {
@@ -406,7 +484,8 @@ mod tests {
                 spawned_at: t0,
                 last_heartbeat: last_hb,
             };
-            let v = w.check(&T, &inst, waiting, now);
+            let mut sample = || Some(work(t).unwrap_or_default());
+            let v = w.check(&T, &inst, waiting, now, &mut sample);
             if v != Verdict::Fine {
                 out.push((t, v));
             }
@@ -449,7 +528,7 @@ mod tests {
         )
         .is_empty());
         assert!(w.events.is_empty());
-        assert!(w.max_silence < T.detect && w.max_silence >= Duration::from_millis(150));
+        assert_eq!(w.max_silence, Duration::from_millis(200));
     }
 
     #[test]
@@ -519,6 +598,68 @@ mod tests {
     }
 
     #[test]
+    fn a_long_item_that_keeps_a_thread_working_is_not_a_stall_until_the_long_bound() {
+        let t0 = Instant::now();
+        // The loop stops turning at 1000 ms; a thread computes (runnable) from then on, e.g. a
+        // segmentation slowed down by a CPU hog.
+        let runnable = |_| {
+            Some(WorkSample {
+                cpu_ticks: 0,
+                runnable: true,
+            })
+        };
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        let turn = |t: u64| Some((t.min(1_000) / 200 + 1, ServicePhase::Running));
+        let resumes = |t: u64| {
+            let p = if t < 9_000 { t.min(1_000) } else { t };
+            Some((p / 200 + 1, ServicePhase::Running))
+        };
+        assert!(drive_working(&mut w, t0, 10_000, resumes, true, runnable).is_empty());
+        assert!(w.events.is_empty());
+        assert_eq!(w.max_progress_gap, Duration::from_secs(8));
+        // Working shown by CPU time alone (sleeping between samples, but progressing).
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        let cpu = |t: u64| {
+            Some(WorkSample {
+                cpu_ticks: t / 50,
+                runnable: false,
+            })
+        };
+        assert!(drive_working(&mut w, t0, 10_000, turn, true, cpu).is_empty());
+        // Past run.heartbeat_timeout_ms without a turn it is an endless loop: a stall.
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        let v = drive_working(&mut w, t0, 16_000, turn, true, runnable);
+        assert_eq!(w.events.len(), 1);
+        assert_eq!(w.events[0].kind, StallKind::NoProgress);
+        assert_eq!(
+            w.events[0].detected_at.duration_since(t0),
+            Duration::from_millis(16_000)
+        );
+        assert_eq!(
+            v.len(),
+            1,
+            "restarted at once: it lasted past the restart bound"
+        );
+        // A computation that ends in a deadlock: detected half a window after the work stops.
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        let until_3s = |t: u64| {
+            (t < 3_000).then_some(WorkSample {
+                cpu_ticks: t / 50,
+                runnable: true,
+            })
+        };
+        drive_working(&mut w, t0, 3_500, turn, true, until_3s);
+        assert_eq!(
+            w.events[0].detected_at.duration_since(t0),
+            Duration::from_millis(3_250)
+        );
+    }
+
+    #[test]
     fn a_new_instance_gets_the_startup_allowance() {
         let t0 = Instant::now();
         let mut w = Watch::default();
@@ -530,18 +671,19 @@ mod tests {
             spawned_at: t0,
             last_heartbeat: None,
         };
+        let mut idle = || None;
         assert!(matches!(
-            w.check(&T, &inst, true, late),
+            w.check(&T, &inst, true, late, &mut idle),
             Verdict::Restart(why) if why.contains("first heartbeat")
         ));
         assert_eq!(
-            w.check(&T, &inst, true, t0 + Duration::from_secs(14)),
+            w.check(&T, &inst, true, t0 + Duration::from_secs(14), &mut idle),
             Verdict::Fine
         );
         w.on_heartbeat(&hb(0, ServicePhase::Starting), late);
         inst.last_heartbeat = Some(late);
         assert!(matches!(
-            w.check(&T, &inst, true, late),
+            w.check(&T, &inst, true, late, &mut idle),
             Verdict::Restart(why) if why.contains("main loop not begun")
         ));
     }
