@@ -228,9 +228,10 @@ fn run(args: Args) -> anyhow::Result<()> {
     if cfg.run.mode == RunMode::Lockstep {
         // A lockstep consumer whose buffer stays full is busy (learning, waiting for depth)
         // with copies of the current frame queued already: drop the new copy for it rather
-        // than block, or the camera stops heartbeating and a busy consumer and the camera wait
-        // for each other until the watchdog kills the camera. A dropped frame is re-published
-        // after `ipc.lockstep_resend_ms`, so nothing is lost.
+        // than block, or the camera's main loop (stuck in the publish, no control messages,
+        // no acknowledgements read) and a busy consumer wait for each other. A dropped frame is
+        // re-published after `ipc.lockstep_resend_ms`, so nothing is lost. (The retries of a
+        // held-back publish count as progress for the watchdog: a wait for that consumer.)
         topt.max_block = Some(Duration::from_millis(cfg.ipc.lockstep_resend_ms / 2));
     }
     let frames = ctx

@@ -74,17 +74,21 @@ pub struct RunConfig {
     pub heartbeat_interval_ms: u64,
     /// Start-up allowance, ms (default 15000; model loading on a loaded 2-core machine): a
     /// new instance that sends no first heartbeat, or does not begin its main loop, within
-    /// this long is killed and restarted. Also how long the end of the stream waits for the
-    /// consumers to finish the last frame.
+    /// this long is killed and restarted. Also the longest a main loop may compute without a
+    /// turn (an endless loop), and how long the end of the stream waits for the consumers
+    /// to finish the last frame.
     pub heartbeat_timeout_ms: u64,
     /// The watchdog reports a service as stalled — a warning in the log, `report.json`'s
     /// `watchdog` section and, for an injected fault, `faults` `detected_after_ms` — once its
-    /// heartbeats have been silent (process stopped, frozen or dead) or its main loop has not
-    /// turned while a frame waits for it (hung main loop) for this long, ms (default 600 =
-    /// three heartbeat periods, so a hang is visible within 600 ms + one period + the
-    /// supervisor's 50 ms poll < 1 s). Deliberate waits (lockstep acknowledgements, a
-    /// learner-paced wait for learning, a publish held back by a full subscriber) turn the
-    /// loop, so they never count. At least twice `heartbeat_interval_ms`.
+    /// heartbeats have been silent (process stopped, frozen or dead), or its main loop has not
+    /// turned while a frame waits for it and none of its threads (the learner aside) ran or
+    /// used CPU over the last half of that (hung main loop; a long item under load keeps a
+    /// thread working and is not a stall), for this long, ms (default 600 = three heartbeat
+    /// periods: a hang is visible within 600 ms + the supervisor's 50 ms poll < 1 s; the
+    /// longest heartbeat gap seen in realtime 7-Scenes runs at load 10 was 268 ms).
+    /// Deliberate waits (lockstep acknowledgements, a learner-paced wait for learning, a
+    /// publish held back by a full subscriber) turn the loop, so they never count. At least
+    /// twice `heartbeat_interval_ms`.
     pub stall_detect_ms: u64,
     /// A stall that lasts this long (from the last heartbeat, or the last main-loop turn) gets
     /// the service killed (SIGKILL) and restarted, ms (default 1200); a shorter stall is

@@ -63,7 +63,7 @@ pub struct ServiceProc {
     pub pid: u32,
     /// When the current instance was spawned.
     pub spawned_at: Instant,
-    /// Last heartbeat from the current instance.
+    /// When the last heartbeat of the current instance was sent (its own stamp).
     pub last_heartbeat: Option<Instant>,
     /// Last sequence number reported by heartbeats.
     pub last_seq: u64,

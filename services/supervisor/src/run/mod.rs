@@ -1,5 +1,5 @@
-//! `sol run`: start the configured services as child processes, watch their heartbeats,
-//! restart crashed ones with exponential backoff, stop everything at end of stream or on
+//! `sol run`: start the configured services as child processes, watch their heartbeats and
+//! progress ([`watchdog`]), restart crashed and stalled ones with exponential backoff, stop everything at end of stream or on
 //! SIGINT/SIGTERM, remove the run's shared memory and write `<out>/report.json`.
 
 mod budget;
