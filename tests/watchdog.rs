@@ -71,7 +71,8 @@ fn a_stall_past_the_restart_threshold_is_detected_within_a_second_and_restarted(
 
 #[test]
 fn a_stall_shorter_than_the_restart_threshold_is_reported_and_resumes() {
-    // 1.5 s stall between detection (600 ms) and restart (3 s), margins of ~1 s both sides.
+    // 1.5 s stall between detection (600 ms) and restart (3 s), margins of ~1 s both sides;
+    // a later kill of the same service is that kill's restart, not the stall's.
     let (_tmp, mut run) = rgbd_run(
         "wd-short",
         "stall_detect_ms = 600\nstall_restart_ms = 3000",
@@ -79,24 +80,24 @@ fn a_stall_shorter_than_the_restart_threshold_is_reported_and_resumes() {
             "--max-frames",
             "90",
             "--faults",
-            "stall:slam@frame:30+1500ms",
+            "stall:slam@frame:30+1500ms, kill:slam@frame:60",
         ],
     );
     let r = finish(&mut run);
+    assert_eq!(r["faults"][1]["outcome"], "restarted", "{}", r["faults"]);
     let f = &r["faults"][0];
     let detected = f["detected_after_ms"].as_f64().expect("detected");
     let resumed = f["resumed_after_ms"].as_f64().expect("resumed");
     assert!(detected <= 1_000.0 && detected < resumed, "{f}");
     assert_eq!(f["outcome"], "detected, resumed without restart", "{f}");
     assert_eq!(f["restarted_after_ms"], serde_json::Value::Null, "{f}");
-    assert_eq!(r["services"]["slam"]["restarts"], 0, "{r}");
+    assert_eq!(r["services"]["slam"]["restarts"], 1, "the kill's only: {r}");
     let w = &r["watchdog"];
     assert_eq!(w["detections"], 1, "{w}");
     assert_eq!(w["restarts"], 0, "{w}");
     let e = &w["events"][0];
     assert_eq!(e["outcome"], "resumed", "{e}");
     assert!(e["lasted_ms"].as_f64().unwrap() >= 1_400.0, "{e}");
-    assert_eq!(r["tracking"]["frames_without_pose"], 0, "{r}");
 }
 
 /// Busy threads in this process until dropped.

@@ -236,10 +236,9 @@ impl FaultRunner {
                             tracing::info!(fault = f.text, pid = p.pid, "stalled service resumed");
                         }
                     }
-                    // A stall resumed before anyone noticed is over: what happens to that
-                    // instance later (another fault, the end of the run) is not its doing.
-                    let resumed_unnoticed = r.resumed_at.is_some() && r.detected_at.is_none();
-                    if resumed_unnoticed {
+                    // A resumed stall (noticed or not) is over: what happens to that instance
+                    // later (another fault, the end of the run) is not its doing.
+                    if r.resumed_at.is_some() {
                         continue;
                     }
                     if r.detected_at.is_none() && !same_instance {
