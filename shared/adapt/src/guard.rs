@@ -24,14 +24,15 @@
 //!   than the accepted state's by more than `margin` → **Accepted**: published;
 //! * else, the accepted state worse than the frozen network on the current pairs →
 //!   **RolledBackToFrozen**: accepted state and training copy become the frozen network;
-//! * else, the candidate worse than the accepted state by `margin` plus one standard error
-//!   (or non-finite) → **RolledBack**: the training copy returns to the accepted state;
-//! * else (neither clearly better nor clearly worse) → **Pending**: nothing is published and
-//!   training goes on from the candidate. Rolling such a candidate back every check locked
-//!   learning in at an early state (each restart from the accepted state with fresh
-//!   optimiser moments got only `check_every` steps to beat it): measured on the poison
-//!   bench, 37 of 46 checks with the loss as the score, and again with the sparse error when
-//!   "worse" meant any mean increase (candidates 0.03-0.3 % behind, checks 32-144).
+//! * else, the candidate worse than the accepted state (or non-finite) → **RolledBack**:
+//!   the training copy returns to the accepted state;
+//! * else (better, but not by enough yet) → **Pending**: nothing is published and training
+//!   goes on from the candidate. Rolling such a candidate back every check locked learning
+//!   in at an early state (each restart from the accepted state with fresh optimiser moments
+//!   got only `check_every` steps to beat it): measured on the poison bench, 37 of 46 checks.
+//!   Keeping also candidates a little *worse* (rolling back only beyond `margin` + 1 SE)
+//!   was measured and is not the rule: over the whole poison-bench run AbsRel vs frozen
+//!   −5.8 % against −14.1 % with this rule (during the poisoned window +18.3 % with both).
 //!
 //! A rollback also resets the optimiser's moments (they belong to the abandoned trajectory);
 //! the step count and so the learning-rate schedule continue. Until `min_holdout` pairs with
@@ -493,12 +494,6 @@ impl Paired {
     pub fn better_by(&self, margin: f64) -> bool {
         self.mean + self.se < -margin
     }
-
-    /// A is worse than B by more than `margin` plus one standard error (NaN: no pair could
-    /// compare, which counts as worse).
-    pub fn worse_by(&self, margin: f64) -> bool {
-        !(self.mean - self.se <= margin)
-    }
 }
 
 /// What [`decide`] concluded, with the figures it used.
@@ -547,7 +542,7 @@ pub fn decide(
             GuardDecision::Accepted
         } else if !accepted_is_frozen && acc_vs_frozen.mean > 0.0 {
             GuardDecision::RolledBackToFrozen
-        } else if !cand_loss.is_finite() || cand_vs_acc.worse_by(params.margin) {
+        } else if !cand_loss.is_finite() || !(cand_vs_acc.mean < 0.0) {
             GuardDecision::RolledBack
         } else {
             GuardDecision::Pending

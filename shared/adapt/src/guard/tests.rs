@@ -169,8 +169,8 @@ fn the_frozen_network_wins_when_it_scores_best() {
     let r = g.check(&mut ad, &net, 4).unwrap();
     assert_eq!(
         r.decision,
-        GuardDecision::Pending,
-        "equal is not better (and not worse): {r:?}"
+        GuardDecision::RolledBack,
+        "equal is not better: {r:?}"
     );
     assert_eq!(r.accepted, r.frozen);
 }
@@ -252,16 +252,16 @@ fn decision_rule() {
         rule(&[[0.199, 0.2, 0.2], [0.2985, 0.3, 0.3]], true),
         Pending
     );
-    // Worse than the accepted state by more than margin + SE: rolled back.
+    // Worse than the accepted state: rolled back.
     assert_eq!(
         rule(&[[0.22, 0.2, 0.2], [0.33, 0.3, 0.3]], true),
         RolledBack
     );
-    // Equal, or a little worse, is neither: pending (not published, training goes on).
-    assert_eq!(rule(&[[0.2, 0.2, 0.2], [0.3, 0.3, 0.3]], true), Pending);
+    // Equal is not better, and any increase counts as worse: rolled back.
+    assert_eq!(rule(&[[0.2, 0.2, 0.2], [0.3, 0.3, 0.3]], true), RolledBack);
     assert_eq!(
         rule(&[[0.201, 0.2, 0.2], [0.3006, 0.3, 0.3]], true),
-        Pending
+        RolledBack
     );
     // The accepted state has become worse than the frozen network on the current pairs.
     assert_eq!(
