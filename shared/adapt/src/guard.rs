@@ -542,7 +542,7 @@ pub fn decide(
             GuardDecision::Accepted
         } else if !accepted_is_frozen && acc_vs_frozen.mean > 0.0 {
             GuardDecision::RolledBackToFrozen
-        } else if !cand_loss.is_finite() || !(cand_vs_acc.mean < 0.0) {
+        } else if !cand_loss.is_finite() || cand_vs_acc.mean.is_nan() || cand_vs_acc.mean >= 0.0 {
             GuardDecision::RolledBack
         } else {
             GuardDecision::Pending
