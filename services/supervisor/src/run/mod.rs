@@ -278,16 +278,43 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::from(code))
 }
 
-/// Creates the output folder, clears the previous run's `stats/` and `state/` and writes the
-/// effective configuration to `config.toml`.
+/// What a run leaves in its output folder and a restarted service reads back or appends to.
+/// A new run clears them: a trajectory left from an earlier run in the same folder made the
+/// SLAM "resume" from that run's last pose and drop every new pose not later than it, and
+/// old depth PNGs were scored together with the new ones.
+const PREVIOUS_RUN_FILES: [&str; 5] = [
+    "trajectory.tum",
+    "trajectory.kitti",
+    "refiners.safetensors",
+    "loss.csv",
+    "report.json",
+];
+/// Folders of the same kind (see [`PREVIOUS_RUN_FILES`]).
+const PREVIOUS_RUN_DIRS: [&str; 3] = ["stats", "state", "depth"];
+
+/// Creates the output folder, clears what an earlier run left in it ([`PREVIOUS_RUN_FILES`],
+/// [`PREVIOUS_RUN_DIRS`]; other files are kept) and writes the effective configuration to
+/// `config.toml`.
 fn prepare_out_dir(out_dir: &Path, cfg: &SolConfig) -> anyhow::Result<()> {
     std::fs::create_dir_all(out_dir)
         .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
-    for sub in ["stats", "state"] {
+    let mut cleared = Vec::new();
+    for sub in PREVIOUS_RUN_DIRS {
         let d = out_dir.join(sub);
         if d.exists() {
             std::fs::remove_dir_all(&d).with_context(|| format!("cannot clear {}", d.display()))?;
+            cleared.push(sub);
         }
+    }
+    for name in PREVIOUS_RUN_FILES {
+        let f = out_dir.join(name);
+        if f.exists() {
+            std::fs::remove_file(&f).with_context(|| format!("cannot clear {}", f.display()))?;
+            cleared.push(name);
+        }
+    }
+    if !cleared.is_empty() {
+        tracing::warn!(out = %out_dir.display(), cleared = ?cleared, "output folder held an earlier run; cleared it");
     }
     match toml::to_string(cfg) {
         Ok(text) => std::fs::write(out_dir.join("config.toml"), text)
@@ -487,5 +514,30 @@ mod tests {
         assert_eq!(backoff(&cfg, 1), Duration::from_millis(200));
         assert_eq!(backoff(&cfg, 3), Duration::from_millis(800));
         assert_eq!(backoff(&cfg, 30), Duration::from_millis(5000));
+    }
+
+    /// A new run in a used folder starts from nothing: the earlier run's trajectory, state,
+    /// checkpoint and depth maps are gone; a file that is not a run output is kept.
+    #[test]
+    fn a_new_run_clears_what_an_earlier_run_left() {
+        let tmp = std::env::temp_dir().join(format!("sol-prepare-{}", std::process::id()));
+        std::fs::create_dir_all(tmp.join("state")).unwrap();
+        std::fs::create_dir_all(tmp.join("depth")).unwrap();
+        std::fs::write(tmp.join("state/slam-map.bin"), b"old").unwrap();
+        std::fs::write(tmp.join("depth/1.png"), b"old").unwrap();
+        for f in PREVIOUS_RUN_FILES {
+            std::fs::write(tmp.join(f), b"old").unwrap();
+        }
+        std::fs::write(tmp.join("notes.txt"), b"mine").unwrap();
+        prepare_out_dir(&tmp, &SolConfig::default()).unwrap();
+        for f in PREVIOUS_RUN_FILES {
+            assert!(!tmp.join(f).exists(), "{f} left over");
+        }
+        for d in PREVIOUS_RUN_DIRS {
+            assert!(!tmp.join(d).exists(), "{d} left over");
+        }
+        assert!(tmp.join("notes.txt").exists());
+        assert!(tmp.join("config.toml").exists());
+        std::fs::remove_dir_all(&tmp).unwrap();
     }
 }
