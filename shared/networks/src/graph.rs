@@ -249,6 +249,9 @@ impl GraphReader {
             .clone()
             .and_then(|v| v.try_into().ok())
             .ok_or_else(|| self.err("missing weight_shape"))?;
+        if let Some(why) = bad_conv_fields(stride, dilation, groups, ws, in_hwc) {
+            return Err(self.err(why));
+        }
         match op.padding.as_deref() {
             Some("SAME") => {
                 let (t, b) = tf_same_pad(in_hwc[0], ws[2], stride, dilation);
@@ -335,9 +338,61 @@ fn parse_norm(s: &str) -> Option<Normalization> {
     })
 }
 
+/// Why a conv's fields cannot describe a convolution (`None` when they can): a stride,
+/// dilation, group count or kernel size of 0, or an empty input, would divide by zero or
+/// underflow in the window arithmetic (`tf_same_pad`, `Window::output_size`) instead of
+/// giving an error that names the op.
+fn bad_conv_fields(
+    stride: usize,
+    dilation: usize,
+    groups: usize,
+    weight_shape: [usize; 4],
+    in_hwc: [usize; 3],
+) -> Option<String> {
+    let named = [
+        ("stride", stride),
+        ("dilation", dilation),
+        ("groups", groups),
+        ("kernel height", weight_shape[2]),
+        ("kernel width", weight_shape[3]),
+        ("input height", in_hwc[0]),
+        ("input width", in_hwc[1]),
+    ];
+    named
+        .iter()
+        .find(|(_, v)| *v == 0)
+        .map(|(name, _)| format!("{name} is 0"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn zero_sized_conv_fields_are_errors_not_panics() {
+        let ok = bad_conv_fields(2, 1, 1, [32, 3, 3, 3], [224, 224, 3]);
+        assert_eq!(ok, None);
+        assert_eq!(
+            bad_conv_fields(0, 1, 1, [32, 3, 3, 3], [224, 224, 3]).as_deref(),
+            Some("stride is 0")
+        );
+        assert_eq!(
+            bad_conv_fields(1, 1, 1, [32, 3, 0, 3], [224, 224, 3]).as_deref(),
+            Some("kernel height is 0")
+        );
+        assert_eq!(
+            bad_conv_fields(1, 0, 1, [32, 3, 3, 3], [224, 224, 3]).as_deref(),
+            Some("dilation is 0")
+        );
+        assert_eq!(
+            bad_conv_fields(1, 1, 0, [32, 3, 3, 3], [224, 224, 3]).as_deref(),
+            Some("groups is 0")
+        );
+        assert_eq!(
+            bad_conv_fields(1, 1, 1, [32, 3, 3, 3], [0, 224, 3]).as_deref(),
+            Some("input height is 0")
+        );
+    }
 
     #[test]
     fn parses_normalisation_strings() {
