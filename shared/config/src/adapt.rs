@@ -124,8 +124,9 @@ impl Default for GateConfig {
 }
 
 /// The regression guard: a validation set of recent keyframe pairs that are never trained on
-/// scores the candidate refiners, the last accepted ones and the frozen network with the
-/// self-supervised loss (no ground truth). Constants chosen before measuring, not tuned.
+/// scores the candidate refiners, the last accepted ones and the frozen network, pair by pair,
+/// by their depth error at the pairs' triangulated SLAM points and by the self-supervised loss
+/// (no ground truth; `sol_adapt::guard`). Constants chosen before measuring, not tuned.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct GuardConfig {
@@ -136,14 +137,15 @@ pub struct GuardConfig {
     pub holdout_every: u32,
     /// Validation pairs kept (newest replace oldest; default 8).
     pub holdout_size: u32,
-    /// Fewest validation pairs before any candidate can be accepted (default 2): until then
-    /// inference keeps the frozen network.
+    /// Fewest validation pairs (with enough triangulated points) before any candidate can be
+    /// accepted (default 2): until then inference keeps the frozen network.
     pub min_holdout: u32,
     /// Learning steps between two validations (default 4 = `steps_per_keyframe`'s default, so
     /// a learner-paced run validates once per keyframe).
     pub check_every: u32,
-    /// Relative margin: the candidate is accepted only if its validation loss is below
-    /// `(1 − margin)` × the last accepted refiners' (default 0.01).
+    /// Relative margin: the candidate is accepted only if its sparse depth error is below the
+    /// last accepted refiners' by `margin` plus one standard error over the pairs, and its
+    /// self-supervised loss is at most `(1 + margin)` × theirs (default 0.01).
     pub margin: f64,
 }
 
