@@ -1,15 +1,17 @@
-//! The adaptation half of the depth service (stream E; the service's `main` belongs to C).
+//! The adaptation half of the depth service.
 //!
 //! The inference loop calls, per frame: [`AdaptHalf::keep_frame`] after inferring (the
 //! learner needs the network-resolution image and the depth the frame got), then
 //! [`AdaptHalf::between_frames`] before the next inference, which swaps in the newest refiner
-//! weights and returns the loss reports to publish. Keyframe events from the SLAM go to
-//! [`AdaptHalf::on_keyframe`], which first applies the supervision gate
-//! ([`sol_adapt::gate`]: the pair's tracking quality, judged from the keyframe event's quality
-//! fields and the neighbour's as remembered from its own keyframe event); the supervisor's stop
-//! command to [`AdaptHalf::stop`]. Learning
-//! runs on its own thread ([`sol_adapt::AdaptWorker`]) with its own copy of R-DepthNet, so
-//! inference never waits for a learning step; after a stop the refiners are checkpointed.
+//! weights and returns the loss reports to publish. A keyframe event from the SLAM first goes
+//! to [`AdaptHalf::admit`], which applies the supervision gate ([`sol_adapt::gate`]: the
+//! pair's tracking quality, judged from the keyframe event's quality fields and the
+//! neighbour's as remembered from its own keyframe event) and checks that the learner would
+//! take it; only then are the pair's frames segmented and the event handed over with
+//! [`AdaptHalf::on_keyframe`]. The supervisor's stop command goes to [`AdaptHalf::stop`].
+//! Learning runs on its own thread ([`sol_adapt::AdaptWorker`]) with its own copy of
+//! R-DepthNet, so inference never waits for a learning step; after a stop the refiners are
+//! checkpointed.
 #![allow(dead_code)]
 
 use crate::resume::{CheckpointFiles, LearnState, CHECKPOINT_EVERY_STEPS};
@@ -324,11 +326,37 @@ impl AdaptHalf {
         true
     }
 
-    /// Offers a keyframe event to the learner; false when a frame is no longer buffered or the
-    /// learner is busy (the event is then skipped). With `wait_for_learning`, an accepted
-    /// job is waited for (its steps done) before returning; meanwhile `keep_alive` gets the
-    /// loss reports of finished steps (to publish them at once, so the stop rule sees them)
-    /// and says whether to go on waiting ([`Waiting`]).
+    /// Whether the learner would take keyframe event `h` now: the supervision gate passes,
+    /// both frames are buffered and the learner's queue has room. `None` = admitted (label
+    /// both frames, then [`AdaptHalf::on_keyframe`]); otherwise what became of the event.
+    /// Called once per keyframe event (the gate remembers each keyframe's quality), so that
+    /// the segmentation of a pair is only paid for when the learner will use it.
+    pub fn admit(
+        &mut self,
+        h: &KeyframeHeader,
+        matches: &[FeatureMatch],
+    ) -> Option<KeyframeOutcome> {
+        if self.stopped {
+            return Some(KeyframeOutcome::Stopped);
+        }
+        if let Err(reason) = self.judge(h, matches) {
+            return Some(KeyframeOutcome::Gated(reason));
+        }
+        if !(self.has_frame(h.keyframe_seq) && self.has_frame(h.neighbour_seq)) {
+            return Some(KeyframeOutcome::NotBuffered);
+        }
+        if !self.worker.has_room() {
+            self.worker.count_dropped();
+            return Some(KeyframeOutcome::Busy);
+        }
+        None
+    }
+
+    /// Hands an admitted keyframe event ([`AdaptHalf::admit`]) to the learner; `Busy` when
+    /// its queue filled meanwhile, `NotBuffered` when a frame left the buffer. With
+    /// `wait_for_learning`, an accepted job is waited for (its steps done) before returning;
+    /// meanwhile `keep_alive` gets the loss reports of finished steps (to publish them at
+    /// once, so the stop rule sees them) and says whether to go on waiting ([`Waiting`]).
     pub fn on_keyframe(
         &mut self,
         h: &KeyframeHeader,
@@ -443,9 +471,6 @@ impl AdaptHalf {
     fn submit_keyframe(&mut self, h: &KeyframeHeader, matches: &[FeatureMatch]) -> KeyframeOutcome {
         if self.stopped {
             return KeyframeOutcome::Stopped;
-        }
-        if let Err(reason) = self.judge(h, matches) {
-            return KeyframeOutcome::Gated(reason);
         }
         let find = |s: u64| self.frames.iter().find(|k| k.seq == s);
         let (Some(t), Some(s)) = (find(h.keyframe_seq), find(h.neighbour_seq)) else {

@@ -486,10 +486,13 @@ impl DepthService {
                 };
                 ctx.stats.add(counter, 1);
             }
-            // Labels first: the learner's sample needs the keyframe's classes (SDD) and both
-            // frames' instances (DCE); the neighbour is an earlier keyframe, normally
-            // labelled already.
-            let kf_segmented = self.label_for_adapt(ctx, h.keyframe_seq)?;
+            // The gate and the learner's queue decide first: a pair is segmented (~0.2 s of
+            // CPU per frame here) only when the learner will take it. Its sample needs the
+            // keyframe's classes (SDD) and both frames' instances (DCE); the neighbour is an
+            // earlier keyframe, labelled already when the learner took that one.
+            let verdict = self.adapt.as_mut().map(|a| a.admit(&h, kf.payload()));
+            let learn = matches!(verdict, Some(None));
+            let kf_segmented = learn && self.label_for_adapt(ctx, h.keyframe_seq)?;
             if self.labels_on_keyframes {
                 if kf_segmented {
                     self.publish_labels(ctx, h.keyframe_seq, h.keyframe_time_s)?;
@@ -499,7 +502,9 @@ impl DepthService {
                     ctx.stats.add("keyframe_labels_missed", 1);
                 }
             }
-            self.label_for_adapt(ctx, h.neighbour_seq)?;
+            if learn {
+                self.label_for_adapt(ctx, h.neighbour_seq)?;
+            }
             if let Some(a) = &mut self.adapt {
                 let loss_pub = &mut self.loss_pub;
                 let mut keep_alive = |reports: &[LossReport]| {
@@ -516,7 +521,10 @@ impl DepthService {
                         Waiting::Continue
                     }
                 };
-                let outcome = a.on_keyframe(&h, kf.payload(), &mut keep_alive);
+                let outcome = match verdict {
+                    Some(Some(refused)) => refused,
+                    _ => a.on_keyframe(&h, kf.payload(), &mut keep_alive),
+                };
                 count_outcome(ctx, outcome);
             }
         }

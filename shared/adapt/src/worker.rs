@@ -15,7 +15,7 @@ use candle_core::Device;
 use nalgebra::Isometry3;
 use sol_geometry::camera::PinholeCamera;
 use sol_networks::AdamState;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -141,6 +141,10 @@ pub struct AdaptWorker<S> {
     /// Set by [`AdaptWorker::stop`]; the learner checks it before every step, so a stop
     /// lands within one step even in the middle of a job's steps.
     stop_flag: Arc<AtomicBool>,
+    /// Jobs submitted and not yet taken by the learner (it decrements on taking one).
+    queued: Arc<AtomicUsize>,
+    /// The queue's capacity (`WorkerParams::queue`, at least 1).
+    capacity: usize,
 }
 
 impl<S: Send + 'static> AdaptWorker<S> {
@@ -150,33 +154,64 @@ impl<S: Send + 'static> AdaptWorker<S> {
         N: SnapshotDepth<Snapshot = S>,
         F: FnOnce() -> Result<N, String> + Send + 'static,
     {
-        let (tx, job_rx) = mpsc::sync_channel(params.queue.max(1));
+        let capacity = params.queue.max(1);
+        let (tx, job_rx) = mpsc::sync_channel(capacity);
         let (ev_tx, rx) = mpsc::channel();
         let stop_flag = Arc::new(AtomicBool::new(false));
+        let queued = Arc::new(AtomicUsize::new(0));
+        let jobs = JobQueue {
+            rx: job_rx,
+            queued: queued.clone(),
+        };
         let flag = stop_flag.clone();
         let handle = std::thread::Builder::new()
             .name("sol-adapt".into())
-            .spawn(move || learner(params, make_net, job_rx, ev_tx, flag))?;
+            .spawn(move || learner(params, make_net, jobs, ev_tx, flag))?;
         Ok(Self {
             tx: Some(tx),
             rx,
             handle: Some(handle),
             dropped: 0,
             stop_flag,
+            queued,
+            capacity,
         })
     }
 
     /// Offers a job; returns false (and counts it) when the learner is busy or gone.
     pub fn submit(&mut self, job: AdaptJob) -> bool {
         let ok = match &self.tx {
-            Some(tx) => match tx.try_send(Command::Job(Box::new(job))) {
-                Ok(()) => true,
-                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => false,
-            },
+            Some(tx) => {
+                // Counted before sending, so the learner's decrement on taking it can never
+                // come first.
+                self.queued.fetch_add(1, Ordering::SeqCst);
+                match tx.try_send(Command::Job(Box::new(job))) {
+                    Ok(()) => true,
+                    Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                        self.queued.fetch_sub(1, Ordering::SeqCst);
+                        false
+                    }
+                }
+            }
             None => false,
         };
         self.dropped += (!ok) as u64;
         ok
+    }
+
+    /// True when a job submitted now would be queued (the learner runs and its queue is not
+    /// full): lets the caller skip preparing a job (e.g. segmenting its frames) that
+    /// [`AdaptWorker::submit`] would drop.
+    pub fn has_room(&self) -> bool {
+        self.tx.is_some()
+            && !self.handle.as_ref().is_none_or(|h| h.is_finished())
+            && self.queued.load(Ordering::SeqCst) < self.capacity
+    }
+
+    /// Counts a job the caller did not submit because [`AdaptWorker::has_room`] said no (it
+    /// is dropped all the same, only earlier).
+    pub fn count_dropped(&mut self) {
+        self.dropped += 1;
     }
 
     /// Jobs dropped because the learner was busy.
@@ -218,10 +253,35 @@ fn opt(v: &[u8]) -> Option<&[u8]> {
     (!v.is_empty()).then_some(v)
 }
 
+/// The learner's end of the job queue: taking a job counts it out of
+/// [`AdaptWorker::has_room`]'s tally.
+struct JobQueue {
+    rx: Receiver<Command>,
+    queued: Arc<AtomicUsize>,
+}
+
+impl JobQueue {
+    fn taken(&self, c: Command) -> Command {
+        if matches!(c, Command::Job(_)) {
+            // The count rose (in submit) before the job was sent, so this never goes below 0.
+            self.queued.fetch_sub(1, Ordering::SeqCst);
+        }
+        c
+    }
+
+    fn try_recv(&self) -> Result<Command, TryRecvError> {
+        self.rx.try_recv().map(|c| self.taken(c))
+    }
+
+    fn recv(&self) -> Result<Command, mpsc::RecvError> {
+        self.rx.recv().map(|c| self.taken(c))
+    }
+}
+
 fn learner<N, F, S>(
     params: WorkerParams,
     make_net: F,
-    jobs: Receiver<Command>,
+    jobs: JobQueue,
     events: mpsc::Sender<AdaptEvent<S>>,
     stop_flag: Arc<AtomicBool>,
 ) where

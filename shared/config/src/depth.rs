@@ -19,7 +19,10 @@ pub struct DepthConfig {
     pub refiner: RefinerConfig,
     /// Semantic segmenter used by SDD / DCE.
     pub segmenter: SegmenterConfig,
-    /// Publish segmentation labels for every keyframe the SLAM announces.
+    /// Also publish segmentation labels on `depth/labels` for every keyframe the SLAM
+    /// announces, for recorders and viewers (no sol service reads them). Off by default:
+    /// it segments every keyframe (about 0.2 s of CPU each on this 2-core machine), where
+    /// learning alone segments only the pairs the learner takes.
     pub labels_on_keyframes: bool,
     /// Also publish labels for every k-th processed frame (0 = never).
     pub labels_every: u32,
@@ -40,7 +43,7 @@ impl Default for DepthConfig {
             threads: 1,
             refiner: RefinerConfig::default(),
             segmenter: SegmenterConfig::default(),
-            labels_on_keyframes: true,
+            labels_on_keyframes: false,
             labels_every: 0,
             spare_every_frames: 6,
         }

@@ -256,3 +256,50 @@ fn guarded_learner_publishes_only_checked_states() {
         "the published slant moved towards 0: {last:?}"
     );
 }
+
+/// `has_room` says whether `submit` would queue a job: false while the queue is full (the
+/// learner has not taken the job yet), true again once the learner took it.
+#[test]
+fn has_room_follows_the_queue() {
+    let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
+    let params = WorkerParams {
+        camera: cam,
+        adapter: AdapterParams {
+            lr: 2e-2,
+            buffer_size: 8,
+            ..Default::default()
+        },
+        sample: SampleOptions::default(),
+        steps_per_job: 1,
+        queue: 1,
+        min_points: 10,
+        start_step: 0,
+        replay_when_idle: false,
+        guard: unguarded(),
+    };
+    // The learner thread builds its network only when the test lets it, so nothing is taken
+    // from the queue before that.
+    let (release, gate) = mpsc::channel::<()>();
+    let mut w = AdaptWorker::spawn(params, move || {
+        let _ = gate.recv();
+        Ok(Slant::new(0.4))
+    })
+    .unwrap();
+    assert!(w.has_room());
+    assert!(w.submit(job(&cam, 0)));
+    assert!(!w.has_room(), "the one place is taken");
+    assert!(!w.submit(job(&cam, 1)), "a full queue drops the job");
+    assert_eq!(w.dropped(), 1);
+    release.send(()).unwrap();
+    loop {
+        match w.recv_timeout(Duration::from_secs(30)) {
+            Some(AdaptEvent::JobDone { .. }) => break,
+            Some(_) => {}
+            None => panic!("learner stalled"),
+        }
+    }
+    assert!(w.has_room(), "the learner took the job: room again");
+    assert!(w.submit(job(&cam, 2)));
+    w.stop();
+    let _ = w.shutdown();
+}
