@@ -6,8 +6,11 @@
 //!
 //! Bounded: at most `capacity` frames (`slam.keyframe_depth_wait_frames`) are held; the
 //! oldest beyond it is given up (tracked without depth: no pose, as before). Buffers are
-//! reused. Only while the tracker was never initialised (start of a run, or a restart
-//! without a saved map): a lost tracker keeps its recovery cascade on live frames.
+//! reused. Only while the tracker has no map: never initialised (start of a run, or a
+//! restart without a saved map), or lost with its map dropped, when a new map must start
+//! (without the request, a depth service that infers few spare frames left a restarted SLAM
+//! lost for the rest of a loaded run). A tracker that is only recently lost keeps its
+//! recovery cascade on live frames.
 
 use crate::demand::DepthRing;
 use sol_messages::FrameHeader;

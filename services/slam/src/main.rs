@@ -22,6 +22,7 @@
 //!   pose (a possible jump is recorded in the log and the stats).
 
 mod demand;
+mod frame_log;
 mod held;
 mod map_file;
 mod params;
@@ -140,6 +141,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         ports,
         demand,
         writer,
+        frame_log::FrameLog::open(&out)?,
         timing,
         map_saver,
         lockstep,
@@ -203,12 +205,17 @@ fn run(args: Args) -> anyhow::Result<()> {
             }
             continue;
         };
-        if h.is_empty() && p.tracker.state() != TrackingState::NotInitialised {
+        let needs_map = matches!(
+            p.tracker.state(),
+            TrackingState::NotInitialised | TrackingState::Lost
+        );
+        if h.is_empty() && !needs_map {
             p.process(&mut ctx, &hdr, frame.payload(), DepthUse::Normal)?;
             continue;
         }
-        // No map yet: hold the frame; once a held frame has its own depth, the map starts
-        // there and every held frame is tracked in order.
+        // No map (never had one, or the lost one was dropped): hold the frame and ask for its
+        // depth; once a held frame has its own depth, the map starts there and every held
+        // frame is tracked in order.
         if let Some(given_up) = h.hold(hdr, frame.payload()) {
             ctx.stats.add("frames_held_given_up", 1);
             p.process(

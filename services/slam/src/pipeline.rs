@@ -4,6 +4,7 @@
 //! held for its depth, see [`crate::held`]); this module decides nothing about order.
 
 use crate::demand::{DepthDemand, DepthMap, DepthRing};
+use crate::frame_log::FrameLog;
 use crate::map_file::MapSaver;
 use crate::timing::FrameTiming;
 use crate::trajectory::TrajectoryWriter;
@@ -127,6 +128,8 @@ pub struct Pipeline {
     pub ring: DepthRing,
     /// `trajectory.tum` (and `.kitti`).
     pub writer: TrajectoryWriter,
+    /// `frames.csv`: what became of every tracked frame.
+    pub frame_log: FrameLog,
     /// Timing histograms.
     pub timing: FrameTiming,
     /// Periodic map saving, if on.
@@ -152,6 +155,7 @@ impl Pipeline {
         ports: Ports,
         demand: Option<DepthDemand>,
         writer: TrajectoryWriter,
+        frame_log: FrameLog,
         timing: FrameTiming,
         map_saver: Option<MapSaver>,
         lockstep: bool,
@@ -164,6 +168,7 @@ impl Pipeline {
             demand,
             ring: DepthRing::default(),
             writer,
+            frame_log,
             timing,
             map_saver,
             lockstep,
@@ -267,13 +272,14 @@ impl Pipeline {
             ctx.stats.add("frames_without_pose", 1);
         }
         let pose = r.pose.map(|p| pose_3x4(&p)).unwrap_or([0.0; 12]);
+        let state = msg_state(&r);
         self.ports.pose.send(PoseMsg {
             frame_seq: hdr.seq,
             dataset_time_s: hdr.dataset_time_s,
             camera_to_world: pose,
             publish_ns: 0,
             origin: 0,
-            state: msg_state(&r),
+            state,
             inliers: r.quality.inliers as u32,
             reproj_rmse_px: r.quality.rmse_px as f32,
             reserved: 0,
@@ -283,6 +289,7 @@ impl Pipeline {
         count_recoveries(ctx, &mut self.counters_seen, self.tracker.counters());
         self.writer
             .write(hdr.seq, hdr.dataset_time_s, r.pose.as_ref())?;
+        self.frame_log.write(hdr.seq, hdr.dataset_time_s, state)?;
         if let Some(ev) = &r.keyframe_event {
             publish_keyframe(&self.ports.keyframes, ev)?;
             ctx.stats.add("keyframes", 1);

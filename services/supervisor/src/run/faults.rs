@@ -148,6 +148,9 @@ struct FaultRecord {
     detected_at: Option<Instant>,
     /// A new instance was running.
     restarted_at: Option<Instant>,
+    /// The camera's frame sequence number when the service was back (restarted or resumed;
+    /// for a fault never recovered from, when it was detected): the end of the fault's seam.
+    back_seq: Option<u64>,
     /// Why it could not be injected (service not running).
     skipped: Option<String>,
 }
@@ -233,6 +236,7 @@ impl FaultRunner {
                             // SAFETY: as above: our running, unreaped child.
                             unsafe { libc::kill(p.pid as libc::pid_t, libc::SIGCONT) };
                             r.resumed_at = Some(now);
+                            r.back_seq = camera_seq;
                             tracing::info!(fault = f.text, pid = p.pid, "stalled service resumed");
                         }
                     }
@@ -250,11 +254,30 @@ impl FaultRunner {
                         && p.restarts > r.restarts_before
                     {
                         r.restarted_at = Some(now);
+                        r.back_seq = camera_seq;
                     }
                 }
                 None => {}
             }
         }
+    }
+
+    /// Each fault's seam for [`super::fault_effects`]: injection time, and the camera's frame
+    /// sequence numbers when it was injected and when the service was back (`None` for a
+    /// fault not injected, or injected before the camera's first frame).
+    pub fn seams(&self) -> Vec<Option<super::fault_effects::Seam>> {
+        self.faults
+            .iter()
+            .zip(&self.records)
+            .map(|(f, r)| {
+                Some(super::fault_effects::Seam {
+                    service: f.service,
+                    injected_at: r.injected_at?,
+                    from_seq: r.camera_seq?,
+                    back_seq: r.back_seq,
+                })
+            })
+            .collect()
     }
 
     /// Stalled instances still stopped when the run ends get SIGCONT, so shutdown can reach

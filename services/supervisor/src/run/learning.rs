@@ -20,6 +20,11 @@ pub struct Learning {
     stop_sent_at: Option<u64>,
     guard: GuardCounts,
     last_check: Option<GuardReport>,
+    /// Highest step number reported since the last drop.
+    max_step: Option<u64>,
+    /// When the step numbers dropped (a restarted learner went back to its checkpoint) and
+    /// how many steps it takes again.
+    regressions: Vec<(std::time::Instant, u64)>,
 }
 
 /// The guard's check carried by a loss report, if any.
@@ -51,6 +56,8 @@ impl Learning {
             stop_sent_at: None,
             guard: GuardCounts::default(),
             last_check: None,
+            max_step: None,
+            regressions: Vec::new(),
         })
     }
 
@@ -59,6 +66,11 @@ impl Learning {
         let mut stop = None;
         while let Some(r) = self.sub.try_recv()? {
             self.reports += 1;
+            if let Some(max) = self.max_step.filter(|&m| r.step <= m) {
+                self.regressions
+                    .push((std::time::Instant::now(), max - r.step + 1));
+            }
+            self.max_step = Some(r.step);
             let guard = guard_of(&r);
             if let Some(g) = guard {
                 self.guard.add(g.decision);
@@ -83,6 +95,12 @@ impl Learning {
             }
         }
         Ok(stop)
+    }
+
+    /// Each drop of the learner's step numbers (when it was seen, steps taken again): what a
+    /// restart from the last checkpoint cost (`report.json` `faults`).
+    pub fn regressions(&self) -> &[(std::time::Instant, u64)] {
+        &self.regressions
     }
 
     /// Summary for the report: the stop rule, and the regression guard's decisions (counted

@@ -4,6 +4,7 @@
 
 mod budget;
 mod children;
+mod fault_effects;
 mod faults;
 mod keptup;
 mod learning;
@@ -210,13 +211,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         if let Some(f) = faults.as_mut() {
             f.resume_all(&procs);
         }
-        let fault_report = faults.map(|f| f.to_json());
+        let fault_report = faults.map(|f| (f.to_json(), f.seams()));
         ports.send(ControlCommand::Shutdown, ServiceKind::Any, 0);
         children::stop_all(&mut procs, Duration::from_millis(cfg.run.shutdown_grace_ms));
+        let regressions = learning.as_ref().map(|l| l.regressions().to_vec());
         (
             end,
             learning.map(|l| l.summary()).unwrap_or_default(),
-            fault_report,
+            fault_report.map(|(json, seams)| (json, seams, regressions)),
         )
     }; // supervisor node and ports dropped here, before the cleanup
     let cleanup = sol_ipc::cleanup::remove_run_resources(&run_id).unwrap_or_else(|e| {
@@ -262,7 +264,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     if let (Some(o), Some(obj)) = (&outcome, report.as_object_mut()) {
         obj.insert("outcome".to_string(), o.to_json());
     }
-    if let (Some(f), Some(obj)) = (fault_report, report.as_object_mut()) {
+    if let (Some((mut f, seams, regressions)), Some(obj)) = (fault_report, report.as_object_mut()) {
+        fault_effects::annotate(&mut f, &seams, &out_dir, regressions.as_deref());
         obj.insert("faults".to_string(), f);
     }
     if let Some(obj) = report.as_object_mut() {
@@ -282,9 +285,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
 /// A new run clears them: a trajectory left from an earlier run in the same folder made the
 /// SLAM "resume" from that run's last pose and drop every new pose not later than it, and
 /// old depth PNGs were scored together with the new ones.
-const PREVIOUS_RUN_FILES: [&str; 5] = [
+const PREVIOUS_RUN_FILES: [&str; 6] = [
     "trajectory.tum",
     "trajectory.kitti",
+    fault_effects::FRAME_LOG,
     "refiners.safetensors",
     "loss.csv",
     "report.json",
