@@ -139,7 +139,8 @@ pub enum Verdict {
 pub struct WorkSample {
     /// utime + stime summed, clock ticks.
     pub cpu_ticks: u64,
-    /// Whether one of them is running or runnable (`R`).
+    /// Whether one of them is running or runnable (`R`), or blocked in the kernel on disk
+    /// I/O (`D`, see [`state_is_busy`]).
     pub runnable: bool,
 }
 
@@ -154,9 +155,18 @@ pub fn sample_work(pid: u32) -> Option<WorkSample> {
         t.comm != super::budget::LEARNER_THREAD && t.comm != sol_ipc::heartbeat::THREAD_NAME
     }) {
         s.cpu_ticks += t.utime_ticks + t.stime_ticks;
-        s.runnable |= t.state == 'R';
+        s.runnable |= state_is_busy(t.state);
     }
     Some(s)
+}
+
+/// Whether a thread in `/proc` state `state` is busy rather than idle-waiting: running or
+/// runnable (`R`), or in uninterruptible sleep (`D`), which is a read or write the disk has
+/// not finished. A camera reading a frame while three builds write to the same disk sits in
+/// `D` for a second without using CPU; that is a slow disk, not a hung loop (a loop stuck
+/// beyond `run.heartbeat_timeout_ms` is still a stall, busy or not).
+pub fn state_is_busy(state: char) -> bool {
+    matches!(state, 'R' | 'D')
 }
 
 /// The watchdog state of one supervised service, over all its instances.
@@ -686,5 +696,14 @@ mod tests {
             w.check(&T, &inst, true, late, &mut idle),
             Verdict::Restart(why) if why.contains("main loop not begun")
         ));
+    }
+
+    #[test]
+    fn disk_waits_count_as_busy_and_sleeps_do_not() {
+        assert!(state_is_busy('R'));
+        assert!(state_is_busy('D'));
+        for idle in ['S', 'T', 't', 'Z', 'I'] {
+            assert!(!state_is_busy(idle), "{idle}");
+        }
     }
 }
