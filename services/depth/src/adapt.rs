@@ -17,7 +17,6 @@
 use crate::resume::{CheckpointFiles, LearnState, CHECKPOINT_EVERY_STEPS};
 use anyhow::{Context, Result};
 use candle_core::{Tensor, Var};
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use sol_adapt::gate::{GateMatch, PairEvidence};
 use sol_adapt::sdd::PixelMatch;
 use sol_adapt::{
@@ -390,7 +389,7 @@ impl AdaptHalf {
             v_kf: f.v_kf,
             depth_kf: f.depth_kf,
         }));
-        let t_t_from_s = isometry_3x4(&h.t_kf_from_neighbour);
+        let t_t_from_s = sol_geometry::isometry_from_3x4(&h.t_kf_from_neighbour);
         let verdict = self.gate.judge(&PairEvidence {
             seq_t: h.keyframe_seq,
             seq_s: h.neighbour_seq,
@@ -498,7 +497,7 @@ impl AdaptHalf {
                     v_nb: m(f.v_nb, sy),
                 })
                 .collect(),
-            t_t_from_s: isometry_3x4(&h.t_kf_from_neighbour),
+            t_t_from_s: sol_geometry::isometry_from_3x4(&h.t_kf_from_neighbour),
         };
         match self.worker.submit(job) {
             true => KeyframeOutcome::Submitted,
@@ -612,11 +611,4 @@ fn loss_report(
         keyframe_seq,
         ..Default::default()
     }
-}
-
-/// 3×4 row-major `[R | t]` → isometry (R re-orthonormalised).
-fn isometry_3x4(m: &[f64; 12]) -> Isometry3<f64> {
-    let r = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
-    Isometry3::from_parts(Translation3::new(m[3], m[7], m[11]), rot)
 }

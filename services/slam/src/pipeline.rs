@@ -47,17 +47,6 @@ fn count_recoveries(ctx: &mut ServiceContext, seen: &mut TrackCounters, now: Tra
     *seen = now;
 }
 
-fn pose_3x4(p: &nalgebra::Isometry3<f64>) -> [f64; 12] {
-    let m = p.to_homogeneous();
-    let mut out = [0.0; 12];
-    for r in 0..3 {
-        for c in 0..4 {
-            out[r * 4 + c] = m[(r, c)];
-        }
-    }
-    out
-}
-
 /// Publishes one keyframe bundle.
 fn publish_keyframe(
     publisher: &Publisher<KeyframeHeader, FeatureMatch>,
@@ -69,7 +58,7 @@ fn publish_keyframe(
         neighbour_seq: ev.neighbour_seq,
         keyframe_time_s: ev.keyframe_time_s,
         neighbour_time_s: ev.neighbour_time_s,
-        t_kf_from_neighbour: pose_3x4(&ev.t_kf_from_neighbour),
+        t_kf_from_neighbour: sol_geometry::isometry_to_3x4(&ev.t_kf_from_neighbour),
         publish_ns: 0,
         origin: 0,
         n_matches: ev.matches.len() as u32,
@@ -271,7 +260,10 @@ impl Pipeline {
         if r.pose.is_none() {
             ctx.stats.add("frames_without_pose", 1);
         }
-        let pose = r.pose.map(|p| pose_3x4(&p)).unwrap_or([0.0; 12]);
+        let pose = r
+            .pose
+            .map(|p| sol_geometry::isometry_to_3x4(&p))
+            .unwrap_or([0.0; 12]);
         let state = msg_state(&r);
         self.ports.pose.send(PoseMsg {
             frame_seq: hdr.seq,

@@ -188,13 +188,7 @@ impl SampleBuilder {
             &self.maps.valid
         };
         let mask = m.iter().map(|&v| v as f32).collect();
-        let m = t_s_from_t.to_homogeneous();
-        let mut pose = [0f64; 12];
-        for r in 0..3 {
-            for c in 0..4 {
-                pose[r * 4 + c] = m[(r, c)];
-            }
-        }
+        let pose = sol_geometry::isometry_to_3x4(&t_s_from_t);
         Ok(Sample {
             seq_t: inp.seq_t,
             seq_s: inp.seq_s,

@@ -1,7 +1,7 @@
 //! Trajectories on disk: TUM (`t tx ty tz qx qy qz qw`) and KITTI (3×4 row-major per line).
 
 use crate::error::{read_text, DatasetError};
-use sol_geometry::{Isometry3, Matrix3, UnitQuaternion, Vector3};
+use sol_geometry::{Isometry3, UnitQuaternion, Vector3};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -190,14 +190,9 @@ pub fn load_kitti(path: &Path, times: Option<&[f64]>) -> Result<Trajectory, Data
         if v.iter().any(|x| !x.is_finite()) {
             return Err(DatasetError::parse(path, i + 1, "non-finite value"));
         }
-        let m = Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]);
-        let rot =
-            nalgebra::Rotation3::from_matrix_eps(&m, 1e-12, 100, nalgebra::Rotation3::identity());
-        let pose = Isometry3::from_parts(
-            Vector3::new(v[3], v[7], v[11]).into(),
-            UnitQuaternion::from_rotation_matrix(&rot),
-        );
-        traj.push(row as f64, pose);
+        let mut m = [0.0; 12];
+        m.copy_from_slice(&v);
+        traj.push(row as f64, sol_geometry::isometry_from_3x4(&m));
     }
     if let Some(times) = times {
         if times.len() != rows {
