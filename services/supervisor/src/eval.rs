@@ -16,6 +16,10 @@ pub enum FormatArg {
     /// 3×4 row-major per line, associated by row (frame) index; an all-`nan` row is a frame
     /// without a pose.
     Kitti,
+    /// Ground truth an EuRoC / ASL CSV (`state_groundtruth_estimate0/data.csv`, ns
+    /// timestamps), estimate TUM (what `sol run` writes for an EuRoC input), associated by
+    /// timestamp: `evo_ape euroc` does the same.
+    Euroc,
 }
 
 /// Alignment on the command line.
@@ -154,12 +158,25 @@ fn report(cmd: EvalCommand, out: &mut String) -> anyhow::Result<()> {
             max_diff,
             json,
         } => {
-            let (fmt, association) = match format {
-                FormatArg::Tum => (TrajectoryFormat::Tum, Association::Time { max_diff }),
-                FormatArg::Kitti => (TrajectoryFormat::Kitti, Association::Index),
+            let (gt_fmt, est_fmt, association) = match format {
+                FormatArg::Tum => (
+                    TrajectoryFormat::Tum,
+                    TrajectoryFormat::Tum,
+                    Association::Time { max_diff },
+                ),
+                FormatArg::Kitti => (
+                    TrajectoryFormat::Kitti,
+                    TrajectoryFormat::Kitti,
+                    Association::Index,
+                ),
+                FormatArg::Euroc => (
+                    TrajectoryFormat::Euroc,
+                    TrajectoryFormat::Tum,
+                    Association::Time { max_diff },
+                ),
             };
-            let g = Trajectory::load(&gt, fmt).with_context(|| "loading ground truth")?;
-            let e = Trajectory::load(&est, fmt).with_context(|| "loading estimate")?;
+            let g = Trajectory::load(&gt, gt_fmt).with_context(|| "loading ground truth")?;
+            let e = Trajectory::load(&est, est_fmt).with_context(|| "loading estimate")?;
             let rpe_delta = match rpe_unit {
                 RpeUnit::Frames => {
                     anyhow::ensure!(

@@ -1,8 +1,9 @@
 //! The ASL / EuRoC MAV layout, left camera only: `mav0/cam0/data.csv` (`timestamp [ns],filename`),
 //! `mav0/cam0/data/<ns>.png` and the calibration `mav0/cam0/sensor.yaml` (`resolution`,
 //! `intrinsics: [fu, fv, cu, cv]`, `distortion_model: radial-tangential`,
-//! `distortion_coefficients: [k1, k2, p1, p2]`). No depth, no ground truth (the micro set has
-//! none; a full EuRoC reader with the Vicon CSV is a separate piece of work).
+//! `distortion_coefficients: [k1, k2, p1, p2]`). No depth. Ground truth, when present, is
+//! `mav0/state_groundtruth_estimate0/data.csv` ([`TrajectoryFormat::Euroc`]; the micro set
+//! has none).
 //!
 //! `sensor.yaml` is read with a small line parser for exactly these keys (OpenCV-style YAML, flow
 //! sequences on one line); a missing or malformed key stops the run naming the file and key.
@@ -11,6 +12,7 @@ use crate::calib::{camera_error, CalibrationOrigin};
 use crate::error::{read_text, require_dir, DatasetError};
 use crate::folder::rate_from_timestamps;
 use crate::source::{DatasetKind, FrameEntry, IndexedSource, OpenOptions, SourceInfo};
+use crate::trajectory::TrajectoryFormat;
 use sol_geometry::{Distortion, PinholeCamera};
 use std::path::{Path, PathBuf};
 
@@ -19,6 +21,16 @@ pub fn find_cam0(root: &Path) -> Option<PathBuf> {
     [root.join("mav0/cam0"), root.join("cam0")]
         .into_iter()
         .find(|d| d.join("data.csv").is_file())
+}
+
+/// The ground-truth CSV of an ASL dataset rooted at `root`, if it has one.
+pub fn ground_truth(root: &Path) -> Option<PathBuf> {
+    [
+        root.join("mav0/state_groundtruth_estimate0/data.csv"),
+        root.join("state_groundtruth_estimate0/data.csv"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file())
 }
 
 /// Opens the left camera of an ASL / EuRoC folder.
@@ -56,7 +68,7 @@ pub fn open(root: &Path, opts: &OpenOptions) -> Result<IndexedSource, DatasetErr
         depth_factor: opts.depth_factor,
         rate_hz,
         depth: false,
-        ground_truth: None,
+        ground_truth: ground_truth(root).map(|p| (p, TrajectoryFormat::Euroc)),
         gt_times: None,
     };
     Ok(IndexedSource::new(info, entries, opts.format))

@@ -89,6 +89,7 @@ impl SourceInfo {
             TrajectoryFormat::Kitti => {
                 crate::trajectory::load_kitti(path, self.gt_times.as_deref()).map(Some)
             }
+            TrajectoryFormat::Euroc => crate::trajectory::load_euroc(path).map(Some),
         }
     }
 }

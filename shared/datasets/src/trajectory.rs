@@ -1,4 +1,5 @@
-//! Trajectories on disk: TUM (`t tx ty tz qx qy qz qw`) and KITTI (3×4 row-major per line).
+//! Trajectories on disk: TUM (`t tx ty tz qx qy qz qw`), KITTI (3×4 row-major per line) and
+//! EuRoC / ASL ground-truth CSV (`timestamp [ns], p x y z, q w x y z, …`).
 
 use crate::error::{read_text, DatasetError};
 use sol_geometry::{Isometry3, UnitQuaternion, Vector3};
@@ -22,6 +23,11 @@ pub enum TrajectoryFormat {
     Tum,
     /// KITTI odometry: 12 numbers per line, the top 3×4 of the 4×4 pose.
     Kitti,
+    /// EuRoC / ASL (`state_groundtruth_estimate0/data.csv`): `timestamp [ns]`, position
+    /// `p_RS_R x y z`, quaternion `q_RS w x y z`, then any further columns (velocity, biases),
+    /// comma separated, `#` header. The pose is the body (IMU) frame's, as EuRoC gives it;
+    /// evo compares it with camera trajectories the same way.
+    Euroc,
 }
 
 impl Trajectory {
@@ -46,6 +52,7 @@ impl Trajectory {
         match format {
             TrajectoryFormat::Tum => load_tum(path),
             TrajectoryFormat::Kitti => load_kitti(path, None),
+            TrajectoryFormat::Euroc => load_euroc(path),
         }
     }
 
@@ -54,6 +61,7 @@ impl Trajectory {
         let text = match format {
             TrajectoryFormat::Tum => self.to_tum_string(),
             TrajectoryFormat::Kitti => self.to_kitti_string(),
+            TrajectoryFormat::Euroc => self.to_euroc_string(),
         };
         write_atomic(path, text.as_bytes())
     }
@@ -68,6 +76,31 @@ impl Trajectory {
                 s,
                 "{t:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
                 v.x, v.y, v.z, q.i, q.j, q.k, q.w
+            );
+        }
+        s
+    }
+
+    /// The EuRoC CSV text: the ground-truth header, then `timestamp [ns]` (seconds × 10⁹,
+    /// rounded), position and quaternion (w first) with 9 decimals.
+    pub fn to_euroc_string(&self) -> String {
+        let mut s = String::with_capacity(64 + self.len() * 128);
+        s.push_str(EUROC_HEADER);
+        s.push('\n');
+        for (t, p) in self.timestamps.iter().zip(&self.poses) {
+            let q = p.rotation.quaternion();
+            let v = p.translation.vector;
+            let _ = writeln!(
+                s,
+                "{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9}",
+                (t * 1e9).round() as i64,
+                v.x,
+                v.y,
+                v.z,
+                q.w,
+                q.i,
+                q.j,
+                q.k
             );
         }
         s
@@ -129,6 +162,48 @@ fn fields(path: &Path, line_no: usize, line: &str) -> Result<Option<Vec<f64>>, D
         })
         .collect::<Result<Vec<_>, _>>()
         .map(Some)
+}
+
+/// Header line of an EuRoC ground-truth CSV, as [`Trajectory::to_euroc_string`] writes it.
+pub const EUROC_HEADER: &str =
+    "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],q_RS_z []";
+
+/// Loads an EuRoC / ASL ground-truth CSV ([`TrajectoryFormat::Euroc`]): timestamps in
+/// seconds (from nanoseconds), poses body-to-world. At least 8 columns per line; a short or
+/// non-finite line is an error naming the line, a zero quaternion too.
+pub fn load_euroc(path: &Path) -> Result<Trajectory, DatasetError> {
+    let text = read_text(path, "EuRoC ground-truth CSV")?;
+    let mut traj = Trajectory::default();
+    for (i, line) in text.lines().enumerate() {
+        let Some(v) = fields(path, i + 1, line)? else {
+            continue;
+        };
+        if v.len() < 8 {
+            return Err(DatasetError::parse(
+                path,
+                i + 1,
+                format!(
+                    "{} values, expected at least 8 (timestamp, p x y z, q w x y z)",
+                    v.len()
+                ),
+            ));
+        }
+        if v[..8].iter().any(|x| !x.is_finite()) {
+            return Err(DatasetError::parse(path, i + 1, "non-finite value"));
+        }
+        let q = nalgebra::Quaternion::new(v[4], v[5], v[6], v[7]);
+        if q.norm() < 1e-9 {
+            return Err(DatasetError::parse(path, i + 1, "zero quaternion"));
+        }
+        traj.push(
+            v[0] * 1e-9,
+            Isometry3::from_parts(
+                Vector3::new(v[1], v[2], v[3]).into(),
+                UnitQuaternion::from_quaternion(q),
+            ),
+        );
+    }
+    Ok(traj)
 }
 
 /// Loads a TUM trajectory (`timestamp tx ty tz qx qy qz qw`, `#` comments).
@@ -235,6 +310,47 @@ pub fn load_times(path: &Path) -> Result<Vec<f64>, DatasetError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A real EuRoC header and line layout (V1_01_easy's first line, velocity and biases
+    /// after the quaternion), written back in the format and read again.
+    #[test]
+    fn euroc_ground_truth_reads_and_round_trips() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("data.csv");
+        std::fs::write(
+            &p,
+            "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n\
+             1403715273262142976,0.878612,2.142470,0.947262,0.060514,-0.828459,-0.058956,-0.553641,0.009474,-0.014009,-0.002842,-0.002229,0.020715,0.076680,-0.012492,0.547666,0.069073\n",
+        )
+        .unwrap();
+        let t = Trajectory::load(&p, TrajectoryFormat::Euroc).unwrap();
+        assert_eq!(t.len(), 1);
+        assert!((t.timestamps[0] - 1_403_715_273.262_143).abs() < 1e-5);
+        assert!(
+            (t.poses[0].translation.vector - Vector3::new(0.878612, 2.142470, 0.947262)).norm()
+                < 1e-12
+        );
+        let q = t.poses[0].rotation.quaternion();
+        assert!((q.w - 0.060514).abs() < 1e-5 && (q.i + 0.828459).abs() < 1e-5);
+        let out = dir.path().join("out.csv");
+        t.write(&out, TrajectoryFormat::Euroc).unwrap();
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert!(text.starts_with(EUROC_HEADER));
+        let back = Trajectory::load(&out, TrajectoryFormat::Euroc).unwrap();
+        assert!((back.timestamps[0] - t.timestamps[0]).abs() < 1e-6);
+        assert!(back.poses[0].rotation.angle_to(&t.poses[0].rotation) < 1e-8);
+        for (bad, needle) in [
+            ("1,2,3\n", "at least 8"),
+            ("1,0,0,0,0,0,0,0\n", "zero quaternion"),
+            ("1,0,0,nan,1,0,0,0\n", "non-finite"),
+        ] {
+            std::fs::write(&p, bad).unwrap();
+            let e = Trajectory::load(&p, TrajectoryFormat::Euroc)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(needle) && e.contains("data.csv:1:"), "{bad:?}: {e}");
+        }
+    }
 
     #[test]
     fn tum_and_kitti_round_trip() {
