@@ -1,0 +1,203 @@
+//! Structural check of a merged trace: what Perfetto and `chrome://tracing` need to show it
+//! (and what a broken recorder or merge would get wrong).
+
+use crate::TraceError;
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+
+/// Slack for comparing microsecond stamps (the files round to the nanosecond).
+const TOL_US: f64 = 0.002;
+
+/// What a valid trace holds.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TraceCheck {
+    /// Complete spans per process name (`process_name` metadata; `pid-N` without it).
+    pub spans_per_process: BTreeMap<String, usize>,
+    /// Span names per process name.
+    pub names_per_process: BTreeMap<String, BTreeSet<String>>,
+    /// Flow ids (each with one "s" and one "f").
+    pub flow_ids: BTreeSet<u64>,
+    /// `args.frame` of every span that has one.
+    pub frames: BTreeSet<u64>,
+}
+
+struct SpanRef {
+    start: f64,
+    end: f64,
+}
+
+fn invalid(msg: String) -> TraceError {
+    TraceError::Invalid(msg)
+}
+
+/// Checks `trace`: a `traceEvents` array and `displayTimeUnit`; every event with `ph`, integer
+/// `pid`/`tid` and a numeric `ts`; complete spans with a name and `dur ≥ 0`; timestamps
+/// non-decreasing per thread in file order; spans of one thread nested, never overlapping in
+/// part; every flow id with exactly one "s" before one "f" (and its "t"s between), each flow
+/// point inside a span of its thread (`"bp":"e"` binds it there); and, when `otherData` gives
+/// the run's window, every stamp inside it.
+pub fn check(trace: &Value) -> Result<TraceCheck, TraceError> {
+    let events = trace
+        .get("traceEvents")
+        .and_then(Value::as_array)
+        .ok_or_else(|| invalid("no traceEvents array".into()))?;
+    if trace.get("displayTimeUnit").and_then(Value::as_str).is_none() {
+        return Err(invalid("no displayTimeUnit".into()));
+    }
+    let window = trace.get("otherData").and_then(|o| {
+        Some((
+            o.get("run_start_us")?.as_f64()?,
+            o.get("run_end_us")?.as_f64()?,
+        ))
+    });
+    let mut names: BTreeMap<u64, String> = BTreeMap::new();
+    let mut spans: BTreeMap<(u64, u64), Vec<SpanRef>> = BTreeMap::new();
+    let mut last_ts: BTreeMap<(u64, u64), f64> = BTreeMap::new();
+    let mut flows: BTreeMap<u64, Vec<(String, f64, (u64, u64))>> = BTreeMap::new();
+    let mut out = TraceCheck::default();
+    let mut span_pids: Vec<(u64, String)> = Vec::new();
+    for (i, e) in events.iter().enumerate() {
+        let ph = e
+            .get("ph")
+            .and_then(Value::as_str)
+            .ok_or_else(|| invalid(format!("event {i} has no ph")))?;
+        let pid = e
+            .get("pid")
+            .and_then(Value::as_u64)
+            .ok_or_else(|| invalid(format!("event {i} has no integer pid")))?;
+        let tid = e
+            .get("tid")
+            .and_then(Value::as_u64)
+            .ok_or_else(|| invalid(format!("event {i} has no integer tid")))?;
+        if ph == "M" {
+            if e.get("name").and_then(Value::as_str) == Some("process_name") {
+                if let Some(n) = e.pointer("/args/name").and_then(Value::as_str) {
+                    names.insert(pid, n.to_string());
+                }
+            }
+            continue;
+        }
+        let ts = e
+            .get("ts")
+            .and_then(Value::as_f64)
+            .ok_or_else(|| invalid(format!("event {i} has no numeric ts")))?;
+        let key = (pid, tid);
+        let last = last_ts.entry(key).or_insert(f64::MIN);
+        if ts + TOL_US < *last {
+            return Err(invalid(format!(
+                "event {i}: ts {ts} before {last} on pid {pid} tid {tid}"
+            )));
+        }
+        *last = ts;
+        if let Some((start, end)) = window {
+            if ts < start - TOL_US || ts > end + TOL_US {
+                return Err(invalid(format!(
+                    "event {i}: ts {ts} outside the run [{start}, {end}]"
+                )));
+            }
+        }
+        match ph {
+            "X" => {
+                let name = e
+                    .get("name")
+                    .and_then(Value::as_str)
+                    .ok_or_else(|| invalid(format!("span {i} has no name")))?;
+                let dur = e
+                    .get("dur")
+                    .and_then(Value::as_f64)
+                    .filter(|d| *d >= 0.0)
+                    .ok_or_else(|| invalid(format!("span {i} has no dur >= 0")))?;
+                if let Some((_, end)) = window {
+                    if ts + dur > end + TOL_US {
+                        return Err(invalid(format!("span {i} ends after the run")));
+                    }
+                }
+                if let Some(f) = e.pointer("/args/frame").and_then(Value::as_u64) {
+                    out.frames.insert(f);
+                }
+                span_pids.push((pid, name.to_string()));
+                spans.entry(key).or_default().push(SpanRef {
+                    start: ts,
+                    end: ts + dur,
+                });
+            }
+            "s" | "t" | "f" => {
+                let id = e
+                    .get("id")
+                    .and_then(Value::as_u64)
+                    .ok_or_else(|| invalid(format!("flow event {i} has no id")))?;
+                flows.entry(id).or_default().push((ph.to_string(), ts, key));
+            }
+            other => return Err(invalid(format!("event {i}: unexpected ph {other:?}"))),
+        }
+    }
+    for ((pid, tid), list) in &spans {
+        check_nesting(list).map_err(|m| invalid(format!("pid {pid} tid {tid}: {m}")))?;
+    }
+    for (id, points) in &flows {
+        let starts = points.iter().filter(|p| p.0 == "s").count();
+        let ends = points.iter().filter(|p| p.0 == "f").count();
+        if starts != 1 || ends != 1 {
+            return Err(invalid(format!(
+                "flow {id}: {starts} starts and {ends} ends"
+            )));
+        }
+        let s_ts = points.iter().find(|p| p.0 == "s").map_or(0.0, |p| p.1);
+        let f_ts = points.iter().find(|p| p.0 == "f").map_or(0.0, |p| p.1);
+        for (ph, ts, key) in points {
+            if *ts + TOL_US < s_ts || *ts > f_ts + TOL_US {
+                return Err(invalid(format!("flow {id}: {ph} at {ts} outside s..f")));
+            }
+            let inside = spans.get(key).is_some_and(|l| encloses(l, *ts));
+            if !inside {
+                return Err(invalid(format!(
+                    "flow {id}: {ph} at {ts} in no span of pid {} tid {}",
+                    key.0, key.1
+                )));
+            }
+        }
+        out.flow_ids.insert(*id);
+    }
+    for (pid, name) in span_pids {
+        let process = names
+            .get(&pid)
+            .cloned()
+            .unwrap_or_else(|| format!("pid-{pid}"));
+        *out.spans_per_process.entry(process.clone()).or_insert(0) += 1;
+        out.names_per_process
+            .entry(process)
+            .or_default()
+            .insert(name);
+    }
+    Ok(out)
+}
+
+/// Spans of one thread, in start order: each either ends before the next starts or contains
+/// it whole.
+fn check_nesting(list: &[SpanRef]) -> Result<(), String> {
+    let mut order: Vec<&SpanRef> = list.iter().collect();
+    // Equal starts: the longer (outer) first.
+    order.sort_by(|a, b| a.start.total_cmp(&b.start).then(b.end.total_cmp(&a.end)));
+    let mut stack: Vec<f64> = Vec::new();
+    for s in order {
+        while stack.last().is_some_and(|&end| end <= s.start + TOL_US) {
+            stack.pop();
+        }
+        if let Some(&end) = stack.last() {
+            if s.end > end + TOL_US {
+                return Err(format!(
+                    "span [{}, {}] overlaps the end {end} of an enclosing one",
+                    s.start, s.end
+                ));
+            }
+        }
+        stack.push(s.end);
+    }
+    Ok(())
+}
+
+/// Whether a span of `list` (file order = start order) holds `ts`.
+fn encloses(list: &[SpanRef], ts: f64) -> bool {
+    let n = list.partition_point(|s| s.start <= ts + TOL_US);
+    list[..n].iter().rev().any(|s| s.end + TOL_US >= ts)
+}
