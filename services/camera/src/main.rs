@@ -79,6 +79,9 @@ struct Ports {
 
 impl Ports {
     fn publish(&self, f: &Frame, capture_ns: u64) -> anyhow::Result<()> {
+        // The frame's flow starts at its decode and goes on here (see sol_trace).
+        let span = sol_trace::span("publish", f.seq);
+        span.flow(f.seq);
         let mut loan = self.frames.loan(f.pixels.len())?;
         *loan.header_mut() = FrameHeader {
             seq: f.seq,
@@ -291,8 +294,13 @@ fn run(args: Args) -> anyhow::Result<()> {
         if src.position() != index {
             src.seek(index)?;
         }
+        let decode_start = sol_trace::now_ns();
         match src.read_next(&mut frame) {
-            Ok(true) => ctx.stats.add("frames_read", 1),
+            Ok(true) => {
+                ctx.stats.add("frames_read", 1);
+                let dur = sol_trace::now_ns().saturating_sub(decode_start);
+                sol_trace::record_with_flow("decode", frame.seq, decode_start, dur, frame.seq);
+            }
             Ok(false) => break,
             Err(e) if e.is_frame_error() => {
                 tracing::warn!("skipping frame: {e}");

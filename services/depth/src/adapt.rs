@@ -12,6 +12,7 @@
 //! inference never waits for a learning step; after a stop the refiners are checkpointed.
 #![allow(dead_code)]
 
+use crate::refined::RefinedLatency;
 use crate::resume::{CheckpointFiles, LearnState, CHECKPOINT_EVERY_STEPS};
 use anyhow::{Context, Result};
 use candle_core::{Tensor, Var};
@@ -141,6 +142,8 @@ pub struct AdaptHalf {
     /// Pose quality of recent keyframes (from their own events), to judge neighbours by.
     qualities: VecDeque<(u64, PoseQuality)>,
     gate_matches: Vec<GateMatch>,
+    /// Keyframe → first inference with refiners learned from it.
+    refined: RefinedLatency,
 }
 
 /// Keyframe qualities remembered for judging later pairs' neighbours.
@@ -257,6 +260,7 @@ impl AdaptHalf {
             gate: SupervisionGate::new(GateParams::from(&cfg.adapt.gate)),
             qualities: VecDeque::with_capacity(QUALITY_MEMORY),
             gate_matches: Vec::new(),
+            refined: RefinedLatency::new(),
         };
         if resume.is_some_and(|r| r.stopped) {
             half.stop();
@@ -335,6 +339,7 @@ impl AdaptHalf {
         matches: &[FeatureMatch],
         keep_alive: &mut dyn FnMut(&[LossReport]) -> Waiting,
     ) -> KeyframeOutcome {
+        self.refined.on_keyframe(h.keyframe_seq, h.publish_ns);
         let outcome = self.submit_keyframe(h, matches);
         if outcome == KeyframeOutcome::Submitted && self.wait_for_learning && !self.stopped {
             self.wait_job(h.keyframe_seq, keep_alive);
@@ -424,6 +429,8 @@ impl AdaptHalf {
                     keyframe_seq,
                     guard,
                 } => {
+                    // Handled here, not by `between_frames`: the step counts here too.
+                    self.refined.on_step(*keyframe_seq);
                     reports.push(loss_report(report, *keyframe_seq, guard.as_ref()));
                     false
                 }
@@ -504,20 +511,29 @@ impl AdaptHalf {
                     report,
                     keyframe_seq,
                     guard,
-                } => reports.push(loss_report(&report, keyframe_seq, guard.as_ref())),
+                } => {
+                    self.refined.on_step(keyframe_seq);
+                    reports.push(loss_report(&report, keyframe_seq, guard.as_ref()));
+                }
                 AdaptEvent::Weights {
                     step,
                     snapshot,
                     optimizer,
-                } => newest = Some((step, snapshot, optimizer)),
+                } => {
+                    self.refined.on_snapshot();
+                    newest = Some((step, snapshot, optimizer));
+                }
                 AdaptEvent::Stopped { .. } => finished = true,
                 AdaptEvent::Error(e) => tracing::warn!(error = %e, "adaptation job failed"),
                 AdaptEvent::JobDone { .. } => {}
             }
         }
         if let Some((step, state, optimizer)) = newest {
+            let span = sol_trace::span("refiner swap", sol_trace::NO_FRAME);
             net.set_refiner_state(&state)
                 .context("swapping adapted refiners")?;
+            self.refined.on_swap(|kf| span.flow(kf));
+            drop(span);
             self.applied_step = step;
             self.optimizer = optimizer;
         }
@@ -530,6 +546,12 @@ impl AdaptHalf {
             tracing::info!(step = self.applied_step, stopped = finished, path = %self.checkpoint.refiners.display(), "refiners checkpointed");
         }
         Ok(reports)
+    }
+
+    /// An inference just ran (inside its trace span): ends the keyframe → refiners path of
+    /// the keyframes the current refiners learned from, once each.
+    pub fn inferred(&mut self, span: &sol_trace::Span) {
+        self.refined.on_inference(|kf| span.flow(kf));
     }
 
     /// Learning steps whose weights the inference network now uses.

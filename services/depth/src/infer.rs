@@ -10,9 +10,12 @@ use crate::schedule::{DemandScheduler, Next};
 use anyhow::{Context, Result};
 use sol_config::run::RunMode;
 use sol_datasets::{open_dataset, FrameSource, OpenOptions};
+use sol_ipc::clock::monotonic_ns;
 use sol_ipc::lockstep::Acker;
 use sol_ipc::service::ServiceContext;
+use sol_ipc::stats::{histogram, SharedHistogram};
 use sol_ipc::{topics, DeliveryMode, MsgPublisher, Publisher, Subscriber, TopicOptions};
+use sol_messages::depth_histograms::FRAME_TO_DEPTH;
 use sol_messages::{
     DepthHeader, FeatureMatch, FrameHeader, KeyframeHeader, LabelKind, LabelsHeader, LossReport,
     PixelFormat,
@@ -79,6 +82,8 @@ pub struct DepthService {
     processed: u64,
     last_seq: Option<u64>,
     demand: Option<Demand>,
+    /// Camera publish → depth publish of each inferred frame.
+    to_depth: SharedHistogram,
 }
 
 const CACHE_FRAMES: usize = 32;
@@ -182,6 +187,7 @@ impl DepthService {
             small_instances: Vec::new(),
             processed: 0,
             last_seq: None,
+            to_depth: histogram(FRAME_TO_DEPTH),
         })
     }
 
@@ -332,6 +338,8 @@ impl DepthService {
         h: &FrameHeader,
         img: &ImageRef<'_>,
     ) -> Result<()> {
+        let span = sol_trace::span("inference", h.seq);
+        span.flow(h.seq);
         self.net.predict_into(img, &mut self.depth)?;
         upsample_map(
             &self.depth.data,
@@ -339,6 +347,10 @@ impl DepthService {
             (img.width, img.height),
             &mut self.full,
         );
+        if let Some(a) = &mut self.adapt {
+            a.inferred(&span);
+        }
+        drop(span);
         let header = DepthHeader {
             frame_seq: h.seq,
             dataset_time_s: h.dataset_time_s,
@@ -347,7 +359,12 @@ impl DepthService {
             model_version: self.adapt.as_ref().map_or(0, |a| a.applied_step() as u32),
             ..Default::default()
         };
+        let span = sol_trace::span("publish depth", h.seq);
         self.depth_pub.publish_copy(header, &self.full)?;
+        drop(span);
+        if let Ok(mut hist) = self.to_depth.lock() {
+            hist.record(monotonic_ns().saturating_sub(h.publish_ns));
+        }
         ctx.stats.add("depth_published", 1);
         if let Some(dir) = &self.save_dir {
             let path = sol_datasets::depth_png_path(dir, h.dataset_time_s);
@@ -400,7 +417,9 @@ impl DepthService {
         let Some(seg) = &mut self.seg else {
             return Ok(());
         };
+        let span = sol_trace::span("segmentation", seq);
         seg.segment_into(img, &mut self.segmentation)?;
+        drop(span);
         self.publish_labels(ctx, seq, time)
     }
 
@@ -435,7 +454,9 @@ impl DepthService {
         };
         let c = &self.cache[i];
         let img = ImageRef::packed(c.width, c.height, c.layout, &c.pixels);
+        let span = sol_trace::span("segmentation", seq);
         seg.segment_into(&img, &mut self.segmentation)?;
+        drop(span);
         let time = c.time;
         if take {
             self.cache.remove(i);
@@ -477,6 +498,8 @@ impl DepthService {
             // supervisor's watchdog sees the loop moving.
             ctx.mark_progress();
             let h = *kf.header();
+            let span = sol_trace::span("keyframe event", h.keyframe_seq);
+            span.flow(h.keyframe_seq);
             if let Some(d) = &self.demand {
                 // Depth on demand: the SLAM makes keyframes only from frames inferred here.
                 let counter = if d.scheduler.inferred(h.keyframe_seq) {
@@ -519,6 +542,7 @@ impl DepthService {
                 let outcome = a.on_keyframe(&h, kf.payload(), &mut keep_alive);
                 count_outcome(ctx, outcome);
             }
+            drop(span);
         }
         Ok(())
     }

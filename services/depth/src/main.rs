@@ -8,6 +8,7 @@
 
 mod adapt;
 mod infer;
+mod refined;
 mod resume;
 mod schedule;
 

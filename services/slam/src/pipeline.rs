@@ -62,6 +62,8 @@ fn publish_keyframe(
     publisher: &Publisher<KeyframeHeader, FeatureMatch>,
     ev: &KeyframeEvent,
 ) -> anyhow::Result<()> {
+    let span = sol_trace::span("publish keyframe", ev.keyframe_seq);
+    span.flow(ev.keyframe_seq);
     let mut loan = publisher.loan(ev.matches.len())?;
     *loan.header_mut() = KeyframeHeader {
         keyframe_seq: ev.keyframe_seq,
@@ -250,6 +252,7 @@ impl Pipeline {
                 );
             }
         }
+        let trace_start = sol_trace::now_ns();
         let track_start = Instant::now();
         let r = self.tracker.track(
             hdr.seq,
@@ -267,6 +270,7 @@ impl Pipeline {
             ctx.stats.add("frames_without_pose", 1);
         }
         let pose = r.pose.map(|p| pose_3x4(&p)).unwrap_or([0.0; 12]);
+        let publish_span = sol_trace::span("publish pose", hdr.seq);
         self.ports.pose.send(PoseMsg {
             frame_seq: hdr.seq,
             dataset_time_s: hdr.dataset_time_s,
@@ -278,8 +282,14 @@ impl Pipeline {
             reproj_rmse_px: r.quality.rmse_px as f32,
             reserved: 0,
         })?;
+        drop(publish_span);
+        let traced = crate::timing::Traced {
+            seq: hdr.seq,
+            start_ns: trace_start,
+            keyframe: r.keyframe_event.is_some(),
+        };
         self.timing
-            .record(ctx, hdr.publish_ns, tracking_ns, &r.timings);
+            .record(ctx, hdr.publish_ns, tracking_ns, &r.timings, traced);
         count_recoveries(ctx, &mut self.counters_seen, self.tracker.counters());
         self.writer
             .write(hdr.seq, hdr.dataset_time_s, r.pose.as_ref())?;

@@ -349,7 +349,11 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
             t_t_from_s: &job.t_t_from_s,
         };
         let min_points = self.params.min_points;
-        let result = self.builder.build(&inputs).and_then(|s| {
+        let span = sol_trace::span("learning sample", job.seq_t);
+        span.flow(job.seq_t);
+        let built = self.builder.build(&inputs);
+        drop(span);
+        let result = built.and_then(|s| {
             let accepted = s.triangulation.accepted >= min_points;
             let t = &s.triangulation;
             tracing::debug!(
@@ -403,8 +407,19 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
         if self.stop_flag.load(Ordering::SeqCst) {
             return false;
         }
-        match self.adapter.step(self.net) {
+        let start = sol_trace::now_ns();
+        let stepped = self.adapter.step(self.net);
+        match stepped {
             Ok(Some(report)) => {
+                // Traced only when a step ran (not for a buffer short of a batch).
+                let dur = sol_trace::now_ns().saturating_sub(start);
+                sol_trace::record_with_flow(
+                    "learning step",
+                    keyframe_seq,
+                    start,
+                    dur,
+                    keyframe_seq,
+                );
                 let guard = self.check(report.step);
                 let _ = self.events.send(AdaptEvent::Step {
                     report,
@@ -427,6 +442,7 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
     /// The guard's check after `step`, if one is due (a failing check is reported and skipped).
     fn check(&mut self, step: u64) -> Option<GuardReport> {
         let g = self.guard.as_deref_mut().filter(|g| g.due(step))?;
+        let _span = sol_trace::span("guard check", sol_trace::NO_FRAME);
         match g.check(self.adapter, self.net, step) {
             Ok(r) => {
                 tracing::debug!(step, decision = ?r.decision, candidate = r.candidate,

@@ -1,19 +1,8 @@
 //! CLOCK_MONOTONIC time in nanoseconds, comparable across processes of one machine.
 
 /// Nanoseconds of CLOCK_MONOTONIC (system-wide on Linux, so publish/receive stamps taken in
-/// different processes can be subtracted).
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC is always supported on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    if rc != 0 {
-        return 0;
-    }
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+/// different processes can be subtracted); the same clock stamps the trace spans.
+pub use sol_trace::clock::monotonic_ns;
 
 /// A random `u64` (used as publisher `origin` and in run ids), from std's randomly keyed hasher
 /// mixed with time and pid.

@@ -86,6 +86,9 @@ pub struct ServiceArgs {
     /// Disable online adaptation.
     #[arg(long)]
     pub no_adapt: bool,
+    /// Record trace spans into `<out>/trace/<service>-<pid>.jsonl` (`sol run --trace`).
+    #[arg(long)]
+    pub trace: bool,
 }
 
 /// Parses `realtime` / `lockstep` for clap.
@@ -200,6 +203,11 @@ pub fn state_path(out_dir: &Path, kind: ServiceKind) -> PathBuf {
     out_dir.join("state").join(format!("{}.json", kind.name()))
 }
 
+/// Folder of the run's per-process trace files: `<out>/trace/`.
+pub fn trace_dir(out_dir: &Path) -> PathBuf {
+    out_dir.join("trace")
+}
+
 /// Path of a service instance's stats file: `<out>/stats/<service>-<pid>.json`.
 pub fn stats_path(out_dir: &Path, kind: ServiceKind, pid: u32) -> PathBuf {
     out_dir
@@ -240,6 +248,14 @@ impl ServiceContext {
         install_signal_handlers();
         let config = args.load_config()?;
         let out_dir = args.out_dir.clone().unwrap_or(config.run.out_dir.clone());
+        if args.trace {
+            sol_trace::start(&trace_dir(&out_dir), kind.name()).map_err(|e| {
+                ServiceError::File {
+                    path: trace_dir(&out_dir),
+                    message: e.to_string(),
+                }
+            })?;
+        }
         let node = IpcNode::new(&args.run_id, kind.name())?;
         let ctl = TopicOptions::control();
         let control_pub = node.msg_publisher(topics::CONTROL, &ctl)?;
@@ -300,6 +316,9 @@ impl ServiceContext {
             self.last_stats = Instant::now();
             if let Err(e) = self.write_stats() {
                 tracing::warn!(error = %e, "stats write failed");
+            }
+            if let Err(e) = sol_trace::flush() {
+                tracing::warn!(error = %e, "trace flush failed");
             }
         }
         if shutdown_requested() {
@@ -407,6 +426,12 @@ impl ServiceContext {
     pub fn finish(mut self) -> Result<(), ServiceError> {
         heartbeat::set_phase(ServicePhase::Stopping);
         self.stats.finished = true;
+        if sol_trace::enabled() {
+            if let Err(e) = sol_trace::flush() {
+                tracing::warn!(error = %e, "trace flush failed");
+            }
+            self.stats.add("trace_spans_dropped", sol_trace::dropped());
+        }
         self.write_stats()?;
         tracing::info!(service = self.kind.name(), "service finished");
         Ok(())

@@ -98,6 +98,20 @@ impl LatencyHistogram {
         self.max_ns
     }
 
+    /// Counts per fixed bucket: `counts[i]` values ≤ `edges_ns[i]` (and above the edge
+    /// before), the last entry those above every edge (`edges_ns.len() + 1` entries; edges
+    /// ascending). A value is placed by the lower bound of its log bucket (~3 % resolution:
+    /// a value up to 3 % above an edge may count at or below it).
+    pub fn counts_by_edges(&self, edges_ns: &[u64]) -> Vec<u64> {
+        let mut out = vec![0; edges_ns.len() + 1];
+        for (i, &c) in self.counts.iter().enumerate().filter(|(_, &c)| c > 0) {
+            let (lo, _) = bucket_bounds(i);
+            let slot = edges_ns.partition_point(|&e| e < lo);
+            out[slot] += c;
+        }
+        out
+    }
+
     /// Adds all values of `other`.
     pub fn merge(&mut self, other: &LatencyHistogram) {
         for (a, b) in self.counts.iter_mut().zip(other.counts.iter()) {
@@ -251,6 +265,18 @@ mod tests {
         assert_eq!(a.count(), 200);
         assert_eq!(a.max_ns(), 99_000);
         assert_eq!(LatencyHistogram::new().quantile_ns(0.5), 0);
+    }
+
+    #[test]
+    fn counts_by_edges_places_values_between_edges() {
+        let mut h = LatencyHistogram::new();
+        for v in [500u64, 1_000, 1_900, 5_000, 50_000, 1_000_000] {
+            h.record(v);
+        }
+        // <= 1 us, <= 2 us, <= 10 us, above.
+        let c = h.counts_by_edges(&[1_000, 2_000, 10_000]);
+        assert_eq!(c, vec![2, 1, 1, 2]);
+        assert_eq!(c.iter().sum::<u64>(), h.count());
     }
 }
 

@@ -52,6 +52,15 @@ pub mod slam_histograms {
     ];
 }
 
+/// Names of the depth service's latency histograms in its stats file (end-to-end paths of
+/// `report.json` `realtime.latency_paths`), written by the service, read by the report.
+pub mod depth_histograms {
+    /// Camera publish of a frame → publish of its depth map.
+    pub const FRAME_TO_DEPTH: &str = "frame_to_depth";
+    /// Publish of a keyframe event → the first inference whose refiners learned from it.
+    pub const KEYFRAME_TO_REFINED: &str = "keyframe_to_refined_inference";
+}
+
 /// Sentinel for "no sequence number" (e.g. a heartbeat before the first frame).
 pub const NO_SEQ: u64 = u64::MAX;
 

@@ -41,7 +41,11 @@ pub fn check(trace: &Value) -> Result<TraceCheck, TraceError> {
         .get("traceEvents")
         .and_then(Value::as_array)
         .ok_or_else(|| invalid("no traceEvents array".into()))?;
-    if trace.get("displayTimeUnit").and_then(Value::as_str).is_none() {
+    if trace
+        .get("displayTimeUnit")
+        .and_then(Value::as_str)
+        .is_none()
+    {
         return Err(invalid("no displayTimeUnit".into()));
     }
     let window = trace.get("otherData").and_then(|o| {

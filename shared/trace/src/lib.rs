@@ -36,7 +36,7 @@ pub mod merge;
 pub mod recorder;
 
 pub use recorder::{
-    dropped, enabled, flow_at, flush, now_ns, record, span, start, Span, NO_FRAME,
+    dropped, enabled, flow_at, flush, now_ns, record, record_with_flow, span, start, Span, NO_FRAME,
 };
 
 use std::path::PathBuf;
@@ -143,15 +143,9 @@ mod tests {
 
     #[test]
     fn check_refuses_broken_traces() {
-        let span = |tid: u64, ts: f64, dur: f64| {
-            json!({"ph":"X","pid":1,"tid":tid,"ts":ts,"dur":dur,"name":"a"})
-        };
-        let flow = |ph: &str, ts: f64| {
-            json!({"ph":ph,"pid":1,"tid":1,"ts":ts,"name":"frame","cat":"frame","id":5,"bp":"e"})
-        };
-        let doc = |events: Vec<serde_json::Value>| {
-            json!({"traceEvents": events, "displayTimeUnit": "ms"})
-        };
+        let span = |tid: u64, ts: f64, dur: f64| json!({"ph":"X","pid":1,"tid":tid,"ts":ts,"dur":dur,"name":"a"});
+        let flow = |ph: &str, ts: f64| json!({"ph":ph,"pid":1,"tid":1,"ts":ts,"name":"frame","cat":"frame","id":5,"bp":"e"});
+        let doc = |events: Vec<serde_json::Value>| json!({"traceEvents": events, "displayTimeUnit": "ms"});
         let good = doc(vec![
             span(1, 0.0, 10.0),
             flow("s", 1.0),

@@ -183,6 +183,15 @@ pub fn record(name: &'static str, frame: u64, start_ns: u64, dur_ns: u64) {
     }
 }
 
+/// [`record`], with a point of flow `flow` in the middle of the span.
+#[inline]
+pub fn record_with_flow(name: &'static str, frame: u64, start_ns: u64, dur_ns: u64, flow: u64) {
+    record(name, frame, start_ns, dur_ns);
+    if start_ns != 0 {
+        flow_at(flow, start_ns + dur_ns / 2);
+    }
+}
+
 /// Adds a point of flow `id` at `ts_ns`; it binds to the calling thread's span enclosing
 /// `ts_ns` (record one around it).
 #[inline]
@@ -287,7 +296,11 @@ impl std::fmt::Display for Micros {
 }
 
 fn write_event(out: &mut impl Write, pid: u32, tid: u32, ev: &Event) -> std::io::Result<()> {
-    write!(out, "{{\"pid\":{pid},\"tid\":{tid},\"ts\":{},", Micros(ev.ts_ns))?;
+    write!(
+        out,
+        "{{\"pid\":{pid},\"tid\":{tid},\"ts\":{},",
+        Micros(ev.ts_ns)
+    )?;
     match ev.kind {
         Kind::Span { dur_ns } => {
             write!(out, "\"ph\":\"X\",\"dur\":{},\"name\":", Micros(dur_ns))?;

@@ -59,6 +59,13 @@ pub struct RunArgs {
     /// fault's detection and restart go into `report.json` `faults`.
     #[arg(long, value_parser = faults::parse_arg)]
     pub faults: Option<faults::FaultSchedule>,
+    /// Write a Chrome-trace / Perfetto JSON of the whole run to FILE: every service's spans
+    /// (decode, publish, inference, segmentation, tracking and its stages, local BA, learning
+    /// step, refiner swap) on one monotonic clock, and one flow per frame linking them across
+    /// processes. Open it in ui.perfetto.dev or chrome://tracing. Off by default (then a span
+    /// costs one branch); the pieces are kept in `<out>/trace/`.
+    #[arg(long, value_name = "FILE.json")]
+    pub trace: Option<PathBuf>,
 }
 
 impl RunArgs {
@@ -175,8 +182,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         }
         .to_args(),
     );
+    if args.trace.is_some() {
+        child_args.push("--trace".to_string());
+    }
 
     let started = Instant::now();
+    let started_ns = sol_ipc::clock::monotonic_ns();
     let (end, learning_summary, fault_report) = {
         let node = IpcNode::new(&run_id, "supervisor")?;
         let mut ports = Ports::new(&node)?;
@@ -223,6 +234,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         tracing::warn!(error = %e, "cleanup failed");
         (0, 0)
     });
+    if let Some(file) = &args.trace {
+        write_trace(&out_dir, file, started_ns);
+    }
     let stats = report::read_stats(&out_dir);
     let slam_ran = procs.iter().any(|p| p.kind == ServiceKind::Slam);
     let outcome = outcome::assess(&stats, slam_ran);
@@ -290,7 +304,19 @@ const PREVIOUS_RUN_FILES: [&str; 5] = [
     "report.json",
 ];
 /// Folders of the same kind (see [`PREVIOUS_RUN_FILES`]).
-const PREVIOUS_RUN_DIRS: [&str; 3] = ["stats", "state", "depth"];
+const PREVIOUS_RUN_DIRS: [&str; 4] = ["stats", "state", "depth", "trace"];
+
+/// `--trace FILE`: merges the services' trace files (`<out>/trace/`) into `file`; a failure
+/// is a warning (the run's other outputs stand).
+fn write_trace(out_dir: &Path, file: &Path, started_ns: u64) {
+    let dir = sol_ipc::service::trace_dir(out_dir);
+    let window = (started_ns, sol_ipc::clock::monotonic_ns());
+    match sol_trace::merge::write_merged(&dir, file, Some(window)) {
+        Ok(s) => tracing::info!(trace = %file.display(), files = s.files, spans = s.spans,
+            flows = s.flows, bad_lines = s.bad_lines, "trace written"),
+        Err(e) => tracing::warn!(error = %e, "trace not written"),
+    }
+}
 
 /// Creates the output folder, clears what an earlier run left in it ([`PREVIOUS_RUN_FILES`],
 /// [`PREVIOUS_RUN_DIRS`]; other files are kept) and writes the effective configuration to

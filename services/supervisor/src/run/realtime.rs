@@ -1,6 +1,7 @@
 //! The `realtime` section of `report.json`: whether the machine kept up — CPU time per
 //! service, per-frame deadline misses, frames skipped per topic and consumer, learning steps per
-//! second and glass-to-pose latency (camera publish → pose publish).
+//! second, glass-to-pose latency (camera publish → pose publish) and the end-to-end latency
+//! paths ([`latency_paths`]).
 
 use serde_json::{json, Map, Value};
 use sol_ipc::stats::LatencyHistogram;
@@ -10,6 +11,53 @@ use std::collections::BTreeMap;
 pub use sol_messages::slam_histograms::GLASS_TO_POSE;
 /// Name of the SLAM's per-frame tracking-time histogram.
 pub use sol_messages::slam_histograms::TRACKING_TIME;
+
+/// Upper edges of the latency histograms of `latency_paths`, ms: log-spaced 1-2-5 from
+/// 0.1 ms to 10 s (`counts` has one more entry, for values above 10 s).
+pub const PATH_BUCKETS_MS: [f64; 16] = [
+    0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0, 5000.0,
+    10000.0,
+];
+
+/// The end-to-end latency paths: `(key in report.json, service, histogram name)`.
+const PATHS: [(&str, &str, &str); 3] = [
+    (
+        "publish_to_depth",
+        "depth",
+        sol_messages::depth_histograms::FRAME_TO_DEPTH,
+    ),
+    ("publish_to_pose", "slam", GLASS_TO_POSE),
+    (
+        "keyframe_to_refined_inference",
+        "depth",
+        sol_messages::depth_histograms::KEYFRAME_TO_REFINED,
+    ),
+];
+
+/// One latency path: [`ms_summary`] plus a histogram on [`PATH_BUCKETS_MS`].
+pub fn path_summary(h: &LatencyHistogram) -> Value {
+    let edges: Vec<u64> = PATH_BUCKETS_MS.iter().map(|ms| (ms * 1e6) as u64).collect();
+    let mut v = ms_summary(h);
+    v["histogram"] = json!({
+        "le_ms": PATH_BUCKETS_MS,
+        "counts": h.counts_by_edges(&edges),
+    });
+    v
+}
+
+/// The `latency_paths` object: per frame, camera publish → depth published
+/// (`publish_to_depth`), camera publish → pose published (`publish_to_pose`, the glass-to-pose
+/// histogram), and keyframe event → first inference with refiners learned from it
+/// (`keyframe_to_refined_inference`); an empty path has count 0.
+pub fn latency_paths(hists: &BTreeMap<String, BTreeMap<String, LatencyHistogram>>) -> Value {
+    let empty = LatencyHistogram::new();
+    let mut out = Map::new();
+    for (key, svc, name) in PATHS {
+        let h = hists.get(svc).and_then(|m| m.get(name)).unwrap_or(&empty);
+        out.insert(key.to_string(), path_summary(h));
+    }
+    Value::Object(out)
+}
 
 /// What the section is computed from (all instances of every service merged).
 pub struct RealtimeInputs<'a> {
@@ -130,6 +178,7 @@ pub fn section(i: &RealtimeInputs<'_>) -> Value {
             "miss_pct": pct(misses),
         },
         "glass_to_pose_ms": ms_summary(glass),
+        "latency_paths": latency_paths(i.hists),
         "learning": {
             "steps": i.learning_steps,
             "steps_per_s": per_s(i.learning_steps as f64),
@@ -207,6 +256,26 @@ mod tests {
         let p99 = v["glass_to_pose_ms"]["p99"].as_f64().unwrap();
         assert!((9.5..10.5).contains(&p99), "{p99}");
         assert_eq!(v["glass_to_pose_ms"]["max"], 200.0);
+        // The same histogram is the publish → pose path, bucketed: 99 values ≤ 10 ms, one
+        // ≤ 200 ms; the depth paths are empty.
+        let p = &v["latency_paths"]["publish_to_pose"];
+        assert_eq!(p["count"], 100);
+        let counts: Vec<u64> = p["histogram"]["counts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_u64().unwrap())
+            .collect();
+        assert_eq!(counts.len(), PATH_BUCKETS_MS.len() + 1);
+        let at = |ms: f64| PATH_BUCKETS_MS.iter().position(|&e| e == ms).unwrap();
+        assert_eq!(counts[at(10.0)], 99);
+        assert_eq!(counts[at(200.0)], 1);
+        assert_eq!(counts.iter().sum::<u64>(), 100);
+        assert_eq!(v["latency_paths"]["publish_to_depth"]["count"], 0);
+        assert_eq!(
+            v["latency_paths"]["keyframe_to_refined_inference"]["count"],
+            0
+        );
         let f = &v["skipped"]["camera/frames"];
         assert_eq!(f["published"], 100);
         assert_eq!(f["consumers"]["slam"]["skipped"], 20);

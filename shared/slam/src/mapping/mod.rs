@@ -148,18 +148,24 @@ fn process_keyframe(
     state: &mut MapperState,
     kf: KeyFrameId,
 ) {
+    let frame_seq;
     {
         let Ok(mut m) = map.lock() else {
             return;
         };
-        if m.keyframe(kf).is_none() {
+        let Some(k) = m.keyframe(kf) else {
             return;
-        }
+        };
+        frame_seq = k.frame_seq;
+        let _span = sol_trace::span("new points", frame_seq);
         culling::cull_recent_points(&mut m, state, kf);
         triangulate::create_new_points(&mut m, cam, params, state, kf);
         m.update_connections(kf);
     }
+    let span = sol_trace::span("local BA", frame_seq);
+    span.flow(frame_seq);
     ba::local_ba(map, cam, params, kf);
+    drop(span);
     if let Ok(mut m) = map.lock() {
         culling::cull_keyframes(&mut m, params, kf);
     }
