@@ -141,6 +141,44 @@ mod tests {
         assert_eq!(dropped(), 0);
     }
 
+    /// CPU time of the calling thread, ns.
+    fn thread_cpu_ns() -> u64 {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: valid timespec; CLOCK_THREAD_CPUTIME_ID is supported on Linux.
+        unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    }
+
+    /// The cost of one span with a flow point, off and on (flushes included), in thread CPU
+    /// time: `cargo test --release -p sol-trace -- --ignored span_cost --nocapture`.
+    #[test]
+    #[ignore = "benchmark"]
+    fn span_cost() {
+        const N: u64 = 200_000;
+        let per_span = |n: u64| {
+            let t0 = thread_cpu_ns();
+            for i in 0..n {
+                let s = span("tracking", i);
+                s.flow(i);
+                drop(s);
+                if i % 4096 == 4095 {
+                    flush().unwrap();
+                }
+            }
+            flush().unwrap();
+            (thread_cpu_ns() - t0) as f64 / n as f64
+        };
+        let off = per_span(N);
+        let dir = tempfile::tempdir().unwrap();
+        start(dir.path(), "bench").unwrap();
+        let on = per_span(N);
+        println!("span + flow point: off {off:.1} ns, on {on:.1} ns (thread CPU, flushes included)");
+        assert_eq!(dropped(), 0);
+    }
+
     #[test]
     fn check_refuses_broken_traces() {
         let span = |tid: u64, ts: f64, dur: f64| json!({"ph":"X","pid":1,"tid":tid,"ts":ts,"dur":dur,"name":"a"});
