@@ -175,7 +175,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         start(dir.path(), "bench").unwrap();
         let on = per_span(N);
-        println!("span + flow point: off {off:.1} ns, on {on:.1} ns (thread CPU, flushes included)");
+        println!(
+            "span + flow point: off {off:.1} ns, on {on:.1} ns (thread CPU, flushes included)"
+        );
         assert_eq!(dropped(), 0);
     }
 

@@ -28,9 +28,16 @@ fn main() -> Result<()> {
     let trace: serde_json::Value = serde_json::from_str(&text).context("not JSON")?;
     let c = sol_trace::check::check(&trace)?;
     let events = trace["traceEvents"].as_array().map_or(0, Vec::len);
-    println!("{}: valid, {events} events, {} flows", args.file.display(), c.flow_ids.len());
+    println!(
+        "{}: valid, {events} events, {} flows",
+        args.file.display(),
+        c.flow_ids.len()
+    );
     for (svc, n) in &c.spans_per_process {
-        let names: Vec<&str> = c.names_per_process[svc].iter().map(String::as_str).collect();
+        let names: Vec<&str> = c.names_per_process[svc]
+            .iter()
+            .map(String::as_str)
+            .collect();
         println!("  {svc}: {n} spans ({})", names.join(", "));
     }
     if let Some(n) = args.frames {
@@ -40,7 +47,10 @@ fn main() -> Result<()> {
             .collect();
         println!("  frames without a flow: {} of {n}", missing.len());
         if !missing.is_empty() {
-            bail!("frames without a flow: {:?}", &missing[..missing.len().min(20)]);
+            bail!(
+                "frames without a flow: {:?}",
+                &missing[..missing.len().min(20)]
+            );
         }
     }
     Ok(())
