@@ -26,6 +26,15 @@ struct SpanRef {
     end: f64,
 }
 
+/// `(pid, tid)`.
+type Thread = (u64, u64);
+
+struct FlowPoint {
+    ph: String,
+    ts: f64,
+    thread: Thread,
+}
+
 fn invalid(msg: String) -> TraceError {
     TraceError::Invalid(msg)
 }
@@ -55,9 +64,9 @@ pub fn check(trace: &Value) -> Result<TraceCheck, TraceError> {
         ))
     });
     let mut names: BTreeMap<u64, String> = BTreeMap::new();
-    let mut spans: BTreeMap<(u64, u64), Vec<SpanRef>> = BTreeMap::new();
-    let mut last_ts: BTreeMap<(u64, u64), f64> = BTreeMap::new();
-    let mut flows: BTreeMap<u64, Vec<(String, f64, (u64, u64))>> = BTreeMap::new();
+    let mut spans: BTreeMap<Thread, Vec<SpanRef>> = BTreeMap::new();
+    let mut last_ts: BTreeMap<Thread, f64> = BTreeMap::new();
+    let mut flows: BTreeMap<u64, Vec<FlowPoint>> = BTreeMap::new();
     let mut out = TraceCheck::default();
     let mut span_pids: Vec<(u64, String)> = Vec::new();
     for (i, e) in events.iter().enumerate() {
@@ -130,7 +139,11 @@ pub fn check(trace: &Value) -> Result<TraceCheck, TraceError> {
                     .get("id")
                     .and_then(Value::as_u64)
                     .ok_or_else(|| invalid(format!("flow event {i} has no id")))?;
-                flows.entry(id).or_default().push((ph.to_string(), ts, key));
+                flows.entry(id).or_default().push(FlowPoint {
+                    ph: ph.to_string(),
+                    ts,
+                    thread: key,
+                });
             }
             other => return Err(invalid(format!("event {i}: unexpected ph {other:?}"))),
         }
@@ -139,27 +152,7 @@ pub fn check(trace: &Value) -> Result<TraceCheck, TraceError> {
         check_nesting(list).map_err(|m| invalid(format!("pid {pid} tid {tid}: {m}")))?;
     }
     for (id, points) in &flows {
-        let starts = points.iter().filter(|p| p.0 == "s").count();
-        let ends = points.iter().filter(|p| p.0 == "f").count();
-        if starts != 1 || ends != 1 {
-            return Err(invalid(format!(
-                "flow {id}: {starts} starts and {ends} ends"
-            )));
-        }
-        let s_ts = points.iter().find(|p| p.0 == "s").map_or(0.0, |p| p.1);
-        let f_ts = points.iter().find(|p| p.0 == "f").map_or(0.0, |p| p.1);
-        for (ph, ts, key) in points {
-            if *ts + TOL_US < s_ts || *ts > f_ts + TOL_US {
-                return Err(invalid(format!("flow {id}: {ph} at {ts} outside s..f")));
-            }
-            let inside = spans.get(key).is_some_and(|l| encloses(l, *ts));
-            if !inside {
-                return Err(invalid(format!(
-                    "flow {id}: {ph} at {ts} in no span of pid {} tid {}",
-                    key.0, key.1
-                )));
-            }
-        }
+        check_flow(points, &spans).map_err(|m| invalid(format!("flow {id}: {m}")))?;
         out.flow_ids.insert(*id);
     }
     for (pid, name) in span_pids {
@@ -174,6 +167,30 @@ pub fn check(trace: &Value) -> Result<TraceCheck, TraceError> {
             .insert(name);
     }
     Ok(out)
+}
+
+/// One flow: one "s" and one "f", every point between them and inside a span of its thread.
+fn check_flow(points: &[FlowPoint], spans: &BTreeMap<Thread, Vec<SpanRef>>) -> Result<(), String> {
+    let starts = points.iter().filter(|p| p.ph == "s").count();
+    let ends = points.iter().filter(|p| p.ph == "f").count();
+    if starts != 1 || ends != 1 {
+        return Err(format!("{starts} starts and {ends} ends"));
+    }
+    let s_ts = points.iter().find(|p| p.ph == "s").map_or(0.0, |p| p.ts);
+    let f_ts = points.iter().find(|p| p.ph == "f").map_or(0.0, |p| p.ts);
+    for p in points {
+        if p.ts + TOL_US < s_ts || p.ts > f_ts + TOL_US {
+            return Err(format!("{} at {} outside s..f", p.ph, p.ts));
+        }
+        if !spans.get(&p.thread).is_some_and(|l| encloses(l, p.ts)) {
+            let (pid, tid) = p.thread;
+            return Err(format!(
+                "{} at {} in no span of pid {pid} tid {tid}",
+                p.ph, p.ts
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Spans of one thread, in start order: each either ends before the next starts or contains
