@@ -63,46 +63,64 @@ pub fn check(trace: &Value) -> Result<TraceCheck, TraceError> {
             o.get("run_end_us")?.as_f64()?,
         ))
     });
-    let mut names: BTreeMap<u64, String> = BTreeMap::new();
-    let mut spans: BTreeMap<Thread, Vec<SpanRef>> = BTreeMap::new();
-    let mut last_ts: BTreeMap<Thread, f64> = BTreeMap::new();
-    let mut flows: BTreeMap<u64, Vec<FlowPoint>> = BTreeMap::new();
-    let mut out = TraceCheck::default();
-    let mut span_pids: Vec<(u64, String)> = Vec::new();
+    let mut c = Collector {
+        window,
+        ..Collector::default()
+    };
     for (i, e) in events.iter().enumerate() {
-        let ph = e
-            .get("ph")
-            .and_then(Value::as_str)
-            .ok_or_else(|| invalid(format!("event {i} has no ph")))?;
-        let pid = e
-            .get("pid")
-            .and_then(Value::as_u64)
-            .ok_or_else(|| invalid(format!("event {i} has no integer pid")))?;
-        let tid = e
-            .get("tid")
-            .and_then(Value::as_u64)
-            .ok_or_else(|| invalid(format!("event {i} has no integer tid")))?;
+        c.add(i, e)?;
+    }
+    c.finish()
+}
+
+/// What [`check`] gathers while it reads the events in file order.
+#[derive(Default)]
+struct Collector {
+    window: Option<(f64, f64)>,
+    names: BTreeMap<u64, String>,
+    spans: BTreeMap<Thread, Vec<SpanRef>>,
+    last_ts: BTreeMap<Thread, f64>,
+    flows: BTreeMap<u64, Vec<FlowPoint>>,
+    span_pids: Vec<(u64, String)>,
+    out: TraceCheck,
+}
+
+fn field<'a>(e: &'a Value, i: usize, key: &str, what: &str) -> Result<&'a Value, TraceError> {
+    e.get(key)
+        .ok_or_else(|| invalid(format!("event {i} has no {what}")))
+}
+
+impl Collector {
+    /// One event: metadata (process names), or a stamped span / flow point.
+    fn add(&mut self, i: usize, e: &Value) -> Result<(), TraceError> {
+        let not = |what: &str| invalid(format!("event {i} has no {what}"));
+        let ph = field(e, i, "ph", "ph")?.as_str().ok_or_else(|| not("ph"))?;
+        let pid = field(e, i, "pid", "pid")?
+            .as_u64()
+            .ok_or_else(|| not("integer pid"))?;
+        let tid = field(e, i, "tid", "tid")?
+            .as_u64()
+            .ok_or_else(|| not("integer tid"))?;
         if ph == "M" {
             if e.get("name").and_then(Value::as_str) == Some("process_name") {
                 if let Some(n) = e.pointer("/args/name").and_then(Value::as_str) {
-                    names.insert(pid, n.to_string());
+                    self.names.insert(pid, n.to_string());
                 }
             }
-            continue;
+            return Ok(());
         }
-        let ts = e
-            .get("ts")
-            .and_then(Value::as_f64)
-            .ok_or_else(|| invalid(format!("event {i} has no numeric ts")))?;
+        let ts = field(e, i, "ts", "ts")?
+            .as_f64()
+            .ok_or_else(|| not("numeric ts"))?;
         let key = (pid, tid);
-        let last = last_ts.entry(key).or_insert(f64::MIN);
+        let last = self.last_ts.entry(key).or_insert(f64::MIN);
         if ts + TOL_US < *last {
             return Err(invalid(format!(
                 "event {i}: ts {ts} before {last} on pid {pid} tid {tid}"
             )));
         }
         *last = ts;
-        if let Some((start, end)) = window {
+        if let Some((start, end)) = self.window {
             if ts < start - TOL_US || ts > end + TOL_US {
                 return Err(invalid(format!(
                     "event {i}: ts {ts} outside the run [{start}, {end}]"
@@ -110,63 +128,76 @@ pub fn check(trace: &Value) -> Result<TraceCheck, TraceError> {
             }
         }
         match ph {
-            "X" => {
-                let name = e
-                    .get("name")
-                    .and_then(Value::as_str)
-                    .ok_or_else(|| invalid(format!("span {i} has no name")))?;
-                let dur = e
-                    .get("dur")
-                    .and_then(Value::as_f64)
-                    .filter(|d| *d >= 0.0)
-                    .ok_or_else(|| invalid(format!("span {i} has no dur >= 0")))?;
-                if let Some((_, end)) = window {
-                    if ts + dur > end + TOL_US {
-                        return Err(invalid(format!("span {i} ends after the run")));
-                    }
-                }
-                if let Some(f) = e.pointer("/args/frame").and_then(Value::as_u64) {
-                    out.frames.insert(f);
-                }
-                span_pids.push((pid, name.to_string()));
-                spans.entry(key).or_default().push(SpanRef {
-                    start: ts,
-                    end: ts + dur,
-                });
-            }
+            "X" => self.add_span(i, e, key, ts),
             "s" | "t" | "f" => {
-                let id = e
-                    .get("id")
-                    .and_then(Value::as_u64)
-                    .ok_or_else(|| invalid(format!("flow event {i} has no id")))?;
-                flows.entry(id).or_default().push(FlowPoint {
+                let id = field(e, i, "id", "flow id")?
+                    .as_u64()
+                    .ok_or_else(|| not("integer flow id"))?;
+                self.flows.entry(id).or_default().push(FlowPoint {
                     ph: ph.to_string(),
                     ts,
                     thread: key,
                 });
+                Ok(())
             }
-            other => return Err(invalid(format!("event {i}: unexpected ph {other:?}"))),
+            other => Err(invalid(format!("event {i}: unexpected ph {other:?}"))),
         }
     }
-    for ((pid, tid), list) in &spans {
-        check_nesting(list).map_err(|m| invalid(format!("pid {pid} tid {tid}: {m}")))?;
+
+    fn add_span(&mut self, i: usize, e: &Value, key: Thread, ts: f64) -> Result<(), TraceError> {
+        let name = e
+            .get("name")
+            .and_then(Value::as_str)
+            .ok_or_else(|| invalid(format!("span {i} has no name")))?;
+        let dur = e
+            .get("dur")
+            .and_then(Value::as_f64)
+            .filter(|d| *d >= 0.0)
+            .ok_or_else(|| invalid(format!("span {i} has no dur >= 0")))?;
+        if let Some((_, end)) = self.window {
+            if ts + dur > end + TOL_US {
+                return Err(invalid(format!("span {i} ends after the run")));
+            }
+        }
+        if let Some(f) = e.pointer("/args/frame").and_then(Value::as_u64) {
+            self.out.frames.insert(f);
+        }
+        self.span_pids.push((key.0, name.to_string()));
+        self.spans.entry(key).or_default().push(SpanRef {
+            start: ts,
+            end: ts + dur,
+        });
+        Ok(())
     }
-    for (id, points) in &flows {
-        check_flow(points, &spans).map_err(|m| invalid(format!("flow {id}: {m}")))?;
-        out.flow_ids.insert(*id);
+
+    /// The checks over whole threads and flows, and the per-process counts.
+    fn finish(mut self) -> Result<TraceCheck, TraceError> {
+        for ((pid, tid), list) in &self.spans {
+            check_nesting(list).map_err(|m| invalid(format!("pid {pid} tid {tid}: {m}")))?;
+        }
+        for (id, points) in &self.flows {
+            check_flow(points, &self.spans).map_err(|m| invalid(format!("flow {id}: {m}")))?;
+            self.out.flow_ids.insert(*id);
+        }
+        for (pid, name) in self.span_pids {
+            let process = self
+                .names
+                .get(&pid)
+                .cloned()
+                .unwrap_or_else(|| format!("pid-{pid}"));
+            *self
+                .out
+                .spans_per_process
+                .entry(process.clone())
+                .or_insert(0) += 1;
+            self.out
+                .names_per_process
+                .entry(process)
+                .or_default()
+                .insert(name);
+        }
+        Ok(self.out)
     }
-    for (pid, name) in span_pids {
-        let process = names
-            .get(&pid)
-            .cloned()
-            .unwrap_or_else(|| format!("pid-{pid}"));
-        *out.spans_per_process.entry(process.clone()).or_insert(0) += 1;
-        out.names_per_process
-            .entry(process)
-            .or_default()
-            .insert(name);
-    }
-    Ok(out)
 }
 
 /// One flow: one "s" and one "f", every point between them and inside a span of its thread.
