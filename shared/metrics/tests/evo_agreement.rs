@@ -92,7 +92,7 @@ fn sol_metrics_matches_evo_fixtures() {
         let gt = Trajectory::load(Path::new(&c.gt), c.format).unwrap();
         let est = Trajectory::load(Path::new(&c.est), c.format).unwrap();
         let assoc = match c.format {
-            TrajectoryFormat::Tum => Association::Time { max_diff: 0.01 },
+            TrajectoryFormat::Tum | TrajectoryFormat::Euroc => Association::Time { max_diff: 0.01 },
             TrajectoryFormat::Kitti => Association::Index,
         };
         let matches = match assoc {
