@@ -16,6 +16,11 @@
 //! - Bad input: a missing folder or index file exits with code 2 and a message naming the path
 //!   (the supervisor should not restart it); a corrupt image is skipped with a warning and
 //!   counted (`frames_skipped`).
+//! - Calibration: the source's camera (its calibration file, else `[camera.intrinsics]`) goes
+//!   out as a `CameraInfo` on `camera/info` before the first frame; the topic keeps the last
+//!   sample and every wait of the camera hands it to consumers that subscribed since (a
+//!   restarted SLAM or depth service), so no other service opens the dataset. A source without
+//!   a calibration is bad input when the SLAM or the learning runs.
 //! - End of stream: `Control { EndOfStream, arg = last seq }` to the supervisor, then the camera
 //!   stays up (heartbeating) until `Shutdown`, at most [`LINGER`].
 
@@ -28,6 +33,7 @@ use anyhow::Context;
 use clap::Parser;
 use sol_config::run::RunMode;
 use sol_datasets::{open_dataset, DatasetError, Frame, FrameSource};
+use sol_ipc::camera_info::CameraInfoPublisher;
 use sol_ipc::lockstep::{GateResult, LockstepGate};
 use sol_ipc::service::{init_tracing, ServiceArgs, ServiceContext};
 use sol_ipc::{clock, topics, Publisher, TopicOptions};
@@ -61,7 +67,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("camera: {e:#}");
-            if e.downcast_ref::<DatasetError>().is_some() {
+            if e.downcast_ref::<DatasetError>().is_some()
+                || e.downcast_ref::<sol_geometry::CameraError>().is_some()
+            {
                 ExitCode::from(EXIT_BAD_INPUT)
             } else {
                 ExitCode::FAILURE
@@ -74,11 +82,21 @@ fn main() -> ExitCode {
 struct Ports {
     frames: Publisher<FrameHeader, u8>,
     depth: Option<Publisher<DepthHeader, f32>>,
+    info: CameraInfoPublisher,
     camera_id: u32,
 }
 
 impl Ports {
+    /// Hands the calibration to consumers that subscribed since the last call (iceoryx2
+    /// delivers a topic's history only when its publisher updates its connections).
+    fn refresh_info(&self) {
+        if let Err(e) = self.info.refresh() {
+            tracing::debug!(error = %e, "camera info refresh failed");
+        }
+    }
+
     fn publish(&self, f: &Frame, capture_ns: u64) -> anyhow::Result<()> {
+        self.refresh_info();
         let mut loan = self.frames.loan(f.pixels.len())?;
         *loan.header_mut() = FrameHeader {
             seq: f.seq,
@@ -116,11 +134,12 @@ impl Ports {
 }
 
 /// Sleeps until `deadline` in heartbeat-sized steps; false if the service must stop.
-fn sleep_until(ctx: &mut ServiceContext, deadline: Instant) -> bool {
+fn sleep_until(ctx: &mut ServiceContext, ports: &Ports, deadline: Instant) -> bool {
     loop {
         if !ctx.running() {
             return false;
         }
+        ports.refresh_info();
         let now = Instant::now();
         if now >= deadline {
             return true;
@@ -130,16 +149,15 @@ fn sleep_until(ctx: &mut ServiceContext, deadline: Instant) -> bool {
 }
 
 /// Waits (heartbeating) until `n` subscribers are attached to `frames`, up to [`SUBSCRIBE_WAIT`].
-fn wait_for_consumers(
-    ctx: &mut ServiceContext,
-    frames: &Publisher<FrameHeader, u8>,
-    n: usize,
-) -> bool {
+fn wait_for_consumers(ctx: &mut ServiceContext, ports: &Ports, n: usize) -> bool {
+    let frames = &ports.frames;
     let start = Instant::now();
     while frames.subscriber_count() < n {
         if !ctx.running() {
             return false;
         }
+        // The consumers take their camera from the calibration before they subscribe.
+        ports.refresh_info();
         if start.elapsed() > SUBSCRIBE_WAIT {
             tracing::warn!(
                 expected = n,
@@ -170,6 +188,8 @@ fn await_acks(
         if !ctx.running() {
             return Ok(false);
         }
+        // A consumer restarted while the camera waits for it needs the calibration first.
+        ports.refresh_info();
         match gate.wait(frame.seq, ctx.poll_interval())? {
             GateResult::Complete => return Ok(true),
             GateResult::Shutdown => return Ok(false),
@@ -189,14 +209,36 @@ fn await_acks(
     }
 }
 
+/// Whether a service of the run takes its camera from the calibration: the SLAM, and the
+/// depth service when it learns.
+fn needs_calibration(cfg: &sol_config::SolConfig) -> bool {
+    let runs = |s: &str| cfg.run.services.iter().any(|x| x == s);
+    runs("slam") || (runs("depth") && cfg.run.adapt)
+}
+
 fn run(args: Args) -> anyhow::Result<()> {
     let mut ctx = ServiceContext::start(ServiceKind::Camera, args.service.clone())?;
     let cfg = ctx.config.clone();
     let dataset = cfg.run.dataset_path();
-    let mut src = open_dataset(&dataset, &source::open_options(&cfg.camera))?;
+    let mut src = open_dataset(&dataset, &source::open_options(&cfg.camera)?)?;
     let info = src.info().clone();
     ctx.stats.info.extend(source::describe(&info));
     tracing::info!(dataset = %dataset.display(), frames = info.frames, calibration = ?info.calibration, "dataset opened");
+    let mut info_pub = CameraInfoPublisher::new(&ctx.node)?;
+    match source::camera_info(&info) {
+        Some(msg) => {
+            info_pub.publish(msg)?;
+        }
+        None if needs_calibration(&cfg) => {
+            return Err(DatasetError::Missing {
+                what: "calibration (a camera.toml in the dataset, or [camera.intrinsics] in the \
+                       config) that the SLAM and the learning need",
+                path: dataset,
+            }
+            .into())
+        }
+        None => tracing::warn!("the source has no calibration: no camera info published"),
+    }
 
     let run_id = ctx.node.run_id().to_string();
     let persisted: Option<CameraState> = ctx.load_state()?;
@@ -249,6 +291,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let ports = Ports {
         frames,
         depth,
+        info: info_pub,
         camera_id: cfg.camera.camera_id,
     };
     let expected: Vec<ServiceKind> = if cfg.camera.lockstep_consumers.is_empty() {
@@ -276,7 +319,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let mut last_published = persisted
         .filter(|s| s.run_id == run_id)
         .map(|s| s.last_published_seq);
-    let mut stopped = !wait_for_consumers(&mut ctx, &ports.frames, expected.len());
+    let mut stopped = !wait_for_consumers(&mut ctx, &ports, expected.len());
     let mut next = select::next_frame(&cfg.run, start, info.frames);
     while !stopped && !select::limit_reached(&cfg.run, published) {
         ctx.stats.add("frames_dropped", next.dropped);
@@ -301,7 +344,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             }
             Err(e) => return Err(e).context("reading the dataset"),
         }
-        if !lockstep && !sleep_until(&mut ctx, clock_rt.due(frame.timestamp)) {
+        if !lockstep && !sleep_until(&mut ctx, &ports, clock_rt.due(frame.timestamp)) {
             stopped = true;
             break;
         }
@@ -345,7 +388,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         tracing::info!(last_seq = last, "end of stream");
         ctx.stats.info.insert("end_of_stream".into(), "true".into());
         ctx.write_stats()?;
-        let _ = sleep_until(&mut ctx, Instant::now() + LINGER);
+        let _ = sleep_until(&mut ctx, &ports, Instant::now() + LINGER);
     }
     ctx.finish()?;
     Ok(())

@@ -1,37 +1,48 @@
-//! Opening the configured dataset and describing it for the run report.
+//! Opening the configured dataset, describing it for the run report, and its calibration as
+//! the `CameraInfo` message the other services take their camera from.
 
 use sol_config::camera::{CameraConfig, PixelChoice};
-use sol_datasets::{CalibrationOrigin, OpenOptions, OutputFormat, SourceInfo};
-use sol_geometry::{Distortion, PinholeCamera};
+use sol_datasets::{CalibrationOrigin, DatasetKind, OpenOptions, OutputFormat, SourceInfo};
+use sol_geometry::CameraError;
+use sol_messages::{CameraInfo, SourceKind};
 use std::collections::BTreeMap;
 
-/// The dataset-reader options a `[camera]` section asks for.
-pub fn open_options(cam: &CameraConfig) -> OpenOptions {
-    OpenOptions {
+/// The dataset-reader options a `[camera]` section asks for; invalid `[camera.intrinsics]`
+/// are an error (the config's own checks catch most of them first).
+pub fn open_options(cam: &CameraConfig) -> Result<OpenOptions, CameraError> {
+    Ok(OpenOptions {
         format: match cam.format {
             PixelChoice::Native => OutputFormat::Native,
             PixelChoice::Gray8 => OutputFormat::Gray8,
             PixelChoice::Rgb8 => OutputFormat::Rgb8,
         },
         depth: cam.publish_depth,
-        config_camera: cam.intrinsics.and_then(|k| {
-            PinholeCamera::new(k.fx, k.fy, k.cx, k.cy, k.width, k.height)
-                .ok()
-                .map(|c| {
-                    c.with_distortion(Distortion {
-                        k1: k.k1,
-                        k2: k.k2,
-                        p1: k.p1,
-                        p2: k.p2,
-                        k3: k.k3,
-                    })
-                })
-        }),
+        config_camera: cam.intrinsics.map(|k| k.camera()).transpose()?,
         depth_factor: cam.depth_factor,
         rate_hz: cam.rate_hz,
         kitti_color: cam.kitti_color,
         max_time_diff: cam.max_time_diff,
-    }
+    })
+}
+
+/// The calibration message of an opened dataset; `None` when it has no calibration.
+pub fn camera_info(info: &SourceInfo) -> Option<CameraInfo> {
+    let cam = info.camera.as_ref()?;
+    let mut msg = CameraInfo {
+        depth_factor: info.depth_factor,
+        rate_hz: info.rate_hz,
+        frames: info.frames,
+        source_kind: match info.kind {
+            DatasetKind::Tum => SourceKind::Tum,
+            DatasetKind::KittiOdometry => SourceKind::KittiOdometry,
+            DatasetKind::KittiRaw => SourceKind::KittiRaw,
+            DatasetKind::ImageFolder => SourceKind::ImageFolder,
+            DatasetKind::Euroc => SourceKind::Euroc,
+        },
+        ..CameraInfo::from_camera(cam)
+    };
+    msg.set_source(&info.root.display().to_string());
+    Some(msg)
 }
 
 /// Facts about the source for `ServiceStats::info` (and so for `report.json`).

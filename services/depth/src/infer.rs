@@ -9,7 +9,7 @@ use crate::resume::CheckpointFiles;
 use crate::schedule::{DemandScheduler, Next};
 use anyhow::{Context, Result};
 use sol_config::run::RunMode;
-use sol_datasets::{open_dataset, FrameSource, OpenOptions};
+use sol_ipc::camera_info::CameraInfoWatch;
 use sol_ipc::lockstep::Acker;
 use sol_ipc::service::ServiceContext;
 use sol_ipc::{topics, DeliveryMode, MsgPublisher, Publisher, Subscriber, TopicOptions};
@@ -79,14 +79,19 @@ pub struct DepthService {
     processed: u64,
     last_seq: Option<u64>,
     demand: Option<Demand>,
+    /// The camera's calibration the learning started with (only when learning).
+    camera_info: Option<CameraInfoWatch>,
 }
 
 const CACHE_FRAMES: usize = 32;
 
 impl DepthService {
-    /// Loads the networks and opens the ports.
-    pub fn new(ctx: &ServiceContext) -> Result<Self> {
-        let cfg = &ctx.config;
+    /// Loads the networks and opens the ports; when learning, waits for the camera's
+    /// calibration (`camera/info`, `ipc.camera_info_timeout_ms`). `Ok(None)` when the service
+    /// was asked to stop while waiting.
+    pub fn new(ctx: &mut ServiceContext) -> Result<Option<Self>> {
+        let cfg = ctx.config.clone();
+        let cfg = &cfg;
         let models = cfg.depth.models_dir(&cfg.run.shared_dir);
         let net = DepthNet::load(&models, &cfg.depth).context("loading the depth network")?;
         let wants_labels =
@@ -96,6 +101,18 @@ impl DepthService {
                 Segmenter::load(&models, &cfg.depth.segmenter, cfg.depth.threads)
                     .context("loading the segmenter")?,
             )
+        } else {
+            None
+        };
+        // Only the learning needs the camera (SDD back-projects with its intrinsics).
+        let camera_info = if cfg.run.adapt {
+            let timeout = Duration::from_millis(cfg.ipc.camera_info_timeout_ms);
+            match CameraInfoWatch::wait(ctx, timeout)
+                .context("waiting for the camera's calibration")?
+            {
+                Some(w) => Some(w),
+                None => return Ok(None),
+            }
         } else {
             None
         };
@@ -109,13 +126,11 @@ impl DepthService {
         if let Some(d) = &save_dir {
             std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
         }
-        let adapt = if cfg.run.adapt {
-            let src = open_dataset(&cfg.run.dataset_path(), &OpenOptions::default())
-                .context("opening the dataset for its calibration")?;
-            let camera = src
-                .info()
-                .camera
-                .context("the dataset has no intrinsics; adaptation needs them")?;
+        let adapt = if let Some(watch) = &camera_info {
+            let info = watch.info();
+            let camera = info
+                .camera()
+                .with_context(|| format!("the camera's calibration is not a camera: {info:?}"))?;
             let files = CheckpointFiles::new(&ctx.out_dir, ctx.node.run_id());
             let resume = files.resume_state()?;
             if let Some(r) = &resume {
@@ -157,7 +172,8 @@ impl DepthService {
         } else {
             None
         };
-        Ok(Self {
+        Ok(Some(Self {
+            camera_info,
             demand,
             frames: node.subscriber(topics::FRAMES, &opts)?,
             keyframes: node.subscriber(topics::KEYFRAMES, &TopicOptions::events(cfg))?,
@@ -182,11 +198,22 @@ impl DepthService {
             small_instances: Vec::new(),
             processed: 0,
             last_seq: None,
-        })
+        }))
     }
 
     /// One iteration: keyframe events, weight swap, then at most one frame.
     pub fn step(&mut self, ctx: &mut ServiceContext) -> Result<()> {
+        if let Some(watch) = &mut self.camera_info {
+            if let Some(changed) = watch.poll_change()? {
+                tracing::warn!(
+                    ?changed,
+                    learning = ?watch.info(),
+                    "the camera's calibration changed mid-run; the learning keeps the one it \
+                     started with (restart the run to use the new one)"
+                );
+                ctx.stats.add("camera_info_changes", 1);
+            }
+        }
         if self.demand.is_some() {
             // A waiting request goes before the keyframes' segmentation.
             self.step_on_demand(ctx, true)?;

@@ -37,7 +37,10 @@ fn main() -> Result<()> {
             "allocator settings refused: freed memory is returned to the kernel"
         );
     }
-    let mut svc = infer::DepthService::new(&ctx)?;
+    let Some(mut svc) = infer::DepthService::new(&mut ctx)? else {
+        ctx.finish()?;
+        return Ok(());
+    };
     while ctx.running() {
         svc.step(&mut ctx)?;
     }

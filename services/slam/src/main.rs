@@ -1,6 +1,9 @@
 //! sol-slam-service: the pseudo RGB-D SLAM as a process — a thin loop around
 //! [`sol_slam::Tracker`].
 //!
+//! - Takes its camera only from the camera service's calibration (`camera/info`, waited for
+//!   `ipc.camera_info_timeout_ms` at start-up, also after a restart); a calibration that
+//!   changes mid-run is reported (log, `camera_info_changes`) but the tracker keeps its own.
 //! - Subscribes to frames, depth maps (the camera's dataset depth when `camera.publish_depth`,
 //!   otherwise the depth service's predictions) and masks (labels of kind `DynamicMask`).
 //! - Publishes a `PoseMsg` per frame (a frame without a pose says so: state ≠ Ok and an
@@ -33,11 +36,11 @@ use anyhow::Context;
 use clap::Parser;
 use pipeline::{DepthUse, Pipeline, Ports};
 use sol_config::run::RunMode;
-use sol_datasets::{open_dataset, DatasetKind, FrameSource, OpenOptions};
+use sol_ipc::camera_info::CameraInfoWatch;
 use sol_ipc::lockstep::Acker;
 use sol_ipc::service::{init_tracing, ServiceArgs, ServiceContext};
 use sol_ipc::{topics, TopicOptions};
-use sol_messages::ServiceKind;
+use sol_messages::{ServiceKind, SourceKind};
 use sol_slam::{Tracker, TrackingState};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -64,15 +67,19 @@ fn main() -> ExitCode {
 fn run(args: Args) -> anyhow::Result<()> {
     let mut ctx = ServiceContext::start(ServiceKind::Slam, args.service.clone())?;
     let cfg = ctx.config.clone();
-    let dataset = cfg.run.dataset_path();
-    let src = open_dataset(&dataset, &OpenOptions::default())
-        .with_context(|| format!("opening {} for its calibration", dataset.display()))?;
-    let cam = src
-        .info()
-        .camera
-        .context("the dataset has no calibration")?;
-    let kitti = src.info().kind == DatasetKind::KittiOdometry;
-    let timing = timing::FrameTiming::new(&mut ctx, src.info().rate_hz, cfg.run.frame_stride);
+    let timeout = Duration::from_millis(cfg.ipc.camera_info_timeout_ms);
+    let Some(mut camera_info) =
+        CameraInfoWatch::wait(&mut ctx, timeout).context("waiting for the camera's calibration")?
+    else {
+        ctx.finish()?;
+        return Ok(());
+    };
+    let info = *camera_info.info();
+    let cam = info
+        .camera()
+        .with_context(|| format!("the camera's calibration is not a camera: {info:?}"))?;
+    let kitti = info.source_kind == SourceKind::KittiOdometry;
+    let timing = timing::FrameTiming::new(&mut ctx, info.rate_hz, cfg.run.frame_stride);
     let lockstep = cfg.run.mode == RunMode::Lockstep;
     let mut tracker = Tracker::new(cam, params::tracker_params(&cfg, lockstep))?;
 
@@ -169,6 +176,15 @@ fn run(args: Args) -> anyhow::Result<()> {
             continue;
         };
         let hdr = *frame.header();
+        if let Some(changed) = camera_info.poll_change()? {
+            tracing::warn!(
+                ?changed,
+                tracking = ?camera_info.info(),
+                "the camera's calibration changed mid-run; tracking keeps the one it started \
+                 with (restart the run to use the new one)"
+            );
+            ctx.stats.add("camera_info_changes", 1);
+        }
         if last_tracked.is_some_and(|last| hdr.seq <= last) {
             drop(frame);
             ctx.stats.add("frames_resent_skipped", 1);

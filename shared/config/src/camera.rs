@@ -53,6 +53,28 @@ pub struct Intrinsics {
     pub k3: f64,
 }
 
+impl Intrinsics {
+    /// The camera these intrinsics describe (validated as every calibration is), with their
+    /// distortion: the one conversion from the config's `[camera.intrinsics]`.
+    pub fn camera(&self) -> Result<sol_geometry::PinholeCamera, sol_geometry::CameraError> {
+        let cam = sol_geometry::PinholeCamera::new(
+            self.fx,
+            self.fy,
+            self.cx,
+            self.cy,
+            self.width,
+            self.height,
+        )?;
+        Ok(cam.with_distortion(sol_geometry::Distortion {
+            k1: self.k1,
+            k2: self.k2,
+            p1: self.p1,
+            p2: self.p2,
+            k3: self.k3,
+        }))
+    }
+}
+
 /// `[camera.intrinsics]` as written, with the distortion keys optional so a partial set can be
 /// told from zeros.
 #[derive(Deserialize)]

@@ -30,6 +30,10 @@ pub struct IpcConfig {
     /// Lockstep: re-send a frame when an acknowledgement is missing for this long, ms
     /// (default 2000; covers a consumer restarted mid-frame).
     pub lockstep_resend_ms: u64,
+    /// How long the depth and SLAM services wait at start-up for the camera's calibration
+    /// (`camera/info`) before they fail naming it, ms (default 30000; the camera publishes it
+    /// right after opening its source, and the services start before the camera).
+    pub camera_info_timeout_ms: u64,
 }
 
 impl Default for IpcConfig {
@@ -39,6 +43,7 @@ impl Default for IpcConfig {
             lossless_buffer: 4,
             max_subscribers: 4,
             lockstep_resend_ms: 2_000,
+            camera_info_timeout_ms: 30_000,
         }
     }
 }
@@ -60,6 +65,14 @@ impl IpcConfig {
                 "ipc.max_subscribers",
                 self.max_subscribers,
                 "must be in 1..=64",
+            ));
+        }
+        if self.camera_info_timeout_ms == 0 {
+            return Err(crate::invalid(
+                origin,
+                "ipc.camera_info_timeout_ms",
+                0,
+                "must be >= 1",
             ));
         }
         Ok(())

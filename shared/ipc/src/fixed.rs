@@ -8,6 +8,7 @@ use crate::ports::{self, Waiter};
 use crate::stats::LatencyHistogram;
 use crate::subscriber::{Observation, OriginTracker};
 use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use sol_messages::Header;
@@ -99,6 +100,16 @@ impl<M: Header> MsgPublisher<M> {
             tracing::debug!(topic = self.topic, error = ?e, "notify failed");
         }
         Ok(n)
+    }
+
+    /// Connects to subscribers that appeared since the last send and delivers the topic's
+    /// history to them (iceoryx2 delivers it only when the publisher updates its connections:
+    /// sends do, so call this while idle or a late subscriber waits for the next send).
+    pub fn update_connections(&self) -> Result<(), IpcError> {
+        self.port.update_connections().map_err(|e| IpcError::Send {
+            topic: self.topic.clone(),
+            message: format!("update_connections: {e:?}"),
+        })
     }
 
     /// Messages sent so far.

@@ -15,6 +15,8 @@
 //!   ([`Publisher::update_connections`], [`Publisher::wait_for_subscribers`]); a lossless
 //!   publisher blocked on a subscriber killed with a full buffer removes dead nodes while
 //!   waiting and goes on; restarted publishers are recognised by origin.
+//! - [`camera_info`]: the camera's calibration as a message, which late subscribers (restarted
+//!   services) get from the topic's history.
 //! - [`service`]: the runtime every service binary uses (args, heartbeats, control, stats file,
 //!   persisted state); [`lockstep`]: acknowledgements for lockstep pacing.
 //!
@@ -39,6 +41,7 @@
 #![warn(missing_docs)]
 
 pub mod alloc;
+pub mod camera_info;
 pub mod cleanup;
 pub mod clock;
 mod error;

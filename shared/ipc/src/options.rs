@@ -134,6 +134,20 @@ impl TopicOptions {
         }
     }
 
+    /// Options of the calibration topic (`topics::CAMERA_INFO`): newest sample only, history 1
+    /// (a late subscriber gets the last calibration once the camera updates its connections),
+    /// never blocking the camera; up to 16 subscribers, 2 publishers (a restarted camera opens
+    /// while the dead one is not yet cleaned up).
+    pub fn camera_info() -> Self {
+        Self {
+            mode: DeliveryMode::Latest,
+            max_subscribers: 16,
+            max_publishers: 2,
+            max_slice_len: 1,
+            max_block: None,
+        }
+    }
+
     /// Sets the initial maximum slice length.
     pub fn with_max_slice_len(mut self, len: usize) -> Self {
         self.max_slice_len = len.max(1);

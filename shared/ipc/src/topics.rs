@@ -3,10 +3,15 @@
 //! Every side of a topic must open it with the same options: data topics ([`FRAMES`],
 //! [`SENSOR_DEPTH`], [`DEPTH`], [`LABELS`], [`POSE`], [`KEYFRAMES`]) with
 //! `TopicOptions::from_config(&cfg)` (the payload's `with_max_slice_len` may differ per
-//! publisher); [`HEARTBEAT`], [`CONTROL`], [`ACK`] and [`LOSS`] with `TopicOptions::control()`.
+//! publisher); [`HEARTBEAT`], [`CONTROL`], [`ACK`] and [`LOSS`] with `TopicOptions::control()`;
+//! [`CAMERA_INFO`] with `TopicOptions::camera_info()`.
 
 /// Camera frames: `FrameHeader` + `[u8]`.
 pub const FRAMES: &str = "camera/frames";
+/// The camera's calibration (`CameraInfo`), published before the first frame and on change;
+/// history 1, so a consumer that subscribes later (a restarted service) gets the last sample
+/// ([`crate::camera_info`]).
+pub const CAMERA_INFO: &str = "camera/info";
 /// Dataset (sensor) depth from the camera reader in RGB-D mode: `DepthHeader` + `[f32]`.
 pub const SENSOR_DEPTH: &str = "camera/depth";
 /// Predicted depth: `DepthHeader` + `[f32]`.

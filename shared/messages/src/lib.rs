@@ -2,7 +2,7 @@
 //!
 //! Every topic carries a `#[repr(C)]` + [`ZeroCopySend`] *user header* and, for images, a dynamically
 //! sized payload slice (`[u8]` pixels, `[f32]` depth in metres, `[FeatureMatch]`). Small messages
-//! (pose, loss report, heartbeat, control) are fixed-size and carry no slice.
+//! (pose, loss report, heartbeat, control, camera calibration) are fixed-size and carry no slice.
 //!
 //! Layout rules, checked by the tests at the bottom of each module:
 //! - fields ordered 8-byte first, then 4-byte, with explicit `reserved` padding, so no header has
@@ -24,10 +24,12 @@
 //! ```
 #![warn(missing_docs)]
 
+mod camera_info;
 mod control;
 mod images;
 mod slam;
 
+pub use camera_info::{CameraInfo, DistortionModel, SourceKind, SOURCE_BYTES};
 pub use control::{Control, ControlCommand, Heartbeat, ServiceKind, ServicePhase};
 pub use images::{DepthHeader, FrameHeader, LabelKind, LabelsHeader, PixelFormat};
 pub use slam::{FeatureMatch, KeyframeHeader, LossReport, PoseMsg, TrackingState};
@@ -115,6 +117,7 @@ mod tests {
         is_zero_copy::<LossReport>();
         is_zero_copy::<Heartbeat>();
         is_zero_copy::<Control>();
+        is_zero_copy::<CameraInfo>();
     }
 
     #[test]
