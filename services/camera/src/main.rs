@@ -21,6 +21,10 @@
 //!   sample and every wait of the camera hands it to consumers that subscribed since (a
 //!   restarted SLAM or depth service), so no other service opens the dataset. A source without
 //!   a calibration is bad input when the SLAM or the learning runs.
+//! - Live source: `camera.source = "pipe:WxH@FPS:rgb24|gray8[:PATH]"` reads raw frames from
+//!   stdin or a FIFO ([`sol_datasets::pipe`]), realtime only, published as they arrive; a
+//!   stall is a warned, counted gap (`stream_gaps`), the writer closing the pipe the end of
+//!   the stream.
 //! - End of stream: `Control { EndOfStream, arg = last seq }` to the supervisor, then the camera
 //!   stays up (heartbeating) until `Shutdown`, at most [`LINGER`].
 
@@ -32,6 +36,7 @@ mod state;
 use anyhow::Context;
 use clap::Parser;
 use sol_config::run::RunMode;
+use sol_datasets::pipe::{is_pipe, PipeSource, PipeSpec};
 use sol_datasets::{open_dataset, DatasetError, Frame, FrameSource};
 use sol_ipc::camera_info::CameraInfoPublisher;
 use sol_ipc::lockstep::{GateResult, LockstepGate};
@@ -39,6 +44,7 @@ use sol_ipc::service::{init_tracing, ServiceArgs, ServiceContext};
 use sol_ipc::{clock, topics, Publisher, TopicOptions};
 use sol_messages::{ControlCommand, DepthHeader, FrameHeader, PixelFormat, ServiceKind};
 use state::CameraState;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -219,8 +225,25 @@ fn needs_calibration(cfg: &sol_config::SolConfig) -> bool {
 fn run(args: Args) -> anyhow::Result<()> {
     let mut ctx = ServiceContext::start(ServiceKind::Camera, args.service.clone())?;
     let cfg = ctx.config.clone();
-    let dataset = cfg.run.dataset_path();
-    let mut src = open_dataset(&dataset, &source::open_options(&cfg.camera)?)?;
+    let live = is_pipe(&cfg.camera.source);
+    let (dataset, mut src): (PathBuf, Box<dyn FrameSource>) = if live {
+        let spec = PipeSpec::parse(&cfg.camera.source)?;
+        if cfg.run.mode == RunMode::Lockstep {
+            return Err(DatasetError::PipeSpec {
+                spec: cfg.camera.source.clone(),
+                reason: "a live source runs in realtime mode only (--mode realtime)".into(),
+            }
+            .into());
+        }
+        let stall = Duration::from_millis(cfg.camera.pipe_stall_ms);
+        let pipe = PipeSource::open(spec, &source::open_options(&cfg.camera)?, stall)?
+            .with_wait_hook(sol_ipc::heartbeat::mark_progress);
+        (PathBuf::from(&cfg.camera.source), Box::new(pipe))
+    } else {
+        let dataset = cfg.run.dataset_path();
+        let src = open_dataset(&dataset, &source::open_options(&cfg.camera)?)?;
+        (dataset, Box::new(src))
+    };
     let info = src.info().clone();
     ctx.stats.info.extend(source::describe(&info));
     tracing::info!(dataset = %dataset.display(), frames = info.frames, calibration = ?info.calibration, "dataset opened");
@@ -337,6 +360,11 @@ fn run(args: Args) -> anyhow::Result<()> {
         match src.read_next(&mut frame) {
             Ok(true) => ctx.stats.add("frames_read", 1),
             Ok(false) => break,
+            Err(e @ DatasetError::StreamGap { .. }) => {
+                tracing::warn!("gap in the stream: {e}");
+                ctx.stats.add("stream_gaps", 1);
+                continue;
+            }
             Err(e) if e.is_frame_error() => {
                 tracing::warn!("skipping frame: {e}");
                 ctx.stats.add("frames_skipped", 1);
@@ -344,7 +372,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             }
             Err(e) => return Err(e).context("reading the dataset"),
         }
-        if !lockstep && !sleep_until(&mut ctx, &ports, clock_rt.due(frame.timestamp)) {
+        // A live source is paced by its writer: a frame goes out when it arrives.
+        if !lockstep && !live && !sleep_until(&mut ctx, &ports, clock_rt.due(frame.timestamp)) {
             stopped = true;
             break;
         }

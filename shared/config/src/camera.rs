@@ -3,6 +3,9 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// Prefix of a raw pipe `camera.source`.
+pub const PIPE_PREFIX: &str = "pipe:";
+
 /// Pixel format the camera publishes.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
@@ -17,7 +20,9 @@ pub enum PixelChoice {
 }
 
 /// Fallback intrinsics, used only when the dataset carries no calibration file
-/// (`camera.toml`, KITTI `calib.txt`, `cam.txt` always win; the run report says which was used).
+/// (`camera.toml`, KITTI `calib.txt`, `cam.txt`, EuRoC `sensor.yaml` always win; the run report
+/// says which was used). The camera service publishes whichever it used as the `CameraInfo` the
+/// depth and SLAM services take their camera from, so an image folder runs with these alone.
 ///
 /// Distortion coefficients come as a set: once any of `k1 k2 p1 p2 k3` is given, `k1 k2 p1 p2`
 /// must all be (`k3` optional), or parsing fails naming the missing key.
@@ -131,6 +136,13 @@ impl TryFrom<IntrinsicsToml> for Intrinsics {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraConfig {
+    /// Where frames come from: empty = the dataset folder `run.dataset` (default); or a raw
+    /// pipe `pipe:WIDTHxHEIGHT@FPS:rgb24|gray8[:PATH]` (stdin when `PATH` is absent or `-`, else
+    /// a FIFO), realtime mode only, intrinsics from `[camera.intrinsics]`.
+    pub source: String,
+    /// Pipe sources: no byte for this long is a gap (warned and counted as `stream_gaps`; the
+    /// camera reads on), ms (default 1000).
+    pub pipe_stall_ms: u64,
     /// Pixel format of published frames (default `native`).
     pub format: PixelChoice,
     /// RGB-D mode: also publish the dataset's own depth on `camera/depth` (default false).
@@ -153,13 +165,15 @@ pub struct CameraConfig {
     /// Lockstep: services whose acknowledgement the camera waits for; empty = every service of
     /// `run.services` except the camera (default empty).
     pub lockstep_consumers: Vec<String>,
-    /// Intrinsics for datasets without a calibration file (default none).
+    /// Intrinsics for datasets without a calibration file (default none; see [`Intrinsics`]).
     pub intrinsics: Option<Intrinsics>,
 }
 
 impl Default for CameraConfig {
     fn default() -> Self {
         Self {
+            source: String::new(),
+            pipe_stall_ms: 1000,
             format: PixelChoice::Native,
             publish_depth: false,
             speed: 1.0,
@@ -189,6 +203,22 @@ impl CameraConfig {
                 ))
             }
         };
+        if !self.source.is_empty() && !self.source.starts_with(PIPE_PREFIX) {
+            return Err(crate::invalid(
+                origin,
+                "camera.source",
+                &self.source,
+                "expected empty (the dataset) or pipe:WIDTHxHEIGHT@FPS:rgb24|gray8[:PATH]",
+            ));
+        }
+        if self.pipe_stall_ms == 0 {
+            return Err(crate::invalid(
+                origin,
+                "camera.pipe_stall_ms",
+                0,
+                "must be >= 1",
+            ));
+        }
         positive("camera.speed", self.speed)?;
         positive("camera.rate_hz", self.rate_hz)?;
         positive("camera.depth_factor", self.depth_factor)?;

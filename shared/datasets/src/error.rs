@@ -83,6 +83,28 @@ pub enum DatasetError {
         /// Decoder message.
         reason: String,
     },
+    /// A pipe source string (`pipe:WIDTHxHEIGHT@FPS:rgb24|gray8[:PATH]`) that does not parse,
+    /// or a pipe used where it cannot be.
+    #[error("invalid pipe source {spec:?}: {reason}")]
+    PipeSpec {
+        /// The source string.
+        spec: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A live stream delivered nothing for a while (a gap, not the end): the frame that did
+    /// not come is counted, reading goes on.
+    #[error("frame {seq}: no data from {source_name} for {waited_ms} ms ({buffered} bytes of a frame buffered)")]
+    StreamGap {
+        /// Sequence number given to the missing frame.
+        seq: u64,
+        /// The pipe (`stdin` or its path).
+        source_name: String,
+        /// How long nothing came.
+        waited_ms: u64,
+        /// Bytes of the next frame already read.
+        buffered: usize,
+    },
     /// `seek` beyond the end of the sequence.
     #[error("seek to frame {seq} but the sequence has {len} frames")]
     SeekOutOfRange {
@@ -104,7 +126,10 @@ pub enum DatasetError {
 impl DatasetError {
     /// True for errors confined to one frame: skip it, count it, continue.
     pub fn is_frame_error(&self) -> bool {
-        matches!(self, DatasetError::CorruptFrame { .. })
+        matches!(
+            self,
+            DatasetError::CorruptFrame { .. } | DatasetError::StreamGap { .. }
+        )
     }
 
     /// Builds a [`DatasetError::Parse`].

@@ -3,7 +3,8 @@
 //!
 //! * [`open_dataset`] detects the layout of a folder — TUM RGB-D ([`tum`]), KITTI odometry and
 //!   KITTI raw ([`kitti`]), the left camera of an ASL / EuRoC folder ([`euroc`]), a plain image
-//!   folder ([`folder`]) — and returns a [`FrameSource`].
+//!   folder ([`folder`]) — and returns a [`FrameSource`]; [`pipe::PipeSource`] reads raw frames
+//!   from stdin or a FIFO (a live source).
 //! * Calibration travels with the data ([`calib`]): `camera.toml` / `calib.txt` / `cam.txt`
 //!   override the config's intrinsics, and [`SourceInfo::calibration`] says which was used.
 //! * Frames decode into caller-owned buffers ([`Frame`], [`FrameSource::read_next`]).
@@ -30,6 +31,7 @@ pub mod folder;
 pub mod frame;
 pub mod kitti;
 pub mod npy;
+pub mod pipe;
 pub mod source;
 pub mod trajectory;
 pub mod tum;
@@ -90,6 +92,9 @@ pub fn open_dataset(root: &Path, opts: &OpenOptions) -> Result<IndexedSource, Da
         DatasetKind::KittiRaw => kitti::open_raw(root, opts),
         DatasetKind::ImageFolder => folder::open(root, opts),
         DatasetKind::Euroc => euroc::open(root, opts),
+        DatasetKind::Pipe => Err(DatasetError::UnknownLayout {
+            path: root.to_path_buf(),
+        }),
     }
 }
 

@@ -49,6 +49,8 @@ pub enum DatasetKind {
     ImageFolder,
     /// ASL / EuRoC MAV folder, left camera (`mav0/cam0/data.csv`, `sensor.yaml`).
     Euroc,
+    /// Raw frames on a pipe ([`crate::pipe`]): a live stream, no dataset folder.
+    Pipe,
 }
 
 /// Description of an opened dataset (what the run report records).

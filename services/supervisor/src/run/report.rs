@@ -157,7 +157,12 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
     json!({
         "run_id": s.run_id,
         "config_file": s.config_file.display().to_string(),
-        "dataset": s.config.run.dataset_path().display().to_string(),
+        // A live source (`camera.source`) has no dataset folder: the report names the source.
+        "dataset": if s.config.camera.source.is_empty() {
+            s.config.run.dataset_path().display().to_string()
+        } else {
+            s.config.camera.source.clone()
+        },
         "mode": s.config.run.mode.name(),
         "max_frames": s.config.run.max_frames,
         "frame_stride": s.config.run.frame_stride,
