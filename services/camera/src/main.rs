@@ -16,6 +16,15 @@
 //! - Bad input: a missing folder or index file exits with code 2 and a message naming the path
 //!   (the supervisor should not restart it); a corrupt image is skipped with a warning and
 //!   counted (`frames_skipped`).
+//! - Calibration: the source's camera (its calibration file, else `[camera.intrinsics]`) goes
+//!   out as a `CameraInfo` on `camera/info` before the first frame; the topic keeps the last
+//!   sample and every wait of the camera hands it to consumers that subscribed since (a
+//!   restarted SLAM or depth service), so no other service opens the dataset. A source without
+//!   a calibration is bad input when the SLAM or the learning runs.
+//! - Live source: `camera.source = "pipe:WxH@FPS:rgb24|gray8[:PATH]"` reads raw frames from
+//!   stdin or a FIFO ([`sol_datasets::pipe`]), realtime only, published as they arrive; a
+//!   stall is a warned, counted gap (`stream_gaps`), the writer closing the pipe the end of
+//!   the stream.
 //! - End of stream: `Control { EndOfStream, arg = last seq }` to the supervisor, then the camera
 //!   stays up (heartbeating) until `Shutdown`, at most [`LINGER`].
 
@@ -27,12 +36,15 @@ mod state;
 use anyhow::Context;
 use clap::Parser;
 use sol_config::run::RunMode;
+use sol_datasets::pipe::{is_pipe, PipeSource, PipeSpec};
 use sol_datasets::{open_dataset, DatasetError, Frame, FrameSource};
+use sol_ipc::camera_info::CameraInfoPublisher;
 use sol_ipc::lockstep::{GateResult, LockstepGate};
 use sol_ipc::service::{init_tracing, ServiceArgs, ServiceContext};
 use sol_ipc::{clock, topics, Publisher, TopicOptions};
 use sol_messages::{ControlCommand, DepthHeader, FrameHeader, PixelFormat, ServiceKind};
 use state::CameraState;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -61,7 +73,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("camera: {e:#}");
-            if e.downcast_ref::<DatasetError>().is_some() {
+            if e.downcast_ref::<DatasetError>().is_some()
+                || e.downcast_ref::<sol_geometry::CameraError>().is_some()
+            {
                 ExitCode::from(EXIT_BAD_INPUT)
             } else {
                 ExitCode::FAILURE
@@ -74,14 +88,24 @@ fn main() -> ExitCode {
 struct Ports {
     frames: Publisher<FrameHeader, u8>,
     depth: Option<Publisher<DepthHeader, f32>>,
+    info: CameraInfoPublisher,
     camera_id: u32,
 }
 
 impl Ports {
+    /// Hands the calibration to consumers that subscribed since the last call (iceoryx2
+    /// delivers a topic's history only when its publisher updates its connections).
+    fn refresh_info(&self) {
+        if let Err(e) = self.info.refresh() {
+            tracing::debug!(error = %e, "camera info refresh failed");
+        }
+    }
+
     fn publish(&self, f: &Frame, capture_ns: u64) -> anyhow::Result<()> {
         // The frame's flow starts at its decode and goes on here (see sol_trace).
         let span = sol_trace::span("publish", f.seq);
         span.flow(f.seq);
+        self.refresh_info();
         let mut loan = self.frames.loan(f.pixels.len())?;
         *loan.header_mut() = FrameHeader {
             seq: f.seq,
@@ -119,11 +143,12 @@ impl Ports {
 }
 
 /// Sleeps until `deadline` in heartbeat-sized steps; false if the service must stop.
-fn sleep_until(ctx: &mut ServiceContext, deadline: Instant) -> bool {
+fn sleep_until(ctx: &mut ServiceContext, ports: &Ports, deadline: Instant) -> bool {
     loop {
         if !ctx.running() {
             return false;
         }
+        ports.refresh_info();
         let now = Instant::now();
         if now >= deadline {
             return true;
@@ -133,16 +158,15 @@ fn sleep_until(ctx: &mut ServiceContext, deadline: Instant) -> bool {
 }
 
 /// Waits (heartbeating) until `n` subscribers are attached to `frames`, up to [`SUBSCRIBE_WAIT`].
-fn wait_for_consumers(
-    ctx: &mut ServiceContext,
-    frames: &Publisher<FrameHeader, u8>,
-    n: usize,
-) -> bool {
+fn wait_for_consumers(ctx: &mut ServiceContext, ports: &Ports, n: usize) -> bool {
+    let frames = &ports.frames;
     let start = Instant::now();
     while frames.subscriber_count() < n {
         if !ctx.running() {
             return false;
         }
+        // The consumers take their camera from the calibration before they subscribe.
+        ports.refresh_info();
         if start.elapsed() > SUBSCRIBE_WAIT {
             tracing::warn!(
                 expected = n,
@@ -173,6 +197,8 @@ fn await_acks(
         if !ctx.running() {
             return Ok(false);
         }
+        // A consumer restarted while the camera waits for it needs the calibration first.
+        ports.refresh_info();
         match gate.wait(frame.seq, ctx.poll_interval())? {
             GateResult::Complete => return Ok(true),
             GateResult::Shutdown => return Ok(false),
@@ -192,14 +218,53 @@ fn await_acks(
     }
 }
 
+/// Whether a service of the run takes its camera from the calibration: the SLAM, and the
+/// depth service when it learns.
+fn needs_calibration(cfg: &sol_config::SolConfig) -> bool {
+    let runs = |s: &str| cfg.run.services.iter().any(|x| x == s);
+    runs("slam") || (runs("depth") && cfg.run.adapt)
+}
+
 fn run(args: Args) -> anyhow::Result<()> {
     let mut ctx = ServiceContext::start(ServiceKind::Camera, args.service.clone())?;
     let cfg = ctx.config.clone();
-    let dataset = cfg.run.dataset_path();
-    let mut src = open_dataset(&dataset, &source::open_options(&cfg.camera))?;
+    let live = is_pipe(&cfg.camera.source);
+    let (dataset, mut src): (PathBuf, Box<dyn FrameSource>) = if live {
+        let spec = PipeSpec::parse(&cfg.camera.source)?;
+        if cfg.run.mode == RunMode::Lockstep {
+            return Err(DatasetError::PipeSpec {
+                spec: cfg.camera.source.clone(),
+                reason: "a live source runs in realtime mode only (--mode realtime)".into(),
+            }
+            .into());
+        }
+        let stall = Duration::from_millis(cfg.camera.pipe_stall_ms);
+        let pipe = PipeSource::open(spec, &source::open_options(&cfg.camera)?, stall)?
+            .with_wait_hook(sol_ipc::heartbeat::mark_progress);
+        (PathBuf::from(&cfg.camera.source), Box::new(pipe))
+    } else {
+        let dataset = cfg.run.dataset_path();
+        let src = open_dataset(&dataset, &source::open_options(&cfg.camera)?)?;
+        (dataset, Box::new(src))
+    };
     let info = src.info().clone();
     ctx.stats.info.extend(source::describe(&info));
     tracing::info!(dataset = %dataset.display(), frames = info.frames, calibration = ?info.calibration, "dataset opened");
+    let mut info_pub = CameraInfoPublisher::new(&ctx.node)?;
+    match source::camera_info(&info) {
+        Some(msg) => {
+            info_pub.publish(msg)?;
+        }
+        None if needs_calibration(&cfg) => {
+            return Err(DatasetError::Missing {
+                what: "calibration (a camera.toml in the dataset, or [camera.intrinsics] in the \
+                       config) that the SLAM and the learning need",
+                path: dataset,
+            }
+            .into())
+        }
+        None => tracing::warn!("the source has no calibration: no camera info published"),
+    }
 
     let run_id = ctx.node.run_id().to_string();
     let persisted: Option<CameraState> = ctx.load_state()?;
@@ -252,6 +317,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let ports = Ports {
         frames,
         depth,
+        info: info_pub,
         camera_id: cfg.camera.camera_id,
     };
     let expected: Vec<ServiceKind> = if cfg.camera.lockstep_consumers.is_empty() {
@@ -279,7 +345,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let mut last_published = persisted
         .filter(|s| s.run_id == run_id)
         .map(|s| s.last_published_seq);
-    let mut stopped = !wait_for_consumers(&mut ctx, &ports.frames, expected.len());
+    let mut stopped = !wait_for_consumers(&mut ctx, &ports, expected.len());
     let mut next = select::next_frame(&cfg.run, start, info.frames);
     while !stopped && !select::limit_reached(&cfg.run, published) {
         ctx.stats.add("frames_dropped", next.dropped);
@@ -302,6 +368,11 @@ fn run(args: Args) -> anyhow::Result<()> {
                 sol_trace::record_with_flow("decode", frame.seq, decode_start, dur, frame.seq);
             }
             Ok(false) => break,
+            Err(e @ DatasetError::StreamGap { .. }) => {
+                tracing::warn!("gap in the stream: {e}");
+                ctx.stats.add("stream_gaps", 1);
+                continue;
+            }
             Err(e) if e.is_frame_error() => {
                 tracing::warn!("skipping frame: {e}");
                 ctx.stats.add("frames_skipped", 1);
@@ -309,7 +380,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             }
             Err(e) => return Err(e).context("reading the dataset"),
         }
-        if !lockstep && !sleep_until(&mut ctx, clock_rt.due(frame.timestamp)) {
+        // A live source is paced by its writer: a frame goes out when it arrives.
+        if !lockstep && !live && !sleep_until(&mut ctx, &ports, clock_rt.due(frame.timestamp)) {
             stopped = true;
             break;
         }
@@ -353,7 +425,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         tracing::info!(last_seq = last, "end of stream");
         ctx.stats.info.insert("end_of_stream".into(), "true".into());
         ctx.write_stats()?;
-        let _ = sleep_until(&mut ctx, Instant::now() + LINGER);
+        let _ = sleep_until(&mut ctx, &ports, Instant::now() + LINGER);
     }
     ctx.finish()?;
     Ok(())
