@@ -9,6 +9,7 @@ mod covisibility;
 mod database;
 mod persist;
 mod point;
+mod replace;
 
 pub use database::KeyframeDatabase;
 pub use persist::MapDecodeError;
@@ -90,6 +91,8 @@ impl KeyFrame {
 pub struct Map {
     keyframes: Vec<Option<KeyFrame>>,
     points: Vec<Option<MapPoint>>,
+    /// Points merged into another one by fusion: old id → the id that replaced it.
+    replaced: BTreeMap<MapPointId, MapPointId>,
     /// Keyframe database (for a future loop closer / relocaliser).
     pub database: KeyframeDatabase,
     /// Scale ratio between pyramid levels (for scale prediction of points).
@@ -116,6 +119,7 @@ impl Map {
         for p in &mut self.points {
             *p = None;
         }
+        self.replaced.clear();
         self.database.clear();
     }
 

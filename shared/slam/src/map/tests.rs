@@ -173,3 +173,61 @@ fn hostile_counts_and_ids_are_rejected_before_use() {
         Err(MapDecodeError::Truncated { .. })
     ));
 }
+
+/// `replace_point` moves every observation of the old point to the survivor, empties the slot
+/// of a keyframe that already observes the survivor, sums the counters, and the old id
+/// resolves to the survivor (also through a chain); the graph follows after
+/// `update_connections`.
+#[test]
+fn a_replaced_point_is_gone_from_every_keyframe_and_resolves_to_its_survivor() {
+    let mut map = Map::new(1.2, 8);
+    let a = map.add_keyframe(keyframe(0, 40, 0.0));
+    let b = map.add_keyframe(keyframe(5, 40, 0.1));
+    let c = map.add_keyframe(keyframe(9, 40, 0.2));
+    // 20 points seen by a and b; 20 duplicates of the same landmarks seen by c only.
+    let mut dup = Vec::new();
+    for i in 0..20 {
+        let p = map.add_point(Vector3::new(i as f64 * 0.1, 0.0, 2.0), a, i);
+        map.add_observation(p, b, i);
+        dup.push(map.add_point(Vector3::new(i as f64 * 0.1, 0.0, 2.0), c, i));
+    }
+    for k in [a, b, c] {
+        map.update_connections(k);
+    }
+    assert!(!map.keyframe(c).unwrap().covisibility.contains_key(&a));
+    for (i, &q) in dup.iter().enumerate() {
+        let p = map.keyframe(a).unwrap().map_points[i].unwrap();
+        map.point_mut(q).unwrap().found = 3;
+        let touched = map.replace_point(q, p);
+        assert_eq!(touched, vec![c]);
+        assert!(map.point(q).is_none());
+        assert_eq!(map.resolve(q), Some(p));
+        assert_eq!(map.keyframe(c).unwrap().map_points[i], Some(p));
+        let mp = map.point(p).unwrap();
+        assert_eq!(mp.observations.len(), 3);
+        assert_eq!(mp.found, 1 + 3);
+    }
+    map.update_connections(c);
+    assert_eq!(map.keyframe(c).unwrap().covisibility.get(&a), Some(&20));
+    assert_eq!(map.keyframe(a).unwrap().covisibility.get(&c), Some(&20));
+    // A keyframe observing both: its slot of the replaced point is emptied.
+    let p0 = map.keyframe(a).unwrap().map_points[0].unwrap();
+    let extra = map.add_point(Vector3::new(0.0, 0.0, 2.0), a, 30);
+    map.replace_point(extra, p0);
+    assert_eq!(map.keyframe(a).unwrap().map_points[30], None);
+    assert_eq!(map.point(p0).unwrap().observations.get(&a), Some(&0));
+    // Chains: extra → p0 → p1.
+    let p1 = map.keyframe(a).unwrap().map_points[1].unwrap();
+    map.replace_point(p0, p1);
+    assert_eq!(map.resolve(extra), Some(p1));
+    // A frame holding p0 and p1 keeps p1 once; one holding only the chain gets p1.
+    let mut slots = vec![Some(p0), Some(p1), None, Some(extra)];
+    assert_eq!(map.follow_replaced(&mut slots), 2);
+    assert_eq!(slots, vec![None, Some(p1), None, None]);
+    let mut alone = vec![Some(extra)];
+    map.follow_replaced(&mut alone);
+    assert_eq!(alone, vec![Some(p1)]);
+    // A point deleted without replacement resolves to nothing.
+    map.erase_point(p1);
+    assert_eq!(map.resolve(extra), None);
+}

@@ -1,5 +1,6 @@
-//! Local mapping, on its own thread: for each new keyframe, triangulate points where depth is
-//! missing, run local BA, cull points and redundant keyframes.
+//! Local mapping, on its own thread: for each new keyframe, cull recent points, triangulate
+//! points where depth is missing, fuse duplicate points with the covisible keyframes, run local
+//! BA, cull redundant keyframes (ORB-SLAM3's `LocalMapping::Run` order).
 //!
 //! The tracker hands keyframe ids over a channel ([`LocalMapper::insert`]). Heavy work (BA)
 //! runs on a copy of the local window outside the map lock; results are written back under the
@@ -9,7 +10,10 @@
 
 mod ba;
 mod culling;
+mod fuse;
 mod triangulate;
+
+pub use fuse::FuseCounts;
 
 use crate::error::SlamError;
 use crate::map::{KeyFrameId, Map, MapPointId};
@@ -120,7 +124,10 @@ fn run(
 ) {
     let mut state = MapperState::default();
     while let Ok(Message::Keyframe(kf)) = rx.recv() {
-        process_keyframe(&map, &cam, &params, &mut state, kf);
+        // ORB-SLAM3 skips the fusion while more keyframes wait (never in lockstep: the tracker
+        // waits for each keyframe).
+        let queued = pending.count.lock().map(|c| *c > 1).unwrap_or(false);
+        process_keyframe(&map, &cam, &params, &mut state, kf, !queued);
         processed.fetch_add(1, Ordering::SeqCst);
         if let Ok(mut c) = pending.count.lock() {
             *c = c.saturating_sub(1);
@@ -139,6 +146,10 @@ fn run(
 pub(crate) struct MapperState {
     /// Points created by triangulation, with the keyframe that created them.
     pub recent: Vec<(MapPointId, KeyFrameId)>,
+    /// Buffers of the duplicate fusion.
+    pub fuse: fuse::FuseScratch,
+    /// What the fusions did so far, summed.
+    pub fused: FuseCounts,
 }
 
 fn process_keyframe(
@@ -147,6 +158,7 @@ fn process_keyframe(
     params: &TrackerParams,
     state: &mut MapperState,
     kf: KeyFrameId,
+    fuse_duplicates: bool,
 ) {
     {
         let Ok(mut m) = map.lock() else {
@@ -158,6 +170,19 @@ fn process_keyframe(
         culling::cull_recent_points(&mut m, state, kf);
         triangulate::create_new_points(&mut m, cam, params, state, kf);
         m.update_connections(kf);
+        if fuse_duplicates {
+            let c = fuse::search_in_neighbours(
+                &mut m,
+                cam,
+                params.orb.matching.max_distance_low,
+                params.orb.matching.grid_cell_px,
+                kf,
+                &mut state.fuse,
+            );
+            state.fused.targets += c.targets;
+            state.fused.replaced += c.replaced;
+            state.fused.added += c.added;
+        }
     }
     ba::local_ba(map, cam, params, kf);
     if let Ok(mut m) = map.lock() {

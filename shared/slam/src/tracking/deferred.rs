@@ -105,6 +105,8 @@ impl Tracker {
         }));
         let map_arc = self.map.clone();
         let mut map = Self::lock_map(&map_arc)?;
+        // The mapper may have fused points of this frame since it was kept.
+        map.follow_replaced(&mut self.deferred.frame.map_points);
         // create_keyframe works on `current`; between two track calls `current` is scratch.
         std::mem::swap(&mut self.current, &mut self.deferred.frame);
         let quality = self.deferred.quality;

@@ -89,6 +89,9 @@ pub struct TrackResult {
     pub initialised: bool,
     /// Inlier map points of the final pose optimisation.
     pub inliers: usize,
+    /// Points of the local map the frame was last tracked against (0 when local-map tracking
+    /// did not run): what the local map's size costs the tracker per frame.
+    pub local_map_points: usize,
     /// Where the pose came from and how well it fits (source `None` without a pose).
     pub quality: TrackQuality,
     /// Time spent in tracking (extraction to keyframe decision), seconds.
@@ -320,6 +323,7 @@ impl Tracker {
         self.current
             .prepare(seq, timestamp, depth, (w, h), range, &self.lens);
         let t_prepare = Instant::now();
+        self.local_points.clear();
         let mut result = TrackResult {
             seq,
             pose: None,
@@ -328,6 +332,7 @@ impl Tracker {
             keyframe_deferred: false,
             initialised: false,
             inliers: 0,
+            local_map_points: 0,
             quality: TrackQuality::default(),
             tracking_s: 0.0,
             timings: TrackTimings::default(),
@@ -342,6 +347,7 @@ impl Tracker {
         }
         let t_pose = Instant::now();
         result.state = self.state;
+        result.local_map_points = self.local_points.len();
         self.counters.frames += 1;
         if result.pose.is_some() {
             self.last_ok = Some((seq, self.current.pose_cw));
@@ -368,6 +374,8 @@ impl Tracker {
     fn track_frame(&mut self, result: &mut TrackResult) -> Result<(), SlamError> {
         let map_arc = self.map.clone();
         let mut map = Self::lock_map(&map_arc)?;
+        // Points the local mapper fused since the last frame: follow them to the survivor.
+        map.follow_replaced(&mut self.last.map_points);
         let (source, inliers) = self.locate(&mut map);
         let needed = self.needed_inliers(source);
         let ok = source != PoseSource::None && inliers >= needed;
