@@ -24,6 +24,7 @@
 mod demand;
 mod held;
 mod map_file;
+mod map_size;
 mod params;
 mod pipeline;
 mod timing;
@@ -239,9 +240,11 @@ fn run(args: Args) -> anyhow::Result<()> {
         tracker,
         map_saver,
         writer,
+        map_size,
         ..
     } = p;
     tracker.wait_for_mapping()?;
+    map_size.finish(&mut ctx, &tracker);
     if let Some(saver) = map_saver {
         saver.finish(&mut ctx.stats);
     }

@@ -5,6 +5,7 @@
 
 use crate::demand::{DepthDemand, DepthMap, DepthRing};
 use crate::map_file::MapSaver;
+use crate::map_size::MapSize;
 use crate::timing::FrameTiming;
 use crate::trajectory::TrajectoryWriter;
 use sol_ipc::service::ServiceContext;
@@ -131,6 +132,8 @@ pub struct Pipeline {
     pub timing: FrameTiming,
     /// Periodic map saving, if on.
     pub map_saver: Option<MapSaver>,
+    /// Local-map sizes per frame (run report).
+    pub map_size: MapSize,
     /// Lockstep run (exact depth only).
     pub lockstep: bool,
     /// `slam.use_masks`.
@@ -166,6 +169,7 @@ impl Pipeline {
             writer,
             timing,
             map_saver,
+            map_size: MapSize::default(),
             lockstep,
             use_masks,
             max_age,
@@ -263,6 +267,7 @@ impl Pipeline {
             d.after_track(ctx, hdr, pixels, r.keyframe_deferred)?;
         }
         ctx.stats.add("frames_tracked", 1);
+        self.map_size.record(r.local_map_points);
         if r.pose.is_none() {
             ctx.stats.add("frames_without_pose", 1);
         }

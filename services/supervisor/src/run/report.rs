@@ -104,6 +104,10 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
     let cam = services.get("camera").and_then(|c| c.get("counters"));
     let counter = |k: &str| cam.and_then(|c| c.get(k)).cloned().unwrap_or(json!(0));
     let mut tracking = tracking_summary(services.get("slam").and_then(|c| c.get("counters")));
+    add_map_size(
+        &mut tracking,
+        services.get("slam").and_then(|c| c.get("info")),
+    );
     if let (Some(hists), Some(t)) = (all_hists.get("slam"), tracking.as_object_mut()) {
         if let Some(h) = hists.get(realtime::TRACKING_TIME) {
             t.insert("time_ms".into(), realtime::ms_summary(h));
@@ -249,6 +253,31 @@ fn tracking_summary(slam_counters: Option<&Value>) -> Value {
     })
 }
 
+/// The map's size from the SLAM service's info (the last instance's, at the end of its run):
+/// `map_points_final`, `map_keyframes_final`, `map_points_fused` (points merged into another
+/// by duplicate fusion) and `local_map_points_p50` (median points of the local map a frame was
+/// tracked against); null when the service did not write them.
+fn add_map_size(tracking: &mut Value, slam_info: Option<&Value>) {
+    let Some(t) = tracking.as_object_mut() else {
+        return;
+    };
+    for key in MAP_SIZE_KEYS {
+        let v = slam_info
+            .and_then(|i| i.get(key))
+            .and_then(Value::as_str)
+            .and_then(|s| s.parse::<u64>().ok());
+        t.insert(key.into(), json!(v));
+    }
+}
+
+/// The map-size entries of the SLAM service's info copied into `tracking`.
+const MAP_SIZE_KEYS: [&str; 4] = [
+    "map_points_final",
+    "map_keyframes_final",
+    "map_points_fused",
+    "local_map_points_p50",
+];
+
 /// The supervision gate's counts from the depth service's counters: pairs that passed, pairs
 /// handed to the learner, and refused pairs per reason (`adapt_gate_<reason>`).
 fn gate_summary(depth_counters: Option<&Value>) -> Value {
@@ -386,5 +415,18 @@ mod tests {
         let empty = tracking_summary(None);
         assert_eq!(empty["losses"], 0);
         assert_eq!(empty["frames_tracked"], 0);
+    }
+
+    #[test]
+    fn map_size_comes_from_the_slam_info() {
+        let mut t = tracking_summary(None);
+        let info = json!({"map_points_final": "5120", "local_map_points_p50": "1834", "x": "1"});
+        add_map_size(&mut t, Some(&info));
+        assert_eq!(t["map_points_final"], 5120);
+        assert_eq!(t["local_map_points_p50"], 1834);
+        assert!(t["map_points_fused"].is_null());
+        let mut none = tracking_summary(None);
+        add_map_size(&mut none, None);
+        assert!(none["map_points_final"].is_null());
     }
 }
