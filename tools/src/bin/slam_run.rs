@@ -102,6 +102,12 @@ struct Args {
     /// Reference-keyframe points count as tracked when seen by at least this many keyframes.
     #[arg(long)]
     kf_min_obs: Option<usize>,
+    /// Fuse duplicate map points (`TrackerParams::fuse_duplicates`).
+    #[arg(long)]
+    fuse: bool,
+    /// Cull new depth points no later keyframe measures (`cull_new_depth_points`).
+    #[arg(long)]
+    cull_depth_points: bool,
     /// How far new keyframe depth is rescaled to the map (0..=1).
     #[arg(long)]
     scale_align: Option<f32>,
@@ -196,6 +202,8 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     if let Some(n) = args.max_new_points {
         params.max_new_points = n;
     }
+    params.fuse_duplicates |= args.fuse;
+    params.cull_new_depth_points |= args.cull_depth_points;
     if let Some(n) = args.kf_min_obs {
         params.keyframe_min_observations = n;
     }

@@ -158,7 +158,7 @@ fn process_keyframe(
     params: &TrackerParams,
     state: &mut MapperState,
     kf: KeyFrameId,
-    fuse_duplicates: bool,
+    fuse_allowed: bool,
 ) {
     {
         let Ok(mut m) = map.lock() else {
@@ -167,10 +167,13 @@ fn process_keyframe(
         if m.keyframe(kf).is_none() {
             return;
         }
+        if params.cull_new_depth_points {
+            culling::add_keyframe_points(&m, state, kf);
+        }
         culling::cull_recent_points(&mut m, state, kf);
         triangulate::create_new_points(&mut m, cam, params, state, kf);
         m.update_connections(kf);
-        if fuse_duplicates {
+        if params.fuse_duplicates && fuse_allowed {
             let c = fuse::search_in_neighbours(
                 &mut m,
                 cam,

@@ -26,7 +26,10 @@ pub struct TrackerParams {
     /// keyframe's (ORB-SLAM RGB-D: 0.75, monocular 0.9; 0.9 measured better on 7-Scenes).
     pub keyframe_ratio: f32,
     /// Reference-keyframe points count as tracked when seen by at least this many keyframes
-    /// (ORB-SLAM: 3; 2 suits a map without point fusion).
+    /// (ORB-SLAM: 3; 2 suits a map without point fusion). With `fuse_duplicates` most points
+    /// of a keyframe reach 2 observations, the 0.9 ratio then fires almost every frame: stress
+    /// bench, lockstep, fusion + `cull_new_depth_points`, 2 → 3: 7-Scenes RGB-D stride 1
+    /// 620 → 129 keyframes, ATE SE(3) 22.3 → 4.67 cm (scale drift 0.78 Sim(3) with 2).
     pub keyframe_min_observations: usize,
     /// Insert a keyframe at least this often (frames; ORB-SLAM: fps).
     pub max_frames_between_keyframes: u64,
@@ -65,6 +68,20 @@ pub struct TrackerParams {
     /// map-point depths to the depth map at the same keypoints. 1 = fully in the map's scale
     /// (pseudo depth whose scale varies from frame to frame), 0 = the depth as given.
     pub depth_scale_align: f32,
+    /// Fuse duplicate map points after triangulation (ORB-SLAM3 `SearchInNeighbors`, see
+    /// `mapping::fuse`). Off by default: measured (stress bench, lockstep, load ~8, same
+    /// session; off → on with `cull_new_depth_points` and `keyframe_min_observations` 3), map
+    /// points at the end 32847 → 7574 and local map per frame (median) 19224 → 2082 on
+    /// 7-Scenes RGB-D stride 1, pose stage p50 13.4 → 1.9 ms; ATE 7-Scenes RGB-D strides
+    /// 1/6/10 4.64/4.55/5.39 → 4.67/5.54/5.38 cm, KITTI-07 (FastDepth) strides 1/2/3
+    /// 29.7/82.3/241 → 32.0/48.0/42.5 cm, but 7-Scenes pseudo RGB-D stride 10 5.98 → 30.3 cm.
+    pub fuse_duplicates: bool,
+    /// Put the points a keyframe creates from depth on the recent-point list that
+    /// `MapPointCulling` checks (ORB-SLAM3 does for the tracker's RGB-D points), so a depth
+    /// point no later keyframe measures with depth is culled. Off by default (measured only
+    /// together with `fuse_duplicates`; without it, fusion + `keyframe_min_observations` 3 gave
+    /// 7-Scenes RGB-D stride 6 5.21 cm and a loss on KITTI-07 stride 3, 213 cm).
+    pub cull_new_depth_points: bool,
     /// Neighbour of a keyframe event (the pair SDD triangulates and the losses warp): 0 = the
     /// covisible keyframe sharing the most points; a positive value = the one sharing the most
     /// points seen at a parallax of at least this many degrees (see `keyframe_event`).
@@ -95,6 +112,8 @@ impl Default for TrackerParams {
             redundant_fraction: 0.9,
             depth_scale_align: 1.0,
             sdd_neighbour_min_parallax_deg: 0.0,
+            fuse_duplicates: false,
+            cull_new_depth_points: false,
         }
     }
 }
