@@ -42,10 +42,16 @@ pub(crate) fn add_keyframe_points(map: &Map, state: &mut MapperState, kf: KeyFra
     }
 }
 
-/// Culls recent points (new from depth or triangulated): found in < 25 % of the frames that
-/// predicted them, or with a weighted observation count ≤ 3 ([`weighted_observations`]) two
-/// keyframes after creation (ORB-SLAM3 RGB-D). Points older than 3 keyframes leave the list.
-pub(crate) fn cull_recent_points(map: &mut Map, state: &mut MapperState, current: KeyFrameId) {
+/// Culls recent points: found in < 25 % of the frames that predicted them, or, two keyframes
+/// after creation, with a weighted observation count ≤ 3 ([`weighted_observations`], ORB-SLAM3
+/// RGB-D; `orb_rgbd_rule`, set with `cull_new_depth_points`) or seen by ≤ 2 keyframes (the
+/// rule before, for triangulated points only). Points older than 3 keyframes leave the list.
+pub(crate) fn cull_recent_points(
+    map: &mut Map,
+    state: &mut MapperState,
+    current: KeyFrameId,
+    orb_rgbd_rule: bool,
+) {
     let mut keep = Vec::with_capacity(state.recent.len());
     let kf_age = |created: KeyFrameId, map: &Map| {
         map.keyframe_ids()
@@ -57,9 +63,12 @@ pub(crate) fn cull_recent_points(map: &mut Map, state: &mut MapperState, current
             continue;
         };
         let age = kf_age(created, map);
-        if mp.found_ratio() < 0.25
-            || (age >= 2 && weighted_observations(map, mp) <= RECENT_MIN_OBSERVATIONS)
-        {
+        let few = if orb_rgbd_rule {
+            weighted_observations(map, mp) <= RECENT_MIN_OBSERVATIONS
+        } else {
+            mp.observations.len() <= 2
+        };
+        if mp.found_ratio() < 0.25 || (age >= 2 && few) {
             map.erase_point(p);
         } else if age < 3 {
             keep.push((p, created));
@@ -162,7 +171,7 @@ mod tests {
             .map(|i| map.add_point(Vector3::new(0.1 * i as f64, 0.0, 2.0), k0, i))
             .collect();
         add_keyframe_points(&map, &mut state, k0);
-        cull_recent_points(&mut map, &mut state, k0);
+        cull_recent_points(&mut map, &mut state, k0, true);
         assert_eq!(state.recent.len(), 3);
         let k1 = map.add_keyframe(keyframe(1, 3, true));
         map.add_observation(pts[1], k1, 1);
@@ -170,7 +179,7 @@ mod tests {
         map.add_observation(pts[2], k2, 2);
         for k in [k1, k2] {
             add_keyframe_points(&map, &mut state, k);
-            cull_recent_points(&mut map, &mut state, k);
+            cull_recent_points(&mut map, &mut state, k, true);
         }
         assert!(map.point(pts[0]).is_none());
         assert!(map.point(pts[1]).is_some());

@@ -170,7 +170,7 @@ fn process_keyframe(
         if params.cull_new_depth_points {
             culling::add_keyframe_points(&m, state, kf);
         }
-        culling::cull_recent_points(&mut m, state, kf);
+        culling::cull_recent_points(&mut m, state, kf, params.cull_new_depth_points);
         triangulate::create_new_points(&mut m, cam, params, state, kf);
         m.update_connections(kf);
         if params.fuse_duplicates && fuse_allowed {
