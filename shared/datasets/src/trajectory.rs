@@ -348,7 +348,10 @@ mod tests {
             let e = Trajectory::load(&p, TrajectoryFormat::Euroc)
                 .unwrap_err()
                 .to_string();
-            assert!(e.contains(needle) && e.contains("data.csv:1:"), "{bad:?}: {e}");
+            assert!(
+                e.contains(needle) && e.contains("data.csv:1:"),
+                "{bad:?}: {e}"
+            );
         }
     }
 
