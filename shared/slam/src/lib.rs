@@ -1,7 +1,9 @@
 //! sol-slam: the pseudo RGB-D SLAM (ORB front end, tracking, local map, local BA).
 //!
-//! Module ownership while the issue is in progress: `features/` (ORB extraction and matching)
-//! is one work stream, everything else (tracking, map, optimisation) another.
+//! Modules: `features/` (ORB extraction and matching), `tracking/` (the per-frame cascade,
+//! relocalisation, keyframe decisions), `map/` (keyframes, points, covisibility, persistence),
+//! `mapping/` (the local-mapping thread: triangulation, fusion, culling, local BA) and
+//! `optim/` (pose and bundle adjustment, PnP).
 //!
 //! The optimisation core ([`optim`]) uses only the plain 2-D reprojection residual of the
 //! paper, so a wrong global depth scale cancels.

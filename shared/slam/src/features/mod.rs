@@ -49,10 +49,11 @@
 //!   [`MatchScratch::reserve`] once: matching then allocates nothing per frame.
 //! - The rotation check compares `query.angle − feature.angle` across matches; pass `None` as
 //!   a query angle to exempt it.
-//! - [`OrbParams`] mirrors `sol_config::orb::OrbConfig` field by field (this crate does not
-//!   depend on the config crate); `tools/src/bin/orb_bench.rs` has the conversion.
-//! - x86-64: FAST uses SSE2 (baseline); blur, pyramid interpolation and the orientation sums use
-//!   AVX2 when the CPU has it. All paths are integer and give identical results.
+//! - [`OrbParams`] mirrors `sol_config::orb::OrbConfig` field by field; `params.rs` converts
+//!   one into the other (`From<&OrbConfig>`).
+//! - x86-64: FAST, blur, pyramid interpolation and the orientation sums use AVX2 when the CPU
+//!   has it (FAST falls back to SSE2, the baseline). All paths are integer and give identical
+//!   results.
 //!
 //! ```no_run
 //! use sol_slam::features::*;

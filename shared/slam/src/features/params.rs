@@ -1,6 +1,5 @@
-//! Parameters of ORB extraction and matching (mirror of `sol_config::orb::OrbConfig`; the SLAM
-//! service converts one into the other field by field, so this crate stays free of the config
-//! crate).
+//! Parameters of ORB extraction and matching, mirroring `sol_config::orb::OrbConfig` field by
+//! field (converted with `From<&OrbConfig>` below).
 
 use super::FeatureError;
 
