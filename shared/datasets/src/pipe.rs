@@ -406,9 +406,9 @@ mod tests {
             (640, 480, 30.0, PixelFormat::Rgb8)
         );
         assert_eq!((s.path.as_deref(), s.frame_bytes()), (None, 640 * 480 * 3));
-        let s = PipeSpec::parse("pipe:752x480@20.5:gray8:/tmp/cam.fifo").unwrap();
+        let s = PipeSpec::parse("pipe:752x480@20.5:gray8:run/cam.fifo").unwrap();
         assert_eq!(s.format, PixelFormat::Gray8);
-        assert_eq!(s.path.as_deref(), Some(Path::new("/tmp/cam.fifo")));
+        assert_eq!(s.path.as_deref(), Some(Path::new("run/cam.fifo")));
         assert_eq!(PipeSpec::parse("pipe:4x4@1:gray8:-").unwrap().path, None);
         for bad in [
             "pipe:640x480@30",
@@ -418,7 +418,7 @@ mod tests {
             "pipe:640x480@0:rgb24",
             "pipe:640x480@30:yuyv",
             "pipe:640x480@30:gray8:",
-            "v4l2:/dev/video0",
+            "v4l2:video0",
         ] {
             let e = PipeSpec::parse(bad).unwrap_err();
             assert!(e.to_string().contains(bad), "{bad}: {e}");
@@ -427,7 +427,7 @@ mod tests {
 
     #[test]
     fn needs_config_intrinsics_of_its_size() {
-        let spec = PipeSpec::parse("pipe:4x2@10:gray8:/nonexistent").unwrap();
+        let spec = PipeSpec::parse("pipe:4x2@10:gray8:nonexistent/cam.fifo").unwrap();
         let e = PipeSource::open(
             spec.clone(),
             &OpenOptions::default(),
