@@ -240,27 +240,19 @@ fn eval_into_a_closed_pipe_is_not_a_panic() {
     assert!(out.status.success(), "{stderr}");
 }
 
-/// `--format euroc`: ground truth as an EuRoC CSV (ns timestamps, quaternion w first, extra
-/// columns), estimate as TUM; the same poses give zero error and every pose matched.
+/// `--format euroc`: ground truth as an EuRoC CSV (ns timestamps, quaternion w first, an extra
+/// column), estimate as TUM; the same poses give zero error and every pose matched.
 #[test]
 fn eval_reads_euroc_ground_truth_against_a_tum_estimate() {
     let tum = shared().join("data/7scenes-redkitchen/groundtruth.txt");
     let g = sol_datasets::Trajectory::load(&tum, sol_datasets::TrajectoryFormat::Tum).unwrap();
-    let mut csv = String::from("#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],q_RS_z [],v_RS_R_x [m s^-1]\n");
-    for (t, p) in g.timestamps.iter().zip(&g.poses) {
-        let (v, q) = (p.translation.vector, p.rotation.quaternion());
-        csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},0.0\n",
-            (t * 1e9).round() as i64,
-            v.x,
-            v.y,
-            v.z,
-            q.w,
-            q.i,
-            q.j,
-            q.k
-        ));
-    }
+    // The library's EuRoC writer, plus the velocity column real files carry after the
+    // quaternion (the reader ignores further columns).
+    let csv: String = g
+        .to_euroc_string()
+        .lines()
+        .map(|l| format!("{l},0.0\n"))
+        .collect();
     let gt = std::env::temp_dir().join(format!("sol-eval-euroc-{}.csv", std::process::id()));
     std::fs::write(&gt, csv).unwrap();
     let out = sol(&[
