@@ -126,6 +126,9 @@ pub struct StepReport {
     pub step_ms: f64,
     /// Samples in the batch.
     pub batch: usize,
+    /// Distinct images the network ran on (at most 2·`batch`: an image in several pairs of
+    /// the batch runs once).
+    pub images: usize,
     /// Of `step_ms`: batch assembly and network forward pass (ms).
     pub forward_ms: f64,
     /// Of `step_ms`: loss construction (warp, SSIM, terms) (ms).
@@ -161,6 +164,78 @@ pub struct Adapter {
     cursor: usize,
     width: usize,
     height: usize,
+    share_repeats: bool,
+}
+
+/// What [`Adapter::batch_loss`] computed.
+struct BatchLoss {
+    out: crate::loss::LossOutput,
+    depth_t: Tensor,
+    images: usize,
+    forward_ms: f64,
+    loss_ms: f64,
+}
+
+/// Image `i` of a batch: the targets first (`i < B`), then the sources.
+fn batch_image<'a>(samples: &[&'a Sample], i: usize) -> &'a [f32] {
+    let b = samples.len();
+    match i < b {
+        true => &samples[i].image_t,
+        false => &samples[i - b].image_s,
+    }
+}
+
+/// The repeats among a batch's 2B images (targets, then sources): an image is a repeat of
+/// an earlier one with the same frame sequence number and the same pixels.
+#[derive(Debug, Clone, PartialEq)]
+struct Repeats {
+    /// Batch position of each distinct image, in order of first occurrence.
+    first: Vec<usize>,
+    /// For every batch position, its distinct image (an index into `first`).
+    index: Vec<u32>,
+    /// Distinct images first seen among the targets (a prefix of `first`).
+    unique_targets: usize,
+}
+
+impl Repeats {
+    fn identity(n: usize) -> Self {
+        Self {
+            first: (0..n).collect(),
+            index: (0..n as u32).collect(),
+            unique_targets: n / 2,
+        }
+    }
+
+    fn of(samples: &[&Sample]) -> Self {
+        let b = samples.len();
+        let seq = |i: usize| match i < b {
+            true => samples[i].seq_t,
+            false => samples[i - b].seq_s,
+        };
+        let mut r = Self {
+            first: Vec::with_capacity(2 * b),
+            index: Vec::with_capacity(2 * b),
+            unique_targets: 0,
+        };
+        for i in 0..2 * b {
+            let img = batch_image(samples, i);
+            let found = r
+                .first
+                .iter()
+                .position(|&j| seq(j) == seq(i) && batch_image(samples, j) == img);
+            let k = found.unwrap_or_else(|| {
+                r.first.push(i);
+                r.first.len() - 1
+            });
+            r.index.push(k as u32);
+        }
+        r.unique_targets = r.first.iter().filter(|&&j| j < b).count();
+        r
+    }
+
+    fn is_identity(&self) -> bool {
+        self.first.len() == self.index.len()
+    }
 }
 
 impl std::fmt::Debug for Adapter {
@@ -209,6 +284,7 @@ impl Adapter {
             cursor: 0,
             width,
             height,
+            share_repeats: true,
         })
     }
 
@@ -277,7 +353,7 @@ impl Adapter {
     /// the scale-invariant relative depth error at the pair's triangulated points
     /// ([`crate::sample::sparse_rel_error`]; +∞ when too few points have a usable prediction).
     pub fn validate(&self, net: &dyn TrainableDepth, sample: &Sample) -> Result<Validation> {
-        let (out, depth_t, _, _) = self.batch_loss(net, &[sample])?;
+        let BatchLoss { out, depth_t, .. } = self.batch_loss(net, &[sample])?;
         let total = scalar(&out.total)?;
         let depth: Vec<f32> = depth_t
             .flatten_all()
@@ -333,7 +409,6 @@ impl Adapter {
             step,
             lr,
             step_ms: t0.elapsed().as_secs_f64() * 1e3,
-            batch: picks.len(),
             ..out
         }))
     }
@@ -352,31 +427,88 @@ impl Adapter {
     }
 
     /// Depth of the targets (in the graph) and of the sources (in the graph or detached).
+    ///
+    /// An image that occurs more than once in the batch (a keyframe that is the target of one
+    /// pair and the source of the next, or the source of several) goes through the network
+    /// once; its depth is repeated with `index_select`, whose backward pass sums the repeats'
+    /// gradients before the one network backward. Exact up to float rounding: the network maps
+    /// every image on its own (bit for bit the same depth whatever else is in the batch), and
+    /// only the order in which the refiners' gradients are summed changes.
     fn forward(
+        &self,
+        net: &dyn TrainableDepth,
+        samples: &[&Sample],
+        img_t: &Tensor,
+        img_s: &Tensor,
+    ) -> Result<(Tensor, Tensor, usize)> {
+        let b = img_t.dim(0).map_err(terr("batch"))?;
+        let repeats = match self.share_repeats {
+            true => Repeats::of(samples),
+            false => Repeats::identity(2 * b),
+        };
+        if repeats.is_identity() {
+            return self.forward_all(net, img_t, img_s);
+        }
+        let images = self.unique_images(samples, &repeats)?;
+        let n_t = repeats.unique_targets;
+        let depth = if self.params.source_depth_grad {
+            net.forward_train(&images).map_err(terr("forward"))?
+        } else {
+            let t = net
+                .forward_train(&images.narrow(0, 0, n_t).map_err(terr("split"))?)
+                .map_err(terr("forward"))?;
+            let n_s = repeats.first.len() - n_t;
+            if n_s == 0 {
+                t
+            } else {
+                let s = images.narrow(0, n_t, n_s).map_err(terr("split"))?;
+                let s = net.forward_train(&s).map_err(terr("forward"))?.detach();
+                Tensor::cat(&[&t, &s], 0).map_err(terr("cat"))?
+            }
+        };
+        let index = Tensor::from_vec(repeats.index.clone(), 2 * b, &self.device)
+            .map_err(terr("repeat index"))?;
+        let all = depth.index_select(&index, 0).map_err(terr("repeat"))?;
+        let t = all.narrow(0, 0, b).map_err(terr("split"))?;
+        let mut s = all.narrow(0, b, b).map_err(terr("split"))?;
+        if !self.params.source_depth_grad {
+            s = s.detach();
+        }
+        Ok((t, s, repeats.first.len()))
+    }
+
+    /// Every image of the batch through the network (no repeats).
+    fn forward_all(
         &self,
         net: &dyn TrainableDepth,
         img_t: &Tensor,
         img_s: &Tensor,
-    ) -> Result<(Tensor, Tensor)> {
+    ) -> Result<(Tensor, Tensor, usize)> {
         let b = img_t.dim(0).map_err(terr("batch"))?;
         if self.params.source_depth_grad {
             let both = Tensor::cat(&[img_t, img_s], 0).map_err(terr("cat"))?;
             let depth = net.forward_train(&both).map_err(terr("forward"))?;
             let t = depth.narrow(0, 0, b).map_err(terr("split"))?;
             let s = depth.narrow(0, b, b).map_err(terr("split"))?;
-            return Ok((t, s));
+            return Ok((t, s, 2 * b));
         }
         let t = net.forward_train(img_t).map_err(terr("forward"))?;
         let s = net.forward_train(img_s).map_err(terr("forward"))?.detach();
-        Ok((t, s))
+        Ok((t, s, 2 * b))
     }
 
-    /// The loss of a batch (in the graph) and the times of the forward pass and of the loss.
-    fn batch_loss(
-        &self,
-        net: &dyn TrainableDepth,
-        samples: &[&Sample],
-    ) -> Result<(crate::loss::LossOutput, Tensor, f64, f64)> {
+    /// The distinct images of a batch, in order of first occurrence, as one U×3×H×W tensor.
+    fn unique_images(&self, samples: &[&Sample], repeats: &Repeats) -> Result<Tensor> {
+        let (h, w) = (self.height, self.width);
+        let mut v = Vec::with_capacity(repeats.first.len() * 3 * h * w);
+        for &i in &repeats.first {
+            v.extend_from_slice(batch_image(samples, i));
+        }
+        Tensor::from_vec(v, (repeats.first.len(), 3, h, w), &self.device).map_err(terr("stack"))
+    }
+
+    /// The loss of a batch (in the graph), the targets' depth and what the forward pass cost.
+    fn batch_loss(&self, net: &dyn TrainableDepth, samples: &[&Sample]) -> Result<BatchLoss> {
         let (h, w) = (self.height, self.width);
         let b = samples.len();
         let stack = |f: &dyn Fn(&Sample) -> &Vec<f32>, c: usize| -> Result<Tensor> {
@@ -396,7 +528,7 @@ impl Adapter {
             .collect();
         let pose = Tensor::from_vec(pose, (b, 3, 4), &self.device).map_err(terr("pose"))?;
         let t0 = Instant::now();
-        let (depth_t, depth_s) = self.forward(net, &img_t, &img_s)?;
+        let (depth_t, depth_s, images) = self.forward(net, samples, &img_t, &img_s)?;
         let hints: Vec<f64> = samples.iter().map(|s| s.scale_hint).collect();
         let scale = if self.params.align_scale {
             median_scale(&depth_t, &dense, &hints)?
@@ -415,12 +547,47 @@ impl Adapter {
         };
         let t1 = Instant::now();
         let out = self_supervised_loss(&self.grid, &batch, &self.params.loss)?;
-        Ok((out, depth_t, ms(t1 - t0), ms(t1.elapsed())))
+        Ok(BatchLoss {
+            out,
+            depth_t,
+            images,
+            forward_ms: ms(t1 - t0),
+            loss_ms: ms(t1.elapsed()),
+        })
+    }
+
+    /// The total loss of a batch and its gradients, without an update (tests compare paths).
+    #[cfg(test)]
+    pub(crate) fn loss_and_gradients(
+        &self,
+        net: &dyn TrainableDepth,
+        samples: &[&Sample],
+    ) -> Result<(f64, usize, candle_core::backprop::GradStore)> {
+        let bl = self.batch_loss(net, samples)?;
+        let mut grads = None;
+        net.in_pool(&mut || grads = Some(bl.out.total.backward()));
+        let grads = grads
+            .unwrap_or_else(|| Err(candle_core::Error::Msg("backward did not run".into())))
+            .map_err(terr("backward"))?;
+        Ok((scalar(&bl.out.total)?, bl.images, grads))
+    }
+
+    /// Off: every image of a batch goes through the network, repeats included (the path
+    /// before repeats were shared; for comparisons). On by default.
+    pub fn share_repeated_images(mut self, on: bool) -> Self {
+        self.share_repeats = on;
+        self
     }
 
     fn train_on(&mut self, net: &dyn TrainableDepth, picks: &[usize]) -> Result<StepReport> {
         let samples: Vec<&Sample> = picks.iter().map(|&i| &self.buffer[i]).collect();
-        let (out, _, forward_ms, loss_ms) = self.batch_loss(net, &samples)?;
+        let BatchLoss {
+            out,
+            images,
+            forward_ms,
+            loss_ms,
+            ..
+        } = self.batch_loss(net, &samples)?;
         let total = scalar(&out.total)?;
         let t2 = Instant::now();
         if total.is_finite() {
@@ -441,6 +608,7 @@ impl Adapter {
             lr: 0.0,
             step_ms: 0.0,
             batch: picks.len(),
+            images,
             forward_ms,
             loss_ms,
             backward_ms: ms(t2.elapsed()),

@@ -163,3 +163,140 @@ fn lr_schedule_decays_every_100_steps() {
     assert!((ad.lr_at(101) - 1e-5).abs() < 1e-18);
     assert!((ad.lr_at(201) - 1e-6).abs() < 1e-19);
 }
+
+/// Repeats are found by frame number and pixels: the plane samples share one source image.
+#[test]
+fn repeated_images_of_a_batch_are_found() {
+    let samples = plane_samples(4);
+    let refs: Vec<&Sample> = samples.iter().collect();
+    let r = Repeats::of(&refs);
+    // Four distinct targets, then the one source (seq 0, same pixels) four times.
+    assert_eq!(r.first, vec![0, 1, 2, 3, 4]);
+    assert_eq!(r.index, vec![0, 1, 2, 3, 4, 4, 4, 4]);
+    assert_eq!(r.unique_targets, 4);
+    assert!(!r.is_identity());
+    // Same frame number, other pixels: not a repeat.
+    let mut other = samples[1].clone();
+    other.image_s[7] += 0.25;
+    let refs = vec![&samples[0], &other];
+    assert_eq!(Repeats::of(&refs).first, vec![0, 1, 2, 3]);
+    assert!(Repeats::identity(8).is_identity());
+}
+
+/// R-DepthNet (FastDepth with refiners, as the depth service trains it) behind
+/// `TrainableDepth`.
+struct RealNet(sol_networks::DepthNet);
+
+impl TrainableDepth for RealNet {
+    fn forward_train(&self, images: &Tensor) -> candle_core::Result<Tensor> {
+        let n = self.0.normalization();
+        let x = images.affine(255.0 * n.scale as f64, -(n.offset as f64) * n.scale as f64)?;
+        self.0
+            .forward(&x)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+    }
+    fn trainable_vars(&self) -> Vec<Var> {
+        self.0.refiner_vars()
+    }
+    fn in_pool(&self, f: &mut (dyn FnMut() + Send)) {
+        self.0.install(f)
+    }
+}
+
+/// Four pairs of a chain of frames, pair k = (frame k + 1, frame k), at 224×224: 8 images,
+/// 5 distinct (every inner frame is one pair's target and the next pair's source).
+fn chain_samples() -> Vec<Sample> {
+    let (w, h) = (224usize, 224usize);
+    let frame = |k: u64| -> Vec<f32> {
+        (0..3 * w * h)
+            .map(|i| {
+                let (c, y, x) = (i / (w * h), (i / w) % h, i % w);
+                let s = (0.11 * (x as f32 + 3.0 * k as f32) + c as f32).sin()
+                    * (0.07 * y as f32 + 0.3 * k as f32).cos();
+                0.5 + 0.4 * s
+            })
+            .collect()
+    };
+    (0..4u64)
+        .map(|k| Sample {
+            seq_t: k + 1,
+            seq_s: k,
+            image_t: frame(k + 1),
+            image_s: frame(k),
+            pose_s_from_t: [1.0, 0.0, 0.0, 0.03, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.01],
+            dense: (0..w * h)
+                .map(|i| if i % 7 == 0 { 2.0 } else { 0.0 })
+                .collect(),
+            mask: vec![1.0; w * h],
+            scale_hint: 1.0,
+            triangulation: Default::default(),
+            sparse: Vec::new(),
+        })
+        .collect()
+}
+
+/// Sharing the repeated images of a batch gives the loss bit for bit and the refiners'
+/// gradients to float rounding (max |Δ| ≤ 1e-4 of the largest gradient of each tensor), with
+/// and without gradients through the sources' depth; the network runs on 5 images, not 8.
+#[test]
+fn shared_repeats_give_the_same_loss_and_gradients_on_r_depthnet() {
+    let models = std::env::var_os("SOL_SHARED")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
+        })
+        .join("models/fastdepth-nyu-224");
+    let rc = sol_config::depth::RefinerConfig::default();
+    let init = sol_networks::RefinerInit {
+        rank: rc.rank,
+        alpha: rc.alpha,
+        seed: rc.seed,
+        scale_shift_gain: rc.scale_shift_gain,
+    };
+    let net = RealNet(sol_networks::DepthNet::load_dir(&models, Some(init), 1).unwrap());
+    let samples = chain_samples();
+    for source_depth_grad in [true, false] {
+        let params = AdapterParams {
+            source_depth_grad,
+            lr: 1e-3,
+            ..Default::default()
+        };
+        let mut ad = Adapter::new(
+            params,
+            [112.0, 112.0, 111.5, 111.5],
+            224,
+            224,
+            net.trainable_vars(),
+            &Device::Cpu,
+        )
+        .unwrap();
+        for s in &samples {
+            ad.push(s.clone()).unwrap();
+        }
+        // One update first, so that no refiner is at its identity (B = 0 zeroes dA).
+        ad.step(&net).unwrap().unwrap();
+        let refs: Vec<&Sample> = samples.iter().collect();
+        let (loss, images, grads) = ad.loss_and_gradients(&net, &refs).unwrap();
+        let plain = ad.share_repeated_images(false);
+        let (loss0, images0, grads0) = plain.loss_and_gradients(&net, &refs).unwrap();
+        assert_eq!(loss.to_bits(), loss0.to_bits(), "{loss} vs {loss0}");
+        assert_eq!((images, images0), (5, 8));
+        let mut compared = 0;
+        for v in net.trainable_vars() {
+            let (Some(g), Some(g0)) = (grads.get(v.as_tensor()), grads0.get(v.as_tensor())) else {
+                panic!("a refiner without gradient");
+            };
+            let g: Vec<f32> = g.flatten_all().unwrap().to_vec1().unwrap();
+            let g0: Vec<f32> = g0.flatten_all().unwrap().to_vec1().unwrap();
+            let top = g0.iter().fold(0f32, |m, v| m.max(v.abs()));
+            let diff = g.iter().zip(&g0).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(top > 0.0, "zero gradient");
+            assert!(
+                diff <= 1e-4 * top,
+                "source grad {source_depth_grad}: max diff {diff} of {top}"
+            );
+            compared += 1;
+        }
+        assert_eq!(compared, net.trainable_vars().len());
+    }
+}
