@@ -471,6 +471,14 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
         let stepped = self.adapter.step(self.net);
         match stepped {
             Ok(Some(report)) => {
+                tracing::debug!(
+                    step = report.step,
+                    images = report.images,
+                    forward_ms = report.forward_ms,
+                    loss_ms = report.loss_ms,
+                    backward_ms = report.backward_ms,
+                    "learning step"
+                );
                 // Traced only when a step ran (not for a buffer short of a batch).
                 let dur = sol_trace::now_ns().saturating_sub(start);
                 sol_trace::record_with_flow(

@@ -563,6 +563,23 @@ impl CustomOp3 for ScaleShiftDwOp {
 /// `(Σ g·(y − t), Σ g)` with 16 independent partial sums (vectorisable; a single running sum
 /// is one long dependency chain).
 fn dot_sum(g: &[f32], y: &[f32], t: f32) -> (f32, f32) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 is available (checked at runtime just above).
+        return unsafe { dot_sum_avx2(g, y, t) };
+    }
+    dot_sum_generic(g, y, t)
+}
+
+/// AVX2 build of [`dot_sum_generic`] (no FMA contraction: bit for bit the same sums).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn dot_sum_avx2(g: &[f32], y: &[f32], t: f32) -> (f32, f32) {
+    dot_sum_generic(g, y, t)
+}
+
+#[inline(always)]
+fn dot_sum_generic(g: &[f32], y: &[f32], t: f32) -> (f32, f32) {
     const L: usize = 16;
     let (mut d, mut s) = ([0.0f32; L], [0.0f32; L]);
     let (gc, yc) = (g.chunks_exact(L), y.chunks_exact(L));

@@ -35,6 +35,23 @@ impl Activation {
     /// [`Self::mask_grad`] into a new vector: `grad` copied and masked in one pass (bit for
     /// bit the same values as copying, then masking in place).
     pub fn masked_grad(self, out: &[f32], grad: &[f32]) -> Vec<f32> {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is available (checked at runtime just above).
+            return unsafe { self.masked_grad_avx2(out, grad) };
+        }
+        self.masked_grad_generic(out, grad)
+    }
+
+    /// AVX2 build of [`Self::masked_grad_generic`] (the same operations: bit for bit equal).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn masked_grad_avx2(self, out: &[f32], grad: &[f32]) -> Vec<f32> {
+        self.masked_grad_generic(out, grad)
+    }
+
+    #[inline(always)]
+    fn masked_grad_generic(self, out: &[f32], grad: &[f32]) -> Vec<f32> {
         let keep = |o: f32| match self {
             Self::None => true,
             Self::Relu => o > 0.0,
