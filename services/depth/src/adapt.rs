@@ -91,6 +91,29 @@ impl TrainableDepth for NetLearner {
         self.net.install(f)
     }
 
+    fn forward_taped(
+        &self,
+        images: &Tensor,
+    ) -> candle_core::Result<Option<(Tensor, sol_networks::DepthTape)>> {
+        let n = self.net.normalization();
+        let x = images.affine(255.0 * n.scale as f64, -(n.offset as f64) * n.scale as f64)?;
+        self.net
+            .forward_taped(&x)
+            .map(Some)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+    }
+
+    fn backward_taped(
+        &self,
+        tape: sol_networks::DepthTape,
+        grad: &Tensor,
+        grads: &mut candle_core::backprop::GradStore,
+    ) -> candle_core::Result<()> {
+        self.net
+            .backward_taped(tape, grad, grads)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+    }
+
     fn trainable_vars(&self) -> Vec<Var> {
         self.net.refiner_vars()
     }

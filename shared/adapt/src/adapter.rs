@@ -8,8 +8,9 @@
 use crate::error::{AdaptError, Result};
 use crate::loss::{median_scale, self_supervised_loss, LossParams, PairBatch, PixelGrid};
 use crate::sample::Sample;
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
-use sol_networks::{Adam, AdamParams, AdamState};
+use sol_networks::{Adam, AdamParams, AdamState, DepthTape};
 use std::collections::VecDeque;
 use std::time::Instant;
 
@@ -30,6 +31,26 @@ pub trait TrainableDepth {
     /// whatever pool the calling thread falls back to. Default: on the calling thread.
     fn in_pool(&self, f: &mut (dyn FnMut() + Send)) {
         f()
+    }
+    /// [`forward_train`](Self::forward_train) outside candle's graph with the network's own
+    /// backward pass: the depth (no graph) and a tape for
+    /// [`backward_taped`](Self::backward_taped). `None` (the default): not supported, the
+    /// learner then runs candle's backward through `forward_train`'s graph.
+    fn forward_taped(&self, _images: &Tensor) -> candle_core::Result<Option<(Tensor, DepthTape)>> {
+        Ok(None)
+    }
+    /// The backward pass of a [`forward_taped`](Self::forward_taped) call for the depth's
+    /// gradient `grad`: the trainable variables' gradients go into `grads`, as candle's
+    /// `backward` through `forward_train` would give them.
+    fn backward_taped(
+        &self,
+        _tape: DepthTape,
+        _grad: &Tensor,
+        _grads: &mut GradStore,
+    ) -> candle_core::Result<()> {
+        Err(candle_core::Error::Msg(
+            "this network has no taped backward pass".into(),
+        ))
     }
 }
 
@@ -171,9 +192,58 @@ pub struct Adapter {
 struct BatchLoss {
     out: crate::loss::LossOutput,
     depth_t: Tensor,
+    tape: Option<Taped>,
     images: usize,
     forward_ms: f64,
     loss_ms: f64,
+}
+
+/// A taped forward pass in the loss graph: the network's depth as a leaf variable (the loss's
+/// backward stops there) and the tape that carries its gradient on through the network.
+struct Taped {
+    leaf: Tensor,
+    tape: DepthTape,
+}
+
+/// The depth of `images` in the loss graph: through the network's taped forward pass when it
+/// has one (the depth is then a leaf, its tape goes to `tape`), else `forward_train`.
+fn tracked(net: &dyn TrainableDepth, images: &Tensor, tape: &mut Option<Taped>) -> Result<Tensor> {
+    if let Some((depth, t)) = net.forward_taped(images).map_err(terr("forward"))? {
+        let leaf = Var::from_tensor(&depth).map_err(terr("forward"))?;
+        let leaf = leaf.as_tensor().clone();
+        *tape = Some(Taped {
+            leaf: leaf.clone(),
+            tape: t,
+        });
+        return Ok(leaf);
+    }
+    net.forward_train(images).map_err(terr("forward"))
+}
+
+/// The depth of `images` without gradient (no graph or tape kept when the network has a
+/// taped forward pass).
+fn detached(net: &dyn TrainableDepth, images: &Tensor) -> Result<Tensor> {
+    if let Some((depth, _)) = net.forward_taped(images).map_err(terr("forward"))? {
+        return Ok(depth);
+    }
+    Ok(net.forward_train(images).map_err(terr("forward"))?.detach())
+}
+
+/// candle's backward of the loss, then (for a taped forward pass) the network's own backward
+/// from the depth's gradient; the network's pool runs both.
+fn gradients(net: &dyn TrainableDepth, total: &Tensor, tape: Option<Taped>) -> Result<GradStore> {
+    let mut grads = None;
+    net.in_pool(&mut || grads = Some(total.backward()));
+    let mut grads = grads
+        .unwrap_or_else(|| Err(candle_core::Error::Msg("backward did not run".into())))
+        .map_err(terr("backward"))?;
+    if let Some(Taped { leaf, tape }) = tape {
+        if let Some(g) = grads.remove(&leaf) {
+            net.backward_taped(tape, &g, &mut grads)
+                .map_err(terr("backward"))?;
+        }
+    }
+    Ok(grads)
 }
 
 /// Image `i` of a batch: the targets first (`i < B`), then the sources.
@@ -438,8 +508,8 @@ impl Adapter {
         &self,
         net: &dyn TrainableDepth,
         samples: &[&Sample],
-        img_t: &Tensor,
-        img_s: &Tensor,
+        (img_t, img_s): (&Tensor, &Tensor),
+        tape: &mut Option<Taped>,
     ) -> Result<(Tensor, Tensor, usize)> {
         let b = img_t.dim(0).map_err(terr("batch"))?;
         let repeats = match self.share_repeats {
@@ -447,23 +517,20 @@ impl Adapter {
             false => Repeats::identity(2 * b),
         };
         if repeats.is_identity() {
-            return self.forward_all(net, img_t, img_s);
+            return self.forward_all(net, img_t, img_s, tape);
         }
         let images = self.unique_images(samples, &repeats)?;
         let n_t = repeats.unique_targets;
         let depth = if self.params.source_depth_grad {
-            net.forward_train(&images).map_err(terr("forward"))?
+            tracked(net, &images, tape)?
         } else {
-            let t = net
-                .forward_train(&images.narrow(0, 0, n_t).map_err(terr("split"))?)
-                .map_err(terr("forward"))?;
+            let t = tracked(net, &images.narrow(0, 0, n_t).map_err(terr("split"))?, tape)?;
             let n_s = repeats.first.len() - n_t;
             if n_s == 0 {
                 t
             } else {
                 let s = images.narrow(0, n_t, n_s).map_err(terr("split"))?;
-                let s = net.forward_train(&s).map_err(terr("forward"))?.detach();
-                Tensor::cat(&[&t, &s], 0).map_err(terr("cat"))?
+                Tensor::cat(&[&t, &detached(net, &s)?], 0).map_err(terr("cat"))?
             }
         };
         let index = Tensor::from_vec(repeats.index.clone(), 2 * b, &self.device)
@@ -483,17 +550,18 @@ impl Adapter {
         net: &dyn TrainableDepth,
         img_t: &Tensor,
         img_s: &Tensor,
+        tape: &mut Option<Taped>,
     ) -> Result<(Tensor, Tensor, usize)> {
         let b = img_t.dim(0).map_err(terr("batch"))?;
         if self.params.source_depth_grad {
             let both = Tensor::cat(&[img_t, img_s], 0).map_err(terr("cat"))?;
-            let depth = net.forward_train(&both).map_err(terr("forward"))?;
+            let depth = tracked(net, &both, tape)?;
             let t = depth.narrow(0, 0, b).map_err(terr("split"))?;
             let s = depth.narrow(0, b, b).map_err(terr("split"))?;
             return Ok((t, s, 2 * b));
         }
-        let t = net.forward_train(img_t).map_err(terr("forward"))?;
-        let s = net.forward_train(img_s).map_err(terr("forward"))?.detach();
+        let t = tracked(net, img_t, tape)?;
+        let s = detached(net, img_s)?;
         Ok((t, s, 2 * b))
     }
 
@@ -528,7 +596,8 @@ impl Adapter {
             .collect();
         let pose = Tensor::from_vec(pose, (b, 3, 4), &self.device).map_err(terr("pose"))?;
         let t0 = Instant::now();
-        let (depth_t, depth_s, images) = self.forward(net, samples, &img_t, &img_s)?;
+        let mut tape = None;
+        let (depth_t, depth_s, images) = self.forward(net, samples, (&img_t, &img_s), &mut tape)?;
         let hints: Vec<f64> = samples.iter().map(|s| s.scale_hint).collect();
         let scale = if self.params.align_scale {
             median_scale(&depth_t, &dense, &hints)?
@@ -550,6 +619,7 @@ impl Adapter {
         Ok(BatchLoss {
             out,
             depth_t,
+            tape,
             images,
             forward_ms: ms(t1 - t0),
             loss_ms: ms(t1.elapsed()),
@@ -564,11 +634,7 @@ impl Adapter {
         samples: &[&Sample],
     ) -> Result<(f64, usize, candle_core::backprop::GradStore)> {
         let bl = self.batch_loss(net, samples)?;
-        let mut grads = None;
-        net.in_pool(&mut || grads = Some(bl.out.total.backward()));
-        let grads = grads
-            .unwrap_or_else(|| Err(candle_core::Error::Msg("backward did not run".into())))
-            .map_err(terr("backward"))?;
+        let grads = gradients(net, &bl.out.total, bl.tape)?;
         Ok((scalar(&bl.out.total)?, bl.images, grads))
     }
 
@@ -583,6 +649,7 @@ impl Adapter {
         let samples: Vec<&Sample> = picks.iter().map(|&i| &self.buffer[i]).collect();
         let BatchLoss {
             out,
+            tape,
             images,
             forward_ms,
             loss_ms,
@@ -591,11 +658,7 @@ impl Adapter {
         let total = scalar(&out.total)?;
         let t2 = Instant::now();
         if total.is_finite() {
-            let mut grads = None;
-            net.in_pool(&mut || grads = Some(out.total.backward()));
-            let grads = grads
-                .unwrap_or_else(|| Err(candle_core::Error::Msg("backward did not run".into())))
-                .map_err(terr("backward"))?;
+            let grads = gradients(net, &out.total, tape)?;
             self.optimizer.step(&grads)?;
         }
         Ok(StepReport {

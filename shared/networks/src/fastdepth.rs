@@ -13,6 +13,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 mod infer;
+mod tape;
+
+pub use tape::DepthTape;
 
 /// Encoder block: depthwise 3×3 then pointwise, both ReLU6.
 pub struct DwSeparable {
@@ -214,7 +217,8 @@ impl DepthNet {
         self.pool.install(|| self.forward_inner(x))
     }
 
-    fn forward_inner(&self, x: &Tensor) -> Result<Tensor> {
+    /// Refuses an input that is not N×3×H×W at the network's size.
+    fn check_input(&self, x: &Tensor) -> Result<()> {
         let (_, c, h, w) = x.dims4()?;
         if c != 3 || (h, w) != self.input_hw {
             return Err(NetError::Input(format!(
@@ -224,6 +228,11 @@ impl DepthNet {
                 x.dims()
             )));
         }
+        Ok(())
+    }
+
+    fn forward_inner(&self, x: &Tensor) -> Result<Tensor> {
+        self.check_input(x)?;
         let mut y = self.stem.forward(x)?;
         let mut feats = Vec::with_capacity(self.encoder.len());
         for b in &self.encoder {

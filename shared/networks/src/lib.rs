@@ -85,7 +85,7 @@ pub mod weights;
 pub use adam::{Adam, AdamParams, AdamState};
 pub use checkpoint::RefinerState;
 pub use error::{NetError, Result};
-pub use fastdepth::{DepthMap, DepthNet};
+pub use fastdepth::{DepthMap, DepthNet, DepthTape};
 pub use instances::Instance;
 pub use preprocess::{ImageRef, PixelLayout};
 pub use refiner::RefinerInit;

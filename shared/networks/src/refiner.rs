@@ -70,6 +70,14 @@ pub enum Refiner {
     ScaleShift(ScaleShift),
 }
 
+/// The fused op of a refined layer (see [`crate::refined_ops`]).
+pub(crate) enum Fused {
+    /// LoRA on a dense / pointwise conv.
+    Lora(LoraConvOp),
+    /// Scale-and-shift on a depthwise conv.
+    ScaleShift(ScaleShiftDwOp),
+}
+
 /// A frozen conv with an optional refiner.
 pub struct RefinedConv {
     /// The pre-trained layer.
@@ -123,25 +131,36 @@ impl RefinedConv {
 
     /// Forward pass: the frozen layer plus the refiner, then the activation (one fused op).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let Some(refiner) = &self.refiner else {
-            return self.conv.forward(x);
-        };
         let x = x.contiguous()?;
+        let Some((op, p1, p2)) = self.fused(x.track_op()) else {
+            return self.conv.forward(&x);
+        };
+        let y = match op {
+            Fused::ScaleShift(op) => x.apply_op3(p1.as_tensor(), p2.as_tensor(), op)?,
+            Fused::Lora(op) => x.apply_op3(p1.as_tensor(), p2.as_tensor(), op)?,
+        };
+        Ok(y)
+    }
+
+    /// The fused op of this layer and its two refiner tensors; `None` without a refiner.
+    /// `input_grad`: whether the op's backward computes the input's gradient.
+    pub(crate) fn fused(&self, input_grad: bool) -> Option<(Fused, &Var, &Var)> {
         let c = &self.conv;
-        let y = match refiner {
-            Refiner::ScaleShift(ss) => {
-                let op = ScaleShiftDwOp {
+        Some(match self.refiner.as_ref()? {
+            Refiner::ScaleShift(ss) => (
+                Fused::ScaleShift(ScaleShiftDwOp {
                     w: c.frozen(),
                     channels: c.cout,
                     win: c.win,
                     act: c.act,
                     gain: ss.gain,
-                    input_grad: x.track_op(),
-                };
-                x.apply_op3(ss.scale.as_tensor(), ss.shift.as_tensor(), op)?
-            }
-            Refiner::LowRank(lr) => {
-                let op = LoraConvOp {
+                    input_grad,
+                }),
+                &ss.scale,
+                &ss.shift,
+            ),
+            Refiner::LowRank(lr) => (
+                Fused::Lora(LoraConvOp {
                     w: c.frozen(),
                     shape: lr.unfold.map_or(LoraShape::Pointwise, LoraShape::Dense),
                     cin: c.cin,
@@ -149,12 +168,12 @@ impl RefinedConv {
                     rank: lr.a.dims()[0],
                     scale: lr.scale as f32,
                     act: c.act,
-                    input_grad: x.track_op(),
-                };
-                x.apply_op3(lr.a.as_tensor(), lr.b.as_tensor(), op)?
-            }
-        };
-        Ok(y)
+                    input_grad,
+                }),
+                &lr.a,
+                &lr.b,
+            ),
+        })
     }
 
     /// Appends this layer's trainable tensors as `(name, var)`.

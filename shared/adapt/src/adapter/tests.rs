@@ -184,8 +184,9 @@ fn repeated_images_of_a_batch_are_found() {
 }
 
 /// R-DepthNet (FastDepth with refiners, as the depth service trains it) behind
-/// `TrainableDepth`.
-struct RealNet(sol_networks::DepthNet);
+/// `TrainableDepth`; with `taped` its own backward pass, as the depth service runs it, else
+/// candle's.
+struct RealNet(sol_networks::DepthNet, bool);
 
 impl TrainableDepth for RealNet {
     fn forward_train(&self, images: &Tensor) -> candle_core::Result<Tensor> {
@@ -200,6 +201,123 @@ impl TrainableDepth for RealNet {
     }
     fn in_pool(&self, f: &mut (dyn FnMut() + Send)) {
         self.0.install(f)
+    }
+    fn forward_taped(
+        &self,
+        images: &Tensor,
+    ) -> candle_core::Result<Option<(Tensor, sol_networks::DepthTape)>> {
+        if !self.1 {
+            return Ok(None);
+        }
+        let n = self.0.normalization();
+        let x = images.affine(255.0 * n.scale as f64, -(n.offset as f64) * n.scale as f64)?;
+        let out = self.0.forward_taped(&x);
+        out.map(Some)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+    }
+    fn backward_taped(
+        &self,
+        tape: sol_networks::DepthTape,
+        grad: &Tensor,
+        grads: &mut GradStore,
+    ) -> candle_core::Result<()> {
+        self.0
+            .backward_taped(tape, grad, grads)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+    }
+}
+
+/// R-DepthNet with refiners at the defaults, `threads` kernel threads.
+fn real_net(taped: bool) -> RealNet {
+    let models = std::env::var_os("SOL_SHARED")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
+        })
+        .join("models/fastdepth-nyu-224");
+    let rc = sol_config::depth::RefinerConfig::default();
+    let init = sol_networks::RefinerInit {
+        rank: rc.rank,
+        alpha: rc.alpha,
+        seed: rc.seed,
+        scale_shift_gain: rc.scale_shift_gain,
+    };
+    RealNet(
+        sol_networks::DepthNet::load_dir(&models, Some(init), 1).unwrap(),
+        taped,
+    )
+}
+
+/// A learner over `net` holding the chain samples, after one update (so that no refiner is
+/// at its identity: B = 0 zeroes dA).
+fn chain_learner(net: &RealNet, source_depth_grad: bool) -> Adapter {
+    let params = AdapterParams {
+        source_depth_grad,
+        lr: 1e-3,
+        ..Default::default()
+    };
+    let mut ad = Adapter::new(
+        params,
+        [112.0, 112.0, 111.5, 111.5],
+        224,
+        224,
+        net.trainable_vars(),
+        &Device::Cpu,
+    )
+    .unwrap();
+    for s in chain_samples() {
+        ad.push(s).unwrap();
+    }
+    ad.step(net).unwrap().unwrap();
+    ad
+}
+
+/// Every refiner tensor's gradient as a vector, in the network's order.
+fn grad_values(net: &RealNet, grads: &GradStore) -> Vec<Vec<f32>> {
+    net.trainable_vars()
+        .iter()
+        .map(|v| {
+            let g = grads
+                .get(v.as_tensor())
+                .expect("a refiner without gradient");
+            g.flatten_all().unwrap().to_vec1().unwrap()
+        })
+        .collect()
+}
+
+/// The network's own backward pass (taped forward, reverse walk over the layers) gives the
+/// loss and every refiner gradient exactly as candle's backward through the graph does
+/// (float equality, so only the sign of a zero may differ), on R-DepthNet with shared repeats,
+/// with and without gradients through the sources' depth.
+#[test]
+fn taped_backward_gives_candles_gradients_on_r_depthnet() {
+    let samples = chain_samples();
+    let refs: Vec<&Sample> = samples.iter().collect();
+    for source_depth_grad in [true, false] {
+        let mut runs = Vec::new();
+        for taped in [false, true] {
+            let net = real_net(taped);
+            let ad = chain_learner(&net, source_depth_grad);
+            let (loss, images, grads) = ad.loss_and_gradients(&net, &refs).unwrap();
+            runs.push((loss, images, grad_values(&net, &grads)));
+        }
+        let (graph, taped) = (&runs[0], &runs[1]);
+        assert_eq!(
+            graph.0.to_bits(),
+            taped.0.to_bits(),
+            "loss {} vs {}",
+            graph.0,
+            taped.0
+        );
+        assert_eq!((graph.1, taped.1), (5, 5));
+        assert_eq!(graph.2.len(), taped.2.len());
+        for (i, (a, b)) in graph.2.iter().zip(&taped.2).enumerate() {
+            assert!(a.iter().any(|v| *v != 0.0), "tensor {i}: zero gradient");
+            assert!(
+                a == b,
+                "tensor {i} (source grad {source_depth_grad}) differs"
+            );
+        }
     }
 }
 
@@ -240,63 +358,32 @@ fn chain_samples() -> Vec<Sample> {
 /// and without gradients through the sources' depth; the network runs on 5 images, not 8.
 #[test]
 fn shared_repeats_give_the_same_loss_and_gradients_on_r_depthnet() {
-    let models = std::env::var_os("SOL_SHARED")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| {
-            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
-        })
-        .join("models/fastdepth-nyu-224");
-    let rc = sol_config::depth::RefinerConfig::default();
-    let init = sol_networks::RefinerInit {
-        rank: rc.rank,
-        alpha: rc.alpha,
-        seed: rc.seed,
-        scale_shift_gain: rc.scale_shift_gain,
-    };
-    let net = RealNet(sol_networks::DepthNet::load_dir(&models, Some(init), 1).unwrap());
     let samples = chain_samples();
-    for source_depth_grad in [true, false] {
-        let params = AdapterParams {
-            source_depth_grad,
-            lr: 1e-3,
-            ..Default::default()
-        };
-        let mut ad = Adapter::new(
-            params,
-            [112.0, 112.0, 111.5, 111.5],
-            224,
-            224,
-            net.trainable_vars(),
-            &Device::Cpu,
-        )
-        .unwrap();
-        for s in &samples {
-            ad.push(s.clone()).unwrap();
+    let refs: Vec<&Sample> = samples.iter().collect();
+    for taped in [false, true] {
+        for source_depth_grad in [true, false] {
+            let net = real_net(taped);
+            let ad = chain_learner(&net, source_depth_grad);
+            let (loss, images, grads) = ad.loss_and_gradients(&net, &refs).unwrap();
+            let plain = ad.share_repeated_images(false);
+            let (loss0, images0, grads0) = plain.loss_and_gradients(&net, &refs).unwrap();
+            assert_eq!(loss.to_bits(), loss0.to_bits(), "{loss} vs {loss0}");
+            assert_eq!((images, images0), (5, 8));
+            let (g, g0) = (grad_values(&net, &grads), grad_values(&net, &grads0));
+            assert_eq!(g.len(), net.trainable_vars().len());
+            for (i, (g, g0)) in g.iter().zip(&g0).enumerate() {
+                let top = g0.iter().fold(0f32, |m, v| m.max(v.abs()));
+                let diff = g
+                    .iter()
+                    .zip(g0)
+                    .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+                assert!(top > 0.0, "tensor {i}: zero gradient");
+                assert!(
+                    diff <= 1e-4 * top,
+                    "tensor {i} (taped {taped}, source grad {source_depth_grad}): \
+                     max diff {diff} of {top}"
+                );
+            }
         }
-        // One update first, so that no refiner is at its identity (B = 0 zeroes dA).
-        ad.step(&net).unwrap().unwrap();
-        let refs: Vec<&Sample> = samples.iter().collect();
-        let (loss, images, grads) = ad.loss_and_gradients(&net, &refs).unwrap();
-        let plain = ad.share_repeated_images(false);
-        let (loss0, images0, grads0) = plain.loss_and_gradients(&net, &refs).unwrap();
-        assert_eq!(loss.to_bits(), loss0.to_bits(), "{loss} vs {loss0}");
-        assert_eq!((images, images0), (5, 8));
-        let mut compared = 0;
-        for v in net.trainable_vars() {
-            let (Some(g), Some(g0)) = (grads.get(v.as_tensor()), grads0.get(v.as_tensor())) else {
-                panic!("a refiner without gradient");
-            };
-            let g: Vec<f32> = g.flatten_all().unwrap().to_vec1().unwrap();
-            let g0: Vec<f32> = g0.flatten_all().unwrap().to_vec1().unwrap();
-            let top = g0.iter().fold(0f32, |m, v| m.max(v.abs()));
-            let diff = g.iter().zip(&g0).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
-            assert!(top > 0.0, "zero gradient");
-            assert!(
-                diff <= 1e-4 * top,
-                "source grad {source_depth_grad}: max diff {diff} of {top}"
-            );
-            compared += 1;
-        }
-        assert_eq!(compared, net.trainable_vars().len());
     }
 }
