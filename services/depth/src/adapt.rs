@@ -95,6 +95,10 @@ impl TrainableDepth for NetLearner {
         &self,
         images: &Tensor,
     ) -> candle_core::Result<Option<(Tensor, sol_networks::DepthTape)>> {
+        // The taped pass runs refined layers only; without refiners candle's graph it is.
+        if self.net.refiner_init().is_none() {
+            return Ok(None);
+        }
         let n = self.net.normalization();
         let x = images.affine(255.0 * n.scale as f64, -(n.offset as f64) * n.scale as f64)?;
         self.net
