@@ -7,7 +7,7 @@
 //! and normalisation (the full `predict` / `segment` call).
 
 use anyhow::{Context, Result};
-use candle_core::{Device, Tensor};
+use candle_core::{Device, Tensor, Var};
 use clap::Parser;
 use sol_config::depth::{SegmenterConfig, SegmenterKind};
 use sol_networks::{
@@ -146,10 +146,15 @@ fn main() -> Result<()> {
                 let mut adam = Adam::new(net.named_refiner_vars(), AdamParams::default())?;
                 let x = Tensor::rand(0f32, 1f32, (a.batch, 3, 224, 224), &Device::Cpu)?;
                 let target = Tensor::rand(0.5f32, 4f32, (a.batch, 1, 224, 224), &Device::Cpu)?;
+                // As the learner runs it: the network's taped forward and own backward pass
+                // (candle's backward for the loss only).
                 let r = time_runs(a.runs, || {
-                    let y = net.forward(&x)?;
-                    let loss = (y - &target)?.abs()?.mean_all()?;
-                    let grads = net.install(|| loss.backward()).context("backward")?;
+                    let (y, tape) = net.forward_taped(&x)?;
+                    let y = Var::from_tensor(&y)?;
+                    let loss = (y.as_tensor() - &target)?.abs()?.mean_all()?;
+                    let mut grads = net.install(|| loss.backward()).context("backward")?;
+                    let g = grads.remove(y.as_tensor()).context("no depth gradient")?;
+                    net.backward_taped(tape, &g, &mut grads)?;
                     adam.step(&grads)?;
                     Ok(())
                 })?;
