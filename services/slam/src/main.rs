@@ -8,7 +8,8 @@
 //!   otherwise the depth service's predictions) and masks (labels of kind `DynamicMask`).
 //! - Publishes a `PoseMsg` per frame (a frame without a pose says so: state ≠ Ok and an
 //!   all-zero pose) and a keyframe bundle (`KeyframeHeader` + `[FeatureMatch]`) per keyframe.
-//! - Writes `<out>/trajectory.tum` (and `trajectory.kitti` for KITTI sources) line by line,
+//! - Writes `<out>/trajectory.tum` (and `trajectory.kitti` for KITTI sources,
+//!   `trajectory.euroc.csv` for EuRoC sources) line by line,
 //!   flushed; only posed frames are written.
 //! - Depth: tracking never waits for depth it does not need. Realtime mode uses the newest depth
 //!   map at most `slam.max_depth_age_frames` frames old (depth is only used to initialise and
@@ -42,7 +43,7 @@ use sol_ipc::camera_info::CameraInfoWatch;
 use sol_ipc::lockstep::Acker;
 use sol_ipc::service::{init_tracing, ServiceArgs, ServiceContext};
 use sol_ipc::{topics, TopicOptions};
-use sol_messages::{ServiceKind, SourceKind};
+use sol_messages::ServiceKind;
 use sol_slam::{Tracker, TrackingState};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -80,7 +81,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let cam = info
         .camera()
         .with_context(|| format!("the camera's calibration is not a camera: {info:?}"))?;
-    let kitti = info.source_kind == SourceKind::KittiOdometry;
+    let formats = trajectory::TrajectoryFormats::for_source(info.source_kind);
     let timing = timing::FrameTiming::new(&mut ctx, info.rate_hz, cfg.run.frame_stride);
     let lockstep = cfg.run.mode == RunMode::Lockstep;
     let mut tracker = Tracker::new(cam, params::tracker_params(&cfg, lockstep))?;
@@ -136,7 +137,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         (None, None) => {}
     }
     let map_saver = map_file::MapSaver::start(&out, cfg.slam.map_save_every_keyframes)?;
-    let writer = trajectory::TrajectoryWriter::open(&out, kitti)?;
+    let writer = trajectory::TrajectoryWriter::open(&out, formats)?;
     let on_demand = !lockstep && !cfg.camera.publish_depth && cfg.slam.depth_on_demand;
     let demand = if on_demand {
         tracker.set_defer_keyframes(true);

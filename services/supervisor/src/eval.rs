@@ -17,8 +17,9 @@ pub enum FormatArg {
     /// without a pose.
     Kitti,
     /// Ground truth an EuRoC / ASL CSV (`state_groundtruth_estimate0/data.csv`, ns
-    /// timestamps), estimate TUM (what `sol run` writes for an EuRoC input), associated by
-    /// timestamp: `evo_ape euroc` does the same.
+    /// timestamps), associated by timestamp with the estimate: TUM (`trajectory.tum`, as
+    /// `evo_ape euroc` takes it) or, for a path ending in `.csv`, EuRoC CSV
+    /// (`trajectory.euroc.csv`, which `sol run` also writes for an EuRoC input).
     Euroc,
 }
 
@@ -171,7 +172,14 @@ fn report(cmd: EvalCommand, out: &mut String) -> anyhow::Result<()> {
                 ),
                 FormatArg::Euroc => (
                     TrajectoryFormat::Euroc,
-                    TrajectoryFormat::Tum,
+                    if est
+                        .extension()
+                        .is_some_and(|x| x.eq_ignore_ascii_case("csv"))
+                    {
+                        TrajectoryFormat::Euroc
+                    } else {
+                        TrajectoryFormat::Tum
+                    },
                     Association::Time { max_diff },
                 ),
             };

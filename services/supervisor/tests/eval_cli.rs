@@ -278,3 +278,52 @@ fn eval_reads_euroc_ground_truth_against_a_tum_estimate() {
     assert_eq!(r["matched"].as_u64().unwrap() as usize, g.len(), "{r}");
     assert!(r["ate_rmse_m"].as_f64().unwrap() < 1e-6, "{r}");
 }
+
+/// `--format euroc` with a `.csv` estimate (`trajectory.euroc.csv`, what a run on an EuRoC
+/// input writes) reads the estimate as EuRoC CSV too.
+#[test]
+fn eval_reads_a_euroc_csv_estimate() {
+    let tum = shared().join("data/7scenes-redkitchen/groundtruth.txt");
+    let g = sol_datasets::Trajectory::load(&tum, sol_datasets::TrajectoryFormat::Tum).unwrap();
+    let dir = std::env::temp_dir().join(format!("sol-eval-euroc-est-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let gt = dir.join("gt.csv");
+    let est = dir.join("trajectory.euroc.csv");
+    std::fs::write(&gt, g.to_euroc_string()).unwrap();
+    // The estimate shifted by 1 m: zero error after SE(3) alignment, 1 m without, so the
+    // estimate was read (as EuRoC CSV: it has no TUM lines at all).
+    let mut shifted = g.clone();
+    for p in &mut shifted.poses {
+        p.translation.vector.x += 1.0;
+    }
+    std::fs::write(&est, shifted.to_euroc_string()).unwrap();
+    let run = |align: &str| {
+        let out = sol(&[
+            "eval",
+            "traj",
+            "--gt",
+            gt.to_str().unwrap(),
+            "--est",
+            est.to_str().unwrap(),
+            "--format",
+            "euroc",
+            "--align",
+            align,
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let (se3, none) = (run("se3"), run("none"));
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(se3["matched"].as_u64().unwrap() as usize, g.len(), "{se3}");
+    assert!(se3["ate_rmse_m"].as_f64().unwrap() < 1e-6, "{se3}");
+    assert!(
+        (none["ate_rmse_m"].as_f64().unwrap() - 1.0).abs() < 1e-6,
+        "{none}"
+    );
+}

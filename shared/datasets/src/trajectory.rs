@@ -88,20 +88,7 @@ impl Trajectory {
         s.push_str(EUROC_HEADER);
         s.push('\n');
         for (t, p) in self.timestamps.iter().zip(&self.poses) {
-            let q = p.rotation.quaternion();
-            let v = p.translation.vector;
-            let _ = writeln!(
-                s,
-                "{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9}",
-                (t * 1e9).round() as i64,
-                v.x,
-                v.y,
-                v.z,
-                q.w,
-                q.i,
-                q.j,
-                q.k
-            );
+            push_euroc_row(&mut s, *t, p);
         }
         s
     }
@@ -114,6 +101,25 @@ impl Trajectory {
         }
         s
     }
+}
+
+/// Appends the EuRoC CSV row of one pose (no header): `timestamp [ns]` (seconds × 10⁹,
+/// rounded), position and quaternion (w first) with 9 decimals, and a newline.
+pub fn push_euroc_row(s: &mut String, t: f64, pose: &Isometry3<f64>) {
+    let q = pose.rotation.quaternion();
+    let v = pose.translation.vector;
+    let _ = writeln!(
+        s,
+        "{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9}",
+        (t * 1e9).round() as i64,
+        v.x,
+        v.y,
+        v.z,
+        q.w,
+        q.i,
+        q.j,
+        q.k
+    );
 }
 
 /// Appends the KITTI row of one frame (the top 3×4 of its pose, `%e` style with 9 decimals, and

@@ -49,6 +49,11 @@ struct Args {
     /// N times the motion between tracked frames.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     stride: u64,
+    /// First frame of the strided subsequence (frames whose sequence number is `offset` modulo
+    /// the stride): offsets 0..N-1 give N different subsequences of the same motion, so an
+    /// accuracy claim at a stride can be checked on more than one of them.
+    #[arg(long, default_value_t = 0)]
+    stride_offset: u64,
     /// Output trajectory (TUM format); a `.kitti` sibling is written for KITTI sources.
     #[arg(long, default_value = "out/slam_run.tum")]
     out: PathBuf,
@@ -246,7 +251,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
             }
             Err(e) => return Err(e.into()),
         }
-        if frame.seq % args.stride != 0 {
+        if frame.seq % args.stride != args.stride_offset % args.stride {
             continue;
         }
         let (w, h) = (frame.width as usize, frame.height as usize);
@@ -348,6 +353,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 fn main() -> Result<()> {
+    sol_ipc::service::init_tracing();
     let args = Args::parse();
     let out = run_once(&args)?;
     let mut t = out.times_ms.clone();

@@ -299,9 +299,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
 /// A new run clears them: a trajectory left from an earlier run in the same folder made the
 /// SLAM "resume" from that run's last pose and drop every new pose not later than it, and
 /// old depth PNGs were scored together with the new ones.
-const PREVIOUS_RUN_FILES: [&str; 6] = [
+const PREVIOUS_RUN_FILES: [&str; 7] = [
     "trajectory.tum",
     "trajectory.kitti",
+    "trajectory.euroc.csv",
     fault_effects::FRAME_LOG,
     "refiners.safetensors",
     "loss.csv",

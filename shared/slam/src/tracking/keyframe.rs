@@ -75,6 +75,16 @@ impl Tracker {
         let c1c = (inliers as f32) < 0.25 * ref_matches as f32 || need_close;
         let c2 = ((inliers as f32) < self.params.keyframe_ratio * ref_matches as f32 || need_close)
             && inliers > 15;
+        tracing::debug!(
+            target: "sol_slam::keyframe_decision",
+            seq = f.seq,
+            inliers,
+            ref_matches,
+            tracked_close,
+            untracked_close,
+            need = (c1a || c1b || c1c) && c2,
+            "keyframe decision"
+        );
         (c1a || c1b || c1c) && c2
     }
 
