@@ -226,7 +226,7 @@ mod tests {
                 euroc: true
             }
         );
-        let t0 = 1_403_715_273.262_142_976; // V1_01_easy's first frame, seconds
+        let t0 = 1_403_715_273.262_143; // V1_01_easy's first frame, seconds
         let mut w = TrajectoryWriter::open(&dir, formats).unwrap();
         w.write(0, t0, Some(&pose(0.0))).unwrap();
         w.write(1, t0 + 0.05, None).unwrap();

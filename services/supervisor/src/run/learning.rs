@@ -97,6 +97,12 @@ impl Learning {
         Ok(stop)
     }
 
+    /// Step number of the newest loss report (`None` before the first): what the progress
+    /// line shows.
+    pub fn last_step(&self) -> Option<u64> {
+        self.max_step
+    }
+
     /// Each drop of the learner's step numbers (when it was seen, steps taken again): what a
     /// restart from the last checkpoint cost (`report.json` `faults`).
     pub fn regressions(&self) -> &[(std::time::Instant, u64)] {

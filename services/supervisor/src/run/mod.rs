@@ -9,6 +9,7 @@ mod faults;
 mod keptup;
 mod learning;
 mod outcome;
+mod progress;
 mod realtime;
 mod report;
 mod watchdog;
@@ -19,7 +20,7 @@ use sol_config::run::{RunMode, RunOverrides};
 use sol_config::SolConfig;
 use sol_ipc::service::{init_tracing, install_signal_handlers, last_signal, shutdown_requested};
 use sol_ipc::{topics, IpcNode, MsgPublisher, MsgSubscriber, TopicOptions};
-use sol_messages::{Control, ControlCommand, Heartbeat, ServiceKind, NO_SEQ};
+use sol_messages::{CameraInfo, Control, ControlCommand, Heartbeat, ServiceKind, NO_SEQ};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -98,6 +99,8 @@ struct Ports {
     heartbeats: MsgSubscriber<Heartbeat>,
     control_sub: MsgSubscriber<Control>,
     control_pub: MsgPublisher<Control>,
+    /// The camera's calibration, for the sequence length the progress line shows.
+    camera_info: MsgSubscriber<CameraInfo>,
 }
 
 impl Ports {
@@ -107,6 +110,7 @@ impl Ports {
             heartbeats: node.msg_subscriber(topics::HEARTBEAT, &ctl)?,
             control_sub: node.msg_subscriber(topics::CONTROL, &ctl)?,
             control_pub: node.msg_publisher(topics::CONTROL, &ctl)?,
+            camera_info: node.msg_subscriber(topics::CAMERA_INFO, &TopicOptions::camera_info())?,
         })
     }
 
@@ -206,6 +210,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             .faults
             .as_ref()
             .map(|f| faults::FaultRunner::new(f.0.clone(), Instant::now()));
+        let mut progress = progress::Progress::new(cfg.run.frame_stride);
         let end = supervise(
             &cfg,
             &mut procs,
@@ -213,7 +218,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             learning.as_mut(),
             faults.as_mut(),
             &child_args,
+            &mut progress,
         );
+        progress.clear();
         tracing::info!(?end, "stopping services");
         let now = Instant::now();
         for p in procs.iter_mut() {
@@ -373,10 +380,12 @@ fn supervise(
     mut learning: Option<&mut learning::Learning>,
     mut faults: Option<&mut faults::FaultRunner>,
     child_args: &[String],
+    progress: &mut progress::Progress,
 ) -> RunEnd {
     let hb_timeout = Duration::from_millis(cfg.run.heartbeat_timeout_ms);
     let thresholds = watchdog::Thresholds::from_config(cfg);
     let mut eos: Option<(u64, Instant)> = None;
+    let mut source_frames: Option<u64> = None;
     loop {
         if shutdown_requested() {
             return RunEnd::Signal(last_signal());
@@ -407,6 +416,15 @@ fn supervise(
                 Err(e) => tracing::warn!(error = %e, "loss report handling failed"),
             }
         }
+        while let Ok(Some(info)) = ports.camera_info.try_recv() {
+            source_frames = Some(info.frames);
+        }
+        progress.tick(progress_state(
+            cfg,
+            procs,
+            source_frames,
+            learning.as_deref().map(|l| l.last_step().unwrap_or(0)),
+        ));
         if let Some(end) = check_children(cfg, procs, child_args, &thresholds, &mut eos) {
             return end;
         }
@@ -428,6 +446,40 @@ fn supervise(
         {
             return RunEnd::EndOfStream;
         }
+    }
+}
+
+/// What the progress line shows now: the services' newest finished frames, the sequence's
+/// end (from the camera's `CameraInfo`: its frame count, cut by `run.max_frames`; unknown for
+/// a live source) and the learning steps.
+fn progress_state(
+    cfg: &SolConfig,
+    procs: &[ServiceProc],
+    source_frames: Option<u64>,
+    steps: Option<u64>,
+) -> progress::ProgressState {
+    let seq_of = |kind: ServiceKind| {
+        procs
+            .iter()
+            .find(|p| p.kind == kind)
+            .map(|p| p.last_seq)
+            .filter(|&s| s != NO_SEQ)
+    };
+    let stride = cfg.run.frame_stride.max(1);
+    let end = source_frames
+        .filter(|&n| n > 0)
+        .map(|n| match cfg.run.max_frames {
+            0 => n,
+            m => n.min(m.saturating_mul(stride)),
+        });
+    progress::ProgressState {
+        camera_seq: seq_of(ServiceKind::Camera),
+        end,
+        fps: 0.0,
+        slam_seq: seq_of(ServiceKind::Slam),
+        depth_seq: seq_of(ServiceKind::Depth),
+        steps,
+        restarts: procs.iter().map(|p| p.restarts).sum(),
     }
 }
 
