@@ -53,6 +53,9 @@ pub struct MapSaver {
     since: u32,
     /// Live keyframes at the last save.
     saved_keyframes: usize,
+    /// The tracker's new-map count at the last save: a map started since then is saved at its
+    /// first keyframe, so a restart never restores the map that was dropped before it.
+    saved_epoch: u64,
     to_writer: Option<SyncSender<Vec<u8>>>,
     from_writer: Receiver<Written>,
     spare: Vec<u8>,
@@ -86,6 +89,7 @@ impl MapSaver {
             every,
             since: 0,
             saved_keyframes: 0,
+            saved_epoch: 0,
             to_writer: Some(to_writer),
             from_writer,
             spare: Vec::new(),
@@ -103,7 +107,8 @@ impl MapSaver {
         self.collect(stats);
         self.since += 1;
         let due = (self.every as usize).max(self.saved_keyframes / 10);
-        if (self.since as usize) < due {
+        let epoch = tracker.counters().new_maps;
+        if (self.since as usize) < due && epoch == self.saved_epoch {
             return Ok(());
         }
         let Some(tx) = self.to_writer.as_ref() else {
@@ -119,6 +124,7 @@ impl MapSaver {
             Ok(()) => {
                 self.since = 0;
                 self.saved_keyframes = keyframes;
+                self.saved_epoch = epoch;
                 stats.add("map_saves", 1);
             }
             Err(TrySendError::Full(buf)) => {

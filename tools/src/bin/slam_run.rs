@@ -117,6 +117,25 @@ struct Args {
     /// Run twice and compare the trajectories bit for bit.
     #[arg(long)]
     determinism: bool,
+    /// Frames `FROM:TO` (inclusive, repeatable) never given to the tracker, as while a
+    /// stalled SLAM process misses them: the next frame comes after a gap in time.
+    #[arg(long, value_parser = parse_skip)]
+    skip: Vec<(u64, u64)>,
+}
+
+/// `FROM:TO` with FROM <= TO.
+fn parse_skip(s: &str) -> Result<(u64, u64), String> {
+    let (a, b) = s
+        .split_once(':')
+        .ok_or_else(|| format!("expected FROM:TO, got {s:?}"))?;
+    let (a, b) = (
+        a.trim().parse::<u64>().map_err(|e| format!("{a:?}: {e}"))?,
+        b.trim().parse::<u64>().map_err(|e| format!("{b:?}: {e}"))?,
+    );
+    if a > b {
+        return Err(format!("{s:?}: FROM must not be after TO"));
+    }
+    Ok((a, b))
 }
 
 /// CPU time (s) this thread has used so far (`CLOCK_THREAD_CPUTIME_ID`): unlike wall-clock time
@@ -246,7 +265,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
             }
             Err(e) => return Err(e.into()),
         }
-        if frame.seq % args.stride != 0 {
+        if frame.seq % args.stride != 0
+            || args.skip.iter().any(|&(a, b)| (a..=b).contains(&frame.seq))
+        {
             continue;
         }
         let (w, h) = (frame.width as usize, frame.height as usize);

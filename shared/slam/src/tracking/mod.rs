@@ -19,7 +19,7 @@
 //!
 //! States follow ORB-SLAM: `NotInitialised` → `Ok`; a failed frame is `RecentlyLost` (no pose
 //! is emitted, the map is kept and the next frames relocalise); after `lost_after_frames`
-//! failures the state is `Lost`, the map is dropped and the next frame with depth starts a new
+//! failures spanning `lost_after_s` seconds (ORB-SLAM3's 3 s) the state is `Lost`, the map is dropped and the next frame with depth starts a new
 //! map placed by PnP against the last tracked frame (else at the last good pose); the break is
 //! recorded in [`Tracker::breaks`]. A frame without a pose always says so (`pose: None`).
 
@@ -53,7 +53,7 @@ use crate::optim::normalized;
 use crate::optim::pnp::PnpScratch;
 use crate::optim::pose::PoseObservation;
 use nalgebra::Isometry3;
-use relocalise::Anchor;
+use relocalise::{Anchor, RelocTry};
 use sol_geometry::PinholeCamera;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
@@ -140,8 +140,13 @@ pub struct Tracker {
     pub(crate) state: TrackingState,
     pub(crate) current: Frame,
     pub(crate) last: Frame,
-    /// T_cur_last of the last successful frame pair (constant-velocity model).
+    /// T_cur_last of the last pair of consecutive tracked frames (constant-velocity model).
     pub(crate) velocity: Option<Isometry3<f64>>,
+    /// Dataset time between that pair's frames, seconds (0 = unknown): the prediction scales
+    /// the velocity to the time since the last frame (see [`motion`]).
+    pub(crate) velocity_dt: f64,
+    /// Dataset time of the first failed frame of the current loss (ORB-SLAM3 `mTimeStampLost`).
+    pub(crate) lost_since: Option<f64>,
     pub(crate) reference_kf: Option<KeyFrameId>,
     pub(crate) last_kf_seq: u64,
     pub(crate) last_ok: Option<(u64, Isometry3<f64>)>,
@@ -172,11 +177,15 @@ pub struct Tracker {
     pub(crate) train: Features,
     pub(crate) train_point: Vec<MapPointId>,
     pub(crate) reloc_kfs: Vec<KeyFrameId>,
+    /// Scratch of the relocalisation candidates nearest to the last pose (distance, keyframe).
+    pub(crate) reloc_near: Vec<(f64, KeyFrameId)>,
     pub(crate) ratios: Vec<f64>,
     /// Reprojection RMSE (px) of the last pose optimisation.
     pub(crate) pose_rmse_px: f64,
     /// The last tracked frame (for the bridge after a loss).
     pub(crate) anchor: Anchor,
+    /// What the last relocalisation attempt found.
+    pub(crate) reloc_try: RelocTry,
     /// Anchor map point of each bridge correspondence (parallel to `obs`).
     pub(crate) bridge_points: Vec<Option<MapPointId>>,
     pub(crate) counters: TrackCounters,
@@ -215,6 +224,8 @@ impl Tracker {
             current: Frame::with_bounds(&lens.bounds(), cell),
             last: Frame::with_bounds(&lens.bounds(), cell),
             velocity: None,
+            velocity_dt: 0.0,
+            lost_since: None,
             reference_kf: None,
             last_kf_seq: 0,
             last_ok: None,
@@ -239,9 +250,11 @@ impl Tracker {
             train: Features::default(),
             train_point: Vec::new(),
             reloc_kfs: Vec::new(),
+            reloc_near: Vec::new(),
             ratios: Vec::new(),
             pose_rmse_px: 0.0,
             anchor: Anchor::default(),
+            reloc_try: RelocTry::default(),
             bridge_points: Vec::new(),
             counters: TrackCounters::default(),
             saved: verify::Candidate::default(),
@@ -384,12 +397,16 @@ impl Tracker {
                 self.counters.relocalisations += 1;
                 tracing::info!(seq = self.current.seq, inliers, "relocalised");
             }
+            // A velocity needs two consecutive tracked frames: after a failed frame the last
+            // pose is only the prior, and the motion over the whole gap is no frame's velocity.
+            let dt = self.current.timestamp - self.last.timestamp;
+            self.velocity = (self.state == TrackingState::Ok)
+                .then(|| normalized(&(self.current.pose_cw * self.last.pose_cw.inverse())));
+            self.velocity_dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
             self.state = TrackingState::Ok;
             self.failed_frames = 0;
+            self.lost_since = None;
             self.prev_inliers = inliers;
-            self.velocity = Some(normalized(
-                &(self.current.pose_cw * self.last.pose_cw.inverse()),
-            ));
             result.pose = Some(self.current.pose_cw.inverse());
             result.inliers = inliers;
             result.quality = TrackQuality {
@@ -406,7 +423,18 @@ impl Tracker {
         if self.state == TrackingState::Ok {
             self.counters.losses += 1;
         }
+        tracing::info!(
+            seq = self.current.seq,
+            after_frames = self.current.seq.saturating_sub(self.last.seq),
+            best_stage = ?source,
+            local_inliers = inliers,
+            needed,
+            reloc = ?self.reloc_try,
+            keyframes = map.n_keyframes(),
+            "frame not tracked"
+        );
         self.failed_frames += 1;
+        let lost_since = *self.lost_since.get_or_insert(self.current.timestamp);
         self.prev_inliers = 0;
         self.velocity = None;
         // Keep the last good pose as the prior of the next attempt.
@@ -414,7 +442,11 @@ impl Tracker {
         for m in self.current.map_points.iter_mut() {
             *m = None;
         }
-        if self.failed_frames < self.params.lost_after_frames && map.n_keyframes() > 1 {
+        // ORB-SLAM3: the map is kept and every frame relocalises until the loss is both
+        // `lost_after_frames` frames and `lost_after_s` seconds old.
+        let recent = self.failed_frames < self.params.lost_after_frames
+            || self.current.timestamp - lost_since < self.params.lost_after_s;
+        if recent && map.n_keyframes() > 1 {
             self.state = TrackingState::RecentlyLost;
             return Ok(());
         }
@@ -451,6 +483,7 @@ impl Tracker {
         self.state = TrackingState::Lost;
         self.reference_kf = None;
         self.velocity = None;
+        self.lost_since = None;
         tracing::warn!(seq = self.current.seq, "tracking lost; map dropped");
         Ok(())
     }

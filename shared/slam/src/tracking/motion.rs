@@ -7,7 +7,7 @@ use crate::features::{ProjectionQuery, ProjectionSearch};
 use crate::map::{KeyFrameId, Map};
 use crate::optim::pnp::{reprojection_rmse, solve_pnp_ransac, PnpParams, PnpResult};
 use crate::optim::pose::{optimize_pose, PoseObservation, PoseOptimParams};
-use nalgebra::Vector2;
+use nalgebra::{Isometry3, Translation3, Vector2};
 
 /// Minimum matches before the pose optimisation of the motion model (ORB-SLAM: 20, then 10
 /// inliers).
@@ -16,20 +16,56 @@ const MOTION_MIN_MATCHES: usize = 20;
 const MIN_INLIERS: usize = 10;
 /// Minimum descriptor matches against the reference keyframe (ORB-SLAM: 15).
 const REFERENCE_MIN_MATCHES: usize = 15;
+/// Largest ratio of the time since the last frame to the velocity's own time span for which
+/// the constant-velocity prediction is used; after a longer gap (a stalled process) the pose
+/// comes from the reference keyframe's PnP instead, which needs no prior. Set before measuring.
+const MAX_EXTRAPOLATION: f64 = 10.0;
+/// Largest widening of the motion-model search radius after a gap (× the gap ratio).
+const MAX_RADIUS_WIDENING: f64 = 4.0;
 /// Fewest inliers of a RANSAC PnP pose (after its refinement) in tracking and relocalisation.
 pub(crate) const PNP_MIN_INLIERS: usize = 15;
+
+/// Time since the last frame over the velocity's time span; 1 when either is unknown.
+pub(crate) fn gap_ratio(dt: f64, velocity_dt: f64) -> f64 {
+    if dt.is_finite() && dt > 0.0 && velocity_dt > 0.0 {
+        dt / velocity_dt
+    } else {
+        1.0
+    }
+}
+
+/// The rigid motion `m` continued for `k` times its duration at the same rate: rotation
+/// angle × k about the same axis, translation × k (exact for a pure rotation or a pure
+/// translation; for the small per-frame rotations of tracking the coupling is negligible).
+pub(crate) fn scale_motion(m: &Isometry3<f64>, k: f64) -> Isometry3<f64> {
+    let rotation = m.rotation.powf(k);
+    Isometry3::from_parts(Translation3::from(m.translation.vector * k), rotation)
+}
 
 impl Tracker {
     /// Predicts the pose with the constant-velocity model, projects the last frame's map points
     /// and optimises. Returns false when too few inliers remain.
+    ///
+    /// The velocity is scaled to the time since the last frame (a frame the camera dropped, or
+    /// frames a loaded or stalled tracker never saw, lengthen the step), and the search radius
+    /// widens with that ratio; past [`MAX_EXTRAPOLATION`] the model is not used.
     pub(crate) fn track_motion_model(&mut self, map: &Map) -> bool {
         let Some(vel) = self.velocity else {
             return false;
         };
+        let k = gap_ratio(
+            self.current.timestamp - self.last.timestamp,
+            self.velocity_dt,
+        );
+        if k > MAX_EXTRAPOLATION {
+            return false;
+        }
+        let vel = scale_motion(&vel, k);
         self.current.pose_cw = crate::optim::normalized(&(vel * self.last.pose_cw));
-        let mut n = self.search_last_frame(map, self.params.motion_radius);
+        let radius = self.params.motion_radius * k.clamp(1.0, MAX_RADIUS_WIDENING) as f32;
+        let mut n = self.search_last_frame(map, radius);
         if n < MOTION_MIN_MATCHES {
-            n = self.search_last_frame(map, 2.0 * self.params.motion_radius);
+            n = self.search_last_frame(map, 2.0 * radius);
         }
         if n < MOTION_MIN_MATCHES {
             return false;

@@ -53,6 +53,12 @@ pub struct TrackerParams {
     pub verify_inlier_drop: f32,
     /// Consecutive failed frames (state recently-lost) before the map is dropped.
     pub lost_after_frames: usize,
+    /// Dataset seconds since the first failed frame before the map is dropped (both this and
+    /// `lost_after_frames` must be reached). ORB-SLAM3 keeps relocalising for 3 s (Tracking.cc,
+    /// `RECENTLY_LOST` without IMU): a stalled or restarted tracker sees its next frame after
+    /// a gap, and five slow relocalisation attempts then span well under a second — too soon
+    /// to give up a map the camera is still in.
+    pub lost_after_s: f64,
     /// Keyframes taken into the local map (ORB-SLAM: 80).
     pub local_map_keyframes: usize,
     /// Covisible keyframes optimised by local BA together with a new keyframe (0 = only the new
@@ -106,6 +112,7 @@ impl Default for TrackerParams {
             verify_below_inliers: 60,
             verify_inlier_drop: 0.5,
             lost_after_frames: 5,
+            lost_after_s: 3.0,
             local_map_keyframes: 40,
             local_ba_keyframes: 4,
             max_new_points: 600,
@@ -162,6 +169,13 @@ impl TrackerParams {
                 "sdd_neighbour_min_parallax_deg",
                 p.to_string(),
                 "must be in [0, 90)",
+            );
+        }
+        if !(self.lost_after_s.is_finite() && self.lost_after_s >= 0.0) {
+            return bad(
+                "lost_after_s",
+                self.lost_after_s.to_string(),
+                "must be a non-negative number of seconds",
             );
         }
         if self.local_map_keyframes == 0 {

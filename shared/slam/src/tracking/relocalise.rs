@@ -12,6 +12,11 @@ use nalgebra::{Isometry3, Point3, Vector3};
 const RECENT_KEYFRAMES: usize = 8;
 /// Covisible neighbours of the reference keyframe tried by relocalisation.
 const COVISIBLE_KEYFRAMES: usize = 10;
+/// Keyframes nearest to the last pose (camera centres) tried besides the covisible and recent
+/// ones: after a gap the camera is more likely near where it was than at the newest keyframe,
+/// and a restored or sparse map's useful keyframe may be neither (a stand-in for ORB-SLAM's
+/// bag-of-words candidates, which this map has no vocabulary for).
+const NEAREST_KEYFRAMES: usize = 10;
 /// Best/second ratio of relocalisation matching (ORB-SLAM: 0.75).
 const RELOC_RATIO: f32 = 0.75;
 /// Fewest descriptor matches before PnP is tried on a candidate (ORB-SLAM: 15).
@@ -22,6 +27,17 @@ const RELOC_GOOD_INLIERS: usize = 50;
 const BRIDGE_MIN_POINTS: usize = 30;
 /// Fewest depth samples that make the median depth-to-map ratio of the anchor trustworthy.
 const BRIDGE_MIN_SCALE_SAMPLES: usize = 20;
+
+/// What the last relocalisation attempt found (for the log of a frame that failed).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RelocTry {
+    /// Candidate keyframes tried.
+    pub candidates: usize,
+    /// Candidates with enough descriptor matches for PnP.
+    pub matched: usize,
+    /// Most RANSAC PnP inliers of any candidate (0 = no consensus).
+    pub best_pnp: usize,
+}
 
 /// The last tracked frame, kept for the bridge after a loss (buffers are reused).
 #[derive(Debug, Clone, Default)]
@@ -66,13 +82,19 @@ impl Tracker {
         self.candidate_keyframes(map);
         let mut best: Option<(usize, KeyFrameId)> = None;
         let candidates = std::mem::take(&mut self.reloc_kfs);
+        self.reloc_try = RelocTry {
+            candidates: candidates.len(),
+            ..RelocTry::default()
+        };
         for &kf in &candidates {
             if self.match_keyframe(map, kf, RELOC_RATIO) < RELOC_MIN_MATCHES {
                 continue;
             }
+            self.reloc_try.matched += 1;
             let Some(r) = self.pnp_current(map) else {
                 continue;
             };
+            self.reloc_try.best_pnp = self.reloc_try.best_pnp.max(r.inliers);
             if best.is_none_or(|b| r.inliers > b.0) {
                 best = Some((r.inliers, kf));
             }
@@ -114,9 +136,10 @@ impl Tracker {
         n >= PNP_MIN_INLIERS
     }
 
-    /// Relocalisation candidates: the reference keyframe, its best covisible keyframes, then
-    /// the most recent keyframes of the database, each once.
-    fn candidate_keyframes(&mut self, map: &Map) {
+    /// Relocalisation candidates: the reference keyframe, its best covisible keyframes, the
+    /// most recent keyframes of the database, then the keyframes nearest to the last pose,
+    /// each once.
+    pub(crate) fn candidate_keyframes(&mut self, map: &Map) {
         self.reloc_kfs.clear();
         if let Some(r) = self.reference_kf.filter(|&r| map.keyframe(r).is_some()) {
             self.reloc_kfs.push(r);
@@ -135,6 +158,19 @@ impl Tracker {
                 self.reloc_kfs.push(kf);
             }
         }
+        let prior = self.last.pose_cw.inverse().translation.vector;
+        let mut near = std::mem::take(&mut self.reloc_near);
+        near.clear();
+        near.extend(
+            map.database
+                .keyframes()
+                .filter(|kf| !self.reloc_kfs.contains(kf))
+                .filter_map(|kf| map.keyframe(kf).map(|k| ((k.center() - prior).norm(), kf))),
+        );
+        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        self.reloc_kfs
+            .extend(near.iter().take(NEAREST_KEYFRAMES).map(|&(_, kf)| kf));
+        self.reloc_near = near;
     }
 
     /// The pose of the current frame from PnP against the anchor (the last tracked frame) and

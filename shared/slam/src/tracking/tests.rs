@@ -174,9 +174,19 @@ fn frame_without_depth_does_not_initialise() {
 /// Feeds the first `n` frames of the dataset, replacing those for which `blank(seq)` holds by
 /// a featureless image without depth (a covered lens); returns every result.
 fn run_blanked(root: &std::path::Path, n: usize, blank: impl Fn(u64) -> bool) -> Vec<TrackResult> {
+    run_blanked_with(root, n, TrackerParams::default(), blank)
+}
+
+/// [`run_blanked`] with `params`.
+fn run_blanked_with(
+    root: &std::path::Path,
+    n: usize,
+    params: TrackerParams,
+    blank: impl Fn(u64) -> bool,
+) -> Vec<TrackResult> {
     let mut src = open_gray_depth(root);
     let cam = src.info().camera.unwrap();
-    let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut tracker = Tracker::new(cam, params).unwrap();
     let mut frame = Frame::default();
     let black = vec![0u8; 640 * 480];
     let mut out = Vec::new();
@@ -251,16 +261,21 @@ fn ts_of(root: &std::path::Path, i: usize) -> f64 {
     f.timestamp
 }
 
-/// Covered for longer than `lost_after_frames`: the map is dropped, and the next frame with
-/// depth starts a new map placed by PnP against the last tracked frame — the trajectory keeps
-/// the camera's motion over the gap instead of restarting at the last pose.
+/// Covered for longer than `lost_after_frames` and `lost_after_s` (0 here): the map is
+/// dropped, and the next frame with depth starts a new map placed by PnP against the last
+/// tracked frame — the trajectory keeps the camera's motion over the gap instead of restarting
+/// at the last pose.
 #[test]
 fn long_loss_starts_a_bridged_map_that_keeps_the_motion() {
     let Some(root) = dataset() else {
         return;
     };
-    let r = run_blanked(&root, 70, |s| (40..55).contains(&s));
-    let lost = TrackerParams::default().lost_after_frames;
+    let params = TrackerParams {
+        lost_after_s: 0.0,
+        ..TrackerParams::default()
+    };
+    let lost = params.lost_after_frames;
+    let r = run_blanked_with(&root, 70, params, |s| (40..55).contains(&s));
     assert_eq!(r[40 + lost - 1].state, TrackingState::Lost);
     assert!(r[40..55].iter().all(|x| x.pose.is_none()));
     let back = &r[55];
@@ -276,6 +291,33 @@ fn long_loss_starts_a_bridged_map_that_keeps_the_motion() {
         err < 0.02 && err < 0.5 * moved,
         "bridge off by {err:.3} m over a gap of {moved:.3} m"
     );
+}
+
+/// Covered for 15 frames (0.5 s): more than `lost_after_frames`, less than `lost_after_s`
+/// (3 s, ORB-SLAM3's window). The map is kept and every covered frame is recently lost; the
+/// first uncovered frame relocalises in the same map, with no new map and no break, and its
+/// pose agrees with the motion of the ground truth across the gap.
+#[test]
+fn a_loss_shorter_than_lost_after_s_keeps_the_map() {
+    let Some(root) = dataset() else {
+        return;
+    };
+    let params = TrackerParams::default();
+    assert!(params.lost_after_s >= 1.0 && params.lost_after_frames < 15);
+    let r = run_blanked_with(&root, 70, params, |s| (40..55).contains(&s));
+    for x in &r[40..55] {
+        assert_eq!(x.state, TrackingState::RecentlyLost, "{x:?}");
+        assert!(x.pose.is_none() && !x.initialised);
+    }
+    let back = &r[55];
+    assert_eq!(back.quality.source, PoseSource::Relocalised, "{back:?}");
+    assert!(!back.initialised);
+    assert!(r[56..].iter().all(|x| x.pose.is_some() && !x.initialised));
+    let ts = |i: usize| r[i].pose.unwrap();
+    let est = ts(39).inverse() * ts(55);
+    let gt = gt_pose(&root, ts_of(&root, 39)).inverse() * gt_pose(&root, ts_of(&root, 55));
+    let err = (est.translation.vector - gt.translation.vector).norm();
+    assert!(err < 0.02, "relocalised pose off by {err:.3} m");
 }
 
 /// A tracker "crashes" after frame 79: its map is encoded, decoded into a fresh tracker (as a
@@ -394,4 +436,110 @@ fn inlier_collapse_sends_the_motion_model_pose_to_the_check() {
         plain.motion_checks
     );
     assert_eq!(collapsed_off.motion_checks, plain.motion_checks);
+}
+
+/// Frames reach the tracker at uneven gaps (as when a loaded tracker or the camera drops
+/// frames): pairs one frame apart, then five frames missing. The constant velocity is scaled
+/// to the time since the last frame (× 5 after a gap, × 0.2 after it), so the motion model
+/// keeps predicting; taken per frame instead, its prediction is a fifth of the motion after a
+/// gap and five times it the frame after, and those frames fall through to the reference
+/// keyframe's PnP.
+#[test]
+fn uneven_frame_gaps_keep_the_motion_model() {
+    let Some(root) = dataset() else {
+        return;
+    };
+    let mut src = open_gray_depth(&root);
+    let cam = src.info().camera.unwrap();
+    let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut frame = Frame::default();
+    let (mut fed, mut motion, mut posed) = (0, 0, 0);
+    let mut traj = Trajectory::default();
+    for _ in 0..300 {
+        assert!(src.read_next(&mut frame).unwrap());
+        if frame.seq % 6 > 1 {
+            continue;
+        }
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let image = GrayImageView::new(&frame.pixels, w, h).unwrap();
+        let depth = DepthView::new(&frame.depth, w, h).unwrap();
+        let r = tracker
+            .track(frame.seq, frame.timestamp, &image, Some(&depth), None)
+            .unwrap();
+        fed += 1;
+        motion += usize::from(r.quality.source == PoseSource::MotionModel);
+        if let Some(p) = r.pose {
+            posed += 1;
+            traj.push(frame.timestamp, p);
+        }
+    }
+    let e = ate(&root, &traj, sol_metrics::Alignment::Se3);
+    eprintln!("uneven gaps: {motion} of {fed} frames by the motion model, ATE {e:.4} m");
+    assert_eq!(posed, fed);
+    assert!(
+        motion * 10 >= fed * 9,
+        "motion model on {motion} of {fed} frames"
+    );
+    assert!(e < 0.05, "ATE {e:.4} m");
+}
+
+/// The velocity scaled by k: the same axis, k times the angle and the translation.
+#[test]
+fn scaled_motion_continues_at_the_same_rate() {
+    use super::motion::{gap_ratio, scale_motion};
+    let m = Isometry3::new(
+        nalgebra::Vector3::new(0.01, -0.02, 0.03),
+        nalgebra::Vector3::new(0.0, 0.02, 0.0),
+    );
+    let twice = scale_motion(&m, 2.0);
+    let rot = m.rotation * m.rotation;
+    assert!(twice.rotation.angle_to(&rot) < 1e-12);
+    assert!((twice.translation.vector - 2.0 * m.translation.vector).norm() < 1e-12);
+    let same = scale_motion(&m, 1.0);
+    assert!((same.to_homogeneous() - m.to_homogeneous()).norm() < 1e-12);
+    assert_eq!(gap_ratio(0.1, 0.02), 5.0);
+    assert_eq!(gap_ratio(0.1, 0.0), 1.0, "unknown velocity span");
+    assert_eq!(gap_ratio(-0.1, 0.02), 1.0, "time going backwards");
+}
+
+/// Relocalisation also tries the keyframes nearest to the last pose: in a map of 30
+/// keyframes along a line, with the newest as reference, a camera last seen beside the third
+/// keyframe gets that keyframe (and its neighbours) as candidates, which neither the
+/// covisible nor the recent keyframes would have offered.
+#[test]
+fn relocalisation_candidates_include_the_keyframes_near_the_last_pose() {
+    let cam = PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480).unwrap();
+    let mut t = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let ids: Vec<KeyFrameId> = {
+        let mut map = t.map.lock().unwrap();
+        (0..30)
+            .map(|i| {
+                let centre = nalgebra::Vector3::new(i as f64 * 0.5, 0.0, 0.0);
+                map.add_keyframe(crate::map::KeyFrame {
+                    id: 0,
+                    frame_seq: i * 10,
+                    timestamp: i as f64,
+                    pose_cw: Isometry3::translation(-centre.x, -centre.y, -centre.z),
+                    keypoints: Vec::new(),
+                    descriptors: Vec::new(),
+                    depth: Vec::new(),
+                    map_points: Vec::new(),
+                    covisibility: std::collections::BTreeMap::new(),
+                    parent: None,
+                })
+            })
+            .collect()
+    };
+    t.reference_kf = ids.last().copied();
+    t.last.pose_cw = Isometry3::translation(-1.05, 0.0, -0.1);
+    let map = t.map.clone();
+    let map = map.lock().unwrap();
+    t.candidate_keyframes(&map);
+    assert!(t.reloc_kfs.contains(&ids[2]), "{:?}", t.reloc_kfs);
+    assert!(t.reloc_kfs.contains(&ids[0]) && t.reloc_kfs.contains(&ids[4]));
+    let mut seen = t.reloc_kfs.clone();
+    seen.sort_unstable();
+    seen.dedup();
+    assert_eq!(seen.len(), t.reloc_kfs.len(), "each candidate once");
+    assert!(t.reloc_kfs.len() <= 1 + 10 + 8 + 10);
 }

@@ -46,6 +46,7 @@ impl Tracker {
     pub(crate) fn locate(&mut self, map: &mut Map) -> (PoseSource, usize) {
         self.saved.source = PoseSource::None;
         self.saved.inliers = 0;
+        self.reloc_try = Default::default();
         if self.state == TrackingState::Ok {
             if self.velocity.is_some() && self.track_motion_model(map) {
                 let n = self.track_local_map(map);
