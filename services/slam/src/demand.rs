@@ -6,7 +6,9 @@
 //! - the tracker chose it as a keyframe: the keyframe waits in the tracker
 //!   ([`Tracker::complete_keyframe`]) until that frame's own map arrives, at most
 //!   `slam.keyframe_depth_wait_frames` frames, and is given up otherwise (the tracker decides
-//!   again later and the new candidate asks again);
+//!   again later and the new candidate asks again) — unless no depth map at all came in that
+//!   time (a depth outage): then it is made without depth
+//!   ([`Tracker::complete_keyframe_without_depth`]), so the map keeps following the camera;
 //! - the tracker has no map yet: the frames are held until one has its own depth
 //!   ([`crate::held`]), and the service asks for a held frame's depth (one request at a time).
 //!
@@ -14,7 +16,7 @@
 //! `depth_requests_init`, `keyframes_deferred`, `keyframe_depth_waited_frames` (sum over the
 //! completed ones), `keyframe_requests_expired`, `depth_requests_late` (the map came after the
 //! candidate was given up), `keyframes_with_depth` / `keyframes_without_depth` (a keyframe made
-//! from its own frame's map, or not).
+//! from its own frame's map, or not), `keyframes_depth_outage` (candidates that met an outage).
 
 use crate::held::HeldFrames;
 use anyhow::Context;
@@ -161,6 +163,21 @@ impl DepthDemand {
             return Ok(ev);
         }
         if seq.saturating_sub(p) > self.wait_frames {
+            if !ring.maps.iter().any(|m| m.seq >= p) {
+                // No depth map at all since the candidate: the depth service is down or
+                // stalled, asking again cannot help. The keyframe is made without depth
+                // (tracked points, new ones by triangulation) so the map follows the camera.
+                ctx.stats.add("keyframes_depth_outage", 1);
+                let ev = tracker.complete_keyframe_without_depth()?;
+                if ev.is_some() {
+                    ctx.stats.add("keyframes_without_depth", 1);
+                }
+                tracing::info!(
+                    seq = p,
+                    "no depth since the keyframe candidate: made without depth"
+                );
+                return Ok(ev);
+            }
             tracker.cancel_keyframe();
             ctx.stats.add("keyframe_requests_expired", 1);
             if self.expired.len() == EXPIRED_KEPT {

@@ -84,6 +84,24 @@ impl Tracker {
         &mut self,
         depth: &DepthView<'_>,
     ) -> Result<Option<KeyframeEvent>, SlamError> {
+        self.finish_deferred(Some(depth))
+    }
+
+    /// Makes the waiting keyframe without depth, when its frame's depth will not come (the
+    /// depth service is down or stalled): the keyframe keeps the map points it tracked, and
+    /// local mapping triangulates new ones against its neighbours, so the map keeps growing
+    /// where the camera goes instead of tracking thinning out on the last keyframes made with
+    /// depth. Returns the keyframe event as [`Tracker::complete_keyframe`] does.
+    pub fn complete_keyframe_without_depth(&mut self) -> Result<Option<KeyframeEvent>, SlamError> {
+        self.finish_deferred(None)
+    }
+
+    /// Shared body of the two: the kept frame's depth sampled from `depth` (none: all
+    /// missing), then keyframe creation as [`Tracker::track`] would have done it.
+    fn finish_deferred(
+        &mut self,
+        depth: Option<&DepthView<'_>>,
+    ) -> Result<Option<KeyframeEvent>, SlamError> {
         if !self.deferred.active {
             return Ok(None);
         }
@@ -99,7 +117,7 @@ impl Tracker {
         d.depth.extend(d.features.keypoints.iter().map(|k| {
             let (u, v) = self.lens.raw_pixel(k.x, k.y);
             depth
-                .at(u, v, w, h)
+                .and_then(|depth| depth.at(u, v, w, h))
                 .filter(|&z| z >= lo && z <= hi)
                 .unwrap_or(0.0)
         }));
@@ -226,6 +244,66 @@ mod tests {
             recent.push_back((frame.seq, frame.depth.clone()));
         }
         Some(out)
+    }
+
+    /// Depth only for the first frame (then the depth service is gone), the candidates
+    /// waiting `wait` frames each; `without_depth`: each is then made without depth (the
+    /// service's outage rule), else given up. Returns (keyframes made, frames posed, ATE SE(3)).
+    fn outage(n: usize, wait: u64, without_depth: bool) -> Option<(usize, usize, f64)> {
+        let root = dataset()?;
+        let mut src = open_gray_depth(&root);
+        let cam = src.info().camera.unwrap();
+        let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
+        tracker.set_defer_keyframes(true);
+        let mut frame = DataFrame::default();
+        let (mut made, mut posed) = (0, 0);
+        let mut traj = sol_datasets::Trajectory::default();
+        for i in 0..n {
+            assert!(src.read_next(&mut frame).unwrap());
+            if let Some(p) = tracker.pending_keyframe().filter(|p| frame.seq > p + wait) {
+                if without_depth {
+                    made +=
+                        usize::from(tracker.complete_keyframe_without_depth().unwrap().is_some());
+                } else {
+                    assert_eq!(tracker.cancel_keyframe(), Some(p));
+                }
+            }
+            let (w, h) = (frame.width as usize, frame.height as usize);
+            let image = GrayImageView::new(&frame.pixels, w, h).unwrap();
+            let depth = DepthView::new(&frame.depth, w, h).unwrap();
+            tracker.set_depth_exact(i == 0);
+            let d = (i == 0).then_some(&depth);
+            let r = tracker
+                .track(frame.seq, frame.timestamp, &image, d, None)
+                .unwrap();
+            if let Some(p) = r.pose {
+                posed += 1;
+                traj.push(frame.timestamp, p);
+            }
+        }
+        let ate = crate::tracking::tests::ate_of(&root, &traj, sol_metrics::Alignment::Se3);
+        Some((made, posed, ate))
+    }
+
+    /// A depth outage from frame 1 on: keyframes made without depth keep the map growing by
+    /// triangulation, and tracking holds over 240 frames (8 s; measured 240/240 posed, ATE
+    /// 2.5 cm); candidates only given up leave the tracker on the first keyframe, and it is
+    /// lost once the camera has left that keyframe's view (measured 99/240 posed).
+    #[test]
+    fn keyframes_without_depth_carry_tracking_through_a_depth_outage() {
+        let Some((made, posed, ate)) = outage(240, 10, true) else {
+            return;
+        };
+        let Some((_, posed_cancel, ate_cancel)) = outage(240, 10, false) else {
+            return;
+        };
+        eprintln!(
+            "depth outage: without-depth keyframes {made}, posed {posed}/240, ATE {ate:.4} m; \
+             given up: posed {posed_cancel}/240, ATE {ate_cancel:.4} m"
+        );
+        assert!(made >= 3, "{made} keyframes made without depth");
+        assert!(posed >= 230, "posed {posed} of 240");
+        assert!(posed > posed_cancel || ate < 0.7 * ate_cancel);
     }
 
     #[test]

@@ -7,7 +7,7 @@ use crate::features::{ProjectionQuery, ProjectionSearch};
 use crate::map::{KeyFrameId, Map};
 use crate::optim::pnp::{reprojection_rmse, solve_pnp_ransac, PnpParams, PnpResult};
 use crate::optim::pose::{optimize_pose, PoseObservation, PoseOptimParams};
-use nalgebra::{Isometry3, Translation3, Vector2};
+use nalgebra::Vector2;
 
 /// Minimum matches before the pose optimisation of the motion model (ORB-SLAM: 20, then 10
 /// inliers).
@@ -17,11 +17,14 @@ const MIN_INLIERS: usize = 10;
 /// Minimum descriptor matches against the reference keyframe (ORB-SLAM: 15).
 const REFERENCE_MIN_MATCHES: usize = 15;
 /// Largest ratio of the time since the last frame to the velocity's own time span for which
-/// the constant-velocity prediction is used; after a longer gap (a stalled process) the pose
-/// comes from the reference keyframe's PnP instead, which needs no prior. Set before measuring.
+/// the constant-velocity prediction is used; after a longer gap (a stalled process, a
+/// restart) the pose comes from the reference keyframe's PnP instead, which needs no prior.
+/// Set before measuring. The velocity itself is not scaled to the gap: tried (velocity × the
+/// ratio, search radius × the ratio up to 4), it kept more frames on the motion model but
+/// lowered accuracy — lockstep, 7-Scenes, 30 % random frame drops (`sol run --mode lockstep
+/// --drop-fraction 0.3`): pseudo RGB-D (FastDepth, no adaptation) ATE Sim(3) 5.10 → 7.13 cm,
+/// RGB-D ATE SE(3) 5.10 → 5.21 cm; `uneven_frame_gaps_keep_the_motion_model` 2.30 → 2.88 cm.
 const MAX_EXTRAPOLATION: f64 = 10.0;
-/// Largest widening of the motion-model search radius after a gap (× the gap ratio).
-const MAX_RADIUS_WIDENING: f64 = 4.0;
 /// Fewest inliers of a RANSAC PnP pose (after its refinement) in tracking and relocalisation.
 pub(crate) const PNP_MIN_INLIERS: usize = 15;
 
@@ -34,21 +37,10 @@ pub(crate) fn gap_ratio(dt: f64, velocity_dt: f64) -> f64 {
     }
 }
 
-/// The rigid motion `m` continued for `k` times its duration at the same rate: rotation
-/// angle × k about the same axis, translation × k (exact for a pure rotation or a pure
-/// translation; for the small per-frame rotations of tracking the coupling is negligible).
-pub(crate) fn scale_motion(m: &Isometry3<f64>, k: f64) -> Isometry3<f64> {
-    let rotation = m.rotation.powf(k);
-    Isometry3::from_parts(Translation3::from(m.translation.vector * k), rotation)
-}
-
 impl Tracker {
     /// Predicts the pose with the constant-velocity model, projects the last frame's map points
-    /// and optimises. Returns false when too few inliers remain.
-    ///
-    /// The velocity is scaled to the time since the last frame (a frame the camera dropped, or
-    /// frames a loaded or stalled tracker never saw, lengthen the step), and the search radius
-    /// widens with that ratio; past [`MAX_EXTRAPOLATION`] the model is not used.
+    /// and optimises. Returns false when too few inliers remain, and without trying when the
+    /// time since the last frame is more than [`MAX_EXTRAPOLATION`] times the velocity's span.
     pub(crate) fn track_motion_model(&mut self, map: &Map) -> bool {
         let Some(vel) = self.velocity else {
             return false;
@@ -60,12 +52,10 @@ impl Tracker {
         if k > MAX_EXTRAPOLATION {
             return false;
         }
-        let vel = scale_motion(&vel, k);
         self.current.pose_cw = crate::optim::normalized(&(vel * self.last.pose_cw));
-        let radius = self.params.motion_radius * k.clamp(1.0, MAX_RADIUS_WIDENING) as f32;
-        let mut n = self.search_last_frame(map, radius);
+        let mut n = self.search_last_frame(map, self.params.motion_radius);
         if n < MOTION_MIN_MATCHES {
-            n = self.search_last_frame(map, 2.0 * radius);
+            n = self.search_last_frame(map, 2.0 * self.params.motion_radius);
         }
         if n < MOTION_MIN_MATCHES {
             return false;

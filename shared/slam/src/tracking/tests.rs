@@ -69,6 +69,15 @@ fn run_with(
     (traj, states)
 }
 
+/// ATE RMSE of `traj` against the dataset's ground truth (for the other tracking tests).
+pub(crate) fn ate_of(
+    root: &std::path::Path,
+    traj: &Trajectory,
+    alignment: sol_metrics::Alignment,
+) -> f64 {
+    ate(root, traj, alignment)
+}
+
 /// ATE RMSE of `traj` against the dataset's ground truth.
 fn ate(root: &std::path::Path, traj: &Trajectory, alignment: sol_metrics::Alignment) -> f64 {
     let gt = open_dataset(root, &OpenOptions::default())
@@ -438,65 +447,53 @@ fn inlier_collapse_sends_the_motion_model_pose_to_the_check() {
     assert_eq!(collapsed_off.motion_checks, plain.motion_checks);
 }
 
-/// Frames reach the tracker at uneven gaps (as when a loaded tracker or the camera drops
-/// frames): pairs one frame apart, then five frames missing. The constant velocity is scaled
-/// to the time since the last frame (× 5 after a gap, × 0.2 after it), so the motion model
-/// keeps predicting; taken per frame instead, its prediction is a fifth of the motion after a
-/// gap and five times it the frame after, and those frames fall through to the reference
-/// keyframe's PnP.
+/// A stalled tracker: frames 101..=130 (1 s) never reach it. The frame after the gap is not
+/// extrapolated by a one-frame velocity over 30 frames (no motion-model pose); it is placed by
+/// the reference keyframe's or a relocalisation's PnP in the same map, no new map starts, and
+/// every pose after the gap agrees with an uninterrupted tracker's within 2 cm.
 #[test]
-fn uneven_frame_gaps_keep_the_motion_model() {
+fn a_stall_is_tracked_across_in_the_same_map() {
     let Some(root) = dataset() else {
         return;
     };
     let mut src = open_gray_depth(&root);
     let cam = src.info().camera.unwrap();
-    let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut whole = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut stalled = Tracker::new(cam, TrackerParams::default()).unwrap();
     let mut frame = Frame::default();
-    let (mut fed, mut motion, mut posed) = (0, 0, 0);
-    let mut traj = Trajectory::default();
-    for _ in 0..300 {
+    for _ in 0..160 {
         assert!(src.read_next(&mut frame).unwrap());
-        if frame.seq % 6 > 1 {
-            continue;
-        }
         let (w, h) = (frame.width as usize, frame.height as usize);
         let image = GrayImageView::new(&frame.pixels, w, h).unwrap();
         let depth = DepthView::new(&frame.depth, w, h).unwrap();
-        let r = tracker
+        let a = whole
             .track(frame.seq, frame.timestamp, &image, Some(&depth), None)
             .unwrap();
-        fed += 1;
-        motion += usize::from(r.quality.source == PoseSource::MotionModel);
-        if let Some(p) = r.pose {
-            posed += 1;
-            traj.push(frame.timestamp, p);
+        if (101..=130).contains(&frame.seq) {
+            continue;
         }
+        let b = stalled
+            .track(frame.seq, frame.timestamp, &image, Some(&depth), None)
+            .unwrap();
+        if frame.seq == 131 {
+            assert_ne!(b.quality.source, PoseSource::MotionModel, "{b:?}");
+        }
+        let (pa, pb) = (a.pose.unwrap(), b.pose.expect("stalled tracker posed"));
+        let d = (pa.translation.vector - pb.translation.vector).norm();
+        assert!(
+            d < 0.02,
+            "frame {}: {d:.3} m off the uninterrupted tracker",
+            frame.seq
+        );
     }
-    let e = ate(&root, &traj, sol_metrics::Alignment::Se3);
-    eprintln!("uneven gaps: {motion} of {fed} frames by the motion model, ATE {e:.4} m");
-    assert_eq!(posed, fed);
-    assert!(
-        motion * 10 >= fed * 9,
-        "motion model on {motion} of {fed} frames"
-    );
-    assert!(e < 0.05, "ATE {e:.4} m");
+    assert_eq!(stalled.counters().new_maps, 0);
+    assert_eq!(stalled.counters().frames_without_pose, 0);
 }
 
-/// The velocity scaled by k: the same axis, k times the angle and the translation.
+/// The gap ratio that decides whether the constant velocity may be extrapolated.
 #[test]
-fn scaled_motion_continues_at_the_same_rate() {
-    use super::motion::{gap_ratio, scale_motion};
-    let m = Isometry3::new(
-        nalgebra::Vector3::new(0.01, -0.02, 0.03),
-        nalgebra::Vector3::new(0.0, 0.02, 0.0),
-    );
-    let twice = scale_motion(&m, 2.0);
-    let rot = m.rotation * m.rotation;
-    assert!(twice.rotation.angle_to(&rot) < 1e-12);
-    assert!((twice.translation.vector - 2.0 * m.translation.vector).norm() < 1e-12);
-    let same = scale_motion(&m, 1.0);
-    assert!((same.to_homogeneous() - m.to_homogeneous()).norm() < 1e-12);
+fn gap_ratio_of_the_time_since_the_last_frame() {
+    use super::motion::gap_ratio;
     assert_eq!(gap_ratio(0.1, 0.02), 5.0);
     assert_eq!(gap_ratio(0.1, 0.0), 1.0, "unknown velocity span");
     assert_eq!(gap_ratio(-0.1, 0.02), 1.0, "time going backwards");
