@@ -7,7 +7,8 @@
 //!   ([`Tracker::complete_keyframe`]) until that frame's own map arrives, at most
 //!   `slam.keyframe_depth_wait_frames` frames, and is given up otherwise (the tracker decides
 //!   again later and the new candidate asks again) — unless no depth map at all came in that
-//!   time (a depth outage): then it is made without depth
+//!   time (a depth outage) and tracking is weak ([`Tracker::tracking_weak`]): then it is made
+//!   without depth
 //!   ([`Tracker::complete_keyframe_without_depth`]), so the map keeps following the camera;
 //! - the tracker has no map yet: the frames are held until one has its own depth
 //!   ([`crate::held`]), and the service asks for a held frame's depth (one request at a time).
@@ -163,10 +164,12 @@ impl DepthDemand {
             return Ok(ev);
         }
         if seq.saturating_sub(p) > self.wait_frames {
-            if !ring.maps.iter().any(|m| m.seq >= p) {
-                // No depth map at all since the candidate: the depth service is down or
-                // stalled, asking again cannot help. The keyframe is made without depth
-                // (tracked points, new ones by triangulation) so the map follows the camera.
+            if tracker.tracking_weak() && !ring.maps.iter().any(|m| m.seq >= p) {
+                // No depth map at all since the candidate (the depth service is down, stalled
+                // or far behind) and tracking runs out of map points: the keyframe is made
+                // without depth (tracked points, new ones by triangulation) so the map follows
+                // the camera. While tracking holds, the candidate is given up as before, so a
+                // slow depth service under load does not cost the learner its keyframes.
                 ctx.stats.add("keyframes_depth_outage", 1);
                 let ev = tracker.complete_keyframe_without_depth()?;
                 if ev.is_some() {

@@ -315,7 +315,9 @@ fn gate_summary(depth_counters: Option<&Value>) -> Value {
 /// - `keyframe_requests_late`: the depth came after the candidate had given up waiting;
 ///   `keyframe_requests_expired`: candidates given up (the tracker decided again later);
 /// - `keyframes_with_depth` / `keyframes_without_depth`: keyframes made from their own frame's
-///   depth map or not; `keyframe_mean_wait_frames`: frames a deferred keyframe waited;
+///   depth map or not; `keyframes_depth_outage`: candidates made without depth because no
+///   depth map at all came while they waited; `keyframe_mean_wait_frames`: frames a deferred
+///   keyframe that got its depth waited;
 /// - `keyframes_depth_inferred` / `keyframes_depth_missing`: keyframe events whose frame the
 ///   depth service had inferred (its depth, hence learnable) or not, counted by the depth service;
 /// - `frames_inferred`: depth maps published, of which `frames_spare_inferred` unrequested.
@@ -331,8 +333,10 @@ fn demand_summary(slam: Option<&Value>, depth: Option<&Value>) -> Value {
     );
     let with = get(slam, "keyframes_with_depth");
     let waited = get(slam, "keyframe_depth_waited_frames");
-    let completed =
-        get(slam, "keyframes_deferred").saturating_sub(get(slam, "keyframe_requests_expired"));
+    let outage = get(slam, "keyframes_depth_outage");
+    let completed = get(slam, "keyframes_deferred")
+        .saturating_sub(get(slam, "keyframe_requests_expired"))
+        .saturating_sub(outage);
     json!({
         "requests_sent": kf_req + init_req,
         "requests_keyframe": kf_req,
@@ -346,6 +350,7 @@ fn demand_summary(slam: Option<&Value>, depth: Option<&Value>) -> Value {
         "keyframes": get(slam, "keyframes"),
         "keyframes_with_depth": with,
         "keyframes_without_depth": get(slam, "keyframes_without_depth"),
+        "keyframes_depth_outage": outage,
         "keyframe_mean_wait_frames": if completed > 0 {
             json!(waited as f64 / completed as f64)
         } else {
@@ -397,7 +402,18 @@ mod tests {
         assert_eq!(d["keyframes_with_depth"], 9);
         assert_eq!(d["keyframes_without_depth"], 0);
         assert_eq!(d["keyframe_mean_wait_frames"], 3.0);
+        assert_eq!(d["keyframes_depth_outage"], 0);
         assert_eq!(d["frames_inferred"], 40);
+        // Candidates made without depth in an outage waited for nothing: not in the mean.
+        let outage = json!({
+            "keyframes_deferred": 12,
+            "keyframe_requests_expired": 1,
+            "keyframes_depth_outage": 2,
+            "keyframe_depth_waited_frames": 27,
+        });
+        let d = demand_summary(Some(&outage), None);
+        assert_eq!(d["keyframes_depth_outage"], 2);
+        assert_eq!(d["keyframe_mean_wait_frames"], 3.0);
         assert!(demand_summary(None, None)["keyframe_mean_wait_frames"].is_null());
     }
 

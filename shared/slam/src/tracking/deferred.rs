@@ -96,6 +96,13 @@ impl Tracker {
         self.finish_deferred(None)
     }
 
+    /// True when the last frame was tracked on few map points (local-map inliers below twice
+    /// `min_local_map_inliers`, or not tracked): the map no longer covers the view, so a
+    /// keyframe is needed even without depth.
+    pub fn tracking_weak(&self) -> bool {
+        self.prev_inliers < 2 * self.params.min_local_map_inliers
+    }
+
     /// Shared body of the two: the kept frame's depth sampled from `depth` (none: all
     /// missing), then keyframe creation as [`Tracker::track`] would have done it.
     fn finish_deferred(
@@ -247,8 +254,8 @@ mod tests {
     }
 
     /// Depth only for the first frame (then the depth service is gone), the candidates
-    /// waiting `wait` frames each; `without_depth`: each is then made without depth (the
-    /// service's outage rule), else given up. Returns (keyframes made, frames posed, ATE SE(3)).
+    /// waiting `wait` frames each; `without_depth`: then made without depth when tracking is
+    /// weak (the service's outage rule), else given up. Returns (keyframes made, frames posed, ATE SE(3)).
     fn outage(n: usize, wait: u64, without_depth: bool) -> Option<(usize, usize, f64)> {
         let root = dataset()?;
         let mut src = open_gray_depth(&root);
@@ -261,7 +268,7 @@ mod tests {
         for i in 0..n {
             assert!(src.read_next(&mut frame).unwrap());
             if let Some(p) = tracker.pending_keyframe().filter(|p| frame.seq > p + wait) {
-                if without_depth {
+                if without_depth && tracker.tracking_weak() {
                     made +=
                         usize::from(tracker.complete_keyframe_without_depth().unwrap().is_some());
                 } else {

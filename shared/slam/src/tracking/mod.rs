@@ -19,9 +19,9 @@
 //!
 //! States follow ORB-SLAM: `NotInitialised` → `Ok`; a failed frame is `RecentlyLost` (no pose
 //! is emitted, the map is kept and the next frames relocalise); after `lost_after_frames`
-//! failures spanning `lost_after_s` seconds (ORB-SLAM3's 3 s) the state is `Lost`, the map is dropped and the next frame with depth starts a new
-//! map placed by PnP against the last tracked frame (else at the last good pose); the break is
-//! recorded in [`Tracker::breaks`]. A frame without a pose always says so (`pose: None`).
+//! failures spanning `lost_after_s` seconds (ORB-SLAM3's 3 s) the state is `Lost`, the map is
+//! dropped and the next frame with depth starts a new map placed by PnP against the last
+//! tracked frame (else at the last good pose); the break is recorded in [`Tracker::breaks`]. A frame without a pose always says so (`pose: None`).
 
 pub mod deferred;
 pub mod frame;
@@ -142,8 +142,8 @@ pub struct Tracker {
     pub(crate) last: Frame,
     /// T_cur_last of the last pair of consecutive tracked frames (constant-velocity model).
     pub(crate) velocity: Option<Isometry3<f64>>,
-    /// Dataset time between that pair's frames, seconds (0 = unknown): the prediction scales
-    /// the velocity to the time since the last frame (see [`motion`]).
+    /// Dataset time between that pair's frames, seconds (0 = unknown): the velocity is not
+    /// extrapolated over a gap much longer than this (see [`motion`]).
     pub(crate) velocity_dt: f64,
     /// Dataset time of the first failed frame of the current loss (ORB-SLAM3 `mTimeStampLost`).
     pub(crate) lost_since: Option<f64>,

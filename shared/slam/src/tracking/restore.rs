@@ -27,11 +27,12 @@ impl Tracker {
     }
 
     /// Starts from `map` (the map of an earlier instance of this run) instead of an empty one.
-    /// The next frames relocalise against its newest keyframes, as after a tracking failure
-    /// (`RecentlyLost`); `camera_to_world`, the last pose that instance reported, is the
-    /// prior and the bridge anchor should relocalisation fail for `lost_after_frames`
-    /// frames (then a new map starts there, as without a restored map). Only before the first
-    /// frame; a map without keyframes is ignored (`None`).
+    /// The next frames relocalise against its newest keyframes and those nearest to the prior,
+    /// as after a tracking failure (`RecentlyLost`); `camera_to_world`, the last pose that
+    /// instance reported, is the prior and the bridge anchor should relocalisation fail for
+    /// `lost_after_frames` frames and `lost_after_s` seconds (then a new map starts there, as
+    /// without a restored map). Only before the first frame; a map without keyframes is
+    /// ignored (`None`).
     pub fn restore_map(
         &mut self,
         map: Map,
