@@ -19,8 +19,8 @@
 //!
 //! States follow ORB-SLAM: `NotInitialised` → `Ok`; a failed frame is `RecentlyLost` (no pose
 //! is emitted, the map is kept and the next frames relocalise); after `lost_after_frames`
-//! failures spanning `lost_after_s` seconds (ORB-SLAM3's 3 s) the state is `Lost`, the map is
-//! dropped and the next frame with depth starts a new map placed by PnP against the last
+//! failures spanning `lost_after_s` seconds (ORB-SLAM3's 3 s; the seconds only for a map of
+//! more than 10 keyframes) the state is `Lost`, the map is dropped and the next frame with depth starts a new map placed by PnP against the last
 //! tracked frame (else at the last good pose); the break is recorded in [`Tracker::breaks`]. A frame without a pose always says so (`pose: None`).
 
 pub mod deferred;
@@ -57,6 +57,10 @@ use relocalise::{Anchor, RelocTry};
 use sol_geometry::PinholeCamera;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
+
+/// Keyframes a map needs for the `lost_after_s` window (ORB-SLAM3 Tracking.cc: a failed frame
+/// is `RECENTLY_LOST` only in a map of more than 10 keyframes, else `LOST` at once).
+const LOST_WINDOW_MIN_KEYFRAMES: usize = 10;
 
 /// Tracking state (mirrors `sol_messages::TrackingState`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -442,10 +446,12 @@ impl Tracker {
         for m in self.current.map_points.iter_mut() {
             *m = None;
         }
-        // ORB-SLAM3: the map is kept and every frame relocalises until the loss is both
-        // `lost_after_frames` frames and `lost_after_s` seconds old.
-        let recent = self.failed_frames < self.params.lost_after_frames
-            || self.current.timestamp - lost_since < self.params.lost_after_s;
+        // ORB-SLAM3: a map of more than 10 keyframes is kept and every frame relocalises until
+        // the loss is `lost_after_s` seconds old (here also `lost_after_frames` frames); a
+        // smaller map, cheap to build again, only for `lost_after_frames` frames.
+        let window = map.n_keyframes() > LOST_WINDOW_MIN_KEYFRAMES
+            && self.current.timestamp - lost_since < self.params.lost_after_s;
+        let recent = self.failed_frames < self.params.lost_after_frames || window;
         if recent && map.n_keyframes() > 1 {
             self.state = TrackingState::RecentlyLost;
             return Ok(());

@@ -53,11 +53,13 @@ pub struct TrackerParams {
     pub verify_inlier_drop: f32,
     /// Consecutive failed frames (state recently-lost) before the map is dropped.
     pub lost_after_frames: usize,
-    /// Dataset seconds since the first failed frame before the map is dropped (both this and
-    /// `lost_after_frames` must be reached). ORB-SLAM3 keeps relocalising for 3 s (Tracking.cc,
-    /// `RECENTLY_LOST` without IMU): a stalled or restarted tracker sees its next frame after
-    /// a gap, and five slow relocalisation attempts then span well under a second — too soon
-    /// to give up a map the camera is still in.
+    /// Dataset seconds since the first failed frame before a map of more than 10 keyframes is
+    /// dropped (both this and `lost_after_frames` must be reached; a smaller map goes after
+    /// `lost_after_frames`). ORB-SLAM3 keeps relocalising for 3 s (Tracking.cc,
+    /// `RECENTLY_LOST` without IMU, only in a map of more than 10 keyframes): a stalled or
+    /// restarted tracker sees its next frame after a gap, and five slow relocalisation
+    /// attempts then span well under a second — too soon to give up a map the camera is still
+    /// in, and a new map placed without a bridge is a jump in the trajectory.
     pub lost_after_s: f64,
     /// Keyframes taken into the local map (ORB-SLAM: 80).
     pub local_map_keyframes: usize,

@@ -303,30 +303,35 @@ fn long_loss_starts_a_bridged_map_that_keeps_the_motion() {
 }
 
 /// Covered for 15 frames (0.5 s): more than `lost_after_frames`, less than `lost_after_s`
-/// (3 s, ORB-SLAM3's window). The map is kept and every covered frame is recently lost; the
-/// first uncovered frame relocalises in the same map, with no new map and no break, and its
-/// pose agrees with the motion of the ground truth across the gap.
+/// (3 s, ORB-SLAM3's window). Late in the sequence, in a map of more than 10 keyframes, the
+/// map is kept and every covered frame is recently lost; the first uncovered frame
+/// relocalises in the same map, with no new map, and its pose agrees with the motion of the
+/// ground truth across the gap. Early, in a map of a few keyframes (cheap to rebuild), the
+/// tracker gives the map up after `lost_after_frames` as before.
 #[test]
 fn a_loss_shorter_than_lost_after_s_keeps_the_map() {
     let Some(root) = dataset() else {
         return;
     };
     let params = TrackerParams::default();
-    assert!(params.lost_after_s >= 1.0 && params.lost_after_frames < 15);
-    let r = run_blanked_with(&root, 70, params, |s| (40..55).contains(&s));
-    for x in &r[40..55] {
+    let lost = params.lost_after_frames;
+    assert!(params.lost_after_s >= 1.0 && lost < 15);
+    let r = run_blanked_with(&root, 230, params.clone(), |s| (200..215).contains(&s));
+    for x in &r[200..215] {
         assert_eq!(x.state, TrackingState::RecentlyLost, "{x:?}");
         assert!(x.pose.is_none() && !x.initialised);
     }
-    let back = &r[55];
+    let back = &r[215];
     assert_eq!(back.quality.source, PoseSource::Relocalised, "{back:?}");
     assert!(!back.initialised);
-    assert!(r[56..].iter().all(|x| x.pose.is_some() && !x.initialised));
+    assert!(r[216..].iter().all(|x| x.pose.is_some() && !x.initialised));
     let ts = |i: usize| r[i].pose.unwrap();
-    let est = ts(39).inverse() * ts(55);
-    let gt = gt_pose(&root, ts_of(&root, 39)).inverse() * gt_pose(&root, ts_of(&root, 55));
+    let est = ts(199).inverse() * ts(215);
+    let gt = gt_pose(&root, ts_of(&root, 199)).inverse() * gt_pose(&root, ts_of(&root, 215));
     let err = (est.translation.vector - gt.translation.vector).norm();
     assert!(err < 0.02, "relocalised pose off by {err:.3} m");
+    let early = run_blanked_with(&root, 60, params, |s| (40..55).contains(&s));
+    assert_eq!(early[40 + lost - 1].state, TrackingState::Lost);
 }
 
 /// A tracker "crashes" after frame 79: its map is encoded, decoded into a fresh tracker (as a
