@@ -5,9 +5,11 @@
 
 Reads RUN_DIR/trajectory.tum and RUN_DIR/frames.csv (TUM timestamps, 7-Scenes / TUM layout
 ground truth), fits one Sim(3) (Umeyama) of the whole trajectory to the ground truth and prints
-the ATE, then for each stretch of frames not `ok` (recently lost, lost, recovering, or frames
-never tracked are skipped over) the *step error* across it: the estimated displacement from
-the last pose before to the first `ok` pose after, minus the ground truth's. A jump of the
+the ATE, then for each seam — a stretch of frames not `ok` (recently lost, lost, recovering) or
+of frames the SLAM never tracked (a gap in `frames.csv`: stalled, restarting) — the *step
+error* across it: the estimated displacement from
+the last pose before to the first `ok` pose after, minus the ground truth's (and the largest
+such step error of the three frames after it: a wrong pose right after a seam shows there). A jump of the
 trajectory at a seam shows here as a step error far above the per-frame ones (the largest of
 those are listed too); `report.json`'s `trajectory_jump` (constant-velocity extrapolation over
 the seam, no ground truth) grows with the seam's length even without a jump.
@@ -45,13 +47,17 @@ def main():
     err = np.linalg.norm(e - b, axis=1)
     print(f"ATE Sim(3) rmse {np.sqrt((err**2).mean()) * 100:.2f} cm, {len(ts)} poses, scale {scale:.3f}")
     index = {t: i for i, t in enumerate(ts)}
+    steps = np.linalg.norm((e[1:] - e[:-1]) - (b[1:] - b[:-1]), axis=1)
     states = []
     for line in open(run + "/frames.csv").readlines()[1:]:
         seq, t, state = line.strip().split(",")
         states.append((int(seq), round(float(t), 4), state))
     states.sort()
-    start = None
+    start, prev = None, None
     for seq, t, state in states:
+        if prev is not None and seq > prev + 1 and start is None:
+            start = prev + 1
+        prev = seq
         if state != "ok":
             start = seq if start is None else start
             continue
@@ -59,10 +65,12 @@ def main():
             continue
         i = index.get(t)
         if i:
-            step = (e[i] - e[i - 1]) - (b[i] - b[i - 1])
-            print(f"  not ok {start}..{seq - 1}, ok at {seq}: step error {np.linalg.norm(step) * 100:.1f} cm")
+            after = steps[i - 1 : i + 3].max()
+            print(
+                f"  seam {start}..{seq - 1}, ok at {seq}: step error {steps[i - 1] * 100:.1f} cm,"
+                f" max over the next 3 frames {after * 100:.1f} cm"
+            )
         start = None
-    steps = np.linalg.norm((e[1:] - e[:-1]) - (b[1:] - b[:-1]), axis=1)
     worst = ", ".join(f"{steps[i] * 100:.1f}" for i in np.argsort(-steps)[:5])
     print(f"  largest step errors anywhere (cm): {worst}")
 
