@@ -16,16 +16,42 @@ const MOTION_MIN_MATCHES: usize = 20;
 const MIN_INLIERS: usize = 10;
 /// Minimum descriptor matches against the reference keyframe (ORB-SLAM: 15).
 const REFERENCE_MIN_MATCHES: usize = 15;
+/// Largest ratio of the time since the last frame to the velocity's own time span for which
+/// the constant-velocity prediction is used; after a longer gap (a stalled process, a
+/// restart) the pose comes from the reference keyframe's PnP instead, which needs no prior.
+/// Set before measuring. The velocity itself is not scaled to the gap: tried (velocity × the
+/// ratio, search radius × the ratio up to 4), it kept more frames on the motion model but
+/// lowered accuracy — lockstep, 7-Scenes, 30 % random frame drops (`sol run --mode lockstep
+/// --drop-fraction 0.3`): pseudo RGB-D (FastDepth, no adaptation) ATE Sim(3) 5.10 → 7.13 cm,
+/// RGB-D ATE SE(3) 5.10 → 5.21 cm; `uneven_frame_gaps_keep_the_motion_model` 2.30 → 2.88 cm.
+const MAX_EXTRAPOLATION: f64 = 10.0;
 /// Fewest inliers of a RANSAC PnP pose (after its refinement) in tracking and relocalisation.
 pub(crate) const PNP_MIN_INLIERS: usize = 15;
 
+/// Time since the last frame over the velocity's time span; 1 when either is unknown.
+pub(crate) fn gap_ratio(dt: f64, velocity_dt: f64) -> f64 {
+    if dt.is_finite() && dt > 0.0 && velocity_dt > 0.0 {
+        dt / velocity_dt
+    } else {
+        1.0
+    }
+}
+
 impl Tracker {
     /// Predicts the pose with the constant-velocity model, projects the last frame's map points
-    /// and optimises. Returns false when too few inliers remain.
+    /// and optimises. Returns false when too few inliers remain, and without trying when the
+    /// time since the last frame is more than [`MAX_EXTRAPOLATION`] times the velocity's span.
     pub(crate) fn track_motion_model(&mut self, map: &Map) -> bool {
         let Some(vel) = self.velocity else {
             return false;
         };
+        let k = gap_ratio(
+            self.current.timestamp - self.last.timestamp,
+            self.velocity_dt,
+        );
+        if k > MAX_EXTRAPOLATION {
+            return false;
+        }
         self.current.pose_cw = crate::optim::normalized(&(vel * self.last.pose_cw));
         let mut n = self.search_last_frame(map, self.params.motion_radius);
         if n < MOTION_MIN_MATCHES {

@@ -69,6 +69,15 @@ fn run_with(
     (traj, states)
 }
 
+/// ATE RMSE of `traj` against the dataset's ground truth (for the other tracking tests).
+pub(crate) fn ate_of(
+    root: &std::path::Path,
+    traj: &Trajectory,
+    alignment: sol_metrics::Alignment,
+) -> f64 {
+    ate(root, traj, alignment)
+}
+
 /// ATE RMSE of `traj` against the dataset's ground truth.
 fn ate(root: &std::path::Path, traj: &Trajectory, alignment: sol_metrics::Alignment) -> f64 {
     let gt = open_dataset(root, &OpenOptions::default())
@@ -174,9 +183,19 @@ fn frame_without_depth_does_not_initialise() {
 /// Feeds the first `n` frames of the dataset, replacing those for which `blank(seq)` holds by
 /// a featureless image without depth (a covered lens); returns every result.
 fn run_blanked(root: &std::path::Path, n: usize, blank: impl Fn(u64) -> bool) -> Vec<TrackResult> {
+    run_blanked_with(root, n, TrackerParams::default(), blank)
+}
+
+/// [`run_blanked`] with `params`.
+fn run_blanked_with(
+    root: &std::path::Path,
+    n: usize,
+    params: TrackerParams,
+    blank: impl Fn(u64) -> bool,
+) -> Vec<TrackResult> {
     let mut src = open_gray_depth(root);
     let cam = src.info().camera.unwrap();
-    let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut tracker = Tracker::new(cam, params).unwrap();
     let mut frame = Frame::default();
     let black = vec![0u8; 640 * 480];
     let mut out = Vec::new();
@@ -251,16 +270,21 @@ fn ts_of(root: &std::path::Path, i: usize) -> f64 {
     f.timestamp
 }
 
-/// Covered for longer than `lost_after_frames`: the map is dropped, and the next frame with
-/// depth starts a new map placed by PnP against the last tracked frame — the trajectory keeps
-/// the camera's motion over the gap instead of restarting at the last pose.
+/// Covered for longer than `lost_after_frames` and `lost_after_s` (0 here): the map is
+/// dropped, and the next frame with depth starts a new map placed by PnP against the last
+/// tracked frame — the trajectory keeps the camera's motion over the gap instead of restarting
+/// at the last pose.
 #[test]
 fn long_loss_starts_a_bridged_map_that_keeps_the_motion() {
     let Some(root) = dataset() else {
         return;
     };
-    let r = run_blanked(&root, 70, |s| (40..55).contains(&s));
-    let lost = TrackerParams::default().lost_after_frames;
+    let params = TrackerParams {
+        lost_after_s: 0.0,
+        ..TrackerParams::default()
+    };
+    let lost = params.lost_after_frames;
+    let r = run_blanked_with(&root, 70, params, |s| (40..55).contains(&s));
     assert_eq!(r[40 + lost - 1].state, TrackingState::Lost);
     assert!(r[40..55].iter().all(|x| x.pose.is_none()));
     let back = &r[55];
@@ -276,6 +300,38 @@ fn long_loss_starts_a_bridged_map_that_keeps_the_motion() {
         err < 0.02 && err < 0.5 * moved,
         "bridge off by {err:.3} m over a gap of {moved:.3} m"
     );
+}
+
+/// Covered for 15 frames (0.5 s): more than `lost_after_frames`, less than `lost_after_s`
+/// (3 s, ORB-SLAM3's window). Late in the sequence, in a map of more than 10 keyframes, the
+/// map is kept and every covered frame is recently lost; the first uncovered frame
+/// relocalises in the same map, with no new map, and its pose agrees with the motion of the
+/// ground truth across the gap. Early, in a map of a few keyframes (cheap to rebuild), the
+/// tracker gives the map up after `lost_after_frames` as before.
+#[test]
+fn a_loss_shorter_than_lost_after_s_keeps_the_map() {
+    let Some(root) = dataset() else {
+        return;
+    };
+    let params = TrackerParams::default();
+    let lost = params.lost_after_frames;
+    assert!(params.lost_after_s >= 1.0 && lost < 15);
+    let r = run_blanked_with(&root, 230, params.clone(), |s| (200..215).contains(&s));
+    for x in &r[200..215] {
+        assert_eq!(x.state, TrackingState::RecentlyLost, "{x:?}");
+        assert!(x.pose.is_none() && !x.initialised);
+    }
+    let back = &r[215];
+    assert_eq!(back.quality.source, PoseSource::Relocalised, "{back:?}");
+    assert!(!back.initialised);
+    assert!(r[216..].iter().all(|x| x.pose.is_some() && !x.initialised));
+    let ts = |i: usize| r[i].pose.unwrap();
+    let est = ts(199).inverse() * ts(215);
+    let gt = gt_pose(&root, ts_of(&root, 199)).inverse() * gt_pose(&root, ts_of(&root, 215));
+    let err = (est.translation.vector - gt.translation.vector).norm();
+    assert!(err < 0.02, "relocalised pose off by {err:.3} m");
+    let early = run_blanked_with(&root, 60, params, |s| (40..55).contains(&s));
+    assert_eq!(early[40 + lost - 1].state, TrackingState::Lost);
 }
 
 /// A tracker "crashes" after frame 79: its map is encoded, decoded into a fresh tracker (as a
@@ -394,4 +450,98 @@ fn inlier_collapse_sends_the_motion_model_pose_to_the_check() {
         plain.motion_checks
     );
     assert_eq!(collapsed_off.motion_checks, plain.motion_checks);
+}
+
+/// A stalled tracker: frames 101..=130 (1 s) never reach it. The frame after the gap is not
+/// extrapolated by a one-frame velocity over 30 frames (no motion-model pose); it is placed by
+/// the reference keyframe's or a relocalisation's PnP in the same map, no new map starts, and
+/// every pose after the gap agrees with an uninterrupted tracker's within 2 cm.
+#[test]
+fn a_stall_is_tracked_across_in_the_same_map() {
+    let Some(root) = dataset() else {
+        return;
+    };
+    let mut src = open_gray_depth(&root);
+    let cam = src.info().camera.unwrap();
+    let mut whole = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut stalled = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut frame = Frame::default();
+    for _ in 0..160 {
+        assert!(src.read_next(&mut frame).unwrap());
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let image = GrayImageView::new(&frame.pixels, w, h).unwrap();
+        let depth = DepthView::new(&frame.depth, w, h).unwrap();
+        let a = whole
+            .track(frame.seq, frame.timestamp, &image, Some(&depth), None)
+            .unwrap();
+        if (101..=130).contains(&frame.seq) {
+            continue;
+        }
+        let b = stalled
+            .track(frame.seq, frame.timestamp, &image, Some(&depth), None)
+            .unwrap();
+        if frame.seq == 131 {
+            assert_ne!(b.quality.source, PoseSource::MotionModel, "{b:?}");
+        }
+        let (pa, pb) = (a.pose.unwrap(), b.pose.expect("stalled tracker posed"));
+        let d = (pa.translation.vector - pb.translation.vector).norm();
+        assert!(
+            d < 0.02,
+            "frame {}: {d:.3} m off the uninterrupted tracker",
+            frame.seq
+        );
+    }
+    assert_eq!(stalled.counters().new_maps, 0);
+    assert_eq!(stalled.counters().frames_without_pose, 0);
+}
+
+/// The gap ratio that decides whether the constant velocity may be extrapolated.
+#[test]
+fn gap_ratio_of_the_time_since_the_last_frame() {
+    use super::motion::gap_ratio;
+    assert_eq!(gap_ratio(0.1, 0.02), 5.0);
+    assert_eq!(gap_ratio(0.1, 0.0), 1.0, "unknown velocity span");
+    assert_eq!(gap_ratio(-0.1, 0.02), 1.0, "time going backwards");
+}
+
+/// Relocalisation also tries the keyframes nearest to the last pose: in a map of 30
+/// keyframes along a line, with the newest as reference, a camera last seen beside the third
+/// keyframe gets that keyframe (and its neighbours) as candidates, which neither the
+/// covisible nor the recent keyframes would have offered.
+#[test]
+fn relocalisation_candidates_include_the_keyframes_near_the_last_pose() {
+    let cam = PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480).unwrap();
+    let mut t = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let ids: Vec<KeyFrameId> = {
+        let mut map = t.map.lock().unwrap();
+        (0..30)
+            .map(|i| {
+                let centre = nalgebra::Vector3::new(i as f64 * 0.5, 0.0, 0.0);
+                map.add_keyframe(crate::map::KeyFrame {
+                    id: 0,
+                    frame_seq: i * 10,
+                    timestamp: i as f64,
+                    pose_cw: Isometry3::translation(-centre.x, -centre.y, -centre.z),
+                    keypoints: Vec::new(),
+                    descriptors: Vec::new(),
+                    depth: Vec::new(),
+                    map_points: Vec::new(),
+                    covisibility: std::collections::BTreeMap::new(),
+                    parent: None,
+                })
+            })
+            .collect()
+    };
+    t.reference_kf = ids.last().copied();
+    t.last.pose_cw = Isometry3::translation(-1.05, 0.0, -0.1);
+    let map = t.map.clone();
+    let map = map.lock().unwrap();
+    t.candidate_keyframes(&map);
+    assert!(t.reloc_kfs.contains(&ids[2]), "{:?}", t.reloc_kfs);
+    assert!(t.reloc_kfs.contains(&ids[0]) && t.reloc_kfs.contains(&ids[4]));
+    let mut seen = t.reloc_kfs.clone();
+    seen.sort_unstable();
+    seen.dedup();
+    assert_eq!(seen.len(), t.reloc_kfs.len(), "each candidate once");
+    assert!(t.reloc_kfs.len() <= 1 + 10 + 8 + 10);
 }
