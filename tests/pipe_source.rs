@@ -87,9 +87,15 @@ fn fifo_fed_frames_run_through_every_service_and_a_truncated_end_ends_the_run() 
         .lines()
         .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
         .count();
+    // How many frames a realtime SLAM takes depends on the machine's load (it keeps only the
+    // newest frame); that the frames it took were tracked and written does not.
+    let log = std::fs::read_to_string(tmp.path().join("out/frames.csv")).unwrap();
+    let tracked = log.lines().skip(1).count();
+    let tracked_ok = log.lines().skip(1).filter(|l| l.ends_with(",ok")).count();
+    assert!(poses >= 1, "no pose from the pipe's frames: {report}");
     assert!(
-        poses >= FRAMES / 2,
-        "{poses} poses of {FRAMES} frames: {report}"
+        tracked_ok <= poses && poses <= tracked,
+        "{poses} poses, {tracked_ok} of {tracked} tracked frames ok: {log}"
     );
     drop(run);
     it::assert_no_processes(&run_id);
