@@ -393,6 +393,8 @@ impl AdaptHalf {
             u_kf: f.u_kf,
             v_kf: f.v_kf,
             depth_kf: f.depth_kf,
+            u_nb: f.u_nb,
+            v_nb: f.v_nb,
         }));
         let t_t_from_s = sol_geometry::isometry_from_3x4(&h.t_kf_from_neighbour);
         let verdict = self.gate.judge(&PairEvidence {
@@ -404,13 +406,21 @@ impl AdaptHalf {
             t_t_from_s: &t_t_from_s,
             matches: &self.gate_matches,
         });
-        if let Err(reason) = verdict {
-            tracing::debug!(
+        let epipolar_px = self.gate.last_epipolar_px().unwrap_or(f64::NAN);
+        match verdict {
+            Err(reason) => tracing::debug!(
                 keyframe = h.keyframe_seq,
                 neighbour = h.neighbour_seq,
                 reason = reason.name(),
+                epipolar_px,
                 "keyframe pair gated"
-            );
+            ),
+            Ok(()) => tracing::debug!(
+                keyframe = h.keyframe_seq,
+                neighbour = h.neighbour_seq,
+                epipolar_px,
+                "keyframe pair passed the gate"
+            ),
         }
         verdict
     }

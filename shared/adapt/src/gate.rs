@@ -11,6 +11,13 @@
 //! parallax, and the newest keyframe whose pose came from a recovery (pairs across it are
 //! refused). A relocalisation on a frame that never became a keyframe is not visible in the
 //! keyframe events and so not judged.
+//!
+//! The last check does not trust the tracker's word: the pair's relative pose must explain
+//! the pair's own matches ([`consistency`]: median Sampson distance at most
+//! `max_epipolar_px`). Poisoning the pose (poison bench, issue 11 item 5) leaves every
+//! tracking-quality field as it was; only this check sees it.
+
+pub mod consistency;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use sol_geometry::camera::PinholeCamera;
@@ -51,6 +58,9 @@ pub struct GateParams {
     pub min_median_parallax_deg: f64,
     /// Refuse recovered poses and pairs across a recovery.
     pub reject_recovering: bool,
+    /// Largest median Sampson distance (pixels of the judging camera) of the pair's matches
+    /// under its relative pose; 0 = not checked.
+    pub max_epipolar_px: f64,
 }
 
 impl Default for GateParams {
@@ -67,6 +77,7 @@ impl From<&sol_config::adapt::GateConfig> for GateParams {
             max_reproj_rmse_px: c.max_reproj_rmse_px,
             min_median_parallax_deg: c.min_median_parallax_deg,
             reject_recovering: c.reject_recovering,
+            max_epipolar_px: c.max_epipolar_px,
         }
     }
 }
@@ -86,17 +97,21 @@ pub enum GateReason {
     HighReprojection,
     /// Median parallax of the matched points too small (or no usable match).
     LowParallax,
+    /// The relative pose does not explain the pair's matches (median epipolar residual too
+    /// high, or too few matches to tell).
+    InconsistentPose,
 }
 
 impl GateReason {
     /// Every reason, in check order.
-    pub const ALL: [GateReason; 6] = [
+    pub const ALL: [GateReason; 7] = [
         Self::NoPose,
         Self::Recovering,
         Self::AcrossRecovery,
         Self::FewInliers,
         Self::HighReprojection,
         Self::LowParallax,
+        Self::InconsistentPose,
     ];
 
     /// Stable snake-case name (counter keys, `report.json`).
@@ -108,6 +123,7 @@ impl GateReason {
             Self::FewInliers => "few_inliers",
             Self::HighReprojection => "high_reprojection",
             Self::LowParallax => "low_parallax",
+            Self::InconsistentPose => "inconsistent_pose",
         }
     }
 }
@@ -119,8 +135,12 @@ pub struct GateMatch {
     pub u_kf: f32,
     /// Keyframe pixel v.
     pub v_kf: f32,
-    /// Map-point depth in the keyframe camera (0 = unknown: skipped).
+    /// Map-point depth in the keyframe camera (0 = unknown: skipped by the parallax check).
     pub depth_kf: f32,
+    /// Neighbour pixel u (same camera).
+    pub u_nb: f32,
+    /// Neighbour pixel v.
+    pub v_nb: f32,
 }
 
 /// The pair as the gate sees it.
@@ -148,7 +168,7 @@ pub struct GateCounts {
     /// Pairs that passed.
     pub used: u64,
     /// Refused pairs per reason, indexed like [`GateReason::ALL`].
-    pub gated: [u64; 6],
+    pub gated: [u64; 7],
 }
 
 impl GateCounts {
@@ -185,6 +205,7 @@ pub struct SupervisionGate {
     last_recovery_seq: Option<u64>,
     counts: GateCounts,
     angles: Vec<f64>,
+    last_epipolar_px: Option<f64>,
 }
 
 impl SupervisionGate {
@@ -195,12 +216,19 @@ impl SupervisionGate {
             last_recovery_seq: None,
             counts: GateCounts::default(),
             angles: Vec::new(),
+            last_epipolar_px: None,
         }
     }
 
     /// Counts so far.
     pub fn counts(&self) -> GateCounts {
         self.counts
+    }
+
+    /// Median epipolar residual (px) of the last pair the consistency check measured (`None`:
+    /// not measured, e.g. an earlier check failed, the check is off, or too few matches).
+    pub fn last_epipolar_px(&self) -> Option<f64> {
+        self.last_epipolar_px
     }
 
     /// Judges one pair (and counts the verdict): `Ok` = learn from it, `Err` = the first failed
@@ -217,6 +245,7 @@ impl SupervisionGate {
 
     fn check(&mut self, pair: &PairEvidence<'_>) -> Result<(), GateReason> {
         let p = self.params;
+        self.last_epipolar_px = None;
         if !p.enabled {
             return Ok(());
         }
@@ -247,6 +276,24 @@ impl SupervisionGate {
             let m = median_parallax_deg(pair, &mut self.angles);
             if !m.is_some_and(|m| m >= p.min_median_parallax_deg) {
                 return Err(GateReason::LowParallax);
+            }
+        }
+        if p.max_epipolar_px > 0.0 {
+            let corr = pair.matches.iter().map(|m| consistency::Correspondence {
+                u_kf: m.u_kf,
+                v_kf: m.v_kf,
+                u_nb: m.u_nb,
+                v_nb: m.v_nb,
+            });
+            let r = consistency::epipolar_residual_px(
+                pair.camera,
+                pair.t_t_from_s,
+                corr,
+                &mut self.angles,
+            );
+            self.last_epipolar_px = r;
+            if !r.is_some_and(|r| r <= p.max_epipolar_px) {
+                return Err(GateReason::InconsistentPose);
             }
         }
         Ok(())

@@ -54,6 +54,12 @@ pub struct AdaptConfig {
 /// whenever learning is slow, and the run depends on machine load.
 pub const LEARNER_PACED_WAIT_MS: u64 = 120_000;
 
+/// Default of `adapt.gate.max_epipolar_px`: the tracker's own inlier radius at level 0,
+/// √5.991 = 2.45 px (χ², 2 dof, 95 %). The *median* match of a pair must lie within it, so a
+/// pose whose error displaces most of its matches by more than the tracker would accept for
+/// one inlier is refused. MEASURED: see the field's docs.
+pub const MAX_EPIPOLAR_PX: f64 = 2.45;
+
 impl AdaptConfig {
     /// Whether a run in `mode` is learner-paced: lockstep with
     /// [`lockstep_wait_for_learning`](Self::lockstep_wait_for_learning) and adaptation on.
@@ -109,6 +115,10 @@ pub struct GateConfig {
     /// (relocalisation or a bridged new map), and pairs whose neighbour precedes the newest
     /// recovered keyframe (a pair across a recovery).
     pub reject_recovering: bool,
+    /// Largest median Sampson distance (level-0 px) of the pair's matches under the pair's
+    /// relative pose; 0 = off. The pose must explain the matches SDD triangulates with it,
+    /// whatever the tracker's quality fields say (`sol_adapt::gate::consistency`).
+    pub max_epipolar_px: f64,
 }
 
 impl Default for GateConfig {
@@ -119,6 +129,7 @@ impl Default for GateConfig {
             max_reproj_rmse_px: 0.0,
             min_median_parallax_deg: 1.0,
             reject_recovering: true,
+            max_epipolar_px: MAX_EPIPOLAR_PX,
         }
     }
 }
@@ -403,6 +414,7 @@ impl AdaptConfig {
             "adapt.gate.max_reproj_rmse_px",
             self.gate.max_reproj_rmse_px,
         )?;
+        nonneg("adapt.gate.max_epipolar_px", self.gate.max_epipolar_px)?;
         let p = self.gate.min_median_parallax_deg;
         if !(p.is_finite() && (0.0..90.0).contains(&p)) {
             return Err(invalid(

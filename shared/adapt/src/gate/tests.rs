@@ -1,19 +1,33 @@
 use super::*;
-use nalgebra::Translation3;
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
 
 fn cam() -> PinholeCamera {
     PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480).unwrap()
 }
 
-/// Points 2 m in front of the keyframe; neighbour `baseline` to the side.
-fn matches() -> Vec<GateMatch> {
+/// Points 2 m in front of the keyframe, matched exactly in a neighbour whose camera sits at
+/// `t` in the keyframe's frame, with the keyframe's orientation.
+fn matches_from(t: Vector3<f64>) -> Vec<GateMatch> {
+    let c = cam();
     (0..25)
-        .map(|i| GateMatch {
-            u_kf: 100.0 + 20.0 * (i % 5) as f32,
-            v_kf: 100.0 + 20.0 * (i / 5) as f32,
-            depth_kf: 2.0,
+        .map(|i| {
+            let (u, v) = (100.0 + 20.0 * (i % 5) as f64, 100.0 + 20.0 * (i / 5) as f64);
+            let p = c.unproject(u, v, 2.0);
+            let q = c.project(&(p - t)).unwrap();
+            GateMatch {
+                u_kf: u as f32,
+                v_kf: v as f32,
+                depth_kf: 2.0,
+                u_nb: q.x as f32,
+                v_nb: q.y as f32,
+            }
         })
         .collect()
+}
+
+/// Points 2 m in front of the keyframe; neighbour 0.1 m to the side.
+fn matches() -> Vec<GateMatch> {
+    matches_from(Vector3::new(0.1, 0.0, 0.0))
 }
 
 fn good() -> PoseQuality {
@@ -31,7 +45,7 @@ fn judge(
     nb: Option<PoseQuality>,
     baseline: f64,
 ) -> Result<(), GateReason> {
-    let (c, m) = (cam(), matches());
+    let (c, m) = (cam(), matches_from(Vector3::new(baseline, 0.0, 0.0)));
     let t = Isometry3::from_parts(Translation3::new(baseline, 0.0, 0.0), Default::default());
     gate.judge(&PairEvidence {
         seq_t: seqs.0,
@@ -53,6 +67,8 @@ fn parallax_is_the_angle_at_the_points() {
         u_kf: 320.0,
         v_kf: 240.0,
         depth_kf: 2.0,
+        u_nb: 295.0,
+        v_nb: 240.0,
     }];
     let mut none = m.clone();
     none.iter_mut().for_each(|x| x.depth_kf = 0.0);
@@ -189,4 +205,48 @@ fn the_reprojection_check_is_off_at_zero() {
         ..good()
     };
     assert_eq!(judge(&mut g, (10, 5), loose, None, 0.1), Ok(()));
+}
+
+/// The pair's own matches judge its pose: exact matches pass, the same matches under the
+/// pose rotated by 5° (the poison bench's corruption) are refused as `InconsistentPose`,
+/// with every tracking-quality field unchanged; the check is off at 0.
+#[test]
+fn a_pose_that_does_not_explain_its_matches_is_refused() {
+    let c = cam();
+    let centre = Vector3::new(0.1, 0.05, 0.03);
+    let m = matches_from(centre);
+    let exact = Isometry3::from_parts(Translation3::from(centre), Default::default());
+    let err = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 5f64.to_radians());
+    let poisoned = Isometry3::from_parts(Default::default(), err) * exact;
+    let params = GateParams {
+        max_epipolar_px: 2.0,
+        ..GateParams::default()
+    };
+    let mut g = SupervisionGate::new(params);
+    let judge = |g: &mut SupervisionGate, t: &Isometry3<f64>| {
+        g.judge(&PairEvidence {
+            seq_t: 10,
+            seq_s: 5,
+            keyframe: good(),
+            neighbour: Some(good()),
+            camera: &c,
+            t_t_from_s: t,
+            matches: &m,
+        })
+    };
+    assert_eq!(judge(&mut g, &exact), Ok(()));
+    assert!(g.last_epipolar_px().unwrap() < 0.01);
+    assert_eq!(judge(&mut g, &poisoned), Err(GateReason::InconsistentPose));
+    assert!(
+        g.last_epipolar_px().unwrap() > 10.0,
+        "{:?}",
+        g.last_epipolar_px()
+    );
+    assert_eq!(g.counts().gated(GateReason::InconsistentPose), 1);
+    assert_eq!(GateReason::InconsistentPose.name(), "inconsistent_pose");
+    let mut off = SupervisionGate::new(GateParams {
+        max_epipolar_px: 0.0,
+        ..params
+    });
+    assert_eq!(judge(&mut off, &poisoned), Ok(()));
 }

@@ -64,6 +64,11 @@ pub struct Args {
     /// Learn without the regression guard even if the config enables it (`[adapt.guard]`).
     #[arg(long)]
     pub no_guard: bool,
+    /// Learn without the supervision gate even if the config enables it (`[adapt.gate]`).
+    /// Here the gate's tracking-quality checks have nothing to judge (ground-truth poses, no
+    /// map points): what runs is its pose-consistency check (`adapt.gate.max_epipolar_px`).
+    #[arg(long)]
+    pub no_gate: bool,
     /// Poisoned supervision: corrupt the relative pose of keyframe events from this one on
     /// (counted from 0 over the keyframe events that reach the learner).
     #[arg(long)]

@@ -7,9 +7,11 @@ use anyhow::{Context, Result};
 use candle_core::{Device, Var};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use serde::Serialize;
+use sol_adapt::gate::{GateMatch, PairEvidence};
 use sol_adapt::guard::GuardCounts;
 use sol_adapt::sdd::PixelMatch;
 use sol_adapt::{Adapter, AdapterParams, PairInputs, SampleBuilder, SampleOptions};
+use sol_adapt::{GateParams, GateReason, PoseQuality, SupervisionGate};
 use sol_adapt::{GuardParams, RegressionGuard};
 use sol_adapt::{LearningMonitor, LossRow, StopParams};
 use sol_config::SolConfig;
@@ -50,6 +52,8 @@ pub struct Report {
     pub triangulated_mean: f64,
     /// Regression guard decisions (`None` without the guard).
     pub guard: Option<GuardSummary>,
+    /// Supervision gate: pairs used and refused per reason (`None` without the gate).
+    pub gate: Option<GateSummary>,
     /// Poisoned-supervision window (`None` without `--poison-from`).
     pub poison: Option<PoisonSummary>,
 }
@@ -82,6 +86,19 @@ impl From<GuardCounts> for GuardSummary {
             pending: c.pending,
         }
     }
+}
+
+/// The supervision gate's verdicts over the run.
+#[derive(Debug, Serialize)]
+pub struct GateSummary {
+    /// Pairs that passed.
+    pub used: u64,
+    /// Refused pairs, all reasons.
+    pub gated: u64,
+    /// Refused pairs per reason (`GateReason::name`).
+    pub gated_by_reason: std::collections::BTreeMap<&'static str, u64>,
+    /// Refused pairs that were corrupted (inside the poisoned window).
+    pub gated_poisoned: u64,
 }
 
 /// Depth over the frames of the poisoned window and after it.
@@ -147,6 +164,8 @@ struct Loop<'a> {
     frames_csv: BufWriter<File>,
     counts: (usize, usize, usize),
     guard: Option<RegressionGuard>,
+    gate: Option<SupervisionGate>,
+    gated_poisoned: u64,
     poison: Option<PoisonSummary>,
 }
 
@@ -245,6 +264,16 @@ impl<'a> Loop<'a> {
             )?),
             false => None,
         };
+        // No map points here (no `depth_kf`), so no parallax to judge; the tool's neighbour
+        // choice (`--min-baseline`) stands in for it. The tracking-quality checks see
+        // ground-truth poses (tracked, no inlier count); the pose-consistency check is real.
+        let gate = (cfg.adapt.gate.enabled && !args.no_gate).then(|| {
+            SupervisionGate::new(GateParams {
+                min_median_parallax_deg: 0.0,
+                min_inliers: 0,
+                ..GateParams::from(&cfg.adapt.gate)
+            })
+        });
         let mut frames_csv = BufWriter::new(File::create(args.out.join("frames.csv"))?);
         writeln!(
             frames_csv,
@@ -275,6 +304,8 @@ impl<'a> Loop<'a> {
             frames_csv,
             counts: (0, 0, 0),
             guard,
+            gate,
+            gated_poisoned: 0,
             poison: args.poison_from.map(|_| PoisonSummary::default()),
         })
     }
@@ -364,13 +395,38 @@ impl<'a> Loop<'a> {
             return Ok(());
         };
         let t_s_from_t = s.pose.inverse() * cur.pose;
-        let matches = self.matches(cur, s, &t_s_from_t);
+        let (full, matches) = self.matches(cur, s, &t_s_from_t);
         let (h, w) = self.hw;
         let (mut rgb_t, mut rgb_s) = (Vec::new(), Vec::new());
         to_rgb8(&cur.unit, w * h, &mut rgb_t);
         to_rgb8(&s.unit, w * h, &mut rgb_s);
         let k = self.counts.0;
+        let corrupted = self.poison.as_ref().map_or(0, |p| p.corrupted_events);
         let t_t_from_s = poison(a, &mut self.poison, k, cur.seq, t_s_from_t.inverse());
+        let poisoned = self.poison.as_ref().map_or(0, |p| p.corrupted_events) > corrupted;
+        let seq_s = s.seq;
+        let gate_matches: Vec<GateMatch> = full
+            .iter()
+            .map(|m| GateMatch {
+                u_kf: m.u_kf,
+                v_kf: m.v_kf,
+                depth_kf: 0.0,
+                u_nb: m.u_nb,
+                v_nb: m.v_nb,
+            })
+            .collect();
+        let verdict = self.gate.as_mut().map(|g| {
+            let v = g.judge(&PairEvidence {
+                seq_t: cur.seq,
+                seq_s,
+                keyframe: PoseQuality::default(),
+                neighbour: None,
+                camera: &self.cam,
+                t_t_from_s: &t_t_from_s,
+                matches: &gate_matches,
+            });
+            (v, g.last_epipolar_px())
+        });
         let sample = self.builder.build(&PairInputs {
             seq_t: cur.seq,
             seq_s: s.seq,
@@ -387,16 +443,21 @@ impl<'a> Loop<'a> {
         })?;
         if std::env::var_os("ADAPT_DEBUG").is_some() {
             eprintln!(
-                "kf {}: {} matches, {:?}",
+                "kf {}: {} matches, {:?}, poisoned {poisoned}, gate {:?}",
                 cur.seq,
                 matches.len(),
-                sample.triangulation
+                sample.triangulation,
+                verdict
             );
         }
         self.counts.0 += 1;
         self.counts.1 += matches.len();
         self.counts.2 += sample.triangulation.accepted;
-        if sample.triangulation.accepted >= 20 {
+        let gated = matches!(verdict, Some((Err(_), _)));
+        if gated && poisoned {
+            self.gated_poisoned += 1;
+        }
+        if !gated && sample.triangulation.accepted >= 20 {
             let train = match self.guard.as_mut() {
                 Some(g) => g.route(sample),
                 None => Some(sample),
@@ -408,8 +469,13 @@ impl<'a> Loop<'a> {
         self.learn(cur.seq)
     }
 
-    /// Epipolar matches at full resolution, returned in network pixels.
-    fn matches(&self, cur: &Current, s: &Kept, t_s_from_t: &Isometry3<f64>) -> Vec<PixelMatch> {
+    /// Epipolar matches at full resolution, returned as they are and in network pixels.
+    fn matches(
+        &self,
+        cur: &Current,
+        s: &Kept,
+        t_s_from_t: &Isometry3<f64>,
+    ) -> (Vec<PixelMatch>, Vec<PixelMatch>) {
         let ((fw, fh), (h, w)) = (cur.size, self.hw);
         let tg = Gray {
             data: &cur.gray,
@@ -424,14 +490,16 @@ impl<'a> Loop<'a> {
         let full = epipolar_matches(&self.cam, &tg, &sg, t_s_from_t, &MatchParams::default());
         let (sx, sy) = (w as f32 / fw as f32, h as f32 / fh as f32);
         let m = |u: f32, s: f32| (u + 0.5) * s - 0.5;
-        full.iter()
+        let net = full
+            .iter()
             .map(|p| PixelMatch {
                 u_kf: m(p.u_kf, sx),
                 v_kf: m(p.v_kf, sy),
                 u_nb: m(p.u_nb, sx),
                 v_nb: m(p.v_nb, sy),
             })
-            .collect()
+            .collect();
+        (full, net)
     }
 
     fn learn(&mut self, seq: u64) -> Result<()> {
@@ -513,6 +581,18 @@ impl<'a> Loop<'a> {
             matches_mean: nm as f64 / kf.max(1) as f64,
             triangulated_mean: nt as f64 / kf.max(1) as f64,
             guard: self.guard.as_ref().map(|g| g.counts().into()),
+            gate: self.gate.as_ref().map(|g| {
+                let c = g.counts();
+                GateSummary {
+                    used: c.used,
+                    gated: c.gated_total(),
+                    gated_by_reason: GateReason::ALL
+                        .iter()
+                        .map(|&r| (r.name(), c.gated(r)))
+                        .collect(),
+                    gated_poisoned: self.gated_poisoned,
+                }
+            }),
             poison,
         }
     }
