@@ -34,6 +34,20 @@
 //!   was measured and is not the rule: over the whole poison-bench run AbsRel vs frozen
 //!   −5.8 % against −14.1 % with this rule (during the poisoned window +18.3 % with both).
 //!
+//! **The +18 % of the poisoned window is not the poison** (measured on the bench, 7-Scenes,
+//! `--poison-from 40 --poison-count 20`, one thread): with `--poison-deg 0` the window
+//! (frames 123–180) is +18.16 % against the frozen network, exactly as with 5°. The
+//! corrupted pairs never reached the learner or the held-out ring: SDD's triangulation
+//! (2 px reprojection test) kept 0–3 points of each, below the 20 a sample needs; since the
+//! gate's pose-consistency check ([`crate::gate::consistency`]) they are refused and counted
+//! (`inconsistent_pose`, all 20). With that test off (`adapt.sdd.max_reproj_px = 0`) the
+//! poison does reach training, and the window is still +18.16 % with the guard (with or
+//! without the gate), −9.68 % without guard and gate. What fails is the guard itself: it
+//! accepts a state at step 8 and 16 on 2–3 held-out pairs (9–13 % better than frozen in
+//! sparse error) and, every later candidate scoring within ±1 % of it, serves that state
+//! through frames 123–180, where it is 18 % worse than frozen on ground truth while its
+//! sparse error on the held-out pairs of that stretch still says 5–9 % better.
+//!
 //! A rollback also resets the optimiser's moments (they belong to the abandoned trajectory);
 //! the step count and so the learning-rate schedule continue. Until `min_holdout` pairs with
 //! enough triangulated points are held out nothing can be judged: the decision is

@@ -57,7 +57,7 @@ pub const LEARNER_PACED_WAIT_MS: u64 = 120_000;
 /// Default of `adapt.gate.max_epipolar_px`: the tracker's own inlier radius at level 0,
 /// √5.991 = 2.45 px (χ², 2 dof, 95 %). The *median* match of a pair must lie within it, so a
 /// pose whose error displaces most of its matches by more than the tracker would accept for
-/// one inlier is refused. MEASURED: see the field's docs.
+/// one inlier is refused. Figures on both dev sequences: `GateConfig::max_epipolar_px`.
 pub const MAX_EPIPOLAR_PX: f64 = 2.45;
 
 impl AdaptConfig {
@@ -117,7 +117,16 @@ pub struct GateConfig {
     pub reject_recovering: bool,
     /// Largest median Sampson distance (level-0 px) of the pair's matches under the pair's
     /// relative pose; 0 = off. The pose must explain the matches SDD triangulates with it,
-    /// whatever the tracker's quality fields say (`sol_adapt::gate::consistency`).
+    /// whatever the tracker's quality fields say (`sol_adapt::gate::consistency`); a pair
+    /// with fewer than 8 matches cannot be judged and is refused too. Default
+    /// [`MAX_EPIPOLAR_PX`] (2.45 px, the tracker's level-0 inlier radius; not tuned).
+    /// Measured, learner-paced lockstep (`config/ablation/7scenes-full.toml`,
+    /// `config/kitti07-learner-paced.toml`, debug log of the depth service): honest pairs
+    /// judged on 7-Scenes redkitchen (300 frames): 20, median residual 0.43-0.74 px, none
+    /// refused (AbsRel 0.1726 with the check, 0.1726 without); on KITTI-07 (160 frames): 22,
+    /// 0.35-1.05 px, none refused (ATE Sim(3) 0.309 m with, 0.298 m without: run-to-run
+    /// spread, the check refused nothing). The poison bench's pairs (pose rotated by 5°, `tools/poison_bench.sh`): 10.7-32.5 px,
+    /// all 20 refused.
     pub max_epipolar_px: f64,
 }
 
