@@ -35,8 +35,10 @@
 //!   −5.8 % against −14.1 % with this rule (during the poisoned window +18.3 % with both).
 //!
 //! **The +18 % of the poisoned window is not the poison** (measured on the bench, 7-Scenes,
-//! `--poison-from 40 --poison-count 20`, one thread): with `--poison-deg 0` the window
-//! (frames 123–180) is +18.16 % against the frozen network, exactly as with 5°. The
+//! `--poison-from 40 --poison-count 20`, one thread; figures are means of `frames.csv`'s
+//! per-frame AbsRel, the report's `during_abs_rel_change` of the same 5° run is +18.27 %):
+//! with `--poison-deg 0` the window (frames 123–180) is +18.16 % against the frozen
+//! network, exactly as with 5°. The
 //! corrupted pairs never reached the learner or the held-out ring: SDD's triangulation
 //! (2 px reprojection test) kept 0–3 points of each, below the 20 a sample needs; since the
 //! gate's pose-consistency check ([`crate::gate::consistency`]) they are refused and counted
