@@ -54,16 +54,26 @@ fn every_keyframe_of_a_realtime_run_has_its_own_depth() {
     let t = &r["tracking"];
     assert!(t["frames_held_for_depth"].as_u64().unwrap() >= 1, "{t}");
     assert_eq!(t["frames_held_given_up"], 0, "{t}");
-    let first_time = |path: std::path::PathBuf| -> f64 {
-        let text = std::fs::read_to_string(&path).unwrap();
-        let line = text.lines().find(|l| !l.starts_with('#')).unwrap();
-        line.split_whitespace().next().unwrap().parse().unwrap()
-    };
-    let first_pose = first_time(run.out.join("trajectory.tum"));
-    let first_frame = first_time(it::shared_dir().join("data/7scenes-redkitchen/rgb.txt"));
+    // The first frame the SLAM received (the first line of its frame log: under load a
+    // realtime camera may have replaced frame 0 by a newer one before the SLAM took it, which
+    // is a skip, counted in `realtime`) was held for its depth and got a pose.
+    let log = std::fs::read_to_string(run.out.join("frames.csv")).unwrap();
+    let first = log.lines().nth(1).expect("frames.csv has no frame");
+    let mut cols = first.split(',');
+    let (_seq, time, state) = (cols.next(), cols.next().unwrap(), cols.next().unwrap());
+    assert_eq!(state, "ok", "first frame the SLAM tracked: {first}");
+    let first_frame: f64 = time.parse().unwrap();
+    let tum = std::fs::read_to_string(run.out.join("trajectory.tum")).unwrap();
+    let first_pose: f64 = tum
+        .lines()
+        .find(|l| !l.starts_with('#'))
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(
         (first_pose - first_frame).abs() < 1e-4,
-        "first pose at {first_pose}, first frame at {first_frame}"
+        "first pose at {first_pose}, first frame the SLAM received at {first_frame}"
     );
     // Frames nobody asked for are inferred with spare time only: at most every
     // `depth.spare_every_frames` (6) frames, so never more than a sixth of them plus one.

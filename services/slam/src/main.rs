@@ -91,16 +91,6 @@ fn run(args: Args) -> anyhow::Result<()> {
     } else {
         topics::DEPTH
     };
-    let ports = Ports {
-        frames: ctx.node.subscriber(topics::FRAMES, &topt)?,
-        depth: ctx.node.subscriber(depth_topic, &topt)?,
-        labels: ctx.node.subscriber(topics::LABELS, &topt)?,
-        pose: ctx.node.msg_publisher(topics::POSE, &topt)?,
-        keyframes: ctx.node.publisher(
-            topics::KEYFRAMES,
-            &TopicOptions::events(&cfg).with_max_slice_len(4096),
-        )?,
-    };
     let mut acker = if lockstep {
         Some(Acker::new(&ctx.node, ServiceKind::Slam)?)
     } else {
@@ -143,6 +133,19 @@ fn run(args: Args) -> anyhow::Result<()> {
         Some(demand::DepthDemand::new(&ctx)?)
     } else {
         None
+    };
+    // The ports last, the frame subscription last among them, right before the loop: a
+    // realtime camera starts once its consumers have subscribed, and every frame that comes
+    // while this service is still setting up replaces the one before it.
+    let ports = Ports {
+        depth: ctx.node.subscriber(depth_topic, &topt)?,
+        labels: ctx.node.subscriber(topics::LABELS, &topt)?,
+        pose: ctx.node.msg_publisher(topics::POSE, &topt)?,
+        keyframes: ctx.node.publisher(
+            topics::KEYFRAMES,
+            &TopicOptions::events(&cfg).with_max_slice_len(4096),
+        )?,
+        frames: ctx.node.subscriber(topics::FRAMES, &topt)?,
     };
     let mut p = Pipeline::new(
         tracker,
