@@ -78,33 +78,22 @@ impl NetLearner {
     }
 }
 
+/// The network's own implementation (`sol_adapt::refined_net`), plus the frozen refiner
+/// values a reloaded learner keeps for the guard.
 impl TrainableDepth for NetLearner {
     fn forward_train(&self, images: &Tensor) -> candle_core::Result<Tensor> {
-        let n = self.net.normalization();
-        let x = images.affine(255.0 * n.scale as f64, -(n.offset as f64) * n.scale as f64)?;
-        self.net
-            .forward(&x)
-            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+        self.net.forward_train(images)
     }
 
     fn in_pool(&self, f: &mut (dyn FnMut() + Send)) {
-        self.net.install(f)
+        TrainableDepth::in_pool(&self.net, f)
     }
 
     fn forward_taped(
         &self,
         images: &Tensor,
     ) -> candle_core::Result<Option<(Tensor, sol_networks::DepthTape)>> {
-        // The taped pass runs refined layers only; without refiners candle's graph it is.
-        if self.net.refiner_init().is_none() {
-            return Ok(None);
-        }
-        let n = self.net.normalization();
-        let x = images.affine(255.0 * n.scale as f64, -(n.offset as f64) * n.scale as f64)?;
-        self.net
-            .forward_taped(&x)
-            .map(Some)
-            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+        TrainableDepth::forward_taped(&self.net, images)
     }
 
     fn backward_taped(
@@ -113,13 +102,11 @@ impl TrainableDepth for NetLearner {
         grad: &Tensor,
         grads: &mut candle_core::backprop::GradStore,
     ) -> candle_core::Result<()> {
-        self.net
-            .backward_taped(tape, grad, grads)
-            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+        TrainableDepth::backward_taped(&self.net, tape, grad, grads)
     }
 
     fn trainable_vars(&self) -> Vec<Var> {
-        self.net.refiner_vars()
+        self.net.trainable_vars()
     }
 
     fn frozen_values(&self) -> Option<Vec<Tensor>> {

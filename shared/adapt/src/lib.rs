@@ -23,6 +23,7 @@ pub mod gate;
 pub mod guard;
 pub mod loss;
 pub mod monitor;
+pub mod refined_net;
 pub mod sample;
 pub mod sdd;
 pub mod stop;

@@ -1,7 +1,7 @@
 //! The closed loop: infer → evaluate → (keyframe) match, build sample, learn → stop rule.
 
 use crate::matching::{epipolar_matches, Gray, MatchParams};
-use crate::net::{infer, to_rgb8, to_unit, Trainable};
+use crate::net::{infer, to_rgb8, to_unit};
 use crate::Args;
 use anyhow::{Context, Result};
 use candle_core::{Device, Var};
@@ -319,14 +319,11 @@ impl<'a> Loop<'a> {
         let x: Vec<f32> = self.net.input_tensor(&img)?.flatten_all()?.to_vec1()?;
         let mut unit = Vec::new();
         to_unit(&x, self.norm, &mut unit);
-        let trainable = Trainable {
-            net: &self.net,
-            vars: self.vars.clone(),
-        };
+        let trainable = &self.net;
         // Inference uses the accepted refiners (with the guard: never an unjudged candidate).
         let depth = match self.guard.as_mut() {
-            Some(g) => g.with_accepted(&self.vars, || infer(&trainable, &unit, h, w))??,
-            None => infer(&trainable, &unit, h, w)?,
+            Some(g) => g.with_accepted(&self.vars, || infer(trainable, &unit, h, w))??,
+            None => infer(trainable, &unit, h, w)?,
         };
         let opts = DepthOptions::default();
         let (mut on, mut base) = (None, None);
@@ -503,17 +500,14 @@ impl<'a> Loop<'a> {
     }
 
     fn learn(&mut self, seq: u64) -> Result<()> {
-        let trainable = Trainable {
-            net: &self.net,
-            vars: self.vars.clone(),
-        };
+        let trainable = &self.net;
         for _ in 0..self.args.steps_per_keyframe {
             let adapter = &mut self.adapter;
-            let Some(rep) = self.net.install(|| adapter.step(&trainable))? else {
+            let Some(rep) = self.net.install(|| adapter.step(trainable))? else {
                 break;
             };
             let guard = match self.guard.as_mut().filter(|g| g.due(rep.step)) {
-                Some(g) => Some(g.check(&mut self.adapter, &trainable, rep.step)?),
+                Some(g) => Some(g.check(&mut self.adapter, trainable, rep.step)?),
                 None => None,
             };
             if let Some(g) = &guard {
