@@ -1,7 +1,7 @@
 //! `sol eval traj|depth` end to end: the binary's JSON against the stored evo figures, and
 //! clear errors for bad input.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn workspace() -> PathBuf {
@@ -21,6 +21,38 @@ fn sol(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// `sol eval traj --gt GT --est EST --format FORMAT --align ALIGN --json EXTRA…`, which must
+/// succeed: its JSON report.
+fn eval_traj_json(
+    gt: &Path,
+    est: &Path,
+    format: &str,
+    align: &str,
+    extra: &[&str],
+) -> serde_json::Value {
+    let mut args = vec![
+        "eval",
+        "traj",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        est.to_str().unwrap(),
+        "--format",
+        format,
+        "--align",
+        align,
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let out = sol(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 fn evo(case: &str) -> serde_json::Value {
     let text =
         std::fs::read_to_string(workspace().join("tools/fixtures/evo_results.json")).unwrap();
@@ -32,27 +64,7 @@ fn evo(case: &str) -> serde_json::Value {
 fn eval_traj_json_matches_evo() {
     let gt = shared().join("data/7scenes-redkitchen/groundtruth.txt");
     let est = workspace().join("tools/fixtures/7scenes_perturbed.tum");
-    let out = sol(&[
-        "eval",
-        "traj",
-        "--gt",
-        gt.to_str().unwrap(),
-        "--est",
-        est.to_str().unwrap(),
-        "--format",
-        "tum",
-        "--align",
-        "sim3",
-        "--rpe-delta",
-        "10",
-        "--json",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = eval_traj_json(&gt, &est, "tum", "sim3", &["--rpe-delta", "10"]);
     let ate = evo("tum_ape_sim3");
     assert!(
         (r["ate_rmse_m"].as_f64().unwrap() - ate["stats"]["rmse"].as_f64().unwrap()).abs() < 1e-5
@@ -67,25 +79,7 @@ fn eval_traj_json_matches_evo() {
 
     let gt = shared().join("data/kitti-odometry-07/poses/07.txt");
     let est = workspace().join("tools/fixtures/kitti07_perturbed.txt");
-    let out = sol(&[
-        "eval",
-        "traj",
-        "--gt",
-        gt.to_str().unwrap(),
-        "--est",
-        est.to_str().unwrap(),
-        "--format",
-        "kitti",
-        "--align",
-        "se3",
-        "--json",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = eval_traj_json(&gt, &est, "kitti", "se3", &[]);
     let ate = evo("kitti_ape_se3");
     assert!(
         (r["ate_rmse_m"].as_f64().unwrap() - ate["stats"]["rmse"].as_f64().unwrap()).abs() < 1e-5
@@ -119,26 +113,8 @@ fn kitti_estimate_with_unposed_rows_keeps_frame_pairing() {
         .collect();
     let est = std::env::temp_dir().join(format!("sol-eval-nan-rows-{}.kitti", std::process::id()));
     std::fs::write(&est, est_text).unwrap();
-    let out = sol(&[
-        "eval",
-        "traj",
-        "--gt",
-        gt.to_str().unwrap(),
-        "--est",
-        est.to_str().unwrap(),
-        "--format",
-        "kitti",
-        "--align",
-        "none",
-        "--json",
-    ]);
+    let r = eval_traj_json(&gt, &est, "kitti", "none", &[]);
     let _ = std::fs::remove_file(&est);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(r["matched"].as_u64().unwrap() as usize, rows.len() - 5);
     assert!(r["ate_rmse_m"].as_f64().unwrap() < 1e-6, "{r}");
 }
@@ -166,26 +142,8 @@ fn strided_kitti_run_pairs_each_row_with_its_own_frame() {
         .collect();
     let est = std::env::temp_dir().join(format!("sol-eval-stride-{}.kitti", std::process::id()));
     std::fs::write(&est, est_text).unwrap();
-    let out = sol(&[
-        "eval",
-        "traj",
-        "--gt",
-        gt.to_str().unwrap(),
-        "--est",
-        est.to_str().unwrap(),
-        "--format",
-        "kitti",
-        "--align",
-        "sim3",
-        "--json",
-    ]);
+    let r = eval_traj_json(&gt, &est, "kitti", "sim3", &[]);
     let _ = std::fs::remove_file(&est);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let published = last / 2 + 1;
     assert_eq!(r["matched"].as_u64().unwrap() as usize, published, "{r}");
     assert_eq!(
@@ -255,26 +213,8 @@ fn eval_reads_euroc_ground_truth_against_a_tum_estimate() {
         .collect();
     let gt = std::env::temp_dir().join(format!("sol-eval-euroc-{}.csv", std::process::id()));
     std::fs::write(&gt, csv).unwrap();
-    let out = sol(&[
-        "eval",
-        "traj",
-        "--gt",
-        gt.to_str().unwrap(),
-        "--est",
-        tum.to_str().unwrap(),
-        "--format",
-        "euroc",
-        "--align",
-        "se3",
-        "--json",
-    ]);
+    let r = eval_traj_json(&gt, &tum, "euroc", "se3", &[]);
     let _ = std::fs::remove_file(&gt);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(r["matched"].as_u64().unwrap() as usize, g.len(), "{r}");
     assert!(r["ate_rmse_m"].as_f64().unwrap() < 1e-6, "{r}");
 }
@@ -297,28 +237,8 @@ fn eval_reads_a_euroc_csv_estimate() {
         p.translation.vector.x += 1.0;
     }
     std::fs::write(&est, shifted.to_euroc_string()).unwrap();
-    let run = |align: &str| {
-        let out = sol(&[
-            "eval",
-            "traj",
-            "--gt",
-            gt.to_str().unwrap(),
-            "--est",
-            est.to_str().unwrap(),
-            "--format",
-            "euroc",
-            "--align",
-            align,
-            "--json",
-        ]);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
-    };
-    let (se3, none) = (run("se3"), run("none"));
+    let se3 = eval_traj_json(&gt, &est, "euroc", "se3", &[]);
+    let none = eval_traj_json(&gt, &est, "euroc", "none", &[]);
     let _ = std::fs::remove_dir_all(&dir);
     assert_eq!(se3["matched"].as_u64().unwrap() as usize, g.len(), "{se3}");
     assert!(se3["ate_rmse_m"].as_f64().unwrap() < 1e-6, "{se3}");
