@@ -1,7 +1,8 @@
 //! `sol run --faults`: a schedule of kills by frame number, in a lockstep RGB-D run (so the
 //! frames at which faults land do not depend on machine load). Every fault is injected,
 //! noticed, the service restarted, the run ends normally with a pose for every frame, and
-//! `report.json` `faults` says when each was injected, detected and restarted.
+//! `report.json` `faults` says when each was injected, detected and restarted; `sol report`
+//! draws them on its fault timeline.
 
 use sol_integration_tests as it;
 use std::time::Duration;
@@ -60,6 +61,33 @@ fn scheduled_kills_are_injected_detected_and_restarted() {
     );
     it::assert_no_processes(&run_id);
     it::assert_no_shm(&run_id);
+
+    // `sol report` on the real run folder: the trajectory against ground truth and both
+    // faults on the timeline, with the frames the SLAM kill cost on the tracking lane.
+    let page = std::process::Command::new(it::bin_dir().join("sol"))
+        .arg("report")
+        .arg(&run.out)
+        .output()
+        .expect("run sol report");
+    assert!(page.status.success(), "{page:?}");
+    let html = std::fs::read_to_string(run.out.join("report.html")).expect("report.html");
+    for id in [
+        "trajectory-top",
+        "ate-over-time",
+        "latency-stages",
+        "fault-timeline",
+    ] {
+        assert!(
+            html.contains(&format!(r#"id="{id}""#)),
+            "chart {id} missing"
+        );
+    }
+    for fault in [
+        "kill:slam@frame:50: injected",
+        "kill:camera@frame:100: injected",
+    ] {
+        assert!(html.contains(fault), "{fault} not on the timeline");
+    }
 }
 
 #[test]

@@ -1,6 +1,8 @@
-//! `sol`: the supervisor (`sol run`) and the evaluation tools (`sol eval`).
+//! `sol`: the supervisor (`sol run`), the evaluation tools (`sol eval`) and the HTML run
+//! report (`sol report`).
 
 mod eval;
+mod html_report;
 mod run;
 
 use clap::{Parser, Subcommand};
@@ -20,6 +22,9 @@ enum Command {
     /// Evaluate a trajectory or depth maps against ground truth.
     #[command(subcommand)]
     Eval(eval::EvalCommand),
+    /// Write a self-contained HTML page of a run folder (plots of trajectory, depth error,
+    /// loss, latency, CPU and faults).
+    Report(html_report::ReportArgs),
 }
 
 fn main() -> anyhow::Result<std::process::ExitCode> {
@@ -27,5 +32,6 @@ fn main() -> anyhow::Result<std::process::ExitCode> {
     match cli.command {
         Command::Run(args) => run::run(args),
         Command::Eval(cmd) => eval::run(cmd).map(|()| std::process::ExitCode::SUCCESS),
+        Command::Report(args) => html_report::run(args).map(|()| std::process::ExitCode::SUCCESS),
     }
 }

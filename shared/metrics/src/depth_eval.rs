@@ -22,6 +22,10 @@ pub struct DepthDirReport {
     pub skipped: usize,
     /// Options used.
     pub options: DepthOptions,
+    /// Each evaluated image with its dataset timestamp, in dataset order (for plots over
+    /// time; not in the JSON output).
+    #[serde(skip)]
+    pub per_image: Vec<(f64, ImageDepthResult)>,
 }
 
 /// Resamples `src` (`sw`×`sh`) to `dw`×`dh` into `dst`: bilinear where all four neighbours are
@@ -85,6 +89,7 @@ pub fn evaluate_depth_dir(
     let mut summary = DepthSummary::default();
     let (mut pred, mut resized) = (Vec::new(), Vec::new());
     let (mut gt_frames, mut found, mut skipped) = (0, 0, 0);
+    let mut per_image = Vec::new();
     let entries: Vec<_> = src.entries().to_vec();
     let mut frame = sol_datasets::Frame::default();
     for (seq, entry) in entries.iter().enumerate() {
@@ -112,7 +117,10 @@ pub fn evaluate_depth_dir(
             &resized
         };
         match ev.evaluate(&frame.depth, pred_ref, w, h, opts) {
-            Some(r) => summary.add(&r),
+            Some(r) => {
+                summary.add(&r);
+                per_image.push((entry.timestamp, r));
+            }
             None => skipped += 1,
         }
     }
@@ -130,6 +138,7 @@ pub fn evaluate_depth_dir(
         predictions_found: found,
         skipped,
         options: *opts,
+        per_image,
     })
 }
 
