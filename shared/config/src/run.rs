@@ -95,12 +95,21 @@ pub struct RunConfig {
     /// reported and the service keeps its state (a SIGSTOP of 800 ms resumes, a restart costs
     /// start-up, map reload and relocalisation). Greater than `stall_detect_ms`.
     pub stall_restart_ms: u64,
-    /// Restarts allowed per service before the run is aborted (default 5).
+    /// Restarts in a row allowed per service before the run is aborted (default 5): a crash
+    /// loop. A restart counts towards it only when the instance it replaces lived less than
+    /// `restart_backoff_reset_ms`, so a robot whose service dies once an hour keeps running.
     pub max_restarts: u32,
-    /// First restart delay, ms; doubles with every restart of the same service (default 100).
+    /// First restart delay, ms; doubles with every restart in a row of the same service
+    /// (default 100).
     pub restart_backoff_ms: u64,
     /// Upper bound of the restart delay, ms (default 5000).
     pub restart_backoff_max_ms: u64,
+    /// An instance that ran at least this long before it died ends the crash loop: its
+    /// restart gets the first delay again and the `max_restarts` count starts over (default
+    /// 10 000 ms, systemd's `StartLimitIntervalSec`; 0 = never, every restart counts). Without
+    /// it a second, unrelated fault minutes later waited twice as long (a depth-service stall
+    /// at 24 s after a kill at 8 s: 200 instead of 100 ms more before the restart).
+    pub restart_backoff_reset_ms: u64,
     /// Grace period between the Shutdown request / SIGTERM and SIGKILL, ms (default 3000).
     pub shutdown_grace_ms: u64,
 }
@@ -126,6 +135,7 @@ impl Default for RunConfig {
             max_restarts: 5,
             restart_backoff_ms: 100,
             restart_backoff_max_ms: 5_000,
+            restart_backoff_reset_ms: 10_000,
             shutdown_grace_ms: 3_000,
         }
     }

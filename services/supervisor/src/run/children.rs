@@ -69,6 +69,9 @@ pub struct ServiceProc {
     pub last_seq: u64,
     /// Restarts so far.
     pub restarts: u32,
+    /// Restarts in a row whose replaced instance lived less than
+    /// `run.restart_backoff_reset_ms` (the backoff exponent and the `max_restarts` count).
+    pub crash_streak: u32,
     /// When a pending restart is due.
     pub restart_at: Option<Instant>,
     /// How the previous instances ended.
@@ -140,6 +143,7 @@ impl ServiceProc {
             last_heartbeat: None,
             last_seq: sol_messages::NO_SEQ,
             restarts: 0,
+            crash_streak: 0,
             restart_at: None,
             exits: Vec::new(),
             done: None,

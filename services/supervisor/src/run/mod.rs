@@ -362,7 +362,7 @@ fn prepare_out_dir(out_dir: &Path, cfg: &SolConfig) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Restart delay after `restarts` previous restarts: `base · 2^restarts`, capped.
+/// Restart delay after `restarts` previous restarts in a row: `base · 2^restarts`, capped.
 fn backoff(cfg: &SolConfig, restarts: u32) -> Duration {
     let ms = cfg
         .run
@@ -558,18 +558,19 @@ fn check_children(
             }
         }
         if let Some(at) = p.restart_at {
-            if p.restarts >= cfg.run.max_restarts {
+            if p.crash_streak >= cfg.run.max_restarts {
                 p.restart_at = None;
                 p.done = Some(Exit::Crashed("restart limit".into()));
                 return Some(RunEnd::Failed(format!(
-                    "{} crashed {} times (limit {})",
+                    "{} crashed {} times in a row (limit {})",
                     p.kind.name(),
-                    p.restarts + 1,
+                    p.crash_streak + 1,
                     cfg.run.max_restarts
                 )));
             }
             if Instant::now() >= at {
                 p.restarts += 1;
+                p.crash_streak += 1;
                 tracing::info!(service = p.kind.name(), restart = p.restarts, "restarting");
                 if let Err(e) = p.spawn(child_args) {
                     return Some(RunEnd::Failed(format!("{e:#}")));
@@ -580,8 +581,17 @@ fn check_children(
     None
 }
 
+/// Whether an instance that lived `lived` ends a crash loop (`run.restart_backoff_reset_ms`).
+fn ends_crash_loop(cfg: &SolConfig, lived: Duration) -> bool {
+    let reset = cfg.run.restart_backoff_reset_ms;
+    reset > 0 && lived >= Duration::from_millis(reset)
+}
+
 fn schedule_restart(cfg: &SolConfig, p: &mut ServiceProc) {
-    let delay = backoff(cfg, p.restarts);
+    if ends_crash_loop(cfg, p.spawned_at.elapsed()) {
+        p.crash_streak = 0;
+    }
+    let delay = backoff(cfg, p.crash_streak);
     tracing::info!(service = p.kind.name(), ?delay, "restart scheduled");
     p.restart_at = Some(Instant::now() + delay);
 }
@@ -597,6 +607,15 @@ mod tests {
         assert_eq!(backoff(&cfg, 1), Duration::from_millis(200));
         assert_eq!(backoff(&cfg, 3), Duration::from_millis(800));
         assert_eq!(backoff(&cfg, 30), Duration::from_millis(5000));
+    }
+
+    #[test]
+    fn a_long_lived_instance_ends_the_crash_loop() {
+        let mut cfg = SolConfig::default();
+        assert!(!ends_crash_loop(&cfg, Duration::from_millis(9_999)));
+        assert!(ends_crash_loop(&cfg, Duration::from_secs(16)));
+        cfg.run.restart_backoff_reset_ms = 0;
+        assert!(!ends_crash_loop(&cfg, Duration::from_secs(3600)));
     }
 
     /// A new run in a used folder starts from nothing: the earlier run's trajectory, state,
