@@ -121,6 +121,8 @@ fn learner_is_idle_class_and_the_report_states_the_budget() {
         Some(tracked),
         "{r}"
     );
+    // Realtime: the tracker does not wait for local mapping, so there is no such summary.
+    assert!(r["tracking"]["lockstep_mapping_wait_ms"].is_null(), "{r}");
     // Every frame's time is split into the tracker's stages; extraction always runs.
     for stage in ["extract", "prepare", "pose", "keyframe"] {
         assert_eq!(

@@ -71,6 +71,17 @@ fn image_folder_with_config_intrinsics_runs_through_every_service() {
         camera["calibration_source"], "config [camera.intrinsics]",
         "{report}"
     );
+    // Lockstep: the wait for local mapping after each frame is its own summary, one sample
+    // per tracked frame beside the tracker's own time.
+    let t = &report["tracking"];
+    let tracked = t["frames_tracked"].as_u64();
+    assert!(tracked.is_some_and(|n| n > 0), "{report}");
+    assert_eq!(t["time_ms"]["count"].as_u64(), tracked, "{report}");
+    assert_eq!(
+        t["lockstep_mapping_wait_ms"]["count"].as_u64(),
+        tracked,
+        "{report}"
+    );
     let tum = std::fs::read_to_string(tmp.path().join("out/trajectory.tum")).unwrap();
     let poses = tum
         .lines()

@@ -18,8 +18,10 @@
 # them again), STRESS_TABLE_ONLY=1 (only print the table of earlier results), STRESS_OUT (default out/stress), STRESS_TMP (default ${TMPDIR:-/tmp}/sol-stress),
 # SOL_SHARED (default ../shared), SOL (default target/release/sol), PYTHON (default python3).
 # Columns: ATE (cm), RPE rotation RMSE (deg per published frame), losses / relocalisations /
-# frames without pose / map breaks and tracking time (`tracking.time_ms`) from report.json (`-`
-# where the report has no such field), restarts of any service. Needs `pip install opencv-python-headless`.
+# frames without pose / map breaks, tracking time (`tracking.time_ms`, the tracker's own time)
+# and the lockstep wait for local mapping after each frame (`tracking.lockstep_mapping_wait_ms`
+# p99, not part of the tracking time) from report.json (`-` where the report has no such
+# field), restarts of any service. Needs `pip install opencv-python-headless`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SOL=${SOL:-target/release/sol}
@@ -107,14 +109,16 @@ def pick(*vals):
 
 
 rows = [("case", "frames", "ATE cm", "peer", "RPE deg", "peer", "losses", "reloc", "no pose", "peer",
-         "breaks", "restarts", "trk ms p50/p99", "peer ms p50/p99")]
+         "breaks", "restarts", "trk ms p50/p99", "map wait p99", "peer ms p50/p99")]
 for c in cases:
     r, se, pe, pj = (load(f"{out}/{c}/{n}") for n in ("sol/report.json", "sol_eval.json", "peer_eval.json", "peer.json"))
     slam = get(r, "services.slam.counters") or {}
     restarts = sum(s.get("restarts", 0) for s in (r.get("services") or {}).values()) if r else None
-    # report.json's tracking.time_ms: the SLAM's per-frame tracker time (ms percentiles).
+    # report.json's tracking.time_ms: the SLAM's per-frame tracker time (ms percentiles),
+    # without the lockstep wait for local mapping (its own field).
     p50 = get(r, "tracking.time_ms.p50")
     p99 = get(r, "tracking.time_ms.p99")
+    wait99 = get(r, "tracking.lockstep_mapping_wait_ms.p99")
     rows.append((c, f(get(r, "frames.published"), "{}"),
                  f(se.get("ate_rmse_m") and se["ate_rmse_m"] * 100, "{:.2f}"), f(pe.get("ate_rmse_m") and pe["ate_rmse_m"] * 100, "{:.2f}"),
                  f(se.get("rpe_rot_rmse_deg"), "{:.3f}"), f(pe.get("rpe_rot_rmse_deg"), "{:.3f}"),
@@ -125,6 +129,7 @@ for c in cases:
                  f(pj.get("frames_without_pose"), "{}"),
                  f(slam.get("trajectory_breaks", 0 if slam else None), "{}"), f(restarts, "{}"),
                  "-" if p50 is None else f"{p50:.1f}/{p99:.1f}",
+                 f(wait99, "{:.1f}"),
                  "-" if not pj else f"{pj['track_ms_median']:.1f}/{pj['track_ms_p99']:.1f}"))
 w = [max(len(str(r[i])) for r in rows) for i in range(len(rows[0]))]
 for r in rows:

@@ -17,7 +17,6 @@ use sol_messages::{
 };
 use sol_slam::features::{rgb_to_gray, GrayImageView};
 use sol_slam::{KeyframeEvent, TrackCounters, TrackResult, Tracker, TrackingState};
-use std::time::Instant;
 
 /// The published state: a pose from a recovery (relocalisation, bridged map) is `Recovering`.
 fn msg_state(r: &TrackResult) -> MsgState {
@@ -251,7 +250,6 @@ impl Pipeline {
             }
         }
         let trace_start = sol_trace::now_ns();
-        let track_start = Instant::now();
         let r = self.tracker.track(
             hdr.seq,
             hdr.dataset_time_s,
@@ -259,7 +257,6 @@ impl Pipeline {
             depth_view.as_ref(),
             use_mask.then_some(self.mask.as_slice()),
         )?;
-        let tracking_ns = track_start.elapsed().as_nanos() as u64;
         if let Some(d) = self.demand.as_mut() {
             d.after_track(ctx, hdr, pixels, r.keyframe_deferred)?;
         }
@@ -291,8 +288,11 @@ impl Pipeline {
             start_ns: trace_start,
             keyframe: r.keyframe_event.is_some(),
         };
+        // The tracker's own time, and apart from it the lockstep wait for local mapping (the
+        // glass-to-pose latency recorded here includes both: the pose was published after).
+        let times = crate::timing::TrackTimes::of(&r, self.lockstep);
         self.timing
-            .record(ctx, hdr.publish_ns, tracking_ns, &r.timings, traced);
+            .record(ctx, hdr.publish_ns, times, &r.timings, traced);
         count_recoveries(ctx, &mut self.counters_seen, self.tracker.counters());
         self.writer
             .write(hdr.seq, hdr.dataset_time_s, r.pose.as_ref())?;

@@ -42,8 +42,13 @@ pub use iceoryx2::prelude::ZeroCopySend;
 pub mod slam_histograms {
     /// Camera publish → pose publish of one frame.
     pub const GLASS_TO_POSE: &str = "glass_to_pose";
-    /// The tracker's whole time on one frame.
+    /// The tracker's own time on one frame (`sol_slam::TrackResult::tracking_s`: extraction
+    /// to keyframe decision), without the lockstep wait below.
     pub const TRACKING_TIME: &str = "tracking_time";
+    /// Lockstep runs only: the wait for local mapping after each frame
+    /// (`sol_slam::TrackResult::mapping_wait_s`), which a realtime run does not have; the
+    /// report gives it as `tracking.lockstep_mapping_wait_ms`.
+    pub const LOCKSTEP_MAPPING_WAIT: &str = "tracking_lockstep_mapping_wait";
     /// The tracker's stages (`sol_slam::TrackTimings`): histogram name and the key the report
     /// gives it under `tracking.stage_ms`.
     pub const TRACKING_STAGES: [(&str, &str); 4] = [

@@ -5,7 +5,7 @@ use super::realtime;
 use serde_json::{json, Map, Value};
 use sol_ipc::service::ServiceStats;
 use sol_ipc::stats::LatencyHistogram;
-use sol_messages::slam_histograms::TRACKING_STAGES;
+use sol_messages::slam_histograms::{LOCKSTEP_MAPPING_WAIT, TRACKING_STAGES};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -109,21 +109,7 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
         services.get("slam").and_then(|c| c.get("info")),
     );
     if let (Some(hists), Some(t)) = (all_hists.get("slam"), tracking.as_object_mut()) {
-        if let Some(h) = hists.get(realtime::TRACKING_TIME) {
-            t.insert("time_ms".into(), realtime::ms_summary(h));
-        }
-        // Where the tracking time goes: one summary per stage of the tracker.
-        let stages: Map<String, Value> = TRACKING_STAGES
-            .iter()
-            .filter_map(|(name, key)| {
-                hists
-                    .get(*name)
-                    .map(|h| (key.to_string(), realtime::ms_summary(h)))
-            })
-            .collect();
-        if !stages.is_empty() {
-            t.insert("stage_ms".into(), Value::Object(stages));
-        }
+        add_tracking_times(t, hists);
     }
     let frame_period_ms = services
         .get("slam")
@@ -237,6 +223,30 @@ fn budget_json(s: &RunSummary<'_>) -> Value {
 /// loss and how many of them were bridged to the old trajectory by PnP; in realtime, frames
 /// held before the first map until one had its own depth (`frames_held_for_depth`) and
 /// those given up after `slam.keyframe_depth_wait_frames` (`frames_held_given_up`).
+/// The SLAM's time histograms into `tracking`: `time_ms` (the tracker's own time per frame),
+/// `stage_ms` (how it divides) and, in lockstep runs only, `lockstep_mapping_wait_ms` (the wait
+/// for local mapping after each frame, not part of `time_ms`; a realtime run has no such wait).
+fn add_tracking_times(t: &mut Map<String, Value>, hists: &BTreeMap<String, LatencyHistogram>) {
+    if let Some(h) = hists.get(realtime::TRACKING_TIME) {
+        t.insert("time_ms".into(), realtime::ms_summary(h));
+    }
+    // Where the tracking time goes: one summary per stage of the tracker.
+    let stages: Map<String, Value> = TRACKING_STAGES
+        .iter()
+        .filter_map(|(name, key)| {
+            hists
+                .get(*name)
+                .map(|h| (key.to_string(), realtime::ms_summary(h)))
+        })
+        .collect();
+    if !stages.is_empty() {
+        t.insert("stage_ms".into(), Value::Object(stages));
+    }
+    if let Some(h) = hists.get(LOCKSTEP_MAPPING_WAIT) {
+        t.insert("lockstep_mapping_wait_ms".into(), realtime::ms_summary(h));
+    }
+}
+
 fn tracking_summary(slam_counters: Option<&Value>) -> Value {
     let get = |k: &str| {
         slam_counters
@@ -436,6 +446,39 @@ mod tests {
         let empty = tracking_summary(None);
         assert_eq!(empty["losses"], 0);
         assert_eq!(empty["frames_tracked"], 0);
+    }
+
+    /// The tracker's time and the lockstep mapping wait are separate summaries: a frame's
+    /// wait never shows in `time_ms`, and a realtime run (no wait histogram) has no wait key.
+    #[test]
+    fn tracking_time_excludes_the_lockstep_mapping_wait() {
+        let ms = |v: &[u64]| {
+            let mut h = LatencyHistogram::default();
+            for &x in v {
+                h.record(x * 1_000_000);
+            }
+            h
+        };
+        let mut hists = BTreeMap::new();
+        hists.insert(realtime::TRACKING_TIME.to_string(), ms(&[10; 100]));
+        hists.insert(
+            LOCKSTEP_MAPPING_WAIT.to_string(),
+            ms(&[&[0; 90][..], &[30; 10]].concat()),
+        );
+        let mut t = Map::new();
+        add_tracking_times(&mut t, &hists);
+        let p99 = |k: &str| t[k]["p99"].as_f64().unwrap();
+        assert!((p99("time_ms") - 10.0).abs() < 1.0, "{t:?}");
+        assert!(
+            (p99("lockstep_mapping_wait_ms") - 30.0).abs() < 2.0,
+            "{t:?}"
+        );
+        assert_eq!(t["lockstep_mapping_wait_ms"]["count"], 100);
+        hists.remove(LOCKSTEP_MAPPING_WAIT);
+        let mut realtime_run = Map::new();
+        add_tracking_times(&mut realtime_run, &hists);
+        assert!(!realtime_run.contains_key("lockstep_mapping_wait_ms"));
+        assert!(realtime_run.contains_key("time_ms"));
     }
 
     #[test]

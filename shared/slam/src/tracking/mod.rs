@@ -98,8 +98,14 @@ pub struct TrackResult {
     pub local_map_points: usize,
     /// Where the pose came from and how well it fits (source `None` without a pose).
     pub quality: TrackQuality,
-    /// Time spent in tracking (extraction to keyframe decision), seconds.
+    /// Time spent in tracking (extraction to keyframe decision), seconds: the tracker's own
+    /// time, without [`TrackResult::mapping_wait_s`].
     pub tracking_s: f64,
+    /// Lockstep only (`TrackerParams::lockstep`): seconds this call then waited for local
+    /// mapping to finish the keyframes handed to it, after [`TrackResult::tracking_s`] was
+    /// taken; 0 in realtime, where the mapper runs beside the tracker and is not waited for.
+    /// It still delays this frame's pose.
+    pub mapping_wait_s: f64,
     /// Where that time went, stage by stage.
     pub timings: TrackTimings,
 }
@@ -352,6 +358,7 @@ impl Tracker {
             local_map_points: 0,
             quality: TrackQuality::default(),
             tracking_s: 0.0,
+            mapping_wait_s: 0.0,
             timings: TrackTimings::default(),
         };
         match self.state {
@@ -381,7 +388,9 @@ impl Tracker {
             keyframe_s,
         };
         if self.params.lockstep {
+            let t_wait = Instant::now();
             self.mapper.wait_idle()?;
+            result.mapping_wait_s = t_wait.elapsed().as_secs_f64();
         }
         Ok(result)
     }

@@ -545,3 +545,61 @@ fn relocalisation_candidates_include_the_keyframes_near_the_last_pose() {
     assert_eq!(seen.len(), t.reloc_kfs.len(), "each candidate once");
     assert!(t.reloc_kfs.len() <= 1 + 10 + 8 + 10);
 }
+
+/// Runs `n` frames with `params`, timing each `track` call from outside; returns the results
+/// with that wall time (s).
+fn run_timed(root: &std::path::Path, n: usize, params: TrackerParams) -> Vec<(TrackResult, f64)> {
+    let mut src = open_gray_depth(root);
+    let cam = src.info().camera.unwrap();
+    let mut tracker = Tracker::new(cam, params).unwrap();
+    let mut frame = Frame::default();
+    let mut out = Vec::new();
+    for _ in 0..n {
+        assert!(src.read_next(&mut frame).unwrap());
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let image = GrayImageView::new(&frame.pixels, w, h).unwrap();
+        let depth = DepthView::new(&frame.depth, w, h).unwrap();
+        let t0 = Instant::now();
+        let r = tracker
+            .track(frame.seq, frame.timestamp, &image, Some(&depth), None)
+            .unwrap();
+        out.push((r, t0.elapsed().as_secs_f64()));
+    }
+    out
+}
+
+/// In lockstep the wait for local mapping is measured apart from the tracker's own time: the
+/// two add up to at most the call's wall time (were the wait inside `tracking_s` it would count
+/// twice and exceed it on every keyframe frame, where local BA runs), every keyframe frame
+/// waited, and a realtime tracker never waits.
+#[test]
+fn lockstep_mapping_wait_is_not_tracking_time() {
+    let Some(root) = dataset() else {
+        return;
+    };
+    let n = 40;
+    let lockstep = run_timed(&root, n, TrackerParams::default());
+    let mut keyframes = 0;
+    for (r, wall) in &lockstep {
+        assert!(
+            r.tracking_s + r.mapping_wait_s <= *wall,
+            "frame {}: tracking {} + wait {} > call {wall}",
+            r.seq,
+            r.tracking_s,
+            r.mapping_wait_s
+        );
+        let stages = r.timings.extract_s + r.timings.prepare_s + r.timings.pose_s;
+        assert!(stages <= r.tracking_s, "frame {}", r.seq);
+        if r.keyframe_event.is_some() {
+            keyframes += 1;
+            assert!(r.mapping_wait_s > 0.0, "frame {}", r.seq);
+        }
+    }
+    assert!(keyframes >= 2, "{keyframes} keyframes");
+    let realtime = TrackerParams {
+        lockstep: false,
+        ..TrackerParams::default()
+    };
+    let rt = run_timed(&root, 10, realtime);
+    assert!(rt.iter().all(|(r, _)| r.mapping_wait_s == 0.0));
+}
