@@ -15,6 +15,22 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CPU time the calling thread has used, ns (CLOCK_THREAD_CPUTIME_ID; 0 if unreadable): unlike
+/// wall-clock time it does not grow while other processes hold the cores, so benchmarks on a
+/// loaded machine compare old and new code by it.
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is supported on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// The kernel's id of the calling thread (what `tid` means in a trace).
 pub fn thread_id() -> u32 {
     // SAFETY: gettid has no arguments and cannot fail.

@@ -63,6 +63,7 @@ pub enum TraceError {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::clock::thread_cpu_ns;
     use serde_json::json;
 
     /// The whole path in one test (the recorder is process-wide): two threads, nested spans,
@@ -139,17 +140,6 @@ mod tests {
             .collect();
         assert!(thread_names.contains(&"learner"), "{thread_names:?}");
         assert_eq!(dropped(), 0);
-    }
-
-    /// CPU time of the calling thread, ns.
-    fn thread_cpu_ns() -> u64 {
-        let mut ts = libc::timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: valid timespec; CLOCK_THREAD_CPUTIME_ID is supported on Linux.
-        unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
     }
 
     /// The cost of one span with a flow point, off and on (flushes included), in thread CPU

@@ -1,6 +1,7 @@
 //! ORB extraction speed on one core: decodes N frames of a TUM-layout folder to grey (OpenCV's
 //! BT.601 weights), warms the extractor up, then times `OrbExtractor::extract` over several
-//! passes and prints one JSON line (`median_ms`, `p90_ms`, feature counts).
+//! passes and prints one JSON line (`median_ms`, `p90_ms` wall; `cpu_median_ms`, `cpu_p90_ms`
+//! the thread's CPU time, load-independent; feature counts).
 //!
 //! `--dump-gray FILE` also writes the grey frames (`u32 n, w, h` little-endian, then pixels) so
 //! the OpenCV peer (`tools/peers/opencv_orb.py`) times exactly the same input; `tools/orb_bench.sh`
@@ -111,18 +112,22 @@ fn main() -> Result<()> {
         orb.extract(v, None, &mut feats)?;
     }
     let mut times = Vec::with_capacity(views.len() * args.passes);
+    let mut cpu = Vec::with_capacity(views.len() * args.passes);
     let mut counts = Vec::with_capacity(views.len());
     for _ in 0..args.passes {
         for v in &views {
-            let t = Instant::now();
+            let (t, c) = (Instant::now(), sol_trace::clock::thread_cpu_ns());
             orb.extract(v, None, &mut feats)?;
             times.push(t.elapsed().as_secs_f64() * 1e3);
+            cpu.push((sol_trace::clock::thread_cpu_ns() - c) as f64 * 1e-6);
             counts.push(feats.len());
         }
     }
     times.sort_by(f64::total_cmp);
+    cpu.sort_by(f64::total_cmp);
     counts.sort_unstable();
-    let q = |p: f64| times[((times.len() - 1) as f64 * p).round() as usize];
+    let quantile = |v: &[f64], p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    let q = |p: f64| quantile(&times, p);
     println!(
         "{}",
         serde_json::json!({
@@ -133,6 +138,10 @@ fn main() -> Result<()> {
             "height": h,
             "median_ms": q(0.5),
             "p90_ms": q(0.9),
+            // This thread's CPU time per extraction (one thread only: workers not counted),
+            // which other processes on the machine do not inflate.
+            "cpu_median_ms": quantile(&cpu, 0.5),
+            "cpu_p90_ms": quantile(&cpu, 0.9),
             "median_features": counts[counts.len() / 2],
         })
     );

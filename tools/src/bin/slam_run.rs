@@ -147,16 +147,7 @@ fn parse_skip(s: &str) -> Result<(u64, u64), String> {
 /// it does not grow when other processes take the cores, so old and new code compare on a
 /// loaded machine.
 fn thread_cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant the kernel knows.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    if rc != 0 {
-        return f64::NAN;
-    }
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    sol_trace::clock::thread_cpu_ns() as f64 * 1e-9
 }
 
 /// One run's output.

@@ -44,6 +44,50 @@ struct ResizeTable {
     wx: Vec<u16>,
     y0: Vec<u32>,
     wy: Vec<u16>,
+    /// Row-wise taps for [`hresample_shuffle_avx2`]: per block of 8 columns, the first source
+    /// column of each half (4 columns) and the byte shuffle that picks both taps of every
+    /// column from the 8 source values loaded there; only the leading blocks that fit.
+    shuffle: ShuffleTaps,
+}
+
+/// Per 8-column block of a resampling table: the source column each 4-column half loads 8
+/// values from, and the `pshufb` control that turns those 16 bytes into the `(x0, x0 + 1)` tap
+/// pair of each of its columns (pairs of i16 for `madd`). Built for the leading blocks whose taps lie within their half's 8 values and whose
+/// loads stay inside the source row; the remaining columns go through the scalar loop.
+#[derive(Debug, Clone, Default)]
+struct ShuffleTaps {
+    bases: Vec<[u32; 2]>,
+    controls: Vec<[u8; 32]>,
+}
+
+impl ShuffleTaps {
+    /// The blocks of `x0` (taps into a source row of `src_len` values) that fit.
+    fn new(x0: &[u32], src_len: usize) -> Self {
+        let mut t = Self::default();
+        for block in x0.chunks_exact(8) {
+            let mut control = [0u8; 32];
+            let mut bases = [0u32; 2];
+            let mut fits = true;
+            for (h, half) in block.chunks_exact(4).enumerate() {
+                let base = half[0];
+                bases[h] = base;
+                fits &= base as usize + 8 <= src_len;
+                for (j, &x) in half.iter().enumerate() {
+                    let rel = x.saturating_sub(base) as usize;
+                    fits &= 2 * rel + 3 < 16;
+                    for b in 0..4 {
+                        control[16 * h + 4 * j + b] = (2 * rel + b).min(15) as u8;
+                    }
+                }
+            }
+            if !fits {
+                break;
+            }
+            t.bases.push(bases);
+            t.controls.push(control);
+        }
+        t
+    }
 }
 
 /// Pyramid buffers for one input size.
@@ -114,6 +158,7 @@ impl Pyramid {
                     (0..dst.width).map(|d| tap(d, rx, src.width)).unzip();
                 let (y0, wy) = (0..dst.height).map(|d| tap(d, ry, src.height)).unzip();
                 let max_x0 = x0.iter().copied().max().unwrap_or(0);
+                let shuffle = ShuffleTaps::new(&x0, src.width);
                 let wpair = wx
                     .iter()
                     .map(|&w| (128 - w as u32) | (w as u32) << 16)
@@ -125,6 +170,7 @@ impl Pyramid {
                     wx,
                     y0,
                     wy,
+                    shuffle,
                 }
             })
             .collect();
@@ -184,8 +230,9 @@ impl Pyramid {
                 let out = &mut dst[o..o + dst_g.width];
                 #[cfg(target_arch = "x86_64")]
                 if avx2 && (t.max_x0 as usize) + 1 < tmp.len() {
-                    // SAFETY: AVX2 was detected at run time, and every `x0 + 1 < tmp.len()`.
-                    unsafe { hresample_avx2(tmp, &t.x0, &t.wpair, out) };
+                    // SAFETY: AVX2 was detected at run time, every `x0 + 1 < tmp.len()`, and
+                    // `ShuffleTaps::new` checked each block's loads against this row length.
+                    unsafe { hresample_shuffle_avx2(tmp, &t.x0, &t.wpair, &t.shuffle, out) };
                     continue;
                 }
                 hresample(tmp, &t.x0, &t.wx, t.max_x0, out);
@@ -285,27 +332,41 @@ fn hresample(tmp: &[u16], x0: &[u32], wx: &[u16], max_x0: u32, out: &mut [u8]) {
     }
 }
 
-/// [`hresample`] with AVX2: a 32-bit gather at `tmp[x0]` fetches both taps, `madd` weighs
-/// them (all values fit i16: taps ≤ 32640, weights ≤ 128).
+/// [`hresample`] with AVX2, row-wise: per 8 columns two 16-byte loads at the halves' first
+/// source columns and one `pshufb` pick both taps of each column (all values fit i16: taps ≤
+/// 32640, weights ≤ 128), `madd` weighs them. Columns past the table's fitting blocks go
+/// through the scalar loop. (It replaced a 32-bit gather per 8 columns, which took 8 % of
+/// extraction's samples on 7-Scenes — the vertical pass over the same pixels 1 %.)
 ///
 /// # Safety
-/// The CPU must support AVX2 and every `x0[i] + 1 < tmp.len()`.
+/// The CPU must support AVX2, every `x0[i] + 1 < tmp.len()`, and `taps` must have been built
+/// from `x0` for rows of `tmp.len()` values.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn hresample_avx2(tmp: &[u16], x0: &[u32], wpair: &[u32], out: &mut [u8]) {
+unsafe fn hresample_shuffle_avx2(
+    tmp: &[u16],
+    x0: &[u32],
+    wpair: &[u32],
+    taps: &ShuffleTaps,
+    out: &mut [u8],
+) {
     use std::arch::x86_64::*;
     let n = out.len().min(x0.len()).min(wpair.len());
-    let base = tmp.as_ptr() as *const i32;
-    let mut i = 0;
-    // SAFETY: loads of `x0`/`wpair` and stores to `out` stay below `n`; every gathered 4-byte
-    // word `tmp[x0], tmp[x0 + 1]` is inside `tmp` by the caller's contract.
+    let blocks = taps.bases.len().min(taps.controls.len()).min(n / 8);
+    // SAFETY: block `b` reads 8 values at each of its bases, inside `tmp` by `ShuffleTaps::new`
+    // (base + 8 ≤ row length); `wpair` loads and `out` stores stay below `8 · blocks ≤ n`.
     unsafe {
         let round = _mm256_set1_epi32(8192);
-        while i + 8 <= n {
-            let idx = _mm256_loadu_si256(x0.as_ptr().add(i) as *const __m256i);
-            let taps = _mm256_i32gather_epi32::<2>(base, idx);
+        for b in 0..blocks {
+            let [a, c] = taps.bases[b];
+            let lo = _mm_loadu_si128(tmp.as_ptr().add(a as usize) as *const __m128i);
+            let hi = _mm_loadu_si128(tmp.as_ptr().add(c as usize) as *const __m128i);
+            let v = _mm256_inserti128_si256::<1>(_mm256_castsi128_si256(lo), hi);
+            let ctl = _mm256_loadu_si256(taps.controls[b].as_ptr() as *const __m256i);
+            let pairs = _mm256_shuffle_epi8(v, ctl);
+            let i = 8 * b;
             let w = _mm256_loadu_si256(wpair.as_ptr().add(i) as *const __m256i);
-            let v = _mm256_srli_epi32::<14>(_mm256_add_epi32(_mm256_madd_epi16(taps, w), round));
+            let v = _mm256_srli_epi32::<14>(_mm256_add_epi32(_mm256_madd_epi16(pairs, w), round));
             let p16 = _mm256_packus_epi32(v, v);
             let p8 = _mm256_packus_epi16(p16, p16);
             let lo = _mm_cvtsi128_si32(_mm256_castsi256_si128(p8));
@@ -313,10 +374,9 @@ unsafe fn hresample_avx2(tmp: &[u16], x0: &[u32], wpair: &[u32], out: &mut [u8])
             let o = out.as_mut_ptr().add(i);
             (o as *mut i32).write_unaligned(lo);
             (o.add(4) as *mut i32).write_unaligned(hi);
-            i += 8;
         }
     }
-    for j in i..n {
+    for j in 8 * blocks..n {
         let (a, w) = (x0[j] as usize, wpair[j]);
         let v = tmp[a] as u32 * (w & 0xffff) + tmp[a + 1] as u32 * (w >> 16);
         out[j] = ((v + 8192) >> 14) as u8;
@@ -380,34 +440,54 @@ fn reflect_border(buf: &mut [u8], stride: usize, w: usize, h: usize) {
 mod tests {
     use super::*;
 
-    /// The AVX2 and scalar horizontal resampling give identical bytes.
+    /// The AVX2 and scalar horizontal resampling give identical bytes, at the pyramid's
+    /// ratios (7-Scenes and KITTI widths, scale 1.2), at 2 and at a ratio where no block fits
+    /// the shuffle (all columns scalar).
     #[test]
     fn resample_paths_agree() {
-        let (src_w, dst_w) = (640usize, 533usize);
-        let ratio = src_w as f64 / dst_w as f64;
-        let (x0, wx): (Vec<u32>, Vec<u16>) = (0..dst_w).map(|d| tap(d, ratio, src_w)).unzip();
-        let wpair: Vec<u32> = wx
-            .iter()
-            .map(|&w| (128 - w as u32) | (w as u32) << 16)
-            .collect();
-        let max_x0 = *x0.iter().max().unwrap();
-        let mut s = 3u32;
-        let tmp: Vec<u16> = (0..src_w)
-            .map(|_| {
-                s = s.wrapping_mul(1_103_515_245).wrapping_add(12345);
-                ((s >> 16) % 32641) as u16
-            })
-            .collect();
-        let mut a = vec![0u8; dst_w];
-        hresample(&tmp, &x0, &wx, max_x0, &mut a);
-        assert!(a.iter().any(|&v| v > 200) && a.iter().any(|&v| v < 50));
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") {
-            let mut b = vec![0u8; dst_w];
-            // SAFETY: AVX2 detected; `tap` keeps every x0 + 1 < src_w.
-            unsafe { hresample_avx2(&tmp, &x0, &wpair, &mut b) };
-            assert_eq!(a, b);
+        for (src_w, dst_w) in [
+            (640usize, 533usize),
+            (533, 444),
+            (1226, 1022),
+            (91, 76),
+            (100, 50),
+            (100, 26),
+        ] {
+            let ratio = src_w as f64 / dst_w as f64;
+            let (x0, wx): (Vec<u32>, Vec<u16>) = (0..dst_w).map(|d| tap(d, ratio, src_w)).unzip();
+            let wpair: Vec<u32> = wx
+                .iter()
+                .map(|&w| (128 - w as u32) | (w as u32) << 16)
+                .collect();
+            let max_x0 = *x0.iter().max().unwrap();
+            let mut s = 3u32;
+            let tmp: Vec<u16> = (0..src_w)
+                .map(|_| {
+                    s = s.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                    ((s >> 16) % 32641) as u16
+                })
+                .collect();
+            let mut a = vec![0u8; dst_w];
+            hresample(&tmp, &x0, &wx, max_x0, &mut a);
+            assert!(a.iter().any(|&v| v > 200) && a.iter().any(|&v| v < 50));
+            let taps = ShuffleTaps::new(&x0, src_w);
+            if ratio < 1.3 {
+                assert!(
+                    taps.bases.len() + 2 >= dst_w / 8,
+                    "{} blocks",
+                    taps.bases.len()
+                );
+            }
+            if ratio > 3.0 {
+                assert!(taps.bases.is_empty());
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx2") {
+                let mut c = vec![0u8; dst_w];
+                // SAFETY: AVX2 detected; `taps` built from `x0` for rows of `src_w` values.
+                unsafe { hresample_shuffle_avx2(&tmp, &x0, &wpair, &taps, &mut c) };
+                assert_eq!(a, c, "{src_w} -> {dst_w}");
+            }
         }
-        let _ = wpair;
     }
 }

@@ -645,3 +645,64 @@ fn fast_paths_equal_reference_on_real_frames() {
         }
     }
 }
+
+/// FNV-1a over every field of every feature (positions, level, angle, response and size by
+/// their bits, then the descriptor words), in output order.
+fn digest(f: &Features) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |v: u64| {
+        for b in v.to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    };
+    for (k, d) in f.keypoints.iter().zip(&f.descriptors) {
+        for v in [k.x, k.y, k.angle, k.response, k.size] {
+            eat(v.to_bits() as u64);
+        }
+        eat(k.level as u64);
+        for w in d.0 {
+            eat(w);
+        }
+    }
+    h
+}
+
+/// The whole extraction is pinned bit for bit on real frames (7-Scenes 0, 250, 500, 750, 999
+/// and KITTI-07 frame 0: keypoints, order and descriptors), with one and two threads: a faster
+/// pyramid, FAST, selection or descriptor must give exactly these features. The digests were
+/// taken from the extractor before the row-wise resampling shuffle and the single-pass FAST
+/// scores (commit 20054ac); a deliberate change of the output must say why it changes them.
+#[test]
+fn extraction_is_pinned_on_real_frames() {
+    let kitti = shared_dir().join("data/kitti-odometry-07/sequences/07/image_0/000000.png");
+    let g = ::image::open(&kitti).unwrap().to_luma8();
+    let mut images: Vec<(Vec<u8>, usize, usize)> = [0usize, 250, 500, 750, 999]
+        .into_iter()
+        .map(frame)
+        .collect();
+    images.push((g.as_raw().clone(), g.width() as usize, g.height() as usize));
+    let expected: [u64; 6] = [
+        0x5f05_dd44_4d4c_eb40,
+        0x3f50_e80d_1589_e5be,
+        0x36a7_7c46_1207_6fd3,
+        0x6043_75a1_9114_f381,
+        0x68ca_0b99_c85a_d6d2,
+        0xaa8a_32b8_912b_37cd,
+    ];
+    for threads in [1usize, 2] {
+        let mut orb = OrbExtractor::new(OrbParams {
+            threads,
+            ..OrbParams::default()
+        })
+        .unwrap();
+        let mut got = Vec::new();
+        let mut f = Features::default();
+        for (img, w, h) in &images {
+            orb.extract(&GrayImageView::new(img, *w, *h).unwrap(), None, &mut f)
+                .unwrap();
+            assert!(f.len() >= 900, "{} features", f.len());
+            got.push(digest(&f));
+        }
+        assert_eq!(got, expected, "{threads} threads");
+    }
+}
