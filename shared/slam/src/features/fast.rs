@@ -215,7 +215,28 @@ fn detect_impl<const SKIP_SCORED: bool>(
         };
         let mut x = xs.0;
         #[cfg(target_arch = "x86_64")]
+        // A range narrower than 32 px (a fallback cell: 30 px by default) in one 32-lane call
+        // over the columns from its start when the buffer holds them, the lanes past its end
+        // dropped: half the kernel calls of two overlapping 16-lane ones, for the same corners.
+        if wide
+            && xs.1 > xs.0
+            && xs.1 - xs.0 < 32
+            && row + xs.0 >= reach
+            && row + xs.0 + 32 + reach <= img.len()
         {
+            let start = xs.0;
+            let p = img.as_ptr().wrapping_add(row + start);
+            let mut lane_scores = [0u8; 32];
+            // SAFETY: every load of the kernel is within `reach` of the columns
+            // `[start, start + 32)` of this row, inside `img` by the check above; `wide` only
+            // when the caller detected AVX2.
+            let m = unsafe { simd::corner_scores32(p, &offs, t, &mut lane_scores) };
+            let m = m & ((1u32 << (xs.1 - start)) - 1);
+            take_lanes::<SKIP_SCORED>(m, (row, start, y), &lane_scores, scores, out);
+            x = xs.1;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if x < xs.1 {
             let fits = row + xs.0 >= reach && row + xs.1 + reach <= img.len();
             let wide = wide && xs.1 >= xs.0 + 32;
             let lanes = if wide { 32 } else { 16 };
@@ -228,28 +249,15 @@ fn detect_impl<const SKIP_SCORED: bool>(
                     // every byte within `reach` of the columns `[xs.0, xs.1)` of this row is
                     // inside `img`, which covers all loads of the kernels; `wide` only when
                     // the caller detected AVX2.
-                    let mut m = unsafe {
+                    let m = unsafe {
                         if wide {
                             simd::corner_scores32(p, &offs, t, &mut lane_scores)
                         } else {
                             simd::corner_scores16(p, &offs, t, &mut lane_scores)
                         }
                     };
-                    m &= !((1u32 << (x - start)) - 1);
-                    while m != 0 {
-                        let lane = m.trailing_zeros() as usize;
-                        m &= m - 1;
-                        let idx = row + start + lane;
-                        if !SKIP_SCORED || scores[idx] == 0 {
-                            let s = lane_scores[lane];
-                            scores[idx] = s;
-                            out.push(Corner {
-                                x: (start + lane) as u16,
-                                y: y as u16,
-                                score: s,
-                            });
-                        }
-                    }
+                    let m = m & !((1u32 << (x - start)) - 1);
+                    take_lanes::<SKIP_SCORED>(m, (row, start, y), &lane_scores, scores, out);
                     x = start + lanes;
                 }
             }
@@ -259,6 +267,34 @@ fn detect_impl<const SKIP_SCORED: bool>(
                 push(x, scores, out);
             }
             x += 1;
+        }
+    }
+}
+
+/// The corners of one kernel call: lane `i` of `m` set is pixel `start + i` of the row at
+/// buffer index `row` (level row `y`), score `lane_scores[i]`; with `SKIP_SCORED` a pixel whose
+/// score entry is non-zero is skipped. Writes the score entries and appends the corners.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn take_lanes<const SKIP_SCORED: bool>(
+    mut m: u32,
+    (row, start, y): (usize, usize, usize),
+    lane_scores: &[u8; 32],
+    scores: &mut [u8],
+    out: &mut Vec<Corner>,
+) {
+    while m != 0 {
+        let lane = m.trailing_zeros() as usize;
+        m &= m - 1;
+        let idx = row + start + lane;
+        if !SKIP_SCORED || scores[idx] == 0 {
+            let s = lane_scores[lane];
+            scores[idx] = s;
+            out.push(Corner {
+                x: (start + lane) as u16,
+                y: y as u16,
+                score: s,
+            });
         }
     }
 }

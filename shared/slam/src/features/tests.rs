@@ -605,7 +605,7 @@ fn image_size_may_change_between_frames() {
 /// FAST on real 7-Scenes frames: the 32-lane AVX2 path, the 16-lane SSE2 path (scalar
 /// elsewhere) and the first-pass variant that does not read the score map all give exactly the
 /// corners (positions, scores, order) of the plain per-pixel score, at the first-pass and the
-/// fallback threshold, over the whole image and over an odd-sized cell.
+/// fallback threshold, over the whole image, an odd-sized cell and cells narrower than 32 px.
 #[test]
 fn fast_paths_equal_reference_on_real_frames() {
     use super::fast::{circle_offsets, corner_score, detect_unscored, detect_with_width, Corner};
@@ -613,7 +613,15 @@ fn fast_paths_equal_reference_on_real_frames() {
         let (img, w, h) = frame(i);
         let offs = circle_offsets(w);
         for t in [7u8, 20] {
-            for (xs, ys) in [((3, w - 3), (3, h - 3)), ((37, 37 + 45), (101, 101 + 31))] {
+            // The whole image, an odd cell, fallback-sized cells narrower than 32 px (one
+            // masked 32-lane call per row) inside, at the right edge and at the bottom rows.
+            for (xs, ys) in [
+                ((3, w - 3), (3, h - 3)),
+                ((37, 37 + 45), (101, 101 + 31)),
+                ((37, 37 + 30), (101, 101 + 30)),
+                ((w - 33, w - 3), (3, 40)),
+                ((3, 20), (h - 33, h - 3)),
+            ] {
                 let mut reference = Vec::new();
                 for y in ys.0..ys.1 {
                     for x in xs.0..xs.1 {
