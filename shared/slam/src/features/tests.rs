@@ -605,7 +605,7 @@ fn image_size_may_change_between_frames() {
 /// FAST on real 7-Scenes frames: the 32-lane AVX2 path, the 16-lane SSE2 path (scalar
 /// elsewhere) and the first-pass variant that does not read the score map all give exactly the
 /// corners (positions, scores, order) of the plain per-pixel score, at the first-pass and the
-/// fallback threshold, over the whole image and over an odd-sized cell.
+/// fallback threshold, over the whole image, an odd-sized cell and cells narrower than 32 px.
 #[test]
 fn fast_paths_equal_reference_on_real_frames() {
     use super::fast::{circle_offsets, corner_score, detect_unscored, detect_with_width, Corner};
@@ -613,7 +613,15 @@ fn fast_paths_equal_reference_on_real_frames() {
         let (img, w, h) = frame(i);
         let offs = circle_offsets(w);
         for t in [7u8, 20] {
-            for (xs, ys) in [((3, w - 3), (3, h - 3)), ((37, 37 + 45), (101, 101 + 31))] {
+            // The whole image, an odd cell, fallback-sized cells narrower than 32 px (one
+            // masked 32-lane call per row) inside, at the right edge and at the bottom rows.
+            for (xs, ys) in [
+                ((3, w - 3), (3, h - 3)),
+                ((37, 37 + 45), (101, 101 + 31)),
+                ((37, 37 + 30), (101, 101 + 30)),
+                ((w - 33, w - 3), (3, 40)),
+                ((3, 20), (h - 33, h - 3)),
+            ] {
                 let mut reference = Vec::new();
                 for y in ys.0..ys.1 {
                     for x in xs.0..xs.1 {
@@ -643,5 +651,66 @@ fn fast_paths_equal_reference_on_real_frames() {
                 assert_eq!(got, reference, "frame {i} t {t} unscored {xs:?} {ys:?}");
             }
         }
+    }
+}
+
+/// FNV-1a over every field of every feature (positions, level, angle, response and size by
+/// their bits, then the descriptor words), in output order.
+fn digest(f: &Features) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |v: u64| {
+        for b in v.to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    };
+    for (k, d) in f.keypoints.iter().zip(&f.descriptors) {
+        for v in [k.x, k.y, k.angle, k.response, k.size] {
+            eat(v.to_bits() as u64);
+        }
+        eat(k.level as u64);
+        for w in d.0 {
+            eat(w);
+        }
+    }
+    h
+}
+
+/// The whole extraction is pinned bit for bit on real frames (7-Scenes 0, 250, 500, 750, 999
+/// and KITTI-07 frame 0: keypoints, order and descriptors), with one and two threads: a faster
+/// pyramid, FAST, selection or descriptor must give exactly these features. The digests were
+/// taken from the extractor before the row-wise resampling shuffle and the single-pass FAST
+/// scores (commit 20054ac); a deliberate change of the output must say why it changes them.
+#[test]
+fn extraction_is_pinned_on_real_frames() {
+    let kitti = shared_dir().join("data/kitti-odometry-07/sequences/07/image_0/000000.png");
+    let g = ::image::open(&kitti).unwrap().to_luma8();
+    let mut images: Vec<(Vec<u8>, usize, usize)> = [0usize, 250, 500, 750, 999]
+        .into_iter()
+        .map(frame)
+        .collect();
+    images.push((g.as_raw().clone(), g.width() as usize, g.height() as usize));
+    let expected: [u64; 6] = [
+        0x5f05_dd44_4d4c_eb40,
+        0x3f50_e80d_1589_e5be,
+        0x36a7_7c46_1207_6fd3,
+        0x6043_75a1_9114_f381,
+        0x68ca_0b99_c85a_d6d2,
+        0xaa8a_32b8_912b_37cd,
+    ];
+    for threads in [1usize, 2] {
+        let mut orb = OrbExtractor::new(OrbParams {
+            threads,
+            ..OrbParams::default()
+        })
+        .unwrap();
+        let mut got = Vec::new();
+        let mut f = Features::default();
+        for (img, w, h) in &images {
+            orb.extract(&GrayImageView::new(img, *w, *h).unwrap(), None, &mut f)
+                .unwrap();
+            assert!(f.len() >= 900, "{} features", f.len());
+            got.push(digest(&f));
+        }
+        assert_eq!(got, expected, "{threads} threads");
     }
 }
