@@ -11,7 +11,9 @@ THREADS=${1:-1}
 RUNS=${2:-20}
 SHARED=${SOL_SHARED:-../shared}
 export RAYON_NUM_THREADS=$THREADS
-cargo build --release -q -p sol-tools --bin net_bench
+# The workspace build, not `-p sol-tools`: building one candle crate alone unifies features
+# differently and recompiles candle for minutes.
+cargo build --release -q --workspace --bins
 BIN=${CARGO_TARGET_DIR:-target}/release/net_bench
 field() { sed -n "s/.* $1=\([0-9.]*\).*/\1/p"; }
 # Timed like the peer: the network on a prepared input. The full per-frame calls (with the

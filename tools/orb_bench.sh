@@ -6,7 +6,9 @@
 set -euo pipefail
 frames=${1:-100}
 rounds=${2:-2}
-cargo build --release -q -p sol-tools --bin orb_bench
+# The workspace build, not `-p sol-tools`: building one candle crate alone unifies features
+# differently and recompiles candle for minutes.
+cargo build --release -q --workspace --bins
 bin=${CARGO_TARGET_DIR:-target}/release/orb_bench
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
