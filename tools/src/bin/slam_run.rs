@@ -107,6 +107,9 @@ struct Args {
     /// Reference-keyframe points count as tracked when seen by at least this many keyframes.
     #[arg(long)]
     kf_min_obs: Option<usize>,
+    /// `TrackerParams::keyframe_max_flow` (fraction of width + height; 0 = off).
+    #[arg(long)]
+    kf_flow: Option<f32>,
     /// Fuse duplicate map points (`TrackerParams::fuse_duplicates`).
     #[arg(long)]
     fuse: bool,
@@ -227,6 +230,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         params.max_new_points = n;
     }
     params.fuse_duplicates |= args.fuse;
+    if let Some(x) = args.kf_flow {
+        params.keyframe_max_flow = x;
+    }
     params.cull_new_depth_points |= args.cull_depth_points;
     if let Some(n) = args.kf_min_obs {
         params.keyframe_min_observations = n;

@@ -69,11 +69,21 @@ impl Tracker {
             }
         }
         let need_close = tracked_close < 100 && untracked_close > 70;
+        let flow = if self.params.keyframe_max_flow > 0.0 {
+            rms_flow(map, f, &rk.pose_cw, &self.cam)
+        } else {
+            0.0
+        };
+        let max_flow =
+            self.params.keyframe_max_flow as f64 * (self.cam.width + self.cam.height) as f64;
+        let need_flow = self.params.keyframe_max_flow > 0.0 && flow > max_flow;
         let since = f.seq.saturating_sub(self.last_kf_seq);
         let c1a = since >= self.params.max_frames_between_keyframes;
         let c1b = idle;
         let c1c = (inliers as f32) < 0.25 * ref_matches as f32 || need_close;
-        let c2 = ((inliers as f32) < self.params.keyframe_ratio * ref_matches as f32 || need_close)
+        let c2 = ((inliers as f32) < self.params.keyframe_ratio * ref_matches as f32
+            || need_close
+            || need_flow)
             && inliers > 15;
         tracing::debug!(
             target: "sol_slam::keyframe_decision",
@@ -82,6 +92,7 @@ impl Tracker {
             ref_matches,
             tracked_close,
             untracked_close,
+            flow,
             need = (c1a || c1b || c1c) && c2,
             "keyframe decision"
         );
@@ -149,6 +160,32 @@ impl Tracker {
             tracing::error!("local mapping thread is gone; keyframe {id} not refined");
         }
         event
+    }
+}
+
+/// RMS image motion (px) of frame `f`'s inlier map points between the pose `ref_cw` and the
+/// frame's own pose; 0 without any point in front of both cameras.
+fn rms_flow(
+    map: &Map,
+    f: &super::Frame,
+    ref_cw: &Isometry3<f64>,
+    cam: &sol_geometry::PinholeCamera,
+) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (mp, &out) in f.map_points.iter().zip(&f.outlier) {
+        let Some(p) = mp.and_then(|p| map.point(p)).filter(|_| !out) else {
+            continue;
+        };
+        let pw = nalgebra::Point3::from(p.position);
+        if let (Some(a), Some(b)) = (cam.project(&(f.pose_cw * pw)), cam.project(&(ref_cw * pw))) {
+            sum += (a - b).norm_squared();
+            n += 1;
+        }
+    }
+    if n == 0 {
+        0.0
+    } else {
+        (sum / n as f64).sqrt()
     }
 }
 
@@ -332,5 +369,123 @@ mod neighbour_tests {
         assert_eq!(triangulable.matches.len(), 20);
         // A threshold no pair reaches falls back to the most-shared neighbour.
         assert_eq!(keyframe_event(&map, new, 60.0).unwrap().neighbour_seq, 8);
+    }
+}
+
+#[cfg(test)]
+mod decision_tests {
+    use super::*;
+    use crate::features::{Descriptor, Keypoint};
+    use crate::TrackerParams;
+    use nalgebra::{UnitQuaternion, Vector3};
+    use sol_geometry::PinholeCamera;
+
+    /// A tracker whose map holds three keyframes at the origin and `n` points 2 m ahead, each
+    /// seen by all three; the newest keyframe is the reference and the current frame, at
+    /// `pose_cw`, tracks the first `tracked` of them.
+    fn tracker(
+        params: TrackerParams,
+        n: usize,
+        tracked: usize,
+        pose_cw: Isometry3<f64>,
+    ) -> Tracker {
+        let cam = PinholeCamera::new(525.0, 525.0, 319.5, 239.5, 640, 480).unwrap();
+        let mut t = Tracker::new(cam, params).unwrap();
+        let kp = Keypoint {
+            x: 0.0,
+            y: 0.0,
+            level: 0,
+            angle: 0.0,
+            response: 1.0,
+            size: 31.0,
+        };
+        let ids: Vec<KeyFrameId> = {
+            let mut map = t.map.lock().unwrap();
+            let ids: Vec<KeyFrameId> = (0..3u64)
+                .map(|i| {
+                    map.add_keyframe(KeyFrame {
+                        id: 0,
+                        frame_seq: i,
+                        timestamp: i as f64,
+                        pose_cw: Isometry3::identity(),
+                        keypoints: vec![kp; n],
+                        descriptors: (0..n).map(|j| Descriptor([j as u64, 0, 0, 0])).collect(),
+                        depth: vec![2.0; n],
+                        map_points: vec![None; n],
+                        covisibility: BTreeMap::new(),
+                        parent: None,
+                    })
+                })
+                .collect();
+            let cur = &mut t.current;
+            cur.map_points = vec![None; n];
+            cur.outlier = vec![false; n];
+            cur.depth = vec![0.0; n];
+            for j in 0..n {
+                // A grid over the central image: x, y within ±0.6 m at 2 m.
+                let (x, y) = ((j % 20) as f64 * 0.06 - 0.6, (j / 20) as f64 * 0.06 - 0.6);
+                let p = map.add_point(Vector3::new(x, y, 2.0), ids[0], j);
+                map.add_observation(p, ids[1], j);
+                map.add_observation(p, ids[2], j);
+                if j < tracked {
+                    cur.map_points[j] = Some(p);
+                }
+            }
+            ids
+        };
+        t.reference_kf = ids.last().copied();
+        t.current.seq = 3;
+        t.last_kf_seq = 2;
+        t.current.pose_cw = pose_cw;
+        t
+    }
+
+    fn need(params: TrackerParams, tracked: usize, pose_cw: Isometry3<f64>) -> bool {
+        let t = tracker(params, 400, tracked, pose_cw);
+        let map = t.map.clone();
+        let map = map.lock().unwrap();
+        t.need_new_keyframe(&map, tracked)
+    }
+
+    fn turned(deg: f64) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            nalgebra::Translation3::identity(),
+            UnitQuaternion::from_euler_angles(0.0, deg.to_radians(), 0.0),
+        )
+    }
+
+    /// The flow rule: with every reference point still tracked (no ratio keyframe), a camera
+    /// turned by 5° (≈ 46 px of image motion, above 0.02 × (640 + 480) = 22.4 px) needs a
+    /// keyframe, one moved by 1 cm (≈ 2.6 px) does not; without the rule neither does.
+    #[test]
+    fn image_motion_since_the_reference_keyframe_inserts_a_keyframe() {
+        let flow = TrackerParams {
+            keyframe_max_flow: 0.02,
+            ..Default::default()
+        };
+        let off = TrackerParams {
+            keyframe_max_flow: 0.0,
+            ..Default::default()
+        };
+        let moved = Isometry3::translation(0.01, 0.0, 0.0);
+        assert!(need(flow.clone(), 400, turned(5.0)));
+        assert!(!need(flow.clone(), 400, moved));
+        assert!(!need(flow.clone(), 400, Isometry3::identity()));
+        assert!(!need(off.clone(), 400, turned(5.0)));
+        // A real drop in tracked points still inserts one at rest.
+        assert!(need(flow, 200, Isometry3::identity()));
+        assert!(need(off, 200, Isometry3::identity()));
+    }
+
+    /// The measured RMS motion: 400 points 2 m ahead, camera turned by 5°.
+    #[test]
+    fn rms_flow_of_a_turn() {
+        let t = tracker(TrackerParams::default(), 400, 400, turned(5.0));
+        let map = t.map.clone();
+        let map = map.lock().unwrap();
+        let f = rms_flow(&map, &t.current, &Isometry3::identity(), &t.cam);
+        assert!((40.0..55.0).contains(&f), "{f}");
+        let none = rms_flow(&map, &t.current, &t.current.pose_cw, &t.cam);
+        assert!(none < 1e-9, "{none}");
     }
 }

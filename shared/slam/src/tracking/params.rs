@@ -31,6 +31,13 @@ pub struct TrackerParams {
     /// bench, lockstep, fusion + `cull_new_depth_points`, 2 → 3: 7-Scenes RGB-D stride 1
     /// 620 → 129 keyframes, ATE SE(3) 22.3 → 4.67 cm (scale drift 0.78 Sim(3) with 2).
     pub keyframe_min_observations: usize,
+    /// Also insert a keyframe when the tracked points have moved in the image since the
+    /// reference keyframe by more than this fraction of (width + height), RMS over the frame's
+    /// inlier map points projected with both poses (DSO's keyframe criterion, whose full-flow
+    /// weight is 0.02; 0 = off). Scale-free and independent of how many points the map holds:
+    /// under fast motion every frame sees new ground and needs new points from depth even
+    /// while the point-count ratio has not fired.
+    pub keyframe_max_flow: f32,
     /// Insert a keyframe at least this often (frames; ORB-SLAM: fps).
     pub max_frames_between_keyframes: u64,
     /// Depth (metres of the depth map) below which a point is "close" (ORB-SLAM: 40 × baseline).
@@ -109,6 +116,7 @@ impl Default for TrackerParams {
             min_local_map_inliers: 30,
             keyframe_ratio: 0.9,
             keyframe_min_observations: 2,
+            keyframe_max_flow: 0.0,
             max_frames_between_keyframes: 30,
             close_depth: 3.5,
             verify_below_inliers: 60,
