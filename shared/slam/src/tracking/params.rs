@@ -36,7 +36,18 @@ pub struct TrackerParams {
     /// inlier map points projected with both poses (DSO's keyframe criterion, whose full-flow
     /// weight is 0.02; 0 = off). Scale-free and independent of how many points the map holds:
     /// under fast motion every frame sees new ground and needs new points from depth even
-    /// while the point-count ratio has not fired.
+    /// while the point-count ratio has not fired. Off by default: no setting beat main on every
+    /// case. Measured (`slam_run`, lockstep, ATE cm: RGB-D SE(3), else Sim(3); 7-Scenes RGB-D
+    /// strides 1/6/10/15; pseudo RGB-D (FastDepth) stride 1, stride 10 offsets 0/3/5/7;
+    /// KITTI-07 (FastDepth) stride 1, stride 2 offsets 0/1, stride 3 offsets 0/1/2):
+    /// - main: 4.64/4.55/5.39/5.21; 5.66, 12.2/27.3/18.0/12.1; 28.9, 75.1/100.4, 520/273/239;
+    /// - 0.02 alone: 3.78/5.84/3.83/3.83; 5.70, 8.7/22.5/11.1/15.1; 42.5, 50.4/33.1,
+    ///   546/467/155;
+    /// - 0.02 with `fuse_duplicates`, `cull_new_depth_points`, ratio 0.75, min obs 3
+    ///   (ORB-SLAM3's): 4.30/4.86/4.26/4.03; 5.21, 16.2/24.1/18.3/15.7; 40.5, 39.5/47.9,
+    ///   42/123/83 (2 frames without pose at stride 3 offset 2);
+    /// - the same with 0.03: 3.85/4.37/4.68/4.88; 5.55, 15.9/32.3/18.7/23.1; 43.0, 34.1/31.6,
+    ///   42/119/121.
     pub keyframe_max_flow: f32,
     /// Insert a keyframe at least this often (frames; ORB-SLAM: fps).
     pub max_frames_between_keyframes: u64,
@@ -90,6 +101,13 @@ pub struct TrackerParams {
     /// 7-Scenes RGB-D stride 1, pose stage p50 13.4 → 1.9 ms; ATE 7-Scenes RGB-D strides
     /// 1/6/10 4.64/4.55/5.39 → 4.67/5.54/5.38 cm, KITTI-07 (FastDepth) strides 1/2/3
     /// 29.7/82.3/241 → 32.0/48.0/42.5 cm, but 7-Scenes pseudo RGB-D stride 10 5.98 → 30.3 cm.
+    /// More keyframes cost scale on RGB-D, likely because local BA has no depth term (see
+    /// `optim`; not tested): fusion + cull, ratio 0.75, min obs 2, 7-Scenes RGB-D stride 1:
+    /// 403 keyframes, Sim(3) scale 0.908, ATE SE(3) 8.82 cm (main: 55, 1.047, 4.64); with
+    /// `depth_scale_align` 0 still 340, 0.915, 8.76 cm. At pseudo RGB-D stride 10 the opposite
+    /// holds: a frame that is not made a keyframe leaves its new view without points and the
+    /// next frames track ever fewer (min obs 3, offset 0: 372 → 260 → 197 → 111 → 67 inliers,
+    /// 49 keyframes, 20.3 cm; min obs 2: 97 keyframes, ~200 inliers, 9.1 cm).
     pub fuse_duplicates: bool,
     /// Put the points a keyframe creates from depth on the recent-point list that
     /// `MapPointCulling` checks (ORB-SLAM3 does for the tracker's RGB-D points), so a depth
