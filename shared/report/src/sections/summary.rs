@@ -40,7 +40,7 @@ fn rows(reports: &[&Value]) -> Vec<Vec<String>> {
         ("poses % of published (realtime)", |r| {
             cell(num(r, "realtime.poses_pct"), 1)
         }),
-        ("frames without pose", |r| {
+        ("tracked frames without pose", |r| {
             cell(num(r, "tracking.frames_without_pose"), 0)
         }),
         ("losses / relocalisations / new maps", |r| {
