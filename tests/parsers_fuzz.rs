@@ -293,16 +293,38 @@ mod datasets {
     use super::*;
     use sol_datasets::{open_dataset, FrameSource, OpenOptions};
 
+    /// Writes the first `lines` lines of each of `files` from `src` to `dst`, the `which`-th
+    /// mutated by `e`.
+    fn copy_mutated(
+        src: &Path,
+        dst: &Path,
+        files: &[&str],
+        lines: usize,
+        which: usize,
+        e: &[Edit],
+    ) {
+        for (k, f) in files.iter().enumerate() {
+            let seed = head(src.join(f), lines);
+            let bytes = if k == which { apply(&seed, e) } else { seed };
+            std::fs::write(dst.join(f), bytes).expect("write");
+        }
+    }
+
+    /// Opens `dir` as a dataset: a value, or an error naming a file inside `dir`.
+    fn open_names_folder(dir: &Path, opts: &OpenOptions) -> Result<(), TestCaseError> {
+        if let Err(err) = open_dataset(dir, opts) {
+            let msg = err.to_string();
+            prop_assert!(msg.contains(&dir.display().to_string()), "{msg}");
+        }
+        Ok(())
+    }
+
     /// A 7-Scenes folder whose `which` file is mutated (images linked from ../shared).
     fn tum_case(which: usize, e: &[Edit]) -> Result<(), TestCaseError> {
         let src = shared().join("data/7scenes-redkitchen");
         let dir = tempfile::tempdir().expect("tempdir");
         let files = ["rgb.txt", "depth.txt", "associations.txt", "camera.toml"];
-        for (k, f) in files.iter().enumerate() {
-            let seed = head(src.join(f), 12);
-            let bytes = if k == which { apply(&seed, e) } else { seed };
-            std::fs::write(dir.path().join(f), bytes).expect("write");
-        }
+        copy_mutated(&src, dir.path(), &files, 12, which, e);
         symlink(&src.join("rgb"), &dir.path().join("rgb"));
         symlink(&src.join("depth"), &dir.path().join("depth"));
         let opts = OpenOptions {
@@ -327,17 +349,9 @@ mod datasets {
         let dir = tempfile::tempdir().expect("tempdir");
         let seq = dir.path().join("sequences/07");
         std::fs::create_dir_all(&seq).expect("mkdir");
-        for (k, f) in ["calib.txt", "times.txt"].iter().enumerate() {
-            let seed = head(src.join(f), 8);
-            let bytes = if k == which { apply(&seed, e) } else { seed };
-            std::fs::write(seq.join(f), bytes).expect("write");
-        }
+        copy_mutated(&src, &seq, &["calib.txt", "times.txt"], 8, which, e);
         symlink(&src.join("image_0"), &seq.join("image_0"));
-        if let Err(err) = open_dataset(dir.path(), &OpenOptions::default()) {
-            let msg = err.to_string();
-            prop_assert!(msg.contains(&dir.path().display().to_string()), "{msg}");
-        }
-        Ok(())
+        open_names_folder(dir.path(), &OpenOptions::default())
     }
 
     fn euroc_case(which: usize, e: &[Edit]) -> Result<(), TestCaseError> {
@@ -345,17 +359,9 @@ mod datasets {
         let dir = tempfile::tempdir().expect("tempdir");
         let cam = dir.path().join("mav0/cam0");
         std::fs::create_dir_all(&cam).expect("mkdir");
-        for (k, f) in ["data.csv", "sensor.yaml"].iter().enumerate() {
-            let seed = head(src.join(f), 40);
-            let bytes = if k == which { apply(&seed, e) } else { seed };
-            std::fs::write(cam.join(f), bytes).expect("write");
-        }
+        copy_mutated(&src, &cam, &["data.csv", "sensor.yaml"], 40, which, e);
         symlink(&src.join("data"), &cam.join("data"));
-        if let Err(err) = open_dataset(dir.path(), &OpenOptions::default()) {
-            let msg = err.to_string();
-            prop_assert!(msg.contains(&dir.path().display().to_string()), "{msg}");
-        }
-        Ok(())
+        open_names_folder(dir.path(), &OpenOptions::default())
     }
 
     #[test]

@@ -255,12 +255,7 @@ impl Plot {
             .iter()
             .flat_map(|s| s.points.iter().filter(|p| p.0.is_finite()).map(|p| p.1));
         let (Some((mut x0, mut x1)), Some((mut y0, mut y1))) = (range(xs), range(ys)) else {
-            let _ = write!(
-                o,
-                r##"<text x="{}" y="{}" fill="#888">no data</text></svg>"##,
-                WIDTH / 2.0,
-                height / 2.0
-            );
+            close_empty(&mut o, height);
             return o;
         };
         if self.y_from_zero && y0 > 0.0 {
@@ -370,6 +365,36 @@ pub struct BarGroup {
     pub values: Vec<f64>,
 }
 
+/// Ends a chart that has nothing to draw with a visible "no data".
+fn close_empty(o: &mut String, height: f64) {
+    let _ = write!(
+        o,
+        r##"<text x="{}" y="{}" fill="#888">no data</text></svg>"##,
+        WIDTH / 2.0,
+        height / 2.0
+    );
+}
+
+/// The largest finite value of any group (0 if none).
+fn largest(groups: &[BarGroup]) -> f64 {
+    groups
+        .iter()
+        .flat_map(|g| g.values.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max)
+}
+
+/// A legend for bar groups, only when there is more than one.
+fn group_legend(o: &mut String, groups: &[BarGroup]) {
+    if groups.len() > 1 {
+        let names: Vec<(&str, &str)> = groups
+            .iter()
+            .map(|g| (g.name.as_str(), g.color.as_str()))
+            .collect();
+        legend(o, &names);
+    }
+}
+
 /// Grouped vertical bars over named categories (CPU per service, latency percentiles per
 /// stage, histogram buckets). Each bar carries a `<title>` with its exact value.
 pub fn bar_chart(
@@ -382,18 +407,9 @@ pub fn bar_chart(
     let height = 220.0;
     let mut o = String::new();
     open_svg(&mut o, id, height, title);
-    let top = groups
-        .iter()
-        .flat_map(|g| g.values.iter().copied())
-        .filter(|v| v.is_finite())
-        .fold(0.0f64, f64::max);
+    let top = largest(groups);
     if categories.is_empty() || top <= 0.0 {
-        let _ = write!(
-            o,
-            r##"<text x="{}" y="{}" fill="#888">no data</text></svg>"##,
-            WIDTH / 2.0,
-            height / 2.0
-        );
+        close_empty(&mut o, height);
         return o;
     }
     let x = Axis {
@@ -438,13 +454,7 @@ pub fn bar_chart(
             escape(cat)
         );
     }
-    if groups.len() > 1 {
-        let names: Vec<(&str, &str)> = groups
-            .iter()
-            .map(|g| (g.name.as_str(), g.color.as_str()))
-            .collect();
-        legend(&mut o, &names);
-    }
+    group_legend(&mut o, groups);
     o.push_str("</svg>");
     o
 }
@@ -463,18 +473,9 @@ pub fn hbar_chart(
     let height = MARGIN_T + MARGIN_B + row_h * categories.len().max(1) as f64;
     let mut o = String::new();
     open_svg(&mut o, id, height, title);
-    let top = groups
-        .iter()
-        .flat_map(|g| g.values.iter().copied())
-        .filter(|v| v.is_finite())
-        .fold(0.0f64, f64::max);
+    let top = largest(groups);
     if categories.is_empty() || top <= 0.0 {
-        let _ = write!(
-            o,
-            r##"<text x="{}" y="{}" fill="#888">no data</text></svg>"##,
-            WIDTH / 2.0,
-            height / 2.0
-        );
+        close_empty(&mut o, height);
         return o;
     }
     let x = Axis {
@@ -517,13 +518,7 @@ pub fn hbar_chart(
             );
         }
     }
-    if groups.len() > 1 {
-        let names: Vec<(&str, &str)> = groups
-            .iter()
-            .map(|g| (g.name.as_str(), g.color.as_str()))
-            .collect();
-        legend(&mut o, &names);
-    }
+    group_legend(&mut o, groups);
     o.push_str("</svg>");
     o
 }
