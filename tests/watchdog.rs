@@ -153,14 +153,17 @@ fn a_run_without_faults_under_a_cpu_hog_reports_no_stall() {
 fn learner_paced_frames_held_back_for_learning_are_not_stalls() {
     // The depth service holds every keyframe's frame until its learning steps are done (whole
     // seconds on 2 cores); a stricter watchdog than the default still sees no stall. Batches
-    // of one pair, no gate and no hold-out, so learning starts at the second keyframe.
+    // of one pair, no gate and no hold-out, so learning starts at the second keyframe. 12
+    // steps per keyframe hold a frame ~2.8 s on an idle 2-core machine (3 steps held it only
+    // 690 ms once the learning step got cheaper, and the test failed on an idle CI machine: it
+    // needs the hold to outlast stall_restart_ms for its "no stall" to mean anything).
     let tmp = tempfile::tempdir().unwrap();
     let cfg = it::write_config(
         tmp.path(),
         &["camera", "depth", "slam"],
         "stall_detect_ms = 400\nstall_restart_ms = 800\n\
          [ipc]\nlockstep_resend_ms = 150000\n[slam]\nlockstep_depth_timeout_ms = 150000\n\
-         [adapt]\nlockstep_wait_for_learning = true\nsteps_per_keyframe = 3\n\
+         [adapt]\nlockstep_wait_for_learning = true\nsteps_per_keyframe = 12\n\
          [adapt.gate]\nenabled = false\n[adapt.guard]\nenabled = false\n\
          [adapt.optim]\nbatch_size = 1\n",
     );
