@@ -154,9 +154,9 @@ fn learner_paced_frames_held_back_for_learning_are_not_stalls() {
     // The depth service holds every keyframe's frame until its learning steps are done (whole
     // seconds on 2 cores); a stricter watchdog than the default still sees no stall. Batches
     // of one pair, no gate and no hold-out, so learning starts at the second keyframe. 12
-    // steps per keyframe hold a frame ~2.8 s on an idle 2-core machine (3 steps held it only
-    // 690 ms once the learning step got cheaper, and the test failed on an idle CI machine: it
-    // needs the hold to outlast stall_restart_ms for its "no stall" to mean anything).
+    // steps per keyframe, 4x the hold of 3: those held a frame only 690 ms on an idle 2-core
+    // machine once the learning step got cheaper, and the test failed there. The hold has to
+    // outlast stall_restart_ms for its "no stall" to mean anything.
     let tmp = tempfile::tempdir().unwrap();
     let cfg = it::write_config(
         tmp.path(),
