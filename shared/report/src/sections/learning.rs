@@ -57,38 +57,23 @@ pub fn learning(inp: &Inputs, page: &mut Page) {
             });
         }
     }
-    let series = vec![
-        Series {
-            name: "loss".into(),
-            color: PALETTE[0].into(),
-            points: pick(|r| r.total),
-            style: Style::Line,
-        },
-        Series {
-            name: "EMA 0.6".into(),
-            color: PALETTE[1].into(),
-            points: pick(|r| r.ema),
-            style: Style::Line,
-        },
-        Series {
-            name: "val candidate".into(),
-            color: PALETTE[2].into(),
-            points: pick(|r| r.val_candidate),
-            style: Style::Points,
-        },
-        Series {
-            name: "val accepted".into(),
-            color: PALETTE[3].into(),
-            points: pick(|r| r.val_accepted),
-            style: Style::Points,
-        },
-        Series {
-            name: "val frozen".into(),
-            color: PALETTE[6].into(),
-            points: pick(|r| r.val_frozen),
-            style: Style::Points,
-        },
+    type Column = fn(&crate::run_dir::LossRow) -> f64;
+    let columns: [(&str, usize, Column, Style); 5] = [
+        ("loss", 0, |r| r.total, Style::Line),
+        ("EMA 0.6", 1, |r| r.ema, Style::Line),
+        ("val candidate", 2, |r| r.val_candidate, Style::Points),
+        ("val accepted", 3, |r| r.val_accepted, Style::Points),
+        ("val frozen", 6, |r| r.val_frozen, Style::Points),
     ];
+    let series = columns
+        .iter()
+        .map(|&(name, color, f, style)| Series {
+            name: name.into(),
+            color: PALETTE[color].into(),
+            points: pick(f),
+            style,
+        })
+        .collect();
     page.chart(
         "loss",
         Plot {

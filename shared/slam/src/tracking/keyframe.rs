@@ -311,21 +311,28 @@ fn most_triangulable(
     best.map(|b| b.1).or_else(|| ranked.first().copied())
 }
 
+/// A level-0 keypoint at the image origin, for test keyframes whose keypoint positions do not
+/// matter.
+#[cfg(test)]
+fn test_keypoint() -> crate::features::Keypoint {
+    crate::features::Keypoint {
+        x: 0.0,
+        y: 0.0,
+        level: 0,
+        angle: 0.0,
+        response: 1.0,
+        size: 31.0,
+    }
+}
+
 #[cfg(test)]
 mod neighbour_tests {
     use super::*;
-    use crate::features::{Descriptor, Keypoint};
+    use crate::features::Descriptor;
     use nalgebra::Vector3;
 
     fn keyframe(seq: u64, n: usize, z: f64) -> KeyFrame {
-        let kp = Keypoint {
-            x: 0.0,
-            y: 0.0,
-            level: 0,
-            angle: 0.0,
-            response: 1.0,
-            size: 31.0,
-        };
+        let kp = test_keypoint();
         KeyFrame {
             id: 0,
             frame_seq: seq,
@@ -375,7 +382,7 @@ mod neighbour_tests {
 #[cfg(test)]
 mod decision_tests {
     use super::*;
-    use crate::features::{Descriptor, Keypoint};
+    use crate::features::Descriptor;
     use crate::TrackerParams;
     use nalgebra::{UnitQuaternion, Vector3};
     use sol_geometry::PinholeCamera;
@@ -391,14 +398,7 @@ mod decision_tests {
     ) -> Tracker {
         let cam = PinholeCamera::new(525.0, 525.0, 319.5, 239.5, 640, 480).unwrap();
         let mut t = Tracker::new(cam, params).unwrap();
-        let kp = Keypoint {
-            x: 0.0,
-            y: 0.0,
-            level: 0,
-            angle: 0.0,
-            response: 1.0,
-            size: 31.0,
-        };
+        let kp = test_keypoint();
         let ids: Vec<KeyFrameId> = {
             let mut map = t.map.lock().unwrap();
             let ids: Vec<KeyFrameId> = (0..3u64)
