@@ -1,18 +1,13 @@
 //! Config → tracker parameters.
 
 use sol_config::SolConfig;
-use sol_slam::features::OrbParams;
 use sol_slam::TrackerParams;
 
-/// Tracker parameters from the `[slam]` and `[run]` sections.
+/// Tracker parameters from the `[slam.orb]` and `[slam.tracker]` sections and the run mode.
 pub fn tracker_params(cfg: &SolConfig, lockstep: bool) -> TrackerParams {
     TrackerParams {
-        orb: OrbParams::from(&cfg.slam.orb),
+        orb: cfg.slam.orb.clone(),
+        tracker: cfg.slam.tracker.clone(),
         lockstep,
-        keyframe_ratio: cfg.slam.keyframe_ratio,
-        local_ba_keyframes: cfg.slam.local_ba_keyframes,
-        depth_scale_align: cfg.slam.depth_scale_align,
-        sdd_neighbour_min_parallax_deg: cfg.slam.sdd_neighbour_min_parallax_deg,
-        ..Default::default()
     }
 }

@@ -21,6 +21,7 @@ pub mod ipc;
 pub mod orb;
 pub mod run;
 pub mod slam;
+pub mod tracker;
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

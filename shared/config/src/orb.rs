@@ -1,11 +1,15 @@
 //! `[slam.orb]` section of the run configuration: ORB extraction and matching.
 //!
-//! Mirrors `sol_slam::features::OrbParams` field by field (the SLAM service converts one into
-//! the other, so `sol-slam` does not depend on this crate). Defaults are ORB-SLAM's values.
+//! The one definition of these parameters: `sol_slam::features::OrbParams` is this struct.
+//! Defaults are ORB-SLAM's values.
 
 use crate::invalid;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// Default seed of the BRIEF sampling pattern (the bytes of "sol-ORB1"); a test in `sol-slam`
+/// pins the pattern it generates.
+pub const DEFAULT_PATTERN_SEED: u64 = 0x736f_6c2d_4f52_4231;
 
 /// Settings of the `[slam.orb]` section; `Default` holds the documented defaults.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -49,7 +53,7 @@ impl Default for OrbConfig {
             fast_cell_size: 30,
             fast_min_cell_corners: 1,
             blur_sigma: 2.0,
-            pattern_seed: 0x736f_6c2d_4f52_4231,
+            pattern_seed: DEFAULT_PATTERN_SEED,
             steer_bins: 30,
             threads: 1,
             matching: OrbMatchConfig::default(),

@@ -2,53 +2,25 @@
 
 use crate::error::{read_text, DatasetError};
 use serde::{Deserialize, Serialize};
-use sol_geometry::{Distortion, PinholeCamera};
+use sol_config::camera::Intrinsics;
+use sol_geometry::PinholeCamera;
 use std::path::{Path, PathBuf};
 
 /// Default depth PNG scale of TUM RGB-D (value / 5000 = metres).
 pub const TUM_DEPTH_FACTOR: f64 = 5000.0;
 
-/// The `camera.toml` a TUM-layout or image folder may hold.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// The `camera.toml` a TUM-layout or image folder may hold: the lens, with the same keys,
+/// defaults and checks as the run config's `[camera.intrinsics]` (one definition,
+/// [`sol_config::camera::Intrinsics`]), plus the folder's depth scale and frame rate.
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CameraToml {
-    /// Focal length x, pixels.
-    pub fx: f64,
-    /// Focal length y, pixels.
-    pub fy: f64,
-    /// Principal point x, pixels.
-    pub cx: f64,
-    /// Principal point y, pixels.
-    pub cy: f64,
-    /// Image width the intrinsics refer to.
-    pub width: u32,
-    /// Image height the intrinsics refer to.
-    pub height: u32,
-    /// Radial distortion k1 (default 0).
-    #[serde(default)]
-    pub k1: f64,
-    /// Radial distortion k2 (default 0).
-    #[serde(default)]
-    pub k2: f64,
-    /// Tangential distortion p1 (default 0).
-    #[serde(default)]
-    pub p1: f64,
-    /// Tangential distortion p2 (default 0).
-    #[serde(default)]
-    pub p2: f64,
-    /// Radial distortion k3 (default 0).
-    #[serde(default)]
-    pub k3: f64,
-    /// Depth PNG value per metre (default 5000, TUM convention).
-    #[serde(default = "default_depth_factor")]
+    /// `fx fy cx cy width height` and the radial-tangential `k1 k2 p1 p2 k3` (default 0).
+    #[serde(flatten)]
+    pub intrinsics: Intrinsics,
+    /// Depth PNG value per metre (`depth_factor`, default 5000, TUM convention).
     pub depth_factor: f64,
-    /// Frame rate for folders without timestamps.
-    #[serde(default)]
+    /// Frame rate for folders without timestamps (`rate_hz`).
     pub rate_hz: Option<f64>,
-}
-
-fn default_depth_factor() -> f64 {
-    TUM_DEPTH_FACTOR
 }
 
 impl CameraToml {
@@ -67,9 +39,30 @@ impl CameraToml {
             path: path.to_path_buf(),
             reason: e.to_string(),
         };
-        let table: toml::Table = toml::from_str(&text).map_err(parse_error)?;
+        let mut table: toml::Table = toml::from_str(&text).map_err(parse_error)?;
         check_distortion_keys(path, &table)?;
-        let c: CameraToml = toml::Value::Table(table).try_into().map_err(parse_error)?;
+        let number = |v: toml::Value, key: &'static str| {
+            v.try_into::<f64>()
+                .map_err(|e| DatasetError::CalibrationKey {
+                    path: path.to_path_buf(),
+                    key,
+                    reason: format!("must be a number: {e}"),
+                })
+        };
+        let depth_factor = match table.remove("depth_factor") {
+            Some(v) => number(v, "depth_factor")?,
+            None => TUM_DEPTH_FACTOR,
+        };
+        let rate_hz = match table.remove("rate_hz") {
+            Some(v) => Some(number(v, "rate_hz")?),
+            None => None,
+        };
+        let intrinsics: Intrinsics = toml::Value::Table(table).try_into().map_err(parse_error)?;
+        let c = CameraToml {
+            intrinsics,
+            depth_factor,
+            rate_hz,
+        };
         c.validate(path)?;
         Ok(Some(c))
     }
@@ -102,14 +95,7 @@ impl CameraToml {
 
     /// The pinhole camera described by the file.
     pub fn camera(&self) -> Result<PinholeCamera, sol_geometry::CameraError> {
-        let cam = PinholeCamera::new(self.fx, self.fy, self.cx, self.cy, self.width, self.height)?
-            .with_distortion(Distortion {
-                k1: self.k1,
-                k2: self.k2,
-                p1: self.p1,
-                p2: self.p2,
-                k3: self.k3,
-            });
+        let cam = self.intrinsics.camera()?;
         cam.validate()?;
         Ok(cam)
     }
@@ -257,6 +243,20 @@ mod tests {
         assert!(CameraToml::read(&dir.path().join("none.toml"))
             .unwrap()
             .is_none());
+        // The folder's own keys beside the lens: integers are numbers too, text is refused.
+        let lens = "fx=500\nfy=500\ncx=320\ncy=240\nwidth=640\nheight=480\n";
+        std::fs::write(&p, format!("{lens}depth_factor=1000\nrate_hz=30\n")).unwrap();
+        let c = CameraToml::read(&p).unwrap().unwrap();
+        assert_eq!((c.depth_factor, c.rate_hz), (1000.0, Some(30.0)));
+        assert_eq!(c.intrinsics.width, 640);
+        std::fs::write(&p, format!("{lens}depth_factor=\"mm\"\n")).unwrap();
+        assert!(matches!(
+            CameraToml::read(&p),
+            Err(DatasetError::CalibrationKey {
+                key: "depth_factor",
+                ..
+            })
+        ));
     }
 
     const BASE: &str = "fx=458.654\nfy=457.296\ncx=367.215\ncy=248.375\nwidth=752\nheight=480\n";

@@ -40,12 +40,12 @@ pub enum SlamError {
     /// A parameter is out of range.
     #[error("invalid tracker parameter {name} = {value}: {reason}")]
     Param {
-        /// Parameter name.
-        name: &'static str,
+        /// The parameter's configuration key (`slam.tracker.…`).
+        name: String,
         /// Its value, rendered.
         value: String,
         /// Why it is rejected.
-        reason: &'static str,
+        reason: String,
     },
     /// The camera's lens model cannot serve the tracker (its distortion does not invert over
     /// the image).

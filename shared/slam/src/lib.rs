@@ -22,5 +22,5 @@ pub use depth::DepthView;
 pub use error::SlamError;
 pub use tracking::{
     KeyframeEvent, KeyframeMatch, PoseSource, RestoredMap, TrackBreak, TrackCounters, TrackQuality,
-    TrackResult, TrackTimings, Tracker, TrackerParams, TrackingState,
+    TrackResult, TrackTimings, Tracker, TrackerConfig, TrackerParams, TrackingState,
 };

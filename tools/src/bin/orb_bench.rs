@@ -91,8 +91,8 @@ fn main() -> Result<()> {
         dump(p, &frames, w, h)?;
     }
     let params = match &args.config {
-        Some(p) => OrbParams::from(&sol_config::SolConfig::load(p)?.slam.orb),
-        None => OrbParams::from(&sol_config::orb::OrbConfig::default()),
+        Some(p) => sol_config::SolConfig::load(p)?.slam.orb,
+        None => OrbParams::default(),
     };
     anyhow::ensure!(
         args.config.is_some() || params == OrbParams::default(),

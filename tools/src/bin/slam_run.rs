@@ -203,33 +203,33 @@ fn run_once(args: &Args) -> Result<RunOutput> {
         params.orb.threads = t;
     }
     if let Some(g) = args.max_kf_gap {
-        params.max_frames_between_keyframes = g;
+        params.tracker.max_frames_between_keyframes = g;
     }
     if let Some(w) = args.ba_window {
-        params.local_ba_keyframes = w;
+        params.tracker.local_ba_keyframes = w;
     }
     if let Some(d) = args.verify_drop {
-        params.verify_inlier_drop = d;
+        params.tracker.verify_inlier_drop = d;
     }
     if let Some(a) = args.scale_align {
-        params.depth_scale_align = a;
+        params.tracker.depth_scale_align = a;
     }
     if let Some(n) = args.local_map_kfs {
-        params.local_map_keyframes = n;
+        params.tracker.local_map_keyframes = n;
     }
     if let Some(n) = args.max_new_points {
-        params.max_new_points = n;
+        params.tracker.max_new_points = n;
     }
-    params.fuse_duplicates |= args.fuse;
+    params.tracker.fuse_duplicates |= args.fuse;
     if let Some(x) = args.kf_flow {
-        params.keyframe_max_flow = x;
+        params.tracker.keyframe_max_flow = x;
     }
-    params.cull_new_depth_points |= args.cull_depth_points;
+    params.tracker.cull_new_depth_points |= args.cull_depth_points;
     if let Some(n) = args.kf_min_obs {
-        params.keyframe_min_observations = n;
+        params.tracker.keyframe_min_observations = n;
     }
     if let Some(r) = args.kf_ratio {
-        params.keyframe_ratio = r;
+        params.tracker.keyframe_ratio = r;
     }
     let mut tracker = Tracker::new(cam, params)?;
     let mut frame = Frame::default();

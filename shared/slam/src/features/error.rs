@@ -6,12 +6,12 @@ pub enum FeatureError {
     /// A parameter is out of its valid range.
     #[error("invalid ORB parameter {name} = {value}: {reason}")]
     InvalidParam {
-        /// Parameter name (as in `[slam.orb]`).
-        name: &'static str,
+        /// The parameter's configuration key (`slam.orb.…`).
+        name: String,
         /// The offending value, rendered.
         value: String,
         /// Why it is invalid.
-        reason: &'static str,
+        reason: String,
     },
     /// The pixel buffer does not match the stated size.
     #[error("image buffer of {len} bytes too small for {width}x{height} with stride {stride}")]

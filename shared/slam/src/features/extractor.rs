@@ -90,7 +90,7 @@ impl OrbExtractor {
     /// Validates `params` and prepares the pattern and tables; buffers are sized on the first
     /// frame (and again only if the image size changes).
     pub fn new(params: OrbParams) -> Result<Self, FeatureError> {
-        params.validate()?;
+        super::params::check(&params)?;
         let l = params.n_levels;
         let scale: Vec<f32> = (0..l)
             .map(|i| (params.scale_factor as f64).powi(i as i32) as f32)

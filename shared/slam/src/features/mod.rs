@@ -49,8 +49,8 @@
 //!   [`MatchScratch::reserve`] once: matching then allocates nothing per frame.
 //! - The rotation check compares `query.angle − feature.angle` across matches; pass `None` as
 //!   a query angle to exempt it.
-//! - [`OrbParams`] mirrors `sol_config::orb::OrbConfig` field by field; `params.rs` converts
-//!   one into the other (`From<&OrbConfig>`).
+//! - [`OrbParams`] is `sol_config::orb::OrbConfig`, the `[slam.orb]` section: one definition of
+//!   the fields, defaults and range checks.
 //! - x86-64: FAST, blur, pyramid interpolation and the orientation sums use AVX2 when the CPU
 //!   has it (FAST falls back to SSE2, the baseline). All paths are integer and give identical
 //!   results.
@@ -95,5 +95,5 @@ pub use matching::{
     match_brute_force, match_by_projection, BruteForceSearch, Match, MatchScratch, ProjectionQuery,
     ProjectionSearch,
 };
-pub use params::{MatchParams, OrbParams};
+pub use params::{check as check_params, MatchParams, OrbParams};
 pub use pyramid::BORDER;

@@ -21,7 +21,7 @@ pub const N_PAIRS: usize = 256;
 /// Radius (px) of the disc that holds every sampling point.
 pub const PATTERN_RADIUS: i32 = 13;
 /// Default seed of the generator (the ASCII bytes of "sol-ORB1").
-pub const DEFAULT_SEED: u64 = 0x736f_6c2d_4f52_4231;
+pub const DEFAULT_SEED: u64 = sol_config::orb::DEFAULT_PATTERN_SEED;
 
 /// Generates the 256 sampling pairs `[x1, y1, x2, y2]` for `seed` (see the module docs).
 pub fn generate(seed: u64) -> Vec<[i8; 4]> {

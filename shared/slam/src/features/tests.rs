@@ -143,10 +143,7 @@ fn parallel_levels_give_the_sequential_features() {
     };
     assert!(matches!(
         OrbExtractor::new(zero),
-        Err(FeatureError::InvalidParam {
-            name: "threads",
-            ..
-        })
+        Err(FeatureError::InvalidParam { name, .. }) if name == "slam.orb.threads"
     ));
 }
 
@@ -452,10 +449,7 @@ fn bad_inputs_are_typed_errors() {
     };
     assert!(matches!(
         OrbExtractor::new(p),
-        Err(FeatureError::InvalidParam {
-            name: "scale_factor",
-            ..
-        })
+        Err(FeatureError::InvalidParam { name, .. }) if name == "slam.orb.scale_factor"
     ));
     assert!(GrayImageView::new(&[0u8; 10], 4, 4).is_err());
     let tiny = vec![0u8; 100 * 80];

@@ -124,7 +124,7 @@ pub(crate) fn local_ba(
 fn build_window(m: &Map, params: &TrackerParams, kf: KeyFrameId) -> Option<Window> {
     let new_kf = m.keyframe(kf)?;
     let mut local: Vec<KeyFrameId> = vec![kf];
-    local.extend(new_kf.best_covisible(params.local_ba_keyframes));
+    local.extend(new_kf.best_covisible(params.tracker.local_ba_keyframes));
     let mut point_ids: Vec<MapPointId> = Vec::new();
     let mut seen = std::collections::BTreeSet::new();
     for &k in &local {
@@ -272,7 +272,10 @@ mod tests {
             m.update_connections(k);
         }
         let params = TrackerParams {
-            local_ba_keyframes: 1,
+            tracker: crate::TrackerConfig {
+                local_ba_keyframes: 1,
+                ..Default::default()
+            },
             ..Default::default()
         };
         let w = build_window(&m, &params, ids[3]).expect("a window");

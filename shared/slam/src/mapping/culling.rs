@@ -99,7 +99,7 @@ pub(crate) fn cull_keyframes(map: &mut Map, params: &TrackerParams, kf: KeyFrame
                 continue;
             };
             let z = ck.depth.get(i).copied().unwrap_or(0.0);
-            if z <= 0.0 || z > params.close_depth {
+            if z <= 0.0 || z > params.tracker.close_depth {
                 continue;
             }
             total += 1;
@@ -122,7 +122,7 @@ pub(crate) fn cull_keyframes(map: &mut Map, params: &TrackerParams, kf: KeyFrame
                 redundant += 1;
             }
         }
-        if total > 0 && redundant as f32 > params.redundant_fraction * total as f32 {
+        if total > 0 && redundant as f32 > params.tracker.redundant_fraction * total as f32 {
             map.erase_keyframe(c);
         }
     }

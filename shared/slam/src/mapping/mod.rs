@@ -170,13 +170,13 @@ fn process_keyframe(
         };
         frame_seq = k.frame_seq;
         let _span = sol_trace::span("new points", frame_seq);
-        if params.cull_new_depth_points {
+        if params.tracker.cull_new_depth_points {
             culling::add_keyframe_points(&m, state, kf);
         }
-        culling::cull_recent_points(&mut m, state, kf, params.cull_new_depth_points);
+        culling::cull_recent_points(&mut m, state, kf, params.tracker.cull_new_depth_points);
         triangulate::create_new_points(&mut m, cam, params, state, kf);
         m.update_connections(kf);
-        if params.fuse_duplicates && fuse_allowed {
+        if params.tracker.fuse_duplicates && fuse_allowed {
             let c = fuse::search_in_neighbours(
                 &mut m,
                 cam,

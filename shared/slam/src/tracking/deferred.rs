@@ -100,7 +100,7 @@ impl Tracker {
     /// `min_local_map_inliers`, or not tracked): the map no longer covers the view, so a
     /// keyframe is needed even without depth.
     pub fn tracking_weak(&self) -> bool {
-        self.prev_inliers < 2 * self.params.min_local_map_inliers
+        self.prev_inliers < 2 * self.params.tracker.min_local_map_inliers
     }
 
     /// Shared body of the two: the kept frame's depth sampled from `depth` (none: all
@@ -118,7 +118,7 @@ impl Tracker {
             return Ok(None);
         }
         let (w, h) = (self.cam.width as usize, self.cam.height as usize);
-        let (lo, hi) = (self.params.min_depth, self.params.max_depth);
+        let (lo, hi) = (self.params.tracker.min_depth, self.params.tracker.max_depth);
         let d = &mut self.deferred.frame;
         d.depth.clear();
         d.depth.extend(d.features.keypoints.iter().map(|k| {

@@ -13,7 +13,7 @@ impl Tracker {
     /// to the old map, so the trajectory keeps the camera's motion. Returns where the pose came
     /// from, `None` when no map was created.
     pub(crate) fn initialise(&mut self) -> Result<Option<PoseSource>, SlamError> {
-        if self.current.n_with_depth() < self.params.min_init_points {
+        if self.current.n_with_depth() < self.params.tracker.min_init_points {
             return Ok(None);
         }
         let bridge = if self.state == TrackingState::Lost {

@@ -53,14 +53,14 @@ impl Tracker {
         };
         let min_obs = match map.n_keyframes() {
             0 | 1 => 1,
-            _ => self.params.keyframe_min_observations,
+            _ => self.params.tracker.keyframe_min_observations,
         };
         let ref_matches = rk.tracked_points(map, min_obs);
         let idle = self.mapper.is_idle();
         let f = &self.current;
         let (mut tracked_close, mut untracked_close) = (0usize, 0usize);
         for (i, &z) in f.depth.iter().enumerate() {
-            if z > 0.0 && z < self.params.close_depth {
+            if z > 0.0 && z < self.params.tracker.close_depth {
                 if f.map_points[i].is_some() && !f.outlier[i] {
                     tracked_close += 1;
                 } else {
@@ -69,19 +69,19 @@ impl Tracker {
             }
         }
         let need_close = tracked_close < 100 && untracked_close > 70;
-        let flow = if self.params.keyframe_max_flow > 0.0 {
+        let flow = if self.params.tracker.keyframe_max_flow > 0.0 {
             rms_flow(map, f, &rk.pose_cw, &self.cam)
         } else {
             0.0
         };
-        let max_flow =
-            self.params.keyframe_max_flow as f64 * (self.cam.width + self.cam.height) as f64;
-        let need_flow = self.params.keyframe_max_flow > 0.0 && flow > max_flow;
+        let max_flow = self.params.tracker.keyframe_max_flow as f64
+            * (self.cam.width + self.cam.height) as f64;
+        let need_flow = self.params.tracker.keyframe_max_flow > 0.0 && flow > max_flow;
         let since = f.seq.saturating_sub(self.last_kf_seq);
-        let c1a = since >= self.params.max_frames_between_keyframes;
+        let c1a = since >= self.params.tracker.max_frames_between_keyframes;
         let c1b = idle;
         let c1c = (inliers as f32) < 0.25 * ref_matches as f32 || need_close;
-        let c2 = ((inliers as f32) < self.params.keyframe_ratio * ref_matches as f32
+        let c2 = ((inliers as f32) < self.params.tracker.keyframe_ratio * ref_matches as f32
             || need_close
             || need_flow)
             && inliers > 15;
@@ -127,7 +127,8 @@ impl Tracker {
         }
         // The depth map's scale relative to the map (pseudo depth: its scale varies from frame
         // to frame; new points would otherwise mix scales with the points already tracked).
-        let depth_scale = depth_scale_to_map(map, f).powf(self.params.depth_scale_align as f64);
+        let depth_scale =
+            depth_scale_to_map(map, f).powf(self.params.tracker.depth_scale_align as f64);
         // New points from depth for untracked keypoints, closest first.
         let mut cand: Vec<(f32, usize)> = f
             .depth
@@ -139,7 +140,9 @@ impl Tracker {
         cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let pose_wc = f.pose_cw.inverse();
         for (n, &(z, i)) in cand.iter().enumerate() {
-            if n >= self.params.max_new_points || (z > self.params.close_depth && n >= 100) {
+            if n >= self.params.tracker.max_new_points
+                || (z > self.params.tracker.close_depth && n >= 100)
+            {
                 break;
             }
             let k = &f.features.keypoints[i];
@@ -152,7 +155,7 @@ impl Tracker {
         map.update_connections(id);
         self.last_kf_seq = f.seq;
         self.reference_kf = Some(id);
-        let mut event = keyframe_event(map, id, self.params.sdd_neighbour_min_parallax_deg);
+        let mut event = keyframe_event(map, id, self.params.tracker.sdd_neighbour_min_parallax_deg);
         if let Some(e) = event.as_mut() {
             self.lens.distort_event(e); // consumers read raw-image depth maps
         }
@@ -460,11 +463,17 @@ mod decision_tests {
     #[test]
     fn image_motion_since_the_reference_keyframe_inserts_a_keyframe() {
         let flow = TrackerParams {
-            keyframe_max_flow: 0.02,
+            tracker: crate::TrackerConfig {
+                keyframe_max_flow: 0.02,
+                ..Default::default()
+            },
             ..Default::default()
         };
         let off = TrackerParams {
-            keyframe_max_flow: 0.0,
+            tracker: crate::TrackerConfig {
+                keyframe_max_flow: 0.0,
+                ..Default::default()
+            },
             ..Default::default()
         };
         let moved = Isometry3::translation(0.01, 0.0, 0.0);

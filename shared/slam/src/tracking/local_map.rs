@@ -59,7 +59,7 @@ impl Tracker {
         if let Some(&(best, _)) = order.first() {
             self.reference_kf = Some(best);
         }
-        let limit = self.params.local_map_keyframes;
+        let limit = self.params.tracker.local_map_keyframes;
         self.local_kfs
             .extend(order.iter().take(limit).map(|&(kf, _)| kf));
         let first = self.local_kfs.len();
@@ -154,7 +154,7 @@ impl Tracker {
                 x: uv.x as f32,
                 y: uv.y as f32,
                 level,
-                radius: r * self.params.local_map_radius,
+                radius: r * self.params.tracker.local_map_radius,
                 descriptor: point.descriptor,
                 angle: None,
             });

@@ -38,7 +38,7 @@ pub mod verify;
 
 pub use frame::Frame;
 pub use keyframe::{KeyframeEvent, KeyframeMatch};
-pub use params::TrackerParams;
+pub use params::{TrackerConfig, TrackerParams};
 pub use quality::{PoseSource, TrackCounters, TrackQuality};
 pub use restore::RestoredMap;
 pub use undistort::KeypointUndistorter;
@@ -342,7 +342,7 @@ impl Tracker {
             .extract(image, mask, &mut self.current.features)
             .map_err(|source| SlamError::Features { seq, source })?;
         let t_extract = Instant::now();
-        let range = (self.params.min_depth, self.params.max_depth);
+        let range = (self.params.tracker.min_depth, self.params.tracker.max_depth);
         self.current
             .prepare(seq, timestamp, depth, (w, h), range, &self.lens);
         let t_prepare = Instant::now();
@@ -459,8 +459,8 @@ impl Tracker {
         // the loss is `lost_after_s` seconds old (here also `lost_after_frames` frames); a
         // smaller map, cheap to build again, only for `lost_after_frames` frames.
         let window = map.n_keyframes() > LOST_WINDOW_MIN_KEYFRAMES
-            && self.current.timestamp - lost_since < self.params.lost_after_s;
-        let recent = self.failed_frames < self.params.lost_after_frames || window;
+            && self.current.timestamp - lost_since < self.params.tracker.lost_after_s;
+        let recent = self.failed_frames < self.params.tracker.lost_after_frames || window;
         if recent && map.n_keyframes() > 1 {
             self.state = TrackingState::RecentlyLost;
             return Ok(());

@@ -53,9 +53,9 @@ impl Tracker {
             return false;
         }
         self.current.pose_cw = crate::optim::normalized(&(vel * self.last.pose_cw));
-        let mut n = self.search_last_frame(map, self.params.motion_radius);
+        let mut n = self.search_last_frame(map, self.params.tracker.motion_radius);
         if n < MOTION_MIN_MATCHES {
-            n = self.search_last_frame(map, 2.0 * self.params.motion_radius);
+            n = self.search_last_frame(map, 2.0 * self.params.tracker.motion_radius);
         }
         if n < MOTION_MIN_MATCHES {
             return false;

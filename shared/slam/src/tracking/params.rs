@@ -1,225 +1,57 @@
-//! Tracker parameters (ORB-SLAM2 RGB-D defaults where they exist).
+//! Tracker parameters: the ORB front end's (`[slam.orb]`), tracking and local mapping's
+//! (`[slam.tracker]`) and the run mode.
+//!
+//! Both sections have their one definition, with documented defaults (ORB-SLAM2 RGB-D's where
+//! they exist) and range checks, in `sol_config` (`orb`, `tracker`).
+
+use std::path::Path;
 
 use crate::error::SlamError;
 use crate::features::OrbParams;
 
-/// Every tunable of tracking and local mapping.
+pub use sol_config::tracker::TrackerConfig;
+
+/// Everything tracking and local mapping are configured with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackerParams {
-    /// ORB extraction and matching parameters (stream D1's section).
+    /// ORB extraction and matching parameters (`[slam.orb]`).
     pub orb: OrbParams,
-    /// Wait for local mapping to finish each keyframe before the next frame (bit-exact runs).
+    /// Tracking and local-mapping tunables (`[slam.tracker]`).
+    pub tracker: TrackerConfig,
+    /// Wait for local mapping to finish each keyframe before the next frame (bit-exact runs;
+    /// set from the run mode, lockstep).
     pub lockstep: bool,
-    /// Depth values outside `[min_depth, max_depth]` (metres) are treated as missing.
-    pub min_depth: f32,
-    /// See `min_depth`.
-    pub max_depth: f32,
-    /// Keypoints with depth needed to initialise a map (ORB-SLAM RGB-D: 500).
-    pub min_init_points: usize,
-    /// Search radius (px at level 0, × level scale) of the motion-model search (ORB-SLAM: 7).
-    pub motion_radius: f32,
-    /// Radius factor of the local-map search (ORB-SLAM RGB-D: 3; × 2.5 or 4 by viewing angle).
-    pub local_map_radius: f32,
-    /// Inliers after the local-map optimisation below which the frame counts as lost (30).
-    pub min_local_map_inliers: usize,
-    /// Insert a keyframe when tracked points fall below this fraction of the reference
-    /// keyframe's (ORB-SLAM RGB-D: 0.75, monocular 0.9; 0.9 measured better on 7-Scenes).
-    pub keyframe_ratio: f32,
-    /// Reference-keyframe points count as tracked when seen by at least this many keyframes
-    /// (ORB-SLAM: 3; 2 suits a map without point fusion). With `fuse_duplicates` most points
-    /// of a keyframe reach 2 observations, the 0.9 ratio then fires almost every frame: stress
-    /// bench, lockstep, fusion + `cull_new_depth_points`, 2 → 3: 7-Scenes RGB-D stride 1
-    /// 620 → 129 keyframes, ATE SE(3) 22.3 → 4.67 cm (scale drift 0.78 Sim(3) with 2).
-    pub keyframe_min_observations: usize,
-    /// Also insert a keyframe when the tracked points have moved in the image since the
-    /// reference keyframe by more than this fraction of (width + height), RMS over the frame's
-    /// inlier map points projected with both poses (DSO's keyframe criterion, whose full-flow
-    /// weight is 0.02; 0 = off). Scale-free and independent of how many points the map holds:
-    /// under fast motion every frame sees new ground and needs new points from depth even
-    /// while the point-count ratio has not fired. Off by default: no setting beat main on every
-    /// case. Measured (`slam_run`, lockstep, ATE cm: RGB-D SE(3), else Sim(3); 7-Scenes RGB-D
-    /// strides 1/6/10/15; pseudo RGB-D (FastDepth) stride 1, stride 10 offsets 0/3/5/7;
-    /// KITTI-07 (FastDepth) stride 1, stride 2 offsets 0/1, stride 3 offsets 0/1/2):
-    /// - main: 4.64/4.55/5.39/5.21; 5.66, 12.2/27.3/18.0/12.1; 28.9, 75.1/100.4, 520/273/239;
-    /// - 0.02 alone: 3.78/5.84/3.83/3.83; 5.70, 8.7/22.5/11.1/15.1; 42.5, 50.4/33.1,
-    ///   546/467/155;
-    /// - 0.02 with `fuse_duplicates`, `cull_new_depth_points`, ratio 0.75, min obs 3
-    ///   (ORB-SLAM3's): 4.30/4.86/4.26/4.03; 5.21, 16.2/24.1/18.3/15.7; 40.5, 39.5/47.9,
-    ///   42/123/83 (2 frames without pose at stride 3 offset 2);
-    /// - the same with 0.03: 3.85/4.37/4.68/4.88; 5.55, 15.9/32.3/18.7/23.1; 43.0, 34.1/31.6,
-    ///   42/119/121.
-    pub keyframe_max_flow: f32,
-    /// Insert a keyframe at least this often (frames; ORB-SLAM: fps).
-    pub max_frames_between_keyframes: u64,
-    /// Depth (metres of the depth map) below which a point is "close" (ORB-SLAM: 40 × baseline).
-    pub close_depth: f32,
-    /// A motion-model pose with fewer local-map inliers than this is checked against a RANSAC
-    /// PnP pose from reference-keyframe matches; the one with more inliers is kept (0 = never).
-    /// 60 = 2 × `min_local_map_inliers`, chosen before measuring. Measured (slam_run, lockstep,
-    /// without → with the check): 7-Scenes RGB-D stride 10 ATE SE(3) 6.56 → 5.39 cm, RPE rot
-    /// 1.048 → 0.866°; KITTI-07 pseudo RGB-D (FastDepth) stride 2 ATE Sim(3) 0.735 → 0.751 m,
-    /// RPE rot 0.242 → 0.395°; stride 3 2.68 m / 6 frames without pose → 3.92 m / 4. Not
-    /// confirmed on KITTI: mixed there.
-    pub verify_below_inliers: usize,
-    /// Also check a motion-model pose whose local-map inliers fell below this fraction of the
-    /// previous frame's (0 = never): a sudden drop is what a converged-but-wrong pose looks
-    /// like at any absolute inlier count. 0.5 was set before measuring, then checked on both
-    /// dev datasets (`slam_run`, lockstep; 0.5 vs 0): 7-Scenes RGB-D strides 1/3/6/10/15
-    /// unchanged (4.64/4.74/4.55/5.39/5.33 cm ATE SE(3)); 7-Scenes pseudo RGB-D (FastDepth)
-    /// stride 10 12.15 vs 19.45 cm ATE Sim(3); KITTI-07 (FastDepth) strides 1/2/3 unchanged
-    /// (28.9/75.1/372 cm).
-    pub verify_inlier_drop: f32,
-    /// Consecutive failed frames (state recently-lost) before the map is dropped.
-    pub lost_after_frames: usize,
-    /// Dataset seconds since the first failed frame before a map of more than 10 keyframes is
-    /// dropped (both this and `lost_after_frames` must be reached; a smaller map goes after
-    /// `lost_after_frames`). ORB-SLAM3 keeps relocalising for 3 s (Tracking.cc,
-    /// `RECENTLY_LOST` without IMU, only in a map of more than 10 keyframes): a stalled or
-    /// restarted tracker sees its next frame after a gap, and five slow relocalisation
-    /// attempts then span well under a second — too soon to give up a map the camera is still
-    /// in, and a new map placed without a bridge is a jump in the trajectory.
-    pub lost_after_s: f64,
-    /// Keyframes taken into the local map (ORB-SLAM: 80).
-    pub local_map_keyframes: usize,
-    /// Covisible keyframes optimised by local BA together with a new keyframe (0 = only the new
-    /// keyframe's pose is free; the other keyframes that see its points are held fixed).
-    pub local_ba_keyframes: usize,
-    /// Largest number of new depth points per keyframe (closest first; ORB-SLAM: ≥ 100 and
-    /// all close ones).
-    pub max_new_points: usize,
-    /// Redundancy fraction above which a keyframe is culled (ORB-SLAM: 0.9).
-    pub redundant_fraction: f32,
-    /// How far each new keyframe's depth map is rescaled to the map before points are made
-    /// from it: the depth is multiplied by `r^a`, where r is the median ratio of tracked
-    /// map-point depths to the depth map at the same keypoints. 1 = fully in the map's scale
-    /// (pseudo depth whose scale varies from frame to frame), 0 = the depth as given.
-    pub depth_scale_align: f32,
-    /// Fuse duplicate map points after triangulation (ORB-SLAM3 `SearchInNeighbors`, see
-    /// `mapping::fuse`). Off by default: measured (stress bench, lockstep, load ~8, same
-    /// session; off → on with `cull_new_depth_points` and `keyframe_min_observations` 3), map
-    /// points at the end 32847 → 7574 and local map per frame (median) 19224 → 2082 on
-    /// 7-Scenes RGB-D stride 1, pose stage p50 13.4 → 1.9 ms; ATE 7-Scenes RGB-D strides
-    /// 1/6/10 4.64/4.55/5.39 → 4.67/5.54/5.38 cm, KITTI-07 (FastDepth) strides 1/2/3
-    /// 29.7/82.3/241 → 32.0/48.0/42.5 cm, but 7-Scenes pseudo RGB-D stride 10 5.98 → 30.3 cm.
-    /// More keyframes cost scale on RGB-D, likely because local BA has no depth term (see
-    /// `optim`; not tested): fusion + cull, ratio 0.75, min obs 2, 7-Scenes RGB-D stride 1:
-    /// 403 keyframes, Sim(3) scale 0.908, ATE SE(3) 8.82 cm (main: 55, 1.047, 4.64); with
-    /// `depth_scale_align` 0 still 340, 0.915, 8.76 cm. At pseudo RGB-D stride 10 the opposite
-    /// holds: a frame that is not made a keyframe leaves its new view without points and the
-    /// next frames track ever fewer (min obs 3, offset 0: 372 → 260 → 197 → 111 → 67 inliers,
-    /// 49 keyframes, 20.3 cm; min obs 2: 97 keyframes, ~200 inliers, 9.1 cm).
-    pub fuse_duplicates: bool,
-    /// Put the points a keyframe creates from depth on the recent-point list that
-    /// `MapPointCulling` checks (ORB-SLAM3 does for the tracker's RGB-D points), so a depth
-    /// point no later keyframe measures with depth is culled. Off by default (measured only
-    /// together with `fuse_duplicates`; without it, fusion + `keyframe_min_observations` 3 gave
-    /// 7-Scenes RGB-D stride 6 5.21 cm and a loss on KITTI-07 stride 3, 213 cm).
-    pub cull_new_depth_points: bool,
-    /// Neighbour of a keyframe event (the pair SDD triangulates and the losses warp): 0 = the
-    /// covisible keyframe sharing the most points; a positive value = the one sharing the most
-    /// points seen at a parallax of at least this many degrees (see `keyframe_event`).
-    pub sdd_neighbour_min_parallax_deg: f32,
 }
 
 impl Default for TrackerParams {
     fn default() -> Self {
         Self {
             orb: OrbParams::default(),
+            tracker: TrackerConfig::default(),
             lockstep: true,
-            min_depth: 0.05,
-            max_depth: 80.0,
-            min_init_points: 300,
-            motion_radius: 7.0,
-            local_map_radius: 3.0,
-            min_local_map_inliers: 30,
-            keyframe_ratio: 0.9,
-            keyframe_min_observations: 2,
-            keyframe_max_flow: 0.0,
-            max_frames_between_keyframes: 30,
-            close_depth: 3.5,
-            verify_below_inliers: 60,
-            verify_inlier_drop: 0.5,
-            lost_after_frames: 5,
-            lost_after_s: 3.0,
-            local_map_keyframes: 40,
-            local_ba_keyframes: 4,
-            max_new_points: 600,
-            redundant_fraction: 0.9,
-            depth_scale_align: 1.0,
-            sdd_neighbour_min_parallax_deg: 0.0,
-            fuse_duplicates: false,
-            cull_new_depth_points: false,
         }
     }
 }
 
 impl TrackerParams {
-    /// Rejects values that would make tracking meaningless.
+    /// Rejects tracker values that would make tracking meaningless, naming the configuration
+    /// key (the ORB extractor checks `orb` when it is built).
     pub fn validate(&self) -> Result<(), SlamError> {
-        let bad = |name, value: String, reason| {
-            Err(SlamError::Param {
-                name,
-                value,
-                reason,
+        self.tracker
+            .validate(Path::new("tracker parameters"))
+            .map_err(|e| match e {
+                sol_config::ConfigError::Invalid {
+                    key, value, reason, ..
+                } => SlamError::Param {
+                    name: key,
+                    value,
+                    reason,
+                },
+                other => SlamError::Param {
+                    name: "slam.tracker".into(),
+                    value: String::new(),
+                    reason: other.to_string(),
+                },
             })
-        };
-        if !(self.min_depth >= 0.0 && self.max_depth > self.min_depth) {
-            return bad(
-                "max_depth",
-                self.max_depth.to_string(),
-                "needs 0 <= min_depth < max_depth",
-            );
-        }
-        if !(self.keyframe_ratio > 0.0 && self.keyframe_ratio <= 1.0) {
-            return bad(
-                "keyframe_ratio",
-                self.keyframe_ratio.to_string(),
-                "must be in (0, 1]",
-            );
-        }
-        if self.motion_radius <= 0.0 || self.local_map_radius <= 0.0 {
-            return bad(
-                "motion_radius",
-                self.motion_radius.to_string(),
-                "radii must be positive",
-            );
-        }
-        if !(0.0..=1.0).contains(&self.depth_scale_align) {
-            return bad(
-                "depth_scale_align",
-                self.depth_scale_align.to_string(),
-                "must be in [0, 1]",
-            );
-        }
-        let p = self.sdd_neighbour_min_parallax_deg;
-        if !(p.is_finite() && (0.0..90.0).contains(&p)) {
-            return bad(
-                "sdd_neighbour_min_parallax_deg",
-                p.to_string(),
-                "must be in [0, 90)",
-            );
-        }
-        if !(self.lost_after_s.is_finite() && self.lost_after_s >= 0.0) {
-            return bad(
-                "lost_after_s",
-                self.lost_after_s.to_string(),
-                "must be a non-negative number of seconds",
-            );
-        }
-        if self.local_map_keyframes == 0 {
-            return bad(
-                "local_map_keyframes",
-                self.local_map_keyframes.to_string(),
-                "must be positive",
-            );
-        }
-        if self.min_init_points < 10 {
-            return bad(
-                "min_init_points",
-                self.min_init_points.to_string(),
-                "at least 10",
-            );
-        }
-        Ok(())
     }
 }

@@ -112,10 +112,13 @@ fn depth_scale_drift_is_absorbed_by_scale_alignment() {
     let n = 150;
     let jump = |seq: u64| 1.0 + seq as f32 / 100.0;
     let aligned = TrackerParams::default();
-    assert_eq!(aligned.depth_scale_align, 1.0);
+    assert_eq!(aligned.tracker.depth_scale_align, 1.0);
     let (a, _) = run_with(&root, n, aligned.clone(), jump);
     let raw = TrackerParams {
-        depth_scale_align: 0.0,
+        tracker: crate::TrackerConfig {
+            depth_scale_align: 0.0,
+            ..aligned.tracker.clone()
+        },
         ..aligned
     };
     let (b, _) = run_with(&root, n, raw, jump);
@@ -280,10 +283,13 @@ fn long_loss_starts_a_bridged_map_that_keeps_the_motion() {
         return;
     };
     let params = TrackerParams {
-        lost_after_s: 0.0,
+        tracker: crate::TrackerConfig {
+            lost_after_s: 0.0,
+            ..Default::default()
+        },
         ..TrackerParams::default()
     };
-    let lost = params.lost_after_frames;
+    let lost = params.tracker.lost_after_frames;
     let r = run_blanked_with(&root, 70, params, |s| (40..55).contains(&s));
     assert_eq!(r[40 + lost - 1].state, TrackingState::Lost);
     assert!(r[40..55].iter().all(|x| x.pose.is_none()));
@@ -314,8 +320,8 @@ fn a_loss_shorter_than_lost_after_s_keeps_the_map() {
         return;
     };
     let params = TrackerParams::default();
-    let lost = params.lost_after_frames;
-    assert!(params.lost_after_s >= 1.0 && lost < 15);
+    let lost = params.tracker.lost_after_frames;
+    assert!(params.tracker.lost_after_s >= 1.0 && lost < 15);
     let r = run_blanked_with(&root, 230, params.clone(), |s| (200..215).contains(&s));
     for x in &r[200..215] {
         assert_eq!(x.state, TrackingState::RecentlyLost, "{x:?}");
@@ -439,7 +445,10 @@ fn inlier_collapse_sends_the_motion_model_pose_to_the_check() {
     // Every frame after the 10th looks like a collapse from 100 000 inliers.
     let collapsed = run_with_prev_inliers(&root, n, TrackerParams::default(), Some(100_000));
     let off = TrackerParams {
-        verify_inlier_drop: 0.0,
+        tracker: crate::TrackerConfig {
+            verify_inlier_drop: 0.0,
+            ..Default::default()
+        },
         ..TrackerParams::default()
     };
     let collapsed_off = run_with_prev_inliers(&root, n, off, Some(100_000));

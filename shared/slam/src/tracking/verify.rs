@@ -34,9 +34,10 @@ impl Tracker {
         match source {
             PoseSource::Relocalised => self
                 .params
+                .tracker
                 .min_local_map_inliers
                 .max(RELOC_MIN_LOCAL_INLIERS),
-            _ => self.params.min_local_map_inliers,
+            _ => self.params.tracker.min_local_map_inliers,
         }
     }
 
@@ -51,8 +52,8 @@ impl Tracker {
             if self.velocity.is_some() && self.track_motion_model(map) {
                 let n = self.track_local_map(map);
                 let dropped =
-                    (n as f32) < self.params.verify_inlier_drop * self.prev_inliers as f32;
-                if n >= self.params.verify_below_inliers && !dropped {
+                    (n as f32) < self.params.tracker.verify_inlier_drop * self.prev_inliers as f32;
+                if n >= self.params.tracker.verify_below_inliers && !dropped {
                     return (PoseSource::MotionModel, n);
                 }
                 self.counters.motion_checks += 1;
