@@ -6,7 +6,7 @@
 //! applied and that it was counted.
 
 use sol_integration_tests as it;
-use sol_ipc::procfs;
+use sol_runtime::procfs;
 use std::time::{Duration, Instant};
 
 const FRAMES: u64 = 60;
@@ -30,7 +30,7 @@ fn learner_thread(pid: i32, timeout: Duration) -> Option<procfs::TaskStat> {
 fn learner_is_idle_class_and_the_report_states_the_budget() {
     let tmp = tempfile::tempdir().unwrap();
     // Pin the SLAM to the first CPU this test may use (always allowed).
-    let cpu = sol_ipc::sched::affinity(0).unwrap()[0];
+    let cpu = sol_runtime::sched::affinity(0).unwrap()[0];
     let cfg = it::write_config(
         tmp.path(),
         &["camera", "depth", "slam"],
@@ -68,7 +68,7 @@ fn learner_is_idle_class_and_the_report_states_the_budget() {
     );
     if let Some(slam) = it::service_pid(&run_id, "slam") {
         assert_eq!(procfs::read_process(slam).map(|s| s.nice), Some(own));
-        assert_eq!(sol_ipc::sched::affinity(slam).unwrap(), vec![cpu]);
+        assert_eq!(sol_runtime::sched::affinity(slam).unwrap(), vec![cpu]);
     }
 
     // 0, or 3 when a slow machine got no depth in time to initialise a map: both end the

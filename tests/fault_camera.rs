@@ -2,7 +2,7 @@
 //! next frame (not from zero); the run ends normally with no orphan process or shared memory.
 
 use sol_integration_tests as it;
-use sol_ipc::{topics, IpcNode, TopicOptions};
+use sol_ipc::{topics, IpcNode};
 use sol_messages::FrameHeader;
 use std::time::{Duration, Instant};
 
@@ -14,7 +14,7 @@ fn killed_camera_is_restarted_and_resumes_after_its_last_frame() {
     let run_id = it::test_run_id("cam");
     let node = IpcNode::new(&run_id, "test-probe").unwrap();
     let mut frames = node
-        .subscriber::<FrameHeader, u8>(topics::FRAMES, &TopicOptions::from_config(&cfg))
+        .subscriber::<FrameHeader, u8>(topics::FRAMES, &sol_runtime::options::data(&cfg))
         .unwrap();
     let max_frames = 90u64;
     let mut run = it::SolRun::start(

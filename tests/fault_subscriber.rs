@@ -2,7 +2,7 @@
 //! on a dead consumer) and a restarted subscriber's first frame is the newest one.
 
 use sol_integration_tests as it;
-use sol_ipc::{topics, IpcNode, TopicOptions};
+use sol_ipc::{topics, IpcNode};
 use sol_messages::FrameHeader;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -18,7 +18,7 @@ fn child(run: &str) -> ! {
         .unwrap();
     let node = IpcNode::new(run, "test-sub").unwrap();
     let mut sub = node
-        .subscriber::<FrameHeader, u8>(topics::FRAMES, &TopicOptions::from_config(&cfg))
+        .subscriber::<FrameHeader, u8>(topics::FRAMES, &sol_runtime::options::data(&cfg))
         .unwrap();
     let mut log = std::fs::File::create(std::env::var(CHILD_LOG).unwrap()).unwrap();
     let t0 = Instant::now();
@@ -91,7 +91,7 @@ fn killed_subscriber_leaves_camera_at_pace() {
     let run_id = it::test_run_id("sub");
     let node = IpcNode::new(&run_id, "test-probe").unwrap();
     let mut probe = node
-        .subscriber::<FrameHeader, u8>(topics::FRAMES, &TopicOptions::from_config(&cfg))
+        .subscriber::<FrameHeader, u8>(topics::FRAMES, &sol_runtime::options::data(&cfg))
         .unwrap();
     let (log1, log2) = (tmp.path().join("sub1.log"), tmp.path().join("sub2.log"));
     let mut sub1 = spawn_child(&run_id, &cfg_path, &log1);

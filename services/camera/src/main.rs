@@ -38,11 +38,11 @@ use clap::Parser;
 use sol_config::run::RunMode;
 use sol_datasets::pipe::{is_pipe, PipeSource, PipeSpec};
 use sol_datasets::{open_dataset, DatasetError, Frame, FrameSource};
-use sol_ipc::camera_info::CameraInfoPublisher;
-use sol_ipc::lockstep::{GateResult, LockstepGate};
-use sol_ipc::service::{init_tracing, ServiceArgs, ServiceContext};
-use sol_ipc::{clock, topics, Publisher, TopicOptions};
+use sol_ipc::{clock, topics, Publisher};
 use sol_messages::{ControlCommand, DepthHeader, FrameHeader, PixelFormat, ServiceKind};
+use sol_runtime::camera_info::CameraInfoPublisher;
+use sol_runtime::lockstep::{GateResult, LockstepGate};
+use sol_runtime::service::{init_tracing, ServiceArgs, ServiceContext};
 use state::CameraState;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -240,7 +240,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         }
         let stall = Duration::from_millis(cfg.camera.pipe_stall_ms);
         let pipe = PipeSource::open(spec, &source::open_options(&cfg.camera)?, stall)?
-            .with_wait_hook(sol_ipc::heartbeat::mark_progress);
+            .with_wait_hook(sol_runtime::heartbeat::mark_progress);
         (PathBuf::from(&cfg.camera.source), Box::new(pipe))
     } else {
         let dataset = cfg.run.dataset_path();
@@ -292,7 +292,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         Some(c) => (c.width as usize, c.height as usize),
         None => (640, 480),
     };
-    let mut topt = TopicOptions::from_config(&cfg);
+    let mut topt = sol_runtime::options::data(&cfg);
     if cfg.run.mode == RunMode::Lockstep {
         // A lockstep consumer whose buffer stays full is busy (learning, waiting for depth)
         // with copies of the current frame queued already: drop the new copy for it rather

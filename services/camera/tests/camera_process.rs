@@ -1,9 +1,9 @@
 //! The camera service as a child process: lockstep pacing with acknowledgements, skip-and-count
 //! of corrupt frames, end-of-stream, resume after `kill -9`, and bad-input exit codes.
 
-use sol_ipc::lockstep::Acker;
 use sol_ipc::{topics, DeliveryMode, IpcNode, TopicOptions};
 use sol_messages::{Control, ControlCommand, FrameHeader, ServiceKind};
+use sol_runtime::lockstep::Acker;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

@@ -251,7 +251,7 @@ impl AdaptHalf {
         let worker = AdaptWorker::spawn(params, move || {
             // On the learner thread, before its kernel pool exists: the pool's threads inherit
             // the class (SCHED_IDLE / nice are per thread on Linux).
-            let applied = sol_ipc::sched::apply_learner_class(class);
+            let applied = sol_runtime::sched::apply_learner_class(class);
             match &applied.warning {
                 Some(w) => tracing::warn!(class = applied.applied, "learner class: {w}"),
                 None => tracing::info!(class = applied.applied, "learner class"),

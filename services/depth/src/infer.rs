@@ -9,10 +9,7 @@ use crate::resume::CheckpointFiles;
 use crate::schedule::{DemandScheduler, Next};
 use anyhow::{Context, Result};
 use sol_config::run::RunMode;
-use sol_ipc::camera_info::CameraInfoWatch;
 use sol_ipc::clock::monotonic_ns;
-use sol_ipc::lockstep::Acker;
-use sol_ipc::service::ServiceContext;
 use sol_ipc::stats::{histogram, SharedHistogram};
 use sol_ipc::{topics, DeliveryMode, MsgPublisher, Publisher, Subscriber, TopicOptions};
 use sol_messages::depth_histograms::FRAME_TO_DEPTH;
@@ -22,6 +19,9 @@ use sol_messages::{
 };
 use sol_networks::preprocess::upsample_map;
 use sol_networks::{DepthMap, DepthNet, ImageRef, PixelLayout, Segmentation, Segmenter};
+use sol_runtime::camera_info::CameraInfoWatch;
+use sol_runtime::lockstep::Acker;
+use sol_runtime::service::ServiceContext;
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -121,7 +121,7 @@ impl DepthService {
         } else {
             None
         };
-        let opts = TopicOptions::from_config(cfg);
+        let opts = sol_runtime::options::data(cfg);
         let latest = matches!(opts.mode, DeliveryMode::Latest);
         let node = &ctx.node;
         let acker = (cfg.run.mode == RunMode::Lockstep)
@@ -168,7 +168,8 @@ impl DepthService {
                 u64::from(cfg.depth.spare_every_frames)
             };
             Some(Demand {
-                requests: node.subscriber(topics::DEPTH_REQUESTS, &TopicOptions::requests(cfg))?,
+                requests: node
+                    .subscriber(topics::DEPTH_REQUESTS, &sol_runtime::options::requests(cfg))?,
                 waiting: VecDeque::with_capacity(WAITING_REQUESTS),
                 free: Vec::new(),
                 seqs: Vec::with_capacity(WAITING_REQUESTS),
@@ -181,7 +182,7 @@ impl DepthService {
             camera_info,
             demand,
             frames: node.subscriber(topics::FRAMES, &opts)?,
-            keyframes: node.subscriber(topics::KEYFRAMES, &TopicOptions::events(cfg))?,
+            keyframes: node.subscriber(topics::KEYFRAMES, &sol_runtime::options::events(cfg))?,
             depth_pub: node.publisher(topics::DEPTH, &opts.with_max_slice_len(640 * 480))?,
             labels_pub: node.publisher(topics::LABELS, &opts.with_max_slice_len(640 * 480))?,
             loss_pub: node.msg_publisher(topics::LOSS, &TopicOptions::control())?,

@@ -14,8 +14,8 @@ mod schedule;
 
 use anyhow::Result;
 use clap::Parser;
-use sol_ipc::service::{ServiceArgs, ServiceContext};
 use sol_messages::ServiceKind;
+use sol_runtime::service::{ServiceArgs, ServiceContext};
 
 /// candle's own CPU thread pool spin-waits between element-wise ops; sol's kernels bring their
 /// own (rayon) threads, so on a 2-core robot the spinning only steals time from inference and
@@ -29,8 +29,8 @@ fn main() -> Result<()> {
         std::env::set_var(CANDLE_THREADS, "1");
     }
     // The learner rebuilds its tensors every step: keep freed memory for reuse rather than
-    // page-faulting it back in (see `sol_ipc::alloc`).
-    let alloc = sol_ipc::alloc::retain_freed_memory();
+    // page-faulting it back in (see `sol_runtime::alloc`).
+    let alloc = sol_runtime::alloc::retain_freed_memory();
     let mut ctx = ServiceContext::start(ServiceKind::Depth, ServiceArgs::parse())?;
     if !alloc.applied() {
         tracing::warn!(

@@ -21,9 +21,9 @@
 
 use crate::held::HeldFrames;
 use anyhow::Context;
-use sol_ipc::service::ServiceContext;
-use sol_ipc::{topics, Publisher, Subscriber, TopicOptions};
+use sol_ipc::{topics, Publisher, Subscriber};
 use sol_messages::{DepthHeader, FrameHeader};
+use sol_runtime::service::ServiceContext;
 use sol_slam::{DepthView, KeyframeEvent, Tracker};
 use std::collections::VecDeque;
 
@@ -123,7 +123,7 @@ pub struct DepthDemand {
 impl DepthDemand {
     /// Opens the request topic.
     pub fn new(ctx: &ServiceContext) -> anyhow::Result<Self> {
-        let opts = TopicOptions::requests(&ctx.config);
+        let opts = sol_runtime::options::requests(&ctx.config);
         Ok(Self {
             requests: ctx
                 .node

@@ -39,11 +39,11 @@ use anyhow::Context;
 use clap::Parser;
 use pipeline::{DepthUse, Pipeline, Ports};
 use sol_config::run::RunMode;
-use sol_ipc::camera_info::CameraInfoWatch;
-use sol_ipc::lockstep::Acker;
-use sol_ipc::service::{init_tracing, ServiceArgs, ServiceContext};
-use sol_ipc::{topics, TopicOptions};
+use sol_ipc::topics;
 use sol_messages::ServiceKind;
+use sol_runtime::camera_info::CameraInfoWatch;
+use sol_runtime::lockstep::Acker;
+use sol_runtime::service::{init_tracing, ServiceArgs, ServiceContext};
 use sol_slam::{Tracker, TrackingState};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -86,7 +86,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let lockstep = cfg.run.mode == RunMode::Lockstep;
     let mut tracker = Tracker::new(cam, params::tracker_params(&cfg, lockstep))?;
 
-    let topt = TopicOptions::from_config(&cfg);
+    let topt = sol_runtime::options::data(&cfg);
     let depth_topic = if cfg.camera.publish_depth {
         topics::SENSOR_DEPTH
     } else {
@@ -144,7 +144,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         pose: ctx.node.msg_publisher(topics::POSE, &topt)?,
         keyframes: ctx.node.publisher(
             topics::KEYFRAMES,
-            &TopicOptions::events(&cfg).with_max_slice_len(4096),
+            &sol_runtime::options::events(&cfg).with_max_slice_len(4096),
         )?,
         frames: ctx.node.subscriber(topics::FRAMES, &topt)?,
     };

@@ -3,7 +3,7 @@
 //! (the supervisor clears `<out>/state` when a run starts).
 
 use anyhow::Context;
-use sol_ipc::service::ServiceStats;
+use sol_runtime::service::ServiceStats;
 use sol_slam::map::Map;
 use sol_slam::Tracker;
 use std::path::{Path, PathBuf};

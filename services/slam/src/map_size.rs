@@ -3,7 +3,7 @@
 //! keyframes, points merged by fusion), as `info` entries of the SLAM service's stats that
 //! the report gives under `tracking`.
 
-use sol_ipc::service::ServiceContext;
+use sol_runtime::service::ServiceContext;
 use sol_slam::Tracker;
 
 /// Per-frame local-map sizes of one SLAM instance.

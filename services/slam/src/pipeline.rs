@@ -9,12 +9,12 @@ use crate::map_file::MapSaver;
 use crate::map_size::MapSize;
 use crate::timing::FrameTiming;
 use crate::trajectory::TrajectoryWriter;
-use sol_ipc::service::ServiceContext;
 use sol_ipc::{MsgPublisher, Publisher, Subscriber};
 use sol_messages::{
     DepthHeader, FeatureMatch, FrameHeader, KeyframeHeader, LabelKind, LabelsHeader, PixelFormat,
     PoseMsg, TrackingState as MsgState,
 };
+use sol_runtime::service::ServiceContext;
 use sol_slam::features::{rgb_to_gray, GrayImageView};
 use sol_slam::{KeyframeEvent, TrackCounters, TrackResult, Tracker, TrackingState};
 

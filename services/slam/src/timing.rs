@@ -4,8 +4,8 @@
 //! the pose was out within one frame period (the frame's deadline).
 
 use sol_ipc::clock::monotonic_ns;
-use sol_ipc::service::ServiceContext;
 use sol_ipc::stats::{histogram, SharedHistogram};
+use sol_runtime::service::ServiceContext;
 
 use sol_messages::slam_histograms::{
     GLASS_TO_POSE, LOCKSTEP_MAPPING_WAIT, TRACKING_STAGES, TRACKING_TIME,

@@ -15,10 +15,12 @@
 //!   ([`Publisher::update_connections`], [`Publisher::wait_for_subscribers`]); a lossless
 //!   publisher blocked on a subscriber killed with a full buffer removes dead nodes while
 //!   waiting and goes on; restarted publishers are recognised by origin.
-//! - [`camera_info`]: the camera's calibration as a message, which late subscribers (restarted
-//!   services) get from the topic's history.
-//! - [`service`]: the runtime every service binary uses (args, heartbeats, control, stats file,
-//!   persisted state); [`lockstep`]: acknowledgements for lockstep pacing.
+//! - [`liveness`] and [`signals`]: the process-wide progress counter and shutdown flag that
+//!   blocking waits honour.
+//!
+//! The transport knows nothing of the run configuration, command lines or logging: the service
+//! runtime (`sol-runtime`: arguments, heartbeats, control, stats and state files, scheduling,
+//! topic options from the config) is built on it.
 //!
 //! ```no_run
 //! use sol_ipc::{IpcNode, TopicOptions, DeliveryMode, topics};
@@ -40,22 +42,16 @@
 //! ```
 #![warn(missing_docs)]
 
-pub mod alloc;
-pub mod camera_info;
 pub mod cleanup;
 pub mod clock;
 mod error;
 mod fixed;
-pub mod heartbeat;
-pub mod lockstep;
+pub mod liveness;
 mod node;
 mod options;
 mod ports;
-pub mod procfs;
 mod publisher;
-pub mod sched;
-pub mod service;
-mod signals;
+pub mod signals;
 pub mod stats;
 mod subscriber;
 pub mod topics;

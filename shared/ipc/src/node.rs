@@ -64,7 +64,7 @@ pub struct IpcNode {
 
 impl IpcNode {
     /// Creates a node named `node_name` in run `run_id`. Signal handling by iceoryx2 is disabled;
-    /// services handle SIGINT/SIGTERM themselves (see [`crate::service::shutdown_requested`]).
+    /// services handle SIGINT/SIGTERM themselves (see [`crate::signals::shutdown_requested`]).
     pub fn new(run_id: &str, node_name: &str) -> Result<Self, IpcError> {
         let config = run_config(run_id)?;
         let node_err = |message: String| IpcError::Node {

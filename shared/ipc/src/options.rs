@@ -1,8 +1,5 @@
 //! Delivery modes and per-topic options.
 
-use sol_config::ipc::DeliveryChoice;
-use sol_config::run::RunMode;
-use sol_config::SolConfig;
 use std::time::Duration;
 
 /// How a topic trades freshness against completeness.
@@ -26,20 +23,6 @@ pub enum DeliveryMode {
 }
 
 impl DeliveryMode {
-    /// The data-topic mode a configuration asks for (`[ipc] delivery`, `auto` follows `run.mode`).
-    pub fn from_config(cfg: &SolConfig) -> Self {
-        match (cfg.ipc.delivery, cfg.run.mode) {
-            (DeliveryChoice::Latest, _) | (DeliveryChoice::Auto, RunMode::Realtime) => {
-                DeliveryMode::Latest
-            }
-            (DeliveryChoice::Lossless, _) | (DeliveryChoice::Auto, RunMode::Lockstep) => {
-                DeliveryMode::Lossless {
-                    buffer: cfg.ipc.lossless_buffer,
-                }
-            }
-        }
-    }
-
     pub(crate) fn safe_overflow(self) -> bool {
         !matches!(self, DeliveryMode::Lossless { .. })
     }
@@ -89,30 +72,22 @@ impl TopicOptions {
         }
     }
 
-    /// Data-topic options from a configuration.
-    pub fn from_config(cfg: &SolConfig) -> Self {
-        Self {
-            max_subscribers: cfg.ipc.max_subscribers,
-            ..Self::new(DeliveryMode::from_config(cfg))
-        }
-    }
-
-    /// Options of the depth-request topic (`topics::DEPTH_REQUESTS`): a never-blocking queue
-    /// of 4 frames (a request is never overwritten by the next frame, unlike [`DeliveryMode::Latest`];
-    /// the SLAM asks for a few frames per second at most).
-    pub fn requests(cfg: &SolConfig) -> Self {
+    /// Options of the depth-request topic (`topics::DEPTH_REQUESTS`) given the data topics':
+    /// a never-blocking queue of 4 frames (a request is never overwritten by the next frame,
+    /// unlike [`DeliveryMode::Latest`]; the SLAM asks for a few frames per second at most).
+    pub fn requests(data: TopicOptions) -> Self {
         Self {
             mode: DeliveryMode::Queue { buffer: 4 },
-            ..Self::from_config(cfg)
+            ..data
         }
     }
 
-    /// Options of an event topic (`topics::KEYFRAMES`): every event matters, not only the
-    /// newest, so where data topics keep only the newest sample ([`DeliveryMode::Latest`],
-    /// realtime) events get a never-blocking queue of 8 (a keyframe or two per second against
-    /// a consumer busy for a second at most); lossless data topics (lockstep) stay lossless.
-    pub fn events(cfg: &SolConfig) -> Self {
-        let data = Self::from_config(cfg);
+    /// Options of an event topic (`topics::KEYFRAMES`) given the data topics': every event
+    /// matters, not only the newest, so where data topics keep only the newest sample
+    /// ([`DeliveryMode::Latest`], realtime) events get a never-blocking queue of 8 (a keyframe
+    /// or two per second against a consumer busy for a second at most); lossless data topics
+    /// (lockstep) stay lossless.
+    pub fn events(data: TopicOptions) -> Self {
         match data.mode {
             DeliveryMode::Latest => Self {
                 mode: DeliveryMode::Queue { buffer: 8 },

@@ -143,7 +143,7 @@ pub(crate) fn recv_with_deadline<R>(
             return Ok(Some(r));
         }
         let now = Instant::now();
-        if now >= deadline || crate::service::shutdown_requested() {
+        if now >= deadline || crate::signals::shutdown_requested() {
             return Ok(None);
         }
         waiter.wait(deadline - now)?;
@@ -157,7 +157,7 @@ const DEAD_NODE_CHECK: Duration = Duration::from_millis(50);
 /// every [`DEAD_NODE_CHECK`] remove stale resources of dead nodes of the run — a subscriber killed
 /// with a full buffer is then disconnected and the send goes on — and give up after
 /// `max_block` if set. Every retry counts as main-loop progress
-/// ([`crate::heartbeat::mark_progress`]): the publisher is waiting for a consumer, which the
+/// ([`crate::liveness::mark_progress`]): the publisher is waiting for a consumer, which the
 /// supervisor's watchdog follows on its own, not hanging.
 pub(crate) fn backpressure_handler(
     config: Config,
@@ -172,7 +172,7 @@ pub(crate) fn backpressure_handler(
                 return BackpressureAction::DiscardData;
             }
         }
-        crate::heartbeat::mark_progress();
+        crate::liveness::mark_progress();
         let slot = (info.elapsed_time.as_millis() / DEAD_NODE_CHECK.as_millis()) as u64 + 1;
         if last_slot.swap(slot, Ordering::Relaxed) != slot {
             let cleaned = crate::cleanup::cleanup_dead_nodes(&config);

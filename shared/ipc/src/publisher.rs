@@ -114,7 +114,7 @@ impl<H: Header, T: ZeroCopySend + Copy + Debug + 'static> Publisher<H, T> {
     pub fn wait_for_subscribers(&self, n: usize, timeout: Duration) -> Result<(), IpcError> {
         let start = Instant::now();
         while self.subscriber_count() < n {
-            if start.elapsed() > timeout || crate::service::shutdown_requested() {
+            if start.elapsed() > timeout || crate::signals::shutdown_requested() {
                 return Err(IpcError::Timeout {
                     topic: self.topic.clone(),
                     what: format!("{n} subscriber(s)"),

@@ -294,7 +294,7 @@ pub fn histogram(name: &str) -> SharedHistogram {
 /// Process-wide registry of the subscribers' latency histograms and the publishers' sent
 /// counts, so the service runtime can report per-topic latency and delivery without each
 /// service wiring it.
-pub(crate) mod registry {
+pub mod registry {
     use super::LatencyHistogram;
     use std::collections::BTreeMap;
     use std::sync::atomic::{AtomicU64, Ordering};
@@ -330,7 +330,7 @@ pub(crate) mod registry {
     }
 
     /// Merged histograms per topic, the topic shortened to the part after `sol/<run_id>/`.
-    pub(crate) fn snapshot() -> BTreeMap<String, LatencyHistogram> {
+    pub fn snapshot() -> BTreeMap<String, LatencyHistogram> {
         let mut out: BTreeMap<String, LatencyHistogram> = BTreeMap::new();
         if let Ok(r) = REGISTRY.lock() {
             for (topic, h) in r.iter() {
@@ -345,7 +345,7 @@ pub(crate) mod registry {
     }
 
     /// Samples sent per topic by this process's publishers (short topic names).
-    pub(crate) fn sent() -> BTreeMap<String, u64> {
+    pub fn sent() -> BTreeMap<String, u64> {
         let mut out: BTreeMap<String, u64> = BTreeMap::new();
         if let Ok(r) = SENT.lock() {
             for (topic, c) in r.iter() {

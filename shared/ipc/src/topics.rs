@@ -10,7 +10,7 @@
 pub const FRAMES: &str = "camera/frames";
 /// The camera's calibration (`CameraInfo`), published before the first frame and on change;
 /// history 1, so a consumer that subscribes later (a restarted service) gets the last sample
-/// ([`crate::camera_info`]).
+/// (`sol_runtime::camera_info`).
 pub const CAMERA_INFO: &str = "camera/info";
 /// Dataset (sensor) depth from the camera reader in RGB-D mode: `DepthHeader` + `[f32]`.
 pub const SENSOR_DEPTH: &str = "camera/depth";

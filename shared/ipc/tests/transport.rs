@@ -73,11 +73,8 @@ fn latest_mode_delivers_newest_and_payload_in_place() {
 #[test]
 fn event_topic_keeps_a_burst_that_latest_data_topics_drop() {
     let run = run_id("events");
-    let mut cfg = sol_config::SolConfig::default();
-    cfg.run.mode = sol_config::run::RunMode::Realtime;
-    let data = TopicOptions::from_config(&cfg);
-    assert_eq!(data.mode, DeliveryMode::Latest);
-    let opts = TopicOptions::events(&cfg).with_max_slice_len(16);
+    let data = TopicOptions::new(DeliveryMode::Latest);
+    let opts = TopicOptions::events(data).with_max_slice_len(16);
     let a = IpcNode::new(&run, "pub").unwrap();
     let b = IpcNode::new(&run, "sub").unwrap();
     let p = a.publisher::<FrameHeader, u8>("keyframes", &opts).unwrap();
@@ -91,11 +88,8 @@ fn event_topic_keeps_a_burst_that_latest_data_topics_drop() {
     }
     assert_eq!(got, vec![0, 1, 2, 3, 4]);
     // Lockstep runs keep their lossless data mode for events too.
-    cfg.run.mode = sol_config::run::RunMode::Lockstep;
-    assert_eq!(
-        TopicOptions::events(&cfg).mode,
-        TopicOptions::from_config(&cfg).mode
-    );
+    let lossless = TopicOptions::new(DeliveryMode::Lossless { buffer: 4 });
+    assert_eq!(TopicOptions::events(lossless).mode, lossless.mode);
 }
 
 #[test]
@@ -353,60 +347,4 @@ fn lossless_publisher_is_not_blocked_forever_by_killed_subscriber() {
     sender.join().unwrap();
     sol_ipc::cleanup::remove_run_resources(&run).unwrap();
     assert!(cleanup::list_run_files(&run).is_empty());
-}
-
-#[test]
-fn heartbeats_go_on_while_the_main_thread_is_busy_and_stop_with_the_thread() {
-    use sol_ipc::heartbeat::{self, HeartbeatThread};
-    use sol_messages::{Heartbeat, ServiceKind};
-    let run = run_id("hb");
-    let node = IpcNode::new(&run, "supervisor").unwrap();
-    let mut hbs = node
-        .msg_subscriber::<Heartbeat>(sol_ipc::topics::HEARTBEAT, &TopicOptions::control())
-        .unwrap();
-    heartbeat::set_last_seq(41);
-    heartbeat::mark_progress();
-    let thread =
-        HeartbeatThread::start(&run, ServiceKind::Tool, Duration::from_millis(100)).unwrap();
-    // The "main loop" is busy for a second: heartbeats must not wait for it.
-    std::thread::sleep(Duration::from_millis(1_000));
-    let mut got = Vec::new();
-    while let Some(h) = hbs.try_recv().unwrap() {
-        got.push(h);
-    }
-    assert!(got.len() >= 7, "{} heartbeats in 1 s at 100 ms", got.len());
-    for h in &got {
-        assert_eq!(
-            (h.service, h.pid, h.last_seq),
-            (ServiceKind::Tool, std::process::id(), 41)
-        );
-        assert!(h.progress >= 1);
-    }
-    let worst_gap = got
-        .windows(2)
-        .map(|w| w[1].time_ns - w[0].time_ns)
-        .max()
-        .unwrap();
-    assert!(worst_gap < 400_000_000, "gap {worst_gap} ns");
-    // A publish held back by a full lossless subscriber counts as progress (a wait for that
-    // consumer, not a hang).
-    let opts = TopicOptions {
-        max_block: Some(Duration::from_millis(200)),
-        ..TopicOptions::new(DeliveryMode::Lossless { buffer: 1 }).with_max_slice_len(16)
-    };
-    let p = node.publisher::<FrameHeader, u8>("frames", &opts).unwrap();
-    let _full = node.subscriber::<FrameHeader, u8>("frames", &opts).unwrap();
-    p.update_connections().unwrap();
-    let before = heartbeat::progress();
-    for seq in 0..3 {
-        send(&p, seq);
-    }
-    assert!(heartbeat::progress() > before, "backpressure retries count");
-    drop(thread);
-    while hbs.try_recv().unwrap().is_some() {}
-    std::thread::sleep(Duration::from_millis(300));
-    assert!(
-        hbs.try_recv().unwrap().is_none(),
-        "no heartbeat after the thread stopped"
-    );
 }

@@ -371,7 +371,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 fn main() -> Result<()> {
-    sol_ipc::service::init_tracing();
+    sol_runtime::service::init_tracing();
     let args = Args::parse();
     let out = run_once(&args)?;
     let mut t = out.times_ms.clone();

@@ -11,10 +11,10 @@
 
 use anyhow::{bail, Context};
 use clap::Parser;
-use sol_ipc::lockstep::{Acker, GateResult, LockstepGate};
 use sol_ipc::stats::{LatencyHistogram, LatencySummary};
 use sol_ipc::{clock, DeliveryMode, IpcNode, TopicOptions};
 use sol_messages::{FrameHeader, PixelFormat, ServiceKind};
+use sol_runtime::lockstep::{Acker, GateResult, LockstepGate};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::process::{Command, Stdio};

@@ -4,8 +4,8 @@
 
 use serde_json::{json, Value};
 use sol_config::budget::{Budget, LearnerClass, ServiceBudget};
-use sol_ipc::procfs;
 use sol_messages::ServiceKind;
+use sol_runtime::procfs;
 
 /// Name of the learner thread (and, inherited, of its kernel pool's threads).
 pub const LEARNER_THREAD: &str = "sol-adapt";
@@ -77,7 +77,7 @@ pub fn observe(kind: ServiceKind, pid: u32, launch: &Launch) -> Applied {
         nice: procfs::read_process(pid).map(|s| s.nice),
         ..Default::default()
     };
-    match sol_ipc::sched::affinity(pid) {
+    match sol_runtime::sched::affinity(pid) {
         Ok(c) => a.cpus = c,
         Err(e) => a.warnings.push(format!("{}: {e}", kind.name())),
     }

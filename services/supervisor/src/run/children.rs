@@ -170,7 +170,7 @@ impl ServiceProc {
         let parent = std::process::id() as libc::pid_t;
         let nice = self.launch.nice;
         let cpus =
-            (!self.launch.cpus.is_empty()).then(|| sol_ipc::sched::cpu_set(&self.launch.cpus));
+            (!self.launch.cpus.is_empty()).then(|| sol_runtime::sched::cpu_set(&self.launch.cpus));
         // SAFETY: the closure runs in the forked child before exec and only calls the
         // async-signal-safe system calls `prctl`, `getppid`, `setpriority`,
         // `sched_setaffinity` and `_exit`; `cpus` was built before the fork. Refusals are
@@ -220,7 +220,7 @@ impl ServiceProc {
         if self.child.is_none() || self.pid == 0 {
             return;
         }
-        if let Some(st) = sol_ipc::procfs::read_process(self.pid as i32) {
+        if let Some(st) = sol_runtime::procfs::read_process(self.pid as i32) {
             self.cpu.sample(st.cpu_s());
         }
         if self.kind == ServiceKind::Depth

@@ -18,9 +18,11 @@ use anyhow::Context;
 use children::{Exit, ServiceProc};
 use sol_config::run::{RunMode, RunOverrides};
 use sol_config::SolConfig;
-use sol_ipc::service::{init_tracing, install_signal_handlers, last_signal, shutdown_requested};
 use sol_ipc::{topics, IpcNode, MsgPublisher, MsgSubscriber, TopicOptions};
 use sol_messages::{CameraInfo, Control, ControlCommand, Heartbeat, ServiceKind, NO_SEQ};
+use sol_runtime::service::{
+    init_tracing, install_signal_handlers, last_signal, shutdown_requested,
+};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -37,7 +39,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Pacing: realtime | lockstep.
-    #[arg(long, value_parser = sol_ipc::service::parse_mode)]
+    #[arg(long, value_parser = sol_runtime::service::parse_mode)]
     pub mode: Option<RunMode>,
     /// Stop after N frames published by the camera (counted after `--stride` and drops).
     #[arg(long)]
@@ -296,7 +298,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         );
     }
     let path = out_dir.join("report.json");
-    sol_ipc::service::write_json_atomic(&path, &report)?;
+    sol_runtime::service::write_json_atomic(&path, &report)?;
     tracing::info!(report = %path.display(), reason, "run finished");
     println!("{}", keptup::summary_line(&report));
     Ok(ExitCode::from(code))
@@ -321,7 +323,7 @@ const PREVIOUS_RUN_DIRS: [&str; 4] = ["stats", "state", "depth", "trace"];
 /// `--trace FILE`: merges the services' trace files (`<out>/trace/`) into `file`; a failure
 /// is a warning (the run's other outputs stand).
 fn write_trace(out_dir: &Path, file: &Path, started_ns: u64) {
-    let dir = sol_ipc::service::trace_dir(out_dir);
+    let dir = sol_runtime::service::trace_dir(out_dir);
     let window = (started_ns, sol_ipc::clock::monotonic_ns());
     match sol_trace::merge::write_merged(&dir, file, Some(window)) {
         Ok(s) => tracing::info!(trace = %file.display(), files = s.files, spans = s.spans,

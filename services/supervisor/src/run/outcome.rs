@@ -6,7 +6,7 @@
 //! counters and says so, and it warns when only part of the frames got a pose.
 
 use serde_json::{json, Value};
-use sol_ipc::service::ServiceStats;
+use sol_runtime::service::ServiceStats;
 use std::collections::BTreeMap;
 
 /// Below this fraction of frames with a pose the run ends with a warning in `report.json`

@@ -3,9 +3,9 @@
 use super::children::ServiceProc;
 use super::realtime;
 use serde_json::{json, Map, Value};
-use sol_ipc::service::ServiceStats;
 use sol_ipc::stats::LatencyHistogram;
 use sol_messages::slam_histograms::{LOCKSTEP_MAPPING_WAIT, TRACKING_STAGES};
+use sol_runtime::service::ServiceStats;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -20,7 +20,7 @@ pub fn read_stats(out_dir: &Path) -> BTreeMap<String, Vec<ServiceStats>> {
         if path.extension().is_none_or(|x| x != "json") {
             continue;
         }
-        match sol_ipc::service::read_json::<ServiceStats>(&path) {
+        match sol_runtime::service::read_json::<ServiceStats>(&path) {
             Ok(Some(s)) => by_service.entry(s.service.clone()).or_default().push(s),
             Ok(None) => {}
             Err(e) => tracing::warn!(error = %e, "unreadable stats file"),

@@ -3,7 +3,7 @@
 //! it once the stall has lasted `run.stall_restart_ms`.
 //!
 //! Every service sends a heartbeat every `run.heartbeat_interval_ms` from a thread of its own
-//! ([`sol_ipc::heartbeat`]), carrying its main loop's turn counter and its life phase, so:
+//! ([`sol_runtime::heartbeat`]), carrying its main loop's turn counter and its life phase, so:
 //!
 //! * **silent** — no heartbeat for `stall_detect_ms`: the process is stopped (SIGSTOP, a
 //!   debugger), frozen or dead. A long item in the main loop does not silence the thread.
@@ -134,7 +134,7 @@ pub enum Verdict {
 
 /// What the service's threads were doing at a check: CPU time and state of every thread
 /// but the learner ([`super::budget::LEARNER_THREAD`]) and the heartbeat thread
-/// ([`sol_ipc::heartbeat::THREAD_NAME`]).
+/// ([`sol_runtime::heartbeat::THREAD_NAME`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct WorkSample {
     /// utime + stime summed, clock ticks.
@@ -146,13 +146,13 @@ pub struct WorkSample {
 
 /// Samples the work threads of process `pid` (`None` if it is gone).
 pub fn sample_work(pid: u32) -> Option<WorkSample> {
-    let tasks = sol_ipc::procfs::tasks(pid as i32);
+    let tasks = sol_runtime::procfs::tasks(pid as i32);
     if tasks.is_empty() {
         return None;
     }
     let mut s = WorkSample::default();
     for (_, t) in tasks.iter().filter(|(_, t)| {
-        t.comm != super::budget::LEARNER_THREAD && t.comm != sol_ipc::heartbeat::THREAD_NAME
+        t.comm != super::budget::LEARNER_THREAD && t.comm != sol_runtime::heartbeat::THREAD_NAME
     }) {
         s.cpu_ticks += t.utime_ticks + t.stime_ticks;
         s.runnable |= state_is_busy(t.state);

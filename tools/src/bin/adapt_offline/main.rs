@@ -91,8 +91,8 @@ pub struct Args {
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    // As the depth service does: learning steps reuse freed memory (`sol_ipc::alloc`).
-    sol_ipc::alloc::retain_freed_memory();
+    // As the depth service does: learning steps reuse freed memory (`sol_runtime::alloc`).
+    sol_runtime::alloc::retain_freed_memory();
     let report = run::run(&args)?;
     println!("{}", serde_json::to_string_pretty(&report)?);
     Ok(())

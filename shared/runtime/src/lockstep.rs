@@ -1,11 +1,11 @@
 //! Lockstep pacing: consumers acknowledge each finished frame on the ack topic; the camera
 //! waits until every expected consumer acknowledged before publishing the next frame.
 
-use crate::error::IpcError;
-use crate::fixed::{MsgPublisher, MsgSubscriber};
-use crate::node::IpcNode;
-use crate::options::TopicOptions;
-use crate::topics;
+use sol_ipc::topics;
+use sol_ipc::IpcError;
+use sol_ipc::IpcNode;
+use sol_ipc::TopicOptions;
+use sol_ipc::{MsgPublisher, MsgSubscriber};
 use sol_messages::{Control, ControlCommand, ServiceKind};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -112,7 +112,7 @@ impl LockstepGate {
             if missing.is_empty() {
                 return Ok(GateResult::Complete);
             }
-            if crate::signals::shutdown_requested() {
+            if sol_ipc::signals::shutdown_requested() {
                 return Ok(GateResult::Shutdown);
             }
             let now = Instant::now();

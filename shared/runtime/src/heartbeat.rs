@@ -12,13 +12,9 @@
 //! The counters are process-wide (one service per process), so code that has no service
 //! context at hand (the transport's backpressure handler) can mark progress too.
 
-use crate::error::IpcError;
-use crate::fixed::MsgPublisher;
-use crate::node::IpcNode;
-use crate::options::TopicOptions;
-use crate::topics;
-use sol_messages::{Heartbeat, ServiceKind, ServicePhase, NO_SEQ};
-use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+pub use sol_ipc::liveness::{last_seq, mark_progress, phase, progress, set_last_seq, set_phase};
+use sol_ipc::{topics, IpcError, IpcNode, MsgPublisher, TopicOptions};
+use sol_messages::{Heartbeat, ServiceKind};
 use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -26,40 +22,6 @@ use std::time::Duration;
 /// Name of the heartbeat thread (`comm` in `/proc`; the supervisor leaves it out when it looks
 /// at what a service's threads do).
 pub const THREAD_NAME: &str = "sol-heartbeat";
-
-static PROGRESS: AtomicU64 = AtomicU64::new(0);
-static LAST_SEQ: AtomicU64 = AtomicU64::new(NO_SEQ);
-static PHASE: AtomicU32 = AtomicU32::new(ServicePhase::Starting as u32);
-
-/// Counts one turn of the main loop (or one unit of work inside a long step of it).
-pub fn mark_progress() {
-    PROGRESS.fetch_add(1, Ordering::Relaxed);
-}
-
-/// Main-loop turns counted so far.
-pub fn progress() -> u64 {
-    PROGRESS.load(Ordering::Relaxed)
-}
-
-/// Records the last finished sequence number (sent with every heartbeat).
-pub fn set_last_seq(seq: u64) {
-    LAST_SEQ.store(seq, Ordering::Relaxed);
-}
-
-/// Last finished sequence number ([`NO_SEQ`] if none yet).
-pub fn last_seq() -> u64 {
-    LAST_SEQ.load(Ordering::Relaxed)
-}
-
-/// Records the service's life phase (sent with every heartbeat).
-pub fn set_phase(phase: ServicePhase) {
-    PHASE.store(phase as u32, Ordering::Relaxed);
-}
-
-/// The service's life phase.
-pub fn phase() -> ServicePhase {
-    ServicePhase::from_u32(PHASE.load(Ordering::Relaxed))
-}
 
 /// The thread that sends this process's heartbeats; stopped and joined on drop.
 pub struct HeartbeatThread {
@@ -146,7 +108,7 @@ fn beat_until_stopped(
         counter += 1;
         let hb = Heartbeat {
             counter,
-            time_ns: crate::clock::monotonic_ns(),
+            time_ns: sol_ipc::clock::monotonic_ns(),
             last_seq: last_seq(),
             service: kind,
             pid,
@@ -173,6 +135,7 @@ fn beat_until_stopped(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sol_messages::ServicePhase;
 
     #[test]
     fn progress_counts_and_phase_round_trips() {

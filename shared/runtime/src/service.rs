@@ -6,7 +6,7 @@
 //!
 //! ```no_run
 //! use clap::Parser;
-//! use sol_ipc::service::{ServiceArgs, ServiceContext};
+//! use sol_runtime::service::{ServiceArgs, ServiceContext};
 //! use sol_messages::ServiceKind;
 //! let mut ctx = ServiceContext::start(ServiceKind::Depth, ServiceArgs::parse()).unwrap();
 //! while ctx.running() {
@@ -15,22 +15,22 @@
 //! ctx.finish().unwrap();
 //! ```
 
-use crate::error::IpcError;
-use crate::fixed::{MsgPublisher, MsgSubscriber};
 use crate::heartbeat::{self, HeartbeatThread};
-use crate::node::IpcNode;
-use crate::options::TopicOptions;
-use crate::stats::{HistogramSnapshot, LatencyHistogram};
-use crate::topics;
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use sol_config::run::{RunMode, RunOverrides};
 use sol_config::SolConfig;
+use sol_ipc::stats::{HistogramSnapshot, LatencyHistogram};
+use sol_ipc::topics;
+use sol_ipc::IpcError;
+use sol_ipc::IpcNode;
+use sol_ipc::TopicOptions;
+use sol_ipc::{MsgPublisher, MsgSubscriber};
 use sol_messages::{Control, ControlCommand, ServiceKind, ServicePhase};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-pub use crate::signals::{
+pub use sol_ipc::signals::{
     install_signal_handlers, last_signal, request_shutdown, shutdown_requested,
 };
 
@@ -145,7 +145,7 @@ pub struct ServiceStats {
     /// Free-form facts, e.g. `calibration_source`.
     pub info: BTreeMap<String, String>,
     /// publish→receive latency per received topic (short topic name), and the named
-    /// histograms of [`crate::stats::histogram`]; a topic's `count` is the samples received.
+    /// histograms of [`sol_ipc::stats::histogram`]; a topic's `count` is the samples received.
     pub latency: BTreeMap<String, HistogramSnapshot>,
     /// Samples sent per published topic (short topic name).
     #[serde(default)]
@@ -400,10 +400,10 @@ impl ServiceContext {
     /// topic this process subscribes to (collected automatically from its subscribers).
     pub fn write_stats(&self) -> Result<(), ServiceError> {
         let mut stats = self.stats.clone();
-        for (topic, h) in crate::stats::registry::snapshot() {
+        for (topic, h) in sol_ipc::stats::registry::snapshot() {
             stats.latency.entry(topic).or_insert_with(|| h.snapshot());
         }
-        for (topic, n) in crate::stats::registry::sent() {
+        for (topic, n) in sol_ipc::stats::registry::sent() {
             *stats.sent.entry(topic).or_insert(0) += n;
         }
         write_json_atomic(

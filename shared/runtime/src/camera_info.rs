@@ -7,12 +7,12 @@
 //! here: [`CameraInfoWatch::wait`] at start-up (also after a restart), then
 //! [`CameraInfoWatch::poll_change`] to notice a calibration that changed mid-run.
 
-use crate::error::IpcError;
-use crate::fixed::{MsgPublisher, MsgSubscriber};
-use crate::node::IpcNode;
-use crate::options::TopicOptions;
 use crate::service::ServiceContext;
-use crate::topics;
+use sol_ipc::topics;
+use sol_ipc::IpcError;
+use sol_ipc::IpcNode;
+use sol_ipc::TopicOptions;
+use sol_ipc::{MsgPublisher, MsgSubscriber};
 use sol_messages::{CameraInfo, Header};
 use std::time::{Duration, Instant};
 
@@ -130,7 +130,7 @@ impl CameraInfoWatch {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::node::{new_run_id, IpcNode};
+    use sol_ipc::{new_run_id, IpcNode};
 
     fn sample(fx: f64) -> CameraInfo {
         CameraInfo {
