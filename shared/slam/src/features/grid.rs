@@ -1,52 +1,79 @@
-//! Features binned for window search (ORB-SLAM's `GetFeaturesInArea`): one bucket per pyramid
-//! level and row band, each bucket sorted by column, so a window search visits only the levels
-//! it asks for and, per row band, the contiguous run of features inside the window's columns
-//! instead of every cell of the window, most of them empty. Bands are `cell_px × level scale`
-//! tall (the scale read from the keypoints' patch size), like the level-scaled search windows,
-//! so a window spans about the same few bands at every level.
+//! Features binned for window search (ORB-SLAM's `GetFeaturesInArea`): per pyramid level a
+//! grid of cells, `cell_px × level scale` tall (the scale read from the keypoints' patch size,
+//! like the level-scaled search windows, so a window spans about the same few rows at every
+//! level) and [`COLUMN_BANDS`] times as wide. Cells are stored row-major, so the cells a window
+//! covers in one row are one contiguous run of entries: a window search visits only the levels
+//! it asks for and, per row, one run, tested [`LANES`] entries at a time without a branch per
+//! entry (no binary search, no per-entry exit test: both cost a mispredicted branch per band
+//! in the 7-Scenes local-map search, ~13 per query).
 
 use super::Keypoint;
 
 /// Patch diameter of a level-0 keypoint (`Keypoint::size = 31 × level scale`).
 const PATCH_SIZE: f32 = 31.0;
 
-/// Buckets at most this long are scanned from their start instead of binary-searched.
-const LINEAR_SCAN: usize = 8;
+/// Entries tested per step of the window search (one SSE2 register of `f32`).
+const LANES: usize = 4;
 
-/// Slack (px) of the column search; the exact window test runs on every visited entry,
-/// so the result does not depend on how `x − r` and `x + r` round.
-const SEARCH_SLACK: f32 = 1.0;
+/// Width of a cell in row heights.
+const COLUMN_BANDS: f32 = 2.0;
 
-/// One binned feature: its level-0 position and index.
+/// The cells of one level.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct Entry {
-    x: f32,
-    y: f32,
-    index: u32,
-}
-
-/// The row bands of one level.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct LevelBands {
-    /// Bucket index of band 0.
+struct LevelCells {
+    /// Index of the level's first cell (row 0, column 0).
     first: usize,
-    /// Number of bands covering the area.
+    /// Rows covering the area.
     rows: usize,
-    /// Band height (px).
+    /// Columns covering the area.
+    cols: usize,
+    /// Row height (px).
     band: f32,
+    /// `1 / band`.
+    inv_band: f32,
+    /// `1 / (COLUMN_BANDS · band)`.
+    inv_width: f32,
 }
 
-impl LevelBands {
-    /// Band of level-0 row `y` (positions outside the area go to the border bands).
+impl LevelCells {
+    /// Row of level-0 ordinate `y` (positions outside the area go to the border rows).
     #[inline]
     fn row_of(&self, y: f32, y0: f32) -> usize {
-        (((y - y0) / self.band).floor().max(0.0) as usize).min(self.rows - 1)
+        clamp_index((y - y0) * self.inv_band, self.rows)
+    }
+
+    /// Column of level-0 abscissa `x` (positions outside the area go to the border columns).
+    #[inline]
+    fn col_of(&self, x: f32, x0: f32) -> usize {
+        clamp_index((x - x0) * self.inv_width, self.cols)
+    }
+
+    /// Cell of a keypoint of this level.
+    #[inline]
+    fn cell_of(&self, x: f32, y: f32, origin: (f32, f32)) -> usize {
+        self.first + self.row_of(y, origin.1) * self.cols + self.col_of(x, origin.0)
     }
 }
 
-/// Features of one frame binned by level and level-0 row band (bands of `cell_px` px), sorted
-/// by column within a band. Rebuilt per frame into the same buffers (counting sort, then a sort
-/// of each small band; no allocation once warmed up).
+/// `⌊v⌋` clamped to `0..n`: a monotonic function of `v`, used for binning and searching alike,
+/// which is all the search needs. The cast truncates, which is the floor for non-negative
+/// values; negative values and NaN clamp to 0 (no `floorf` call: SSE2 has no rounding
+/// instruction, and the call was 2 % of a frame's tracking time).
+#[inline]
+fn clamp_index(v: f32, n: usize) -> usize {
+    (v.max(0.0) as usize).min(n - 1)
+}
+
+/// Widening of a window's bounds before they are mapped to rows and columns, so that every
+/// entry passing the window test `|e − x| < r` (computed in `f32`) lies in a visited cell
+/// however `x ± r` rounds: relative rounding errors are below 2⁻²⁴, this allows 2⁻²⁰.
+#[inline]
+fn bound_slack(v: f32, r: f32) -> f32 {
+    (v.abs() + r) * (1.0 / 1_048_576.0)
+}
+
+/// Features of one frame binned by level, row and column (see the module doc). Rebuilt per
+/// frame into the same buffers (a counting sort; no allocation once warmed up).
 #[derive(Debug, Clone, Default)]
 pub struct FeatureGrid {
     /// Left edge of the covered area (0 for the image; negative for undistorted bounds).
@@ -56,13 +83,17 @@ pub struct FeatureGrid {
     width: f32,
     height: f32,
     cell: f32,
-    /// Per binned level (largest keypoint level + 1 of them): its bands.
-    levels: Vec<LevelBands>,
-    /// `bucket_start[b]..bucket_start[b + 1]` indexes `entries` for bucket
-    /// `b = levels[l].first + row`.
-    bucket_start: Vec<u32>,
-    entries: Vec<Entry>,
-    /// Scratch write cursor per bucket.
+    /// Per binned level (largest keypoint level + 1 of them): its cells.
+    levels: Vec<LevelCells>,
+    /// `cell_start[c]..cell_start[c + 1]` indexes the entries of cell `c`.
+    cell_start: Vec<u32>,
+    /// Binned features in cell order, as columns, each followed by [`LANES`] NaN / zero pads so
+    /// that a window test of `LANES` entries starting at any entry stays inside the vectors.
+    xs: Vec<f32>,
+    ys: Vec<f32>,
+    indices: Vec<u32>,
+    /// Scratch: cell of each keypoint, write cursor per cell.
+    cell_of: Vec<u32>,
     fill: Vec<u32>,
 }
 
@@ -84,13 +115,16 @@ impl FeatureGrid {
             height,
             cell,
             levels: Vec::new(),
-            bucket_start: Vec::new(),
-            entries: Vec::new(),
+            cell_start: Vec::new(),
+            xs: Vec::new(),
+            ys: Vec::new(),
+            indices: Vec::new(),
+            cell_of: Vec::new(),
             fill: Vec::new(),
         }
     }
 
-    /// Re-bins `keypoints` (positions outside the covered area go to the border bands).
+    /// Re-bins `keypoints` (positions outside the covered area go to the border cells).
     pub fn rebuild(&mut self, keypoints: &[Keypoint]) {
         let n_levels = keypoints
             .iter()
@@ -98,7 +132,7 @@ impl FeatureGrid {
             .max()
             .unwrap_or(0);
         self.levels.clear();
-        self.levels.resize(n_levels, LevelBands::default());
+        self.levels.resize(n_levels, LevelCells::default());
         for k in keypoints {
             let l = &mut self.levels[k.level as usize];
             let scale = k.size / PATCH_SIZE;
@@ -109,59 +143,52 @@ impl FeatureGrid {
         let mut first = 0;
         for l in &mut self.levels {
             l.band = self.cell * l.band.max(1.0);
-            l.rows = ((self.height / l.band).ceil() as usize).max(1);
+            l.inv_band = 1.0 / l.band;
+            l.inv_width = 1.0 / (COLUMN_BANDS * l.band);
+            l.rows = ((self.height * l.inv_band).ceil() as usize).max(1);
+            l.cols = ((self.width * l.inv_width).ceil() as usize).max(1);
             l.first = first;
-            first += l.rows;
+            first += l.rows * l.cols;
         }
-        let n_buckets = first;
-        self.bucket_start.clear();
-        self.bucket_start.resize(n_buckets + 1, 0);
+        let n_cells = first;
+        let origin = (self.x0, self.y0);
+        self.cell_start.clear();
+        self.cell_start.resize(n_cells + 1, 0);
+        self.cell_of.clear();
         for k in keypoints {
-            let b = self.bucket_of(k);
-            self.bucket_start[b + 1] += 1;
+            let c = self.levels[k.level as usize].cell_of(k.x, k.y, origin);
+            self.cell_of.push(c as u32);
+            self.cell_start[c + 1] += 1;
         }
-        for b in 0..n_buckets {
-            self.bucket_start[b + 1] += self.bucket_start[b];
+        for c in 0..n_cells {
+            self.cell_start[c + 1] += self.cell_start[c];
         }
-        self.entries.clear();
-        self.entries.resize(keypoints.len(), Entry::default());
+        let n = keypoints.len();
         self.fill.clear();
-        self.fill.extend_from_slice(&self.bucket_start[..n_buckets]);
-        for (i, k) in keypoints.iter().enumerate() {
-            let b = self.bucket_of(k);
-            self.entries[self.fill[b] as usize] = Entry {
-                x: k.x,
-                y: k.y,
-                index: i as u32,
-            };
-            self.fill[b] += 1;
+        self.fill.extend_from_slice(&self.cell_start[..n_cells]);
+        for v in [&mut self.xs, &mut self.ys] {
+            v.clear();
+            v.resize(n + LANES, f32::NAN);
         }
-        for b in 0..n_buckets {
-            let (s, e) = (
-                self.bucket_start[b] as usize,
-                self.bucket_start[b + 1] as usize,
-            );
-            // Stable sort on a total order: NaN columns go to the ends and never pass the
-            // window test.
-            self.entries[s..e].sort_by(|a, b| a.x.total_cmp(&b.x));
+        self.indices.clear();
+        self.indices.resize(n + LANES, 0);
+        for (i, (k, &c)) in keypoints.iter().zip(&self.cell_of).enumerate() {
+            let at = self.fill[c as usize] as usize;
+            self.fill[c as usize] += 1;
+            self.xs[at] = k.x;
+            self.ys[at] = k.y;
+            self.indices[at] = i as u32;
         }
-    }
-
-    /// Bucket of a keypoint whose level is binned.
-    #[inline]
-    fn bucket_of(&self, k: &Keypoint) -> usize {
-        let l = &self.levels[k.level as usize];
-        l.first + l.row_of(k.y, self.y0)
     }
 
     /// Number of binned features.
     pub fn len(&self) -> usize {
-        self.entries.len()
+        self.cell_of.len()
     }
 
     /// True when no feature is binned.
     pub fn is_empty(&self) -> bool {
-        self.entries.is_empty()
+        self.cell_of.is_empty()
     }
 
     /// Indices of the features with `|x − fx| < r`, `|y − fy| < r` (a square window, as
@@ -182,7 +209,7 @@ impl FeatureGrid {
     }
 
     /// Calls `f` with the index of every feature [`FeatureGrid::features_in_area`] finds, in no
-    /// particular order (level, then row band, then column), without collecting them.
+    /// particular order (level, then row, then cell), without collecting them.
     #[inline]
     pub fn for_each_in_area(
         &self,
@@ -193,7 +220,7 @@ impl FeatureGrid {
         max_level: u8,
         mut f: impl FnMut(u32),
     ) {
-        if self.entries.is_empty() || r.is_nan() || r <= 0.0 || !x.is_finite() || !y.is_finite() {
+        if self.is_empty() || r.is_nan() || r <= 0.0 || !x.is_finite() || !y.is_finite() {
             return;
         }
         if x + r < self.x0
@@ -203,30 +230,74 @@ impl FeatureGrid {
         {
             return;
         }
-        let (lo_x, hi_x) = (x - r - SEARCH_SLACK, x + r + SEARCH_SLACK);
+        let (sx, sy) = (bound_slack(x, r), bound_slack(y, r));
+        let (lo_x, hi_x) = (x - r - sx, x + r + sx);
+        let (lo_y, hi_y) = (y - r - sy, y + r + sy);
         let last = (max_level as usize).min(self.levels.len().saturating_sub(1));
         for l in self.levels.get(min_level as usize..=last).unwrap_or(&[]) {
-            let (r0, r1) = (l.row_of(y - r, self.y0), l.row_of(y + r, self.y0));
-            for b in l.first + r0..=l.first + r1 {
+            let (r0, r1) = (l.row_of(lo_y, self.y0), l.row_of(hi_y, self.y0));
+            let (c0, c1) = (l.col_of(lo_x, self.x0), l.col_of(hi_x, self.x0));
+            for row in r0..=r1 {
+                let base = l.first + row * l.cols;
                 let (s, e) = (
-                    self.bucket_start[b] as usize,
-                    self.bucket_start[b + 1] as usize,
+                    self.cell_start[base + c0] as usize,
+                    self.cell_start[base + c1 + 1] as usize,
                 );
-                let band = &self.entries[s..e];
-                let first = if band.len() <= LINEAR_SCAN {
-                    0
-                } else {
-                    band.partition_point(|p| p.x < lo_x)
-                };
-                for p in &band[first..] {
-                    if p.x > hi_x {
-                        break;
+                // `LANES` entries per step, the exact window test on each (lanes past the
+                // run's end masked off).
+                let mut k = s;
+                while k < e {
+                    let mut m = window_mask(&self.xs, &self.ys, k, x, y, r) & tail_mask(e - k);
+                    while m != 0 {
+                        f(self.indices[k + m.trailing_zeros() as usize]);
+                        m &= m - 1;
                     }
-                    if (p.x - x).abs() < r && (p.y - y).abs() < r {
-                        f(p.index);
-                    }
+                    k += LANES;
                 }
             }
         }
+    }
+}
+
+/// Bits `0..n` set (at most [`LANES`] of them): the lanes of a step that are in the band.
+#[inline]
+fn tail_mask(n: usize) -> u32 {
+    (1u32 << n.min(LANES)) - 1
+}
+
+/// Bit `l` set when entry `k + l` (`l < LANES`) passes `|x − px| < r` and `|y − py| < r`:
+/// the same IEEE operations as the scalar test (subtract, clear the sign bit, compare), so the
+/// same entries pass, NaN never. Needs `k + LANES <= xs.len(), ys.len()` (the pads).
+#[inline]
+fn window_mask(xs: &[f32], ys: &[f32], k: usize, x: f32, y: f32, r: f32) -> u32 {
+    let (xs, ys) = (&xs[k..k + LANES], &ys[k..k + LANES]);
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86-64 baseline; both loads read the `LANES` floats of
+        // the slices just bounds-checked.
+        unsafe {
+            let sign_off = _mm_castsi128_ps(_mm_set1_epi32(0x7fff_ffff));
+            let rr = _mm_set1_ps(r);
+            let dx = _mm_and_ps(
+                _mm_sub_ps(_mm_loadu_ps(xs.as_ptr()), _mm_set1_ps(x)),
+                sign_off,
+            );
+            let dy = _mm_and_ps(
+                _mm_sub_ps(_mm_loadu_ps(ys.as_ptr()), _mm_set1_ps(y)),
+                sign_off,
+            );
+            _mm_movemask_ps(_mm_and_ps(_mm_cmplt_ps(dx, rr), _mm_cmplt_ps(dy, rr))) as u32
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let mut m = 0;
+        for l in 0..LANES {
+            if (xs[l] - x).abs() < r && (ys[l] - y).abs() < r {
+                m |= 1 << l;
+            }
+        }
+        m
     }
 }

@@ -714,3 +714,120 @@ fn extraction_is_pinned_on_real_frames() {
         assert_eq!(got, expected, "{threads} threads");
     }
 }
+
+/// Queries of a local-map search on real data: frame `a`'s features looked for in frame `b`
+/// at their own positions, nudged, at the local-map radii (7.5 and 12 px × level scale) and
+/// repeated so that there are as many as a 7-Scenes frame sends (~5000).
+fn local_map_queries(a: &Features) -> Vec<ProjectionQuery> {
+    let mut q = Vec::new();
+    for rep in 0..5 {
+        for (i, (k, d)) in a.keypoints.iter().zip(&a.descriptors).enumerate() {
+            q.push(ProjectionQuery {
+                x: k.x + 0.37 * rep as f32 - 0.7,
+                y: k.y - 0.23 * rep as f32 + 0.4,
+                level: k.level,
+                radius: if (i + rep) % 3 == 0 { 12.0 } else { 7.5 },
+                descriptor: *d,
+                angle: (rep % 2 == 0).then_some(k.angle),
+            });
+        }
+    }
+    q
+}
+
+/// `match_by_projection` as its contract states it, by brute force over every feature.
+fn reference_projection(
+    queries: &[ProjectionQuery],
+    frame: &Features,
+    scale_factors: &[f32],
+    search: &ProjectionSearch,
+) -> Vec<Option<u32>> {
+    let mut out = vec![None; queries.len()];
+    let mut owner: Vec<Option<(usize, u32)>> = vec![None; frame.len()];
+    for (qi, q) in queries.iter().enumerate() {
+        let r = q.radius * scale_factors[q.level as usize];
+        let (lo, hi) = (q.level.saturating_sub(1), q.level + 1);
+        let (mut b1, mut b2, mut bi) = (u32::MAX, u32::MAX, None);
+        for (i, k) in frame.keypoints.iter().enumerate() {
+            if (k.x - q.x).abs() < r && (k.y - q.y).abs() < r && k.level >= lo && k.level <= hi {
+                let d = hamming(&q.descriptor, &frame.descriptors[i]);
+                if d < b1 {
+                    (b2, b1, bi) = (b1, d, Some(i));
+                } else if d < b2 || d == b1 {
+                    b2 = d;
+                }
+            }
+        }
+        let Some(f) = bi else { continue };
+        let ratio_ok =
+            b2 == u32::MAX || search.ratio >= 1.0 || b1 as f32 <= search.ratio * b2 as f32;
+        if b1 > search.max_distance || !ratio_ok {
+            continue;
+        }
+        if let Some((prev, pd)) = owner[f] {
+            if pd <= b1 {
+                continue;
+            }
+            out[prev] = None;
+        }
+        owner[f] = Some((qi, b1));
+        out[qi] = Some(f as u32);
+    }
+    out
+}
+
+/// The grid-based local-map search gives the brute-force reference's matches on real frames
+/// (no rotation check: that is a filter after the search and tested on its own).
+#[test]
+fn projection_search_equals_reference_on_real_frames() {
+    let orb = OrbExtractor::new(OrbParams::default()).unwrap();
+    let scales = orb.scale_factors().to_vec();
+    let search = ProjectionSearch::from_params(&MatchParams::default());
+    let mut scratch = MatchScratch::default();
+    let mut out = Vec::new();
+    for (ia, ib) in [(0, 3), (40, 44), (120, 121)] {
+        let (img, w, h) = frame(ia);
+        let a = extract(&img, w, h, None);
+        let (img, w, h) = frame(ib);
+        let b = extract(&img, w, h, None);
+        let mut grid = FeatureGrid::new(w, h, 10.0);
+        grid.rebuild(&b.keypoints);
+        let q = local_map_queries(&a);
+        let n = match_by_projection(&q, &b, &grid, &scales, &search, &mut scratch, &mut out);
+        let expect = reference_projection(&q, &b, &scales, &search);
+        assert_eq!(out, expect, "frames {ia} -> {ib}");
+        assert!(n > 300, "frames {ia} -> {ib}: only {n} matches");
+    }
+}
+
+/// Time of the local-map search on real frames (ns per query, wall time, best of 5 runs: a
+/// loaded machine inflates a run, rarely all five): `cargo test --release -p sol-slam projection_search_time -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn projection_search_time() {
+    let orb = OrbExtractor::new(OrbParams::default()).unwrap();
+    let scales = orb.scale_factors().to_vec();
+    let search = ProjectionSearch::from_params(&MatchParams::default());
+    let (img, w, h) = frame(40);
+    let a = extract(&img, w, h, None);
+    let (img, w, h) = frame(44);
+    let b = extract(&img, w, h, None);
+    let mut grid = FeatureGrid::new(w, h, 10.0);
+    grid.rebuild(&b.keypoints);
+    let q = local_map_queries(&a);
+    let mut scratch = MatchScratch::default();
+    let mut out = Vec::new();
+    let mut best = f64::INFINITY;
+    let mut n = 0;
+    for _ in 0..5 {
+        let t = std::time::Instant::now();
+        for _ in 0..200 {
+            n = match_by_projection(&q, &b, &grid, &scales, &search, &mut scratch, &mut out);
+        }
+        best = best.min(t.elapsed().as_nanos() as f64 / (200 * q.len()) as f64);
+    }
+    println!(
+        "projection search: {best:.1} ns per query ({} queries, {n} matches)",
+        q.len()
+    );
+}
