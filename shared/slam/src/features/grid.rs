@@ -61,7 +61,11 @@ impl LevelCells {
 /// instruction, and the call was 2 % of a frame's tracking time).
 #[inline]
 fn clamp_index(v: f32, n: usize) -> usize {
-    (v.max(0.0) as usize).min(n - 1)
+    // `if` rather than `f32::max` (one `maxss`, no NaN fix-up: NaN > 0 is false), and through
+    // `i32` (one `cvttss2si`; a `usize` conversion needs two and a select): the same index,
+    // values past `i32::MAX` saturate and clamp to `n - 1` as before.
+    let v = if v > 0.0 { v } else { 0.0 };
+    (v as i32 as usize).min(n - 1)
 }
 
 /// Widening of a window's bounds before they are mapped to rows and columns, so that every
@@ -209,8 +213,10 @@ impl FeatureGrid {
     }
 
     /// Calls `f` with the index of every feature [`FeatureGrid::features_in_area`] finds, in no
-    /// particular order (level, then row, then cell), without collecting them.
-    #[inline]
+    /// particular order (level, then row, then cell), without collecting them. Always inlined,
+    /// so that `f` and the search compile with the caller's target features (POPCNT in
+    /// [`super::match_by_projection`]).
+    #[inline(always)]
     pub fn for_each_in_area(
         &self,
         x: f32,

@@ -211,6 +211,43 @@ pub fn match_by_projection(
     scratch: &mut MatchScratch,
     out: &mut Vec<Option<u32>>,
 ) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("popcnt") {
+        // SAFETY: the CPU has POPCNT (checked above).
+        return unsafe {
+            match_by_projection_popcnt(queries, frame, grid, scale_factors, search, scratch, out)
+        };
+    }
+    projection_search(queries, frame, grid, scale_factors, search, scratch, out)
+}
+
+/// [`match_by_projection`] compiled with POPCNT: `count_ones` of the Hamming distances is one
+/// instruction instead of an SSE2 bit-count sequence (~30); same results.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "popcnt")]
+unsafe fn match_by_projection_popcnt(
+    queries: &[ProjectionQuery],
+    frame: &Features,
+    grid: &FeatureGrid,
+    scale_factors: &[f32],
+    search: &ProjectionSearch,
+    scratch: &mut MatchScratch,
+    out: &mut Vec<Option<u32>>,
+) -> usize {
+    projection_search(queries, frame, grid, scale_factors, search, scratch, out)
+}
+
+/// The body of [`match_by_projection`], inlined into each target-feature variant.
+#[inline(always)]
+fn projection_search(
+    queries: &[ProjectionQuery],
+    frame: &Features,
+    grid: &FeatureGrid,
+    scale_factors: &[f32],
+    search: &ProjectionSearch,
+    scratch: &mut MatchScratch,
+    out: &mut Vec<Option<u32>>,
+) -> usize {
     out.clear();
     out.resize(queries.len(), None);
     scratch.reset_owner(frame.len());
