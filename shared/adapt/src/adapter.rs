@@ -171,6 +171,11 @@ pub struct Validation {
     /// Scale-invariant relative depth error at the pair's triangulated points, +∞ when
     /// there are too few.
     pub sparse_rel: f64,
+    /// Photometric error of the pair (`L_p`'s SSIM + L1, unweighted: no `W_s`, which the
+    /// state's own depth would set) with the state's depth median-scaled to the pair's SDD
+    /// depth, so that neither the depth's scale nor the fit to the points can lower it; +∞
+    /// when not finite.
+    pub photometric: f64,
 }
 
 /// The online learner: owns the sample buffer and the optimiser; borrows the network per step.
@@ -196,6 +201,8 @@ struct BatchLoss {
     images: usize,
     forward_ms: f64,
     loss_ms: f64,
+    /// The validation photometric error ([`Validation::photometric`]; only when asked).
+    photometric: Option<f64>,
 }
 
 /// A taped forward pass in the loss graph: the network's depth as a leaf variable (the loss's
@@ -423,7 +430,12 @@ impl Adapter {
     /// the scale-invariant relative depth error at the pair's triangulated points
     /// ([`crate::sample::sparse_rel_error`]; +∞ when too few points have a usable prediction).
     pub fn validate(&self, net: &dyn TrainableDepth, sample: &Sample) -> Result<Validation> {
-        let BatchLoss { out, depth_t, .. } = self.batch_loss(net, &[sample])?;
+        let BatchLoss {
+            out,
+            depth_t,
+            photometric,
+            ..
+        } = self.batch_loss(net, &[sample], true)?;
         let total = scalar(&out.total)?;
         let depth: Vec<f32> = depth_t
             .flatten_all()
@@ -443,6 +455,9 @@ impl Adapter {
                 f64::INFINITY
             },
             sparse_rel: sparse.filter(|e| e.is_finite()).unwrap_or(f64::INFINITY),
+            photometric: photometric
+                .filter(|p| p.is_finite())
+                .unwrap_or(f64::INFINITY),
         })
     }
 
@@ -576,7 +591,13 @@ impl Adapter {
     }
 
     /// The loss of a batch (in the graph), the targets' depth and what the forward pass cost.
-    fn batch_loss(&self, net: &dyn TrainableDepth, samples: &[&Sample]) -> Result<BatchLoss> {
+    /// `validation`: also the unweighted, scale-aligned photometric error of the batch.
+    fn batch_loss(
+        &self,
+        net: &dyn TrainableDepth,
+        samples: &[&Sample],
+        validation: bool,
+    ) -> Result<BatchLoss> {
         let (h, w) = (self.height, self.width);
         let b = samples.len();
         let stack = |f: &dyn Fn(&Sample) -> &Vec<f32>, c: usize| -> Result<Tensor> {
@@ -616,6 +637,21 @@ impl Adapter {
         };
         let t1 = Instant::now();
         let out = self_supervised_loss(&self.grid, &batch, &self.params.loss)?;
+        let photometric = match validation {
+            false => None,
+            true => {
+                let aligned = median_scale(&depth_t.detach(), &dense, &hints)?;
+                let photo_only = LossParams {
+                    use_weight: false,
+                    ..self.params.loss
+                };
+                let batch = PairBatch {
+                    scale: &aligned,
+                    ..batch
+                };
+                Some(self_supervised_loss(&self.grid, &batch, &photo_only)?.photometric)
+            }
+        };
         Ok(BatchLoss {
             out,
             depth_t,
@@ -623,6 +659,7 @@ impl Adapter {
             images,
             forward_ms: ms(t1 - t0),
             loss_ms: ms(t1.elapsed()),
+            photometric,
         })
     }
 
@@ -633,7 +670,7 @@ impl Adapter {
         net: &dyn TrainableDepth,
         samples: &[&Sample],
     ) -> Result<(f64, usize, candle_core::backprop::GradStore)> {
-        let bl = self.batch_loss(net, samples)?;
+        let bl = self.batch_loss(net, samples, false)?;
         let grads = gradients(net, &bl.out.total, bl.tape)?;
         Ok((scalar(&bl.out.total)?, bl.images, grads))
     }
@@ -654,7 +691,7 @@ impl Adapter {
             forward_ms,
             loss_ms,
             ..
-        } = self.batch_loss(net, &samples)?;
+        } = self.batch_loss(net, &samples, false)?;
         let total = scalar(&out.total)?;
         let t2 = Instant::now();
         if total.is_finite() {

@@ -83,6 +83,44 @@ pub struct GuardParams {
     pub check_every: u32,
     /// Relative margin the candidate must beat the accepted state by.
     pub margin: f64,
+    /// Held-out pairs whose keyframe is more than this many frames older than the newest
+    /// keyframe the learner saw expire (0 = never): evidence stays fresh.
+    pub max_age: u64,
+    /// The per-pair score that decides.
+    pub score: GuardScore,
+}
+
+/// Which per-pair validation score decides ([`Validation`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GuardScore {
+    /// Scale-invariant relative depth error at the triangulated points.
+    Sparse,
+    /// The self-supervised loss (the training objective).
+    Loss,
+    /// Unweighted, scale-aligned photometric error of the pair.
+    Photometric,
+}
+
+impl GuardScore {
+    /// The score of one validation.
+    pub fn of(self, v: &Validation) -> f64 {
+        match self {
+            Self::Sparse => v.sparse_rel,
+            Self::Loss => v.loss,
+            Self::Photometric => v.photometric,
+        }
+    }
+}
+
+impl From<sol_config::adapt::GuardScoreConfig> for GuardScore {
+    fn from(c: sol_config::adapt::GuardScoreConfig) -> Self {
+        use sol_config::adapt::GuardScoreConfig as C;
+        match c {
+            C::Sparse => Self::Sparse,
+            C::Loss => Self::Loss,
+            C::Photometric => Self::Photometric,
+        }
+    }
 }
 
 impl Default for GuardParams {
@@ -100,6 +138,8 @@ impl From<&sol_config::adapt::GuardConfig> for GuardParams {
             min_holdout: c.min_holdout as usize,
             check_every: c.check_every,
             margin: c.margin,
+            max_age: c.max_age_frames,
+            score: c.score.into(),
         }
     }
 }
@@ -179,6 +219,10 @@ pub struct GuardCounts {
     pub pending: u64,
     /// Pairs held out (never trained on).
     pub held_out: u64,
+    /// Held-out pairs that expired (older than `max_age`).
+    pub expired: u64,
+    /// Of `rolled_back_to_frozen`: because no fresh evidence was left for the accepted state.
+    pub stale: u64,
 }
 
 impl GuardCounts {
@@ -205,12 +249,15 @@ struct Held {
 const UNSCORED: Validation = Validation {
     loss: f64::NAN,
     sparse_rel: f64::NAN,
+    photometric: f64::NAN,
 };
 
 /// The guard's state: held-out pairs and the accepted / frozen refiner values.
 pub struct RegressionGuard {
     params: GuardParams,
     offered: u64,
+    /// Newest keyframe sequence number seen ([`RegressionGuard::observe`]).
+    now: u64,
     held: VecDeque<Held>,
     accepted: Vec<Var>,
     frozen: Vec<Var>,
@@ -285,6 +332,7 @@ impl RegressionGuard {
         Ok(Self {
             params,
             offered: 0,
+            now: 0,
             held: VecDeque::with_capacity(params.holdout_size),
             candidate: copies(vars)?,
             accepted,
@@ -310,11 +358,41 @@ impl RegressionGuard {
         self.held.len()
     }
 
+    /// The held-out pairs with the scores of the last check, oldest first: the sample and its
+    /// `[candidate, accepted, frozen]` validations (NaN where not scored yet). For diagnostics
+    /// (e.g. comparing the guard's score with ground truth offline).
+    pub fn held_scores(&self) -> impl Iterator<Item = (&Sample, [Validation; 3])> + '_ {
+        self.held.iter().map(|h| {
+            let f = h.frozen.unwrap_or(UNSCORED);
+            (&h.sample, [h.candidate, h.accepted.unwrap_or(f), f])
+        })
+    }
+
+    /// A keyframe event with sequence number `seq` happened (whether its pair was used,
+    /// gated or failed): held-out pairs age by the frames between them and the newest
+    /// keyframe, so a stretch without usable pairs ages the evidence too.
+    pub fn observe(&mut self, seq: u64) {
+        self.now = self.now.max(seq);
+    }
+
+    /// Drops the held-out pairs older than `max_age` frames.
+    fn expire(&mut self) {
+        let (now, max_age) = (self.now, self.params.max_age);
+        if max_age == 0 {
+            return;
+        }
+        let before = self.held.len();
+        self.held
+            .retain(|h| now.saturating_sub(h.sample.seq_t) <= max_age);
+        self.counts.expired += (before - self.held.len()) as u64;
+    }
+
     /// Offers a pair that passed the gate: `Some` = train on it, `None` = held out.
     pub fn route(&mut self, sample: Sample) -> Option<Sample> {
         if !self.params.enabled {
             return Some(sample);
         }
+        self.observe(sample.seq_t);
         self.offered += 1;
         if !self
             .offered
@@ -360,7 +438,15 @@ impl RegressionGuard {
             frozen: f64::NAN,
             holdout: self.held.len(),
         };
+        self.expire();
+        report.holdout = self.held.len();
         if self.held.len() < self.params.min_holdout.max(1) {
+            if !self.accepted_is_frozen {
+                // No fresh evidence is left for the accepted state: it goes back to frozen.
+                report.decision = GuardDecision::RolledBackToFrozen;
+                self.roll_back_to_frozen(adapter, &vars)?;
+                self.counts.stale += 1;
+            }
             self.counts.add(report.decision);
             return Ok(report);
         }
@@ -376,7 +462,11 @@ impl RegressionGuard {
                 [h.candidate, h.accepted.unwrap_or(f), f]
             })
             .collect();
-        let judged = decide(&scores, self.accepted_is_frozen, &self.params);
+        let mut judged = decide(&scores, self.accepted_is_frozen, &self.params);
+        if judged.decision == GuardDecision::Waiting && !self.accepted_is_frozen {
+            judged.decision = GuardDecision::RolledBackToFrozen;
+            self.counts.stale += 1;
+        }
         report.decision = judged.decision;
         report.holdout = judged.pairs;
         (report.candidate, report.accepted, report.frozen) = judged.means;
@@ -394,18 +484,22 @@ impl RegressionGuard {
                 adapter.reset_optimizer()?;
                 self.accepted_optimizer = None;
             }
-            GuardDecision::RolledBackToFrozen => {
-                assign(&self.accepted, &self.frozen)?;
-                assign(&vars, &self.frozen)?;
-                self.accepted_is_frozen = true;
-                self.held.iter_mut().for_each(|h| h.accepted = h.frozen);
-                adapter.reset_optimizer()?;
-                self.accepted_optimizer = None;
-            }
+            GuardDecision::RolledBackToFrozen => self.roll_back_to_frozen(adapter, &vars)?,
             GuardDecision::Waiting | GuardDecision::Pending => {}
         }
         self.counts.add(report.decision);
         Ok(report)
+    }
+
+    /// Accepted state and training copy become the frozen network (fresh optimiser moments).
+    fn roll_back_to_frozen(&mut self, adapter: &mut Adapter, vars: &[Var]) -> Result<()> {
+        assign(&self.accepted, &self.frozen)?;
+        assign(vars, &self.frozen)?;
+        self.accepted_is_frozen = true;
+        self.held.iter_mut().for_each(|h| h.accepted = h.frozen);
+        adapter.reset_optimizer()?;
+        self.accepted_optimizer = None;
+        Ok(())
     }
 
     /// The optimiser state that belongs to the accepted refiners (`None` = fresh moments), for
@@ -531,12 +625,13 @@ pub fn decide(
     accepted_is_frozen: bool,
     params: &GuardParams,
 ) -> Judged {
+    let score = params.score;
     let usable: Vec<&[Validation; 3]> = scores
         .iter()
-        .filter(|s| s.iter().all(|v| v.sparse_rel.is_finite()))
+        .filter(|s| s.iter().all(|v| score.of(v).is_finite()))
         .collect();
     let n = usable.len();
-    let mean = |k: usize| usable.iter().map(|s| s[k].sparse_rel).sum::<f64>() / n as f64;
+    let mean = |k: usize| usable.iter().map(|s| score.of(&s[k])).sum::<f64>() / n as f64;
     let mut judged = Judged {
         decision: GuardDecision::Waiting,
         pairs: n,
@@ -546,7 +641,7 @@ pub fn decide(
         return judged;
     }
     judged.means = (mean(0), mean(1), mean(2));
-    let err = |k: usize| usable.iter().map(move |s| s[k].sparse_rel);
+    let err = |k: usize| usable.iter().map(move |s| score.of(&s[k]));
     let cand_vs_acc = Paired::of(err(0), err(1));
     let cand_vs_frozen = Paired::of(err(0), err(2));
     let acc_vs_frozen = Paired::of(err(1), err(2));

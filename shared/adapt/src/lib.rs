@@ -34,7 +34,7 @@ pub mod worker;
 pub use adapter::{Adapter, AdapterParams, StepReport, TrainableDepth};
 pub use error::{AdaptError, Result};
 pub use gate::{GateCounts, GateParams, GateReason, PoseQuality, PoseTrust, SupervisionGate};
-pub use guard::{GuardDecision, GuardParams, GuardReport, RegressionGuard};
+pub use guard::{GuardDecision, GuardParams, GuardReport, GuardScore, RegressionGuard};
 pub use monitor::{LearningMonitor, LossRow, LOSS_CSV_HEADER};
 pub use sample::{sparse_rel_error, PairInputs, Sample, SampleBuilder, SampleOptions, SparseDepth};
 

@@ -413,6 +413,12 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
         span.flow(job.seq_t);
         let built = self.builder.build(&inputs);
         drop(span);
+        // Every job ages the held-out pairs (frames since the newest keyframe), whether its
+        // pair is used or not; pairs the gate refused never come here, but the next job's
+        // keyframe number counts the frames they spanned.
+        if let Some(g) = self.guard.as_deref_mut() {
+            g.observe(job.seq_t);
+        }
         let result = built.and_then(|s| {
             let accepted = s.triangulation.accepted >= min_points;
             let t = &s.triangulation;

@@ -167,6 +167,24 @@ pub struct GuardConfig {
     /// last accepted refiners' by `margin` plus one standard error over the pairs, and its
     /// self-supervised loss is at most `(1 + margin)` × theirs (default 0.01).
     pub margin: f64,
+    /// Held-out pairs whose keyframe is more than this many frames older than the newest
+    /// keyframe expire (0 = never). Fewer than `min_holdout` fresh pairs left: the accepted
+    /// refiners go back to the frozen network.
+    pub max_age_frames: u64,
+    /// The per-pair validation score that decides.
+    pub score: GuardScoreConfig,
+}
+
+/// The regression guard's deciding score (`sol_adapt::guard::GuardScore`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum GuardScoreConfig {
+    /// Scale-invariant relative depth error at the pair's triangulated points.
+    Sparse,
+    /// The self-supervised training loss.
+    Loss,
+    /// Unweighted photometric error (SSIM + L1) with the depth median-scaled to the SDD depth.
+    Photometric,
 }
 
 impl Default for GuardConfig {
@@ -178,6 +196,8 @@ impl Default for GuardConfig {
             min_holdout: 2,
             check_every: 4,
             margin: 0.01,
+            max_age_frames: 0,
+            score: GuardScoreConfig::Sparse,
         }
     }
 }

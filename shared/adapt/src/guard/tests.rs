@@ -63,6 +63,8 @@ fn params() -> GuardParams {
         min_holdout: 2,
         check_every: 2,
         margin: 0.01,
+        max_age: 0,
+        score: GuardScore::Sparse,
     }
 }
 
@@ -225,8 +227,157 @@ fn a_rollback_resets_the_optimiser_moments() {
     }
 }
 
+/// A recent pair of a scene that changed: its triangulated points follow the slant
+/// `depth = 2·exp(slope·x)` (x from −1 to 1 across the image), so the flat state that was
+/// right on the old pairs is worse there than the frozen slant (0.4) when `slope` is nearer
+/// 0.4 than 0.
+fn slanted(k: u64, seq_t: u64, slope: f32) -> Sample {
+    let mut s = sample(k);
+    s.seq_t = seq_t;
+    for q in s.sparse.iter_mut() {
+        let x = 2.0 * (q.index as usize % W) as f32 / (W - 1) as f32 - 1.0;
+        q.depth = 2.0 * (slope * x).exp();
+    }
+    s
+}
+
+fn windowed(max_age: u64) -> GuardParams {
+    GuardParams {
+        holdout_size: 8,
+        max_age,
+        ..params()
+    }
+}
+
+/// Accepts the flat (true) plane on four held-out pairs of keyframes 2-8, then holds out two
+/// pairs of keyframes 1001 and 1003 of a changed scene on which the frozen slant is better.
+/// Returns the decision of the check after that.
+fn stale_then_recent(max_age: u64) -> (GuardReport, RegressionGuard, Vec<f32>) {
+    let net = Slant::new(0.4);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(windowed(max_age), &net.trainable_vars(), None).unwrap();
+    for k in 0..8 {
+        g.route(sample(k));
+    }
+    let good = [2f32.ln(), 0.0];
+    set(&net, good[0], good[1]);
+    let r = g.check(&mut ad, &net, 2).unwrap();
+    assert_eq!(r.decision, GuardDecision::Accepted, "{r:?}");
+    for k in 0..4 {
+        g.route(slanted(k, 1000 + k, 0.25));
+    }
+    let r = g.check(&mut ad, &net, 4).unwrap();
+    (r, g, values(&net))
+}
+
+/// A state better on old pairs but worse on the recent ones: with all pairs counted the old
+/// evidence keeps it published; with a window of 100 frames the old pairs expire and the
+/// recent ones send it back to the frozen network.
+#[test]
+fn stale_evidence_expires_and_recent_evidence_rolls_back_to_frozen() {
+    let (r, g, vals) = stale_then_recent(0);
+    assert_ne!(r.decision, GuardDecision::RolledBackToFrozen, "{r:?}");
+    assert_eq!(r.holdout, 6);
+    assert_eq!(vals, [2f32.ln(), 0.0], "old evidence keeps the state");
+    assert_eq!(g.counts().expired, 0);
+    let (r, g, vals) = stale_then_recent(100);
+    assert_eq!(r.decision, GuardDecision::RolledBackToFrozen, "{r:?}");
+    assert_eq!(r.holdout, 2, "only the recent pairs judge");
+    assert!(r.frozen < r.accepted, "{r:?}");
+    assert_eq!(vals, [0.5, 0.4], "back at the frozen values");
+    assert_eq!(g.counts().expired, 4);
+    assert_eq!(
+        g.counts().stale,
+        0,
+        "judged on fresh evidence, not for lack of it"
+    );
+}
+
+/// No fresh pair left (a long gated stretch: the newest keyframe is far ahead of every
+/// held-out pair): the accepted state cannot be vouched for and goes back to frozen.
+#[test]
+fn an_accepted_state_without_fresh_evidence_goes_back_to_frozen() {
+    let net = Slant::new(0.4);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(windowed(100), &net.trainable_vars(), None).unwrap();
+    for k in 0..4 {
+        g.route(sample(k));
+    }
+    set(&net, 2f32.ln(), 0.0);
+    assert_eq!(
+        g.check(&mut ad, &net, 2).unwrap().decision,
+        GuardDecision::Accepted
+    );
+    g.observe(50);
+    let r = g.check(&mut ad, &net, 4).unwrap();
+    assert_ne!(
+        r.decision,
+        GuardDecision::RolledBackToFrozen,
+        "50 frames later the evidence is still fresh: {r:?}"
+    );
+    assert_eq!(r.holdout, 2);
+    g.observe(200);
+    let r = g.check(&mut ad, &net, 6).unwrap();
+    assert_eq!(r.decision, GuardDecision::RolledBackToFrozen, "{r:?}");
+    assert_eq!((r.holdout, g.holdout_len()), (0, 0));
+    assert_eq!(values(&net), [0.5, 0.4]);
+    let seen = g
+        .with_accepted(&net.trainable_vars(), || values(&net))
+        .unwrap();
+    assert_eq!(seen, [0.5, 0.4], "inference gets the frozen network");
+    let c = g.counts();
+    assert_eq!((c.stale, c.expired, c.rolled_back_to_frozen), (1, 2, 1));
+    // Frozen again, nothing fresh: waiting, not another rollback.
+    assert_eq!(
+        g.check(&mut ad, &net, 8).unwrap().decision,
+        GuardDecision::Waiting
+    );
+}
+
+/// The frozen and accepted scores the guard keeps per pair are the ones a fresh validation
+/// of those states gives (bit for bit), also for pairs held out after the acceptance.
+#[test]
+fn cached_scores_equal_recomputed_ones() {
+    let net = Slant::new(0.4);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(windowed(0), &net.trainable_vars(), None).unwrap();
+    for k in 0..4 {
+        g.route(sample(k));
+    }
+    let good = [2f32.ln(), 0.05];
+    set(&net, good[0], good[1]);
+    assert_eq!(
+        g.check(&mut ad, &net, 2).unwrap().decision,
+        GuardDecision::Accepted
+    );
+    for k in 4..8 {
+        g.route(sample(k));
+    }
+    let candidate = [0.6, 0.2];
+    set(&net, candidate[0], candidate[1]);
+    g.check(&mut ad, &net, 4).unwrap();
+    let cached: Vec<(Sample, [Validation; 3])> =
+        g.held_scores().map(|(s, v)| (s.clone(), v)).collect();
+    assert_eq!(cached.len(), 4);
+    for (state, k) in [(candidate, 0), (good, 1), ([0.5, 0.4], 2)] {
+        set(&net, state[0], state[1]);
+        for (s, v) in &cached {
+            assert_eq!(
+                ad.validate(&net, s).unwrap(),
+                v[k],
+                "state {k}, pair {}",
+                s.seq_t
+            );
+        }
+    }
+}
+
 fn v(loss: f64, sparse_rel: f64) -> Validation {
-    Validation { loss, sparse_rel }
+    Validation {
+        loss,
+        sparse_rel,
+        photometric: f64::NAN,
+    }
 }
 
 /// `[candidate, accepted, frozen]` sparse errors per pair, every loss 1.

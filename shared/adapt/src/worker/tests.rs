@@ -171,6 +171,7 @@ fn guarded_learner_publishes_only_checked_states() {
             min_holdout: 2,
             check_every: 2,
             margin: 0.0,
+            ..GuardParams::default()
         },
     };
     let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();

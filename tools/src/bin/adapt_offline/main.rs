@@ -16,6 +16,7 @@
 //! report's `poison` section compares the online AbsRel with the frozen network's over the
 //! frames from the first corrupted keyframe on (see `tools/poison_bench.sh`).
 
+mod diag;
 mod matching;
 mod net;
 mod run;
@@ -81,6 +82,10 @@ pub struct Args {
     /// feature matches are right while its pose is wrong).
     #[arg(long, default_value_t = 5.0)]
     pub poison_deg: f64,
+    /// Write `guard_pairs.csv`: every guard check's per-pair scores beside each state's
+    /// ground-truth AbsRel on that pair's keyframe (needs `--baseline` for the frozen network).
+    #[arg(long)]
+    pub guard_diag: bool,
     /// Kernel threads.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,

@@ -1,5 +1,6 @@
 //! The closed loop: infer → evaluate → (keyframe) match, build sample, learn → stop rule.
 
+use crate::diag::GuardDiag;
 use crate::matching::{epipolar_matches, Gray, MatchParams};
 use crate::net::{infer, to_rgb8, to_unit};
 use crate::Args;
@@ -63,6 +64,10 @@ pub struct Report {
 pub struct GuardSummary {
     /// Pairs held out for validation (never trained on).
     pub held_out: u64,
+    /// Held-out pairs that expired (older than `max_age_frames`).
+    pub expired: u64,
+    /// Rollbacks to frozen because no fresh evidence was left.
+    pub stale: u64,
     /// Checks without enough held-out pairs.
     pub waiting: u64,
     /// Candidates accepted (published to inference).
@@ -79,6 +84,8 @@ impl From<GuardCounts> for GuardSummary {
     fn from(c: GuardCounts) -> Self {
         Self {
             held_out: c.held_out,
+            expired: c.expired,
+            stale: c.stale,
             waiting: c.waiting,
             accepted: c.accepted,
             rolled_back: c.rolled_back,
@@ -167,6 +174,10 @@ struct Loop<'a> {
     gate: Option<SupervisionGate>,
     gated_poisoned: u64,
     poison: Option<PoisonSummary>,
+    diag: Option<GuardDiag>,
+    /// The dataset depth of the newest frame (for `--guard-diag`).
+    last_gt: Vec<f32>,
+    full_size: (usize, usize),
 }
 
 /// Keyframe event number `k` inside the poisoned window (`--poison-from`, `--poison-count`):
@@ -307,6 +318,12 @@ impl<'a> Loop<'a> {
             gate,
             gated_poisoned: 0,
             poison: args.poison_from.map(|_| PoisonSummary::default()),
+            diag: match args.guard_diag && args.baseline {
+                true => Some(GuardDiag::create(&args.out)?),
+                false => None,
+            },
+            last_gt: Vec::new(),
+            full_size: (0, 0),
         })
     }
 
@@ -335,6 +352,11 @@ impl<'a> Loop<'a> {
                 resample_depth(&d.data, w, h, &mut self.up, fw, fh);
                 base = self.eval.evaluate(&frame.depth, &self.up, fw, fh, &opts);
             }
+        }
+        if self.diag.is_some() {
+            self.last_gt.clear();
+            self.last_gt.extend_from_slice(&frame.depth);
+            self.full_size = (fw, fh);
         }
         on.iter().for_each(|r| self.online.add(r));
         base.iter().for_each(|r| self.baseline.add(r));
@@ -384,6 +406,10 @@ impl<'a> Loop<'a> {
         let busy = self.monitor.stopped_at().is_some() || self.adapter.steps() >= a.max_steps;
         if !self.adapt || busy || !is_kf {
             return Ok(());
+        }
+        // Every keyframe event ages the held-out pairs, also when its pair is gated.
+        if let Some(g) = self.guard.as_mut() {
+            g.observe(cur.seq);
         }
         // Neighbour: the newest kept frame at least `min_baseline` away (else the oldest).
         let here = cur.pose.translation.vector;
@@ -459,8 +485,13 @@ impl<'a> Loop<'a> {
                 Some(g) => g.route(sample),
                 None => Some(sample),
             };
-            if let Some(s) = train {
-                self.adapter.push(s)?;
+            match train {
+                Some(s) => self.adapter.push(s)?,
+                None => {
+                    if let Some(d) = self.diag.as_mut() {
+                        d.held_out(cur.seq, &self.last_gt);
+                    }
+                }
             }
         }
         self.learn(cur.seq)
@@ -506,10 +537,22 @@ impl<'a> Loop<'a> {
             let Some(rep) = self.net.install(|| adapter.step(trainable))? else {
                 break;
             };
-            let guard = match self.guard.as_mut().filter(|g| g.due(rep.step)) {
+            let due = self.guard.as_ref().is_some_and(|g| g.due(rep.step));
+            if let (true, Some(d), Some(g), Some(f)) = (
+                due,
+                self.diag.as_mut(),
+                self.guard.as_mut(),
+                self.frozen.as_ref(),
+            ) {
+                d.prepare(g, &self.vars, trainable, f, self.hw)?;
+            }
+            let guard = match self.guard.as_mut().filter(|_| due) {
                 Some(g) => Some(g.check(&mut self.adapter, trainable, rep.step)?),
                 None => None,
             };
+            if let (Some(r), Some(d), Some(g)) = (&guard, self.diag.as_mut(), self.guard.as_ref()) {
+                d.check(r, g, self.hw, self.full_size)?;
+            }
             if let Some(g) = &guard {
                 eprintln!(
                     "guard step {}: {:?} candidate {:.5} accepted {:.5} frozen {:.5} ({} pairs)",
