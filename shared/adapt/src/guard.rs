@@ -88,6 +88,13 @@ pub struct GuardParams {
     pub max_age: u64,
     /// The per-pair score that decides.
     pub score: GuardScore,
+    /// The photometric error can veto: no acceptance unless it too says the candidate is
+    /// better than frozen (and not worse than the accepted state by more than `margin`), and
+    /// the accepted state goes back to frozen when it says frozen is better.
+    pub photometric_veto: bool,
+    /// Frames after which a held-out pair weighs half as much in every comparison (0 = all
+    /// pairs weigh the same).
+    pub half_life: f64,
 }
 
 /// Which per-pair validation score decides ([`Validation`]).
@@ -140,6 +147,8 @@ impl From<&sol_config::adapt::GuardConfig> for GuardParams {
             margin: c.margin,
             max_age: c.max_age_frames,
             score: c.score.into(),
+            photometric_veto: c.photometric_veto,
+            half_life: c.half_life_frames,
         }
     }
 }
@@ -462,7 +471,16 @@ impl RegressionGuard {
                 [h.candidate, h.accepted.unwrap_or(f), f]
             })
             .collect();
-        let mut judged = decide(&scores, self.accepted_is_frozen, &self.params);
+        let (now, half_life) = (self.now, self.params.half_life);
+        let weights: Vec<f64> = self
+            .held
+            .iter()
+            .map(|h| match half_life > 0.0 {
+                true => 0.5f64.powf(now.saturating_sub(h.sample.seq_t) as f64 / half_life),
+                false => 1.0,
+            })
+            .collect();
+        let mut judged = decide_weighted(&scores, &weights, self.accepted_is_frozen, &self.params);
         if judged.decision == GuardDecision::Waiting && !self.accepted_is_frozen {
             judged.decision = GuardDecision::RolledBackToFrozen;
             self.counts.stale += 1;
@@ -569,15 +587,24 @@ pub struct Paired {
 }
 
 impl Paired {
-    /// Compares `a` with `b`, pair by pair.
+    /// Compares `a` with `b`, pair by pair, every pair weighing the same.
     pub fn of(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> Self {
-        let (mut n, mut sum, mut sq) = (0usize, 0f64, 0f64);
-        for (x, y) in a.zip(b) {
-            if x.is_finite() && y.is_finite() {
+        Self::weighted(a.zip(b).map(|(x, y)| (x, y, 1.0)))
+    }
+
+    /// Compares `a` with `b` over `(a, b, weight)` per pair: the weighted mean of the relative
+    /// changes and its standard error with Kish's effective number of pairs
+    /// `(Σw)² / Σw²` (equal weights: the plain mean and standard error).
+    pub fn weighted(pairs: impl Iterator<Item = (f64, f64, f64)>) -> Self {
+        let (mut n, mut sw, mut sw2, mut swr, mut swr2) = (0usize, 0f64, 0f64, 0f64, 0f64);
+        for (x, y, w) in pairs {
+            if x.is_finite() && y.is_finite() && w > 0.0 {
                 let r = (x - y) / y.max(1e-9);
                 n += 1;
-                sum += r;
-                sq += r * r;
+                sw += w;
+                sw2 += w * w;
+                swr += w * r;
+                swr2 += w * r * r;
             }
         }
         if n == 0 {
@@ -587,15 +614,16 @@ impl Paired {
                 n,
             };
         }
-        let mean = sum / n as f64;
-        let var = if n > 1 {
-            ((sq - n as f64 * mean * mean) / (n - 1) as f64).max(0.0)
+        let mean = swr / sw;
+        let n_eff = sw * sw / sw2;
+        let var = if n > 1 && n_eff > 1.0 + 1e-9 {
+            ((swr2 / sw - mean * mean) * n_eff / (n_eff - 1.0)).max(0.0)
         } else {
             0.0
         };
         Self {
             mean,
-            se: (var / n as f64).sqrt(),
+            se: (var / n_eff).sqrt(),
             n,
         }
     }
@@ -625,11 +653,25 @@ pub fn decide(
     accepted_is_frozen: bool,
     params: &GuardParams,
 ) -> Judged {
+    let weights = vec![1.0; scores.len()];
+    decide_weighted(scores, &weights, accepted_is_frozen, params)
+}
+
+/// [`decide`] with a weight per pair ([`RegressionGuard::check`]: `0.5^(age / half_life)`):
+/// every paired comparison is a weighted one ([`Paired::weighted`]).
+pub fn decide_weighted(
+    scores: &[[Validation; 3]],
+    weights: &[f64],
+    accepted_is_frozen: bool,
+    params: &GuardParams,
+) -> Judged {
     let score = params.score;
-    let usable: Vec<&[Validation; 3]> = scores
+    let (usable, w): (Vec<&[Validation; 3]>, Vec<f64>) = scores
         .iter()
-        .filter(|s| s.iter().all(|v| score.of(v).is_finite()))
-        .collect();
+        .zip(weights)
+        .filter(|(s, _)| s.iter().all(|v| score.of(v).is_finite()))
+        .map(|(s, w)| (s, *w))
+        .unzip();
     let n = usable.len();
     let mean = |k: usize| usable.iter().map(|s| score.of(&s[k])).sum::<f64>() / n as f64;
     let mut judged = Judged {
@@ -641,23 +683,43 @@ pub fn decide(
         return judged;
     }
     judged.means = (mean(0), mean(1), mean(2));
-    let err = |k: usize| usable.iter().map(move |s| score.of(&s[k]));
-    let cand_vs_acc = Paired::of(err(0), err(1));
-    let cand_vs_frozen = Paired::of(err(0), err(2));
-    let acc_vs_frozen = Paired::of(err(1), err(2));
+    let by = |f: &dyn Fn(&Validation) -> f64, a: usize, b: usize| {
+        Paired::weighted(usable.iter().zip(&w).map(|(s, w)| (f(&s[a]), f(&s[b]), *w)))
+    };
+    let err = |v: &Validation| score.of(v);
+    let cand_vs_acc = by(&err, 0, 1);
+    let cand_vs_frozen = by(&err, 0, 2);
+    let acc_vs_frozen = by(&err, 1, 2);
     let loss = |k: usize| usable.iter().map(|s| s[k].loss).sum::<f64>() / n as f64;
     let (cand_loss, acc_loss) = (loss(0), loss(1));
     let loss_ok = cand_loss.is_finite() && cand_loss <= (1.0 + params.margin) * acc_loss;
-    judged.decision =
-        if loss_ok && cand_vs_acc.better_by(params.margin) && cand_vs_frozen.better_by(0.0) {
-            GuardDecision::Accepted
-        } else if !accepted_is_frozen && acc_vs_frozen.mean > 0.0 {
-            GuardDecision::RolledBackToFrozen
-        } else if !cand_loss.is_finite() || cand_vs_acc.mean.is_nan() || cand_vs_acc.mean >= 0.0 {
-            GuardDecision::RolledBack
-        } else {
-            GuardDecision::Pending
-        };
+    // The veto's paired changes (mean only: the photometric differences are small and a
+    // standard-error bar on them would never let a candidate through).
+    let (veto_ok, veto_frozen) = match params.photometric_veto {
+        false => (true, false),
+        true => {
+            let photo = |v: &Validation| v.photometric;
+            let c_a = by(&photo, 0, 1);
+            let c_f = by(&photo, 0, 2);
+            let a_f = by(&photo, 1, 2);
+            let ok = c_f.mean < 0.0 && !(c_a.mean > params.margin);
+            // Not finite (no score): no veto against frozen, but no acceptance either.
+            (ok, a_f.mean > 0.0)
+        }
+    };
+    judged.decision = if veto_ok
+        && loss_ok
+        && cand_vs_acc.better_by(params.margin)
+        && cand_vs_frozen.better_by(0.0)
+    {
+        GuardDecision::Accepted
+    } else if !accepted_is_frozen && (acc_vs_frozen.mean > 0.0 || veto_frozen) {
+        GuardDecision::RolledBackToFrozen
+    } else if !cand_loss.is_finite() || cand_vs_acc.mean.is_nan() || cand_vs_acc.mean >= 0.0 {
+        GuardDecision::RolledBack
+    } else {
+        GuardDecision::Pending
+    };
     judged
 }
 

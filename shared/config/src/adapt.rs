@@ -173,6 +173,13 @@ pub struct GuardConfig {
     pub max_age_frames: u64,
     /// The per-pair validation score that decides.
     pub score: GuardScoreConfig,
+    /// The photometric error (SSIM + L1, depth median-scaled) can veto: no acceptance unless
+    /// it too says the candidate beats frozen, and back to frozen when it says frozen is
+    /// better than the accepted refiners on the fresh pairs.
+    pub photometric_veto: bool,
+    /// Frames after which a held-out pair weighs half as much in every comparison, so the
+    /// newest evidence counts most (0 = equal weights).
+    pub half_life_frames: f64,
 }
 
 /// The regression guard's deciding score (`sol_adapt::guard::GuardScore`).
@@ -198,6 +205,8 @@ impl Default for GuardConfig {
             margin: 0.01,
             max_age_frames: 0,
             score: GuardScoreConfig::Sparse,
+            photometric_veto: false,
+            half_life_frames: 0.0,
         }
     }
 }

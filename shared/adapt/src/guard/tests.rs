@@ -65,6 +65,8 @@ fn params() -> GuardParams {
         margin: 0.01,
         max_age: 0,
         score: GuardScore::Sparse,
+        photometric_veto: false,
+        half_life: 0.0,
     }
 }
 
@@ -443,6 +445,41 @@ fn decision_rule() {
     assert_eq!(GuardDecision::from_code(0), None);
 }
 
+/// The photometric veto: a candidate the sparse error calls better is not accepted while the
+/// photometric error says it is not better than frozen, and an accepted state goes back to
+/// frozen as soon as the photometric error says frozen is better, whatever the sparse error says.
+#[test]
+fn the_photometric_error_vetoes() {
+    use GuardDecision::*;
+    let veto = GuardParams {
+        photometric_veto: true,
+        ..params()
+    };
+    let with_photo = |errs: &[[f64; 3]], photo: [f64; 3]| {
+        let mut p = pairs(errs);
+        for s in p.iter_mut() {
+            for (k, v) in s.iter_mut().enumerate() {
+                v.photometric = photo[k];
+            }
+        }
+        p
+    };
+    let sparse_better = [[0.18, 0.2, 0.2], [0.27, 0.3, 0.3]];
+    let agree = with_photo(&sparse_better, [0.19, 0.2, 0.2]);
+    assert_eq!(decide(&agree, true, &veto).decision, Accepted);
+    let disagree = with_photo(&sparse_better, [0.201, 0.2, 0.2]);
+    assert_eq!(decide(&disagree, true, &veto).decision, Pending);
+    assert_eq!(
+        decide(&disagree, true, &params()).decision,
+        Accepted,
+        "no veto"
+    );
+    // Accepted state better than frozen in sparse error, worse in photometric error.
+    let stale = with_photo(&[[0.2, 0.18, 0.2], [0.3, 0.27, 0.3]], [0.2, 0.21, 0.2]);
+    assert_eq!(decide(&stale, false, &veto).decision, RolledBackToFrozen);
+    assert_eq!(decide(&stale, false, &params()).decision, RolledBack);
+}
+
 #[test]
 fn paired_comparison() {
     let p = Paired::of([0.9, 1.8].into_iter(), [1.0, 2.0].into_iter());
@@ -455,6 +492,32 @@ fn paired_comparison() {
     assert_eq!(p.n, 2, "a non-finite pair is left out");
     assert!(p.mean.abs() < 1e-12 && (p.se - 0.2).abs() < 1e-12, "{p:?}");
     assert!(!p.better_by(0.0));
+    let w = Paired::weighted([(0.8, 1.0, 1.0), (1.2, 1.0, 1.0)].into_iter());
+    assert!((w.mean - p.mean).abs() < 1e-12 && (w.se - p.se).abs() < 1e-12);
+}
+
+/// Weights that halve with age: three old pairs that favour the accepted state are
+/// outweighed by the newest one that favours the frozen network (equal weights keep it).
+#[test]
+fn recent_pairs_weigh_more() {
+    use GuardDecision::*;
+    let errs = [
+        [0.2, 0.19, 0.2],
+        [0.2, 0.19, 0.2],
+        [0.2, 0.19, 0.2],
+        [0.22, 0.22, 0.2],
+    ];
+    let p = pairs(&errs);
+    assert_eq!(decide(&p, false, &params()).decision, RolledBack);
+    // Ages 60, 50, 40, 0 frames with a half-life of 20 frames.
+    let w: Vec<f64> = [60.0, 50.0, 40.0, 0.0]
+        .iter()
+        .map(|a: &f64| 0.5f64.powf(a / 20.0))
+        .collect();
+    assert_eq!(
+        decide_weighted(&p, &w, false, &params()).decision,
+        RolledBackToFrozen
+    );
 }
 
 /// The sparse error is the median-scaled AbsRel at the points: a map off by a constant factor
