@@ -9,20 +9,36 @@
 //! * the **last accepted** refiners (what inference uses),
 //! * the **frozen** network (fresh refiners: the network as shipped).
 //!
-//! Each state gets two scores per pair: the **sparse depth error**, the scale-invariant
-//! relative error of its depth at the pair's triangulated SLAM points (the AbsRel of depth
-//! evaluation with SDD's points in place of ground truth), and the **self-supervised loss**
-//! the learner minimises. The sparse error decides: the photometric loss alone had let the
-//! guard accept refiners that scored 5 % better on it and were 14 % worse in AbsRel than the
-//! frozen network on the frames they then served (poison bench, issue 11). States are
-//! compared pair by pair ([`Paired`]: mean and standard error of the relative change), so
-//! the bar scales with how much the held-out pairs disagree.
+//! Each state gets three scores per pair ([`Validation`]): the **sparse depth error**, the
+//! scale-invariant relative error of its depth at the pair's triangulated SLAM points (the
+//! AbsRel of depth evaluation with SDD's points in place of ground truth), the
+//! **self-supervised loss** the learner minimises, and the **photometric error** of the pair
+//! (`L_p`'s SSIM + L1 without the `W_s` weight, which the state's own depth would set, with
+//! the depth median-scaled to the pair's SDD depth so that neither its scale nor a fit to
+//! the points can lower it). `score` (default the sparse error) decides; with
+//! `photometric_veto` the photometric error must agree. The photometric loss alone had let
+//! the guard accept refiners that scored 5 % better on it and were 14 % worse in AbsRel than
+//! the frozen network on the frames they then served (poison bench, issue 11). States are
+//! compared pair by pair ([`Paired`]: weighted mean and standard error of the relative
+//! change), so the bar scales with how much the held-out pairs disagree.
 //!
-//! Decision ([`GuardDecision`], [`decide`]):
+//! **Fresh evidence.** Every keyframe event ages the held-out pairs ([`RegressionGuard::observe`]:
+//! the age of a pair is the frames between its keyframe and the newest one, so a stretch of
+//! gated pairs ages them too). Pairs older than `max_age` frames expire; in every comparison
+//! a pair weighs `0.5^(age / half_life)`, so the newest evidence counts most. An accepted
+//! state is re-judged against the frozen network at every check on the pairs that are fresh
+//! then, and when fewer than `min_holdout` are left it goes back to the frozen network
+//! (`stale` in [`GuardCounts`]): a state validated on where the camera was is not vouched for
+//! where it goes.
+//!
+//! Decision ([`GuardDecision`], [`decide_weighted`]):
 //! * candidate better than the accepted state by `margin` plus one standard error, better
-//!   than the frozen network by one standard error, and its self-supervised loss not worse
-//!   than the accepted state's by more than `margin` → **Accepted**: published;
-//! * else, the accepted state worse than the frozen network on the current pairs →
+//!   than the frozen network by one standard error, its self-supervised loss not worse
+//!   than the accepted state's by more than `margin`, and (veto) its photometric error below
+//!   the frozen network's and not above the accepted state's by more than `margin` →
+//!   **Accepted**: published;
+//! * else, the accepted state worse than the frozen network on the fresh pairs by the
+//!   deciding score or (veto) by the photometric error, or no fresh pair left →
 //!   **RolledBackToFrozen**: accepted state and training copy become the frozen network;
 //! * else, the candidate worse than the accepted state (or non-finite) → **RolledBack**:
 //!   the training copy returns to the accepted state;
@@ -49,6 +65,24 @@
 //! sparse error) and, every later candidate scoring within ±1 % of it, serves that state
 //! through frames 123–180, where it is 18 % worse than frozen on ground truth while its
 //! sparse error on the held-out pairs of that stretch still says 5–9 % better.
+//!
+//! **Which score, and fresh evidence, measured** (`adapt_offline --guard-diag` writes each
+//! check's per-pair scores beside each state's ground-truth AbsRel on the pair's keyframe;
+//! `tools/guard_score_corr.py` ranks them; poison bench 300 frames, main's rule). The
+//! relative change of a state against frozen per pair (228 pairs) tracks the change of its
+//! ground-truth AbsRel with Spearman 0.228 (sparse), 0.120 (loss), 0.225 (photometric), sign
+//! agreement 0.583 / 0.535 / 0.618; averaged per check (41 checks) −0.037 / 0.186 / 0.251.
+//! No score is good alone; the sparse and the photometric error fail on different pairs
+//! (keyframe 108, the newest before the window: sparse −10 % for the accepted state,
+//! photometric +2.4 %, ground truth +3.2 %), so the photometric error vetoes. With the
+//! defaults (`max_age` 60, `half_life` 20 frames, veto) the bench's accepted state goes back
+//! to frozen at step 28 (keyframe 108 held out) instead of serving frames 123–180: window
+//! +18.19 % -> +0.00 %, from the window to the end +3.62 % -> +2.84 % (floor +2 %). **Not
+//! covered**: the excess is frames 260–299 (+7 %, +5 %, +31 %, +13 % per 10 frames), served
+//! by the state accepted at step 84 on four fresh pairs on which both sparse (−9..−33 %) and
+//! photometric error (−6..−11 %) and ground truth (−13..−23 %) agreed it was better; on the
+//! next pair (keyframe 285) ground truth says +38 % while sparse says −14 % and photometric
+//! −18 %: both self-supervised scores are wrong there, in the same direction.
 //!
 //! A rollback also resets the optimiser's moments (they belong to the abandoned trajectory);
 //! the step count and so the learning-rate schedule continue. Until `min_holdout` pairs with
@@ -702,7 +736,7 @@ pub fn decide_weighted(
             let c_a = by(&photo, 0, 1);
             let c_f = by(&photo, 0, 2);
             let a_f = by(&photo, 1, 2);
-            let ok = c_f.mean < 0.0 && !(c_a.mean > params.margin);
+            let ok = c_f.mean < 0.0 && c_a.mean <= params.margin;
             // Not finite (no score): no veto against frozen, but no acceptance either.
             (ok, a_f.mean > 0.0)
         }

@@ -146,7 +146,23 @@ impl Default for GateConfig {
 /// The regression guard: a validation set of recent keyframe pairs that are never trained on
 /// scores the candidate refiners, the last accepted ones and the frozen network, pair by pair,
 /// by their depth error at the pairs' triangulated SLAM points and by the self-supervised loss
-/// (no ground truth; `sol_adapt::guard`). Constants chosen before measuring, not tuned.
+/// (no ground truth; `sol_adapt::guard`). `holdout_every`, `holdout_size`, `min_holdout`,
+/// `check_every` and `margin` were chosen before measuring, not tuned.
+///
+/// Fresh evidence (`max_age_frames` 60, `half_life_frames` 20, `photometric_veto`): chosen
+/// on 7-Scenes redkitchen (`tools/poison_bench.sh 300`; not swept, one setting tried after
+/// the window alone), confirmed on KITTI-07. Measured against main's rule (no expiry, equal
+/// weights, no veto), load 7-10, 2 cores shared:
+/// * poison bench (adapt_offline, 300 frames, 5° on 20 events from the 40th): poisoned
+///   window +18.19 % -> +0.00 % AbsRel against the frozen network, from its start to the
+///   end +3.62 % -> +2.84 % (the floor is +2 %: not met, see `sol_adapt::guard`);
+/// * 7-Scenes learner-paced 300 frames (`config/ablation/7scenes-full.toml --max-frames
+///   300 --save-depth`, `sol eval depth`): AbsRel 0.1694 -> 0.1676, frozen 0.1733;
+/// * KITTI-07 learner-paced (`config/kitti07-learner-paced.toml`, `sol eval traj --align
+///   sim3`), both rules run in the same session: ATE 0.301 m (3 accepted) -> 0.288 m (3
+///   accepted, 1.054x), `--no-adapt` 0.273 m: better than main's rule, still above the
+///   1.05x floor (the guard has no trajectory signal; both acceptances were right by its
+///   scores).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct GuardConfig {
@@ -203,10 +219,10 @@ impl Default for GuardConfig {
             min_holdout: 2,
             check_every: 4,
             margin: 0.01,
-            max_age_frames: 0,
+            max_age_frames: 60,
             score: GuardScoreConfig::Sparse,
-            photometric_veto: false,
-            half_life_frames: 0.0,
+            photometric_veto: true,
+            half_life_frames: 20.0,
         }
     }
 }
@@ -489,6 +505,14 @@ impl AdaptConfig {
                 "must lie in [0, 1)",
             ));
         }
+        if !(g.half_life_frames.is_finite() && g.half_life_frames >= 0.0) {
+            return Err(invalid(
+                origin,
+                "adapt.guard.half_life_frames",
+                g.half_life_frames,
+                "must be finite and >= 0 (0 = equal weights)",
+            ));
+        }
         let s = self.stop.ema_smoothing;
         if !(s.is_finite() && (0.0..1.0).contains(&s)) {
             return Err(invalid(
@@ -556,6 +580,10 @@ mod tests {
         bad(&|c| c.guard.min_holdout = 9, "adapt.guard.min_holdout");
         bad(&|c| c.guard.check_every = 0, "adapt.guard.check_every");
         bad(&|c| c.guard.margin = 1.0, "adapt.guard.margin");
+        bad(
+            &|c| c.guard.half_life_frames = -1.0,
+            "adapt.guard.half_life_frames",
+        );
         let t: AdaptConfig =
             toml::from_str("[gate]\nmin_inliers = 50\n[guard]\nenabled = false\n").unwrap();
         assert_eq!(t.gate.min_inliers, 50);
