@@ -163,6 +163,20 @@ impl Default for GateConfig {
 ///   accepted, 1.054x), `--no-adapt` 0.273 m: better than main's rule, still above the
 ///   1.05x floor (the guard has no trajectory signal; both acceptances were right by its
 ///   scores).
+/// * 7-Scenes learner-paced at `--stride 3` (the whole sequence, 334 frames): AbsRel 0.1972
+///   (6 accepted) -> 0.2080 (2 accepted), `--no-adapt` 0.2087; ATE Sim(3) 4.40 cm -> 5.42 cm,
+///   `--no-adapt` 5.17 cm. Within the floor (1.00x / 1.05x) but the gain is gone: the live
+///   system's keyframes come every ~12 dataset frames and every 5th used pair is held out,
+///   so a 60-frame window rarely holds `min_holdout` = 2 fresh pairs (53 of 61 checks
+///   waiting; 13 of 17 in the 300-frame stride-1 run). The bench's offline loop makes
+///   keyframes more often, which is where 60 was chosen.
+///
+/// A 3x longer memory (`max_age_frames` 180, `half_life_frames` 60, veto on) was measured
+/// the same way and is not the default: 7-Scenes 300 frames AbsRel 0.1686; stride 3 0.2009
+/// and ATE 3.88 cm (the gain back); KITTI-07 ATE 0.290 m; but the poison bench's window
+/// +22.78 % and to the end +10.39 % (the stale state served the window again). Evidence
+/// that is both fresh and plentiful needs more held-out pairs per frame (or an age counted
+/// in held-out pairs rather than frames); not done.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct GuardConfig {
