@@ -9,20 +9,36 @@
 //! * the **last accepted** refiners (what inference uses),
 //! * the **frozen** network (fresh refiners: the network as shipped).
 //!
-//! Each state gets two scores per pair: the **sparse depth error**, the scale-invariant
-//! relative error of its depth at the pair's triangulated SLAM points (the AbsRel of depth
-//! evaluation with SDD's points in place of ground truth), and the **self-supervised loss**
-//! the learner minimises. The sparse error decides: the photometric loss alone had let the
-//! guard accept refiners that scored 5 % better on it and were 14 % worse in AbsRel than the
-//! frozen network on the frames they then served (poison bench, issue 11). States are
-//! compared pair by pair ([`Paired`]: mean and standard error of the relative change), so
-//! the bar scales with how much the held-out pairs disagree.
+//! Each state gets three scores per pair ([`Validation`]): the **sparse depth error**, the
+//! scale-invariant relative error of its depth at the pair's triangulated SLAM points (the
+//! AbsRel of depth evaluation with SDD's points in place of ground truth), the
+//! **self-supervised loss** the learner minimises, and the **photometric error** of the pair
+//! (`L_p`'s SSIM + L1 without the `W_s` weight, which the state's own depth would set, with
+//! the depth median-scaled to the pair's SDD depth so that neither its scale nor a fit to
+//! the points can lower it). `score` (default the sparse error) decides; with
+//! `photometric_veto` the photometric error must agree. The photometric loss alone had let
+//! the guard accept refiners that scored 5 % better on it and were 14 % worse in AbsRel than
+//! the frozen network on the frames they then served (poison bench, issue 11). States are
+//! compared pair by pair ([`Paired`]: weighted mean and standard error of the relative
+//! change), so the bar scales with how much the held-out pairs disagree.
 //!
-//! Decision ([`GuardDecision`], [`decide`]):
+//! **Fresh evidence.** Every keyframe event ages the held-out pairs ([`RegressionGuard::observe`]:
+//! the age of a pair is the frames between its keyframe and the newest one, so a stretch of
+//! gated pairs ages them too). Pairs older than `max_age` frames expire; in every comparison
+//! a pair weighs `0.5^(age / half_life)`, so the newest evidence counts most. An accepted
+//! state is re-judged against the frozen network at every check on the pairs that are fresh
+//! then, and when fewer than `min_holdout` are left it goes back to the frozen network
+//! (`stale` in [`GuardCounts`]): a state validated on where the camera was is not vouched for
+//! where it goes.
+//!
+//! Decision ([`GuardDecision`], [`decide_weighted`]):
 //! * candidate better than the accepted state by `margin` plus one standard error, better
-//!   than the frozen network by one standard error, and its self-supervised loss not worse
-//!   than the accepted state's by more than `margin` → **Accepted**: published;
-//! * else, the accepted state worse than the frozen network on the current pairs →
+//!   than the frozen network by one standard error, its self-supervised loss not worse
+//!   than the accepted state's by more than `margin`, and (veto) its photometric error below
+//!   the frozen network's and not above the accepted state's by more than `margin` →
+//!   **Accepted**: published;
+//! * else, the accepted state worse than the frozen network on the fresh pairs by the
+//!   deciding score or (veto) by the photometric error, or no fresh pair left →
 //!   **RolledBackToFrozen**: accepted state and training copy become the frozen network;
 //! * else, the candidate worse than the accepted state (or non-finite) → **RolledBack**:
 //!   the training copy returns to the accepted state;
@@ -49,6 +65,24 @@
 //! sparse error) and, every later candidate scoring within ±1 % of it, serves that state
 //! through frames 123–180, where it is 18 % worse than frozen on ground truth while its
 //! sparse error on the held-out pairs of that stretch still says 5–9 % better.
+//!
+//! **Which score, and fresh evidence, measured** (`adapt_offline --guard-diag` writes each
+//! check's per-pair scores beside each state's ground-truth AbsRel on the pair's keyframe;
+//! `tools/guard_score_corr.py` ranks them; poison bench 300 frames, main's rule). The
+//! relative change of a state against frozen per pair (228 pairs) tracks the change of its
+//! ground-truth AbsRel with Spearman 0.228 (sparse), 0.120 (loss), 0.225 (photometric), sign
+//! agreement 0.583 / 0.535 / 0.618; averaged per check (41 checks) −0.037 / 0.186 / 0.251.
+//! No score is good alone; the sparse and the photometric error fail on different pairs
+//! (keyframe 108, the newest before the window: sparse −10 % for the accepted state,
+//! photometric +2.4 %, ground truth +3.2 %), so the photometric error vetoes. With the
+//! defaults (`max_age` 60, `half_life` 20 frames, veto) the bench's accepted state goes back
+//! to frozen at step 28 (keyframe 108 held out) instead of serving frames 123–180: window
+//! +18.19 % -> +0.00 %, from the window to the end +3.62 % -> +2.84 % (floor +2 %). **Not
+//! covered**: the excess is frames 260–299 (+7 %, +5 %, +31 %, +13 % per 10 frames), served
+//! by the state accepted at step 84 on four fresh pairs on which both sparse (−9..−33 %) and
+//! photometric error (−6..−11 %) and ground truth (−13..−23 %) agreed it was better; on the
+//! next pair (keyframe 285) ground truth says +38 % while sparse says −14 % and photometric
+//! −18 %: both self-supervised scores are wrong there, in the same direction.
 //!
 //! A rollback also resets the optimiser's moments (they belong to the abandoned trajectory);
 //! the step count and so the learning-rate schedule continue. Until `min_holdout` pairs with
@@ -83,6 +117,51 @@ pub struct GuardParams {
     pub check_every: u32,
     /// Relative margin the candidate must beat the accepted state by.
     pub margin: f64,
+    /// Held-out pairs whose keyframe is more than this many frames older than the newest
+    /// keyframe the learner saw expire (0 = never): evidence stays fresh.
+    pub max_age: u64,
+    /// The per-pair score that decides.
+    pub score: GuardScore,
+    /// The photometric error can veto: no acceptance unless it too says the candidate is
+    /// better than frozen (and not worse than the accepted state by more than `margin`), and
+    /// the accepted state goes back to frozen when it says frozen is better.
+    pub photometric_veto: bool,
+    /// Frames after which a held-out pair weighs half as much in every comparison (0 = all
+    /// pairs weigh the same).
+    pub half_life: f64,
+}
+
+/// Which per-pair validation score decides ([`Validation`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GuardScore {
+    /// Scale-invariant relative depth error at the triangulated points.
+    Sparse,
+    /// The self-supervised loss (the training objective).
+    Loss,
+    /// Unweighted, scale-aligned photometric error of the pair.
+    Photometric,
+}
+
+impl GuardScore {
+    /// The score of one validation.
+    pub fn of(self, v: &Validation) -> f64 {
+        match self {
+            Self::Sparse => v.sparse_rel,
+            Self::Loss => v.loss,
+            Self::Photometric => v.photometric,
+        }
+    }
+}
+
+impl From<sol_config::adapt::GuardScoreConfig> for GuardScore {
+    fn from(c: sol_config::adapt::GuardScoreConfig) -> Self {
+        use sol_config::adapt::GuardScoreConfig as C;
+        match c {
+            C::Sparse => Self::Sparse,
+            C::Loss => Self::Loss,
+            C::Photometric => Self::Photometric,
+        }
+    }
 }
 
 impl Default for GuardParams {
@@ -100,6 +179,10 @@ impl From<&sol_config::adapt::GuardConfig> for GuardParams {
             min_holdout: c.min_holdout as usize,
             check_every: c.check_every,
             margin: c.margin,
+            max_age: c.max_age_frames,
+            score: c.score.into(),
+            photometric_veto: c.photometric_veto,
+            half_life: c.half_life_frames,
         }
     }
 }
@@ -179,6 +262,10 @@ pub struct GuardCounts {
     pub pending: u64,
     /// Pairs held out (never trained on).
     pub held_out: u64,
+    /// Held-out pairs that expired (older than `max_age`).
+    pub expired: u64,
+    /// Of `rolled_back_to_frozen`: because no fresh evidence was left for the accepted state.
+    pub stale: u64,
 }
 
 impl GuardCounts {
@@ -205,12 +292,15 @@ struct Held {
 const UNSCORED: Validation = Validation {
     loss: f64::NAN,
     sparse_rel: f64::NAN,
+    photometric: f64::NAN,
 };
 
 /// The guard's state: held-out pairs and the accepted / frozen refiner values.
 pub struct RegressionGuard {
     params: GuardParams,
     offered: u64,
+    /// Newest keyframe sequence number seen ([`RegressionGuard::observe`]).
+    now: u64,
     held: VecDeque<Held>,
     accepted: Vec<Var>,
     frozen: Vec<Var>,
@@ -285,6 +375,7 @@ impl RegressionGuard {
         Ok(Self {
             params,
             offered: 0,
+            now: 0,
             held: VecDeque::with_capacity(params.holdout_size),
             candidate: copies(vars)?,
             accepted,
@@ -310,11 +401,41 @@ impl RegressionGuard {
         self.held.len()
     }
 
+    /// The held-out pairs with the scores of the last check, oldest first: the sample and its
+    /// `[candidate, accepted, frozen]` validations (NaN where not scored yet). For diagnostics
+    /// (e.g. comparing the guard's score with ground truth offline).
+    pub fn held_scores(&self) -> impl Iterator<Item = (&Sample, [Validation; 3])> + '_ {
+        self.held.iter().map(|h| {
+            let f = h.frozen.unwrap_or(UNSCORED);
+            (&h.sample, [h.candidate, h.accepted.unwrap_or(f), f])
+        })
+    }
+
+    /// A keyframe event with sequence number `seq` happened (whether its pair was used,
+    /// gated or failed): held-out pairs age by the frames between them and the newest
+    /// keyframe, so a stretch without usable pairs ages the evidence too.
+    pub fn observe(&mut self, seq: u64) {
+        self.now = self.now.max(seq);
+    }
+
+    /// Drops the held-out pairs older than `max_age` frames.
+    fn expire(&mut self) {
+        let (now, max_age) = (self.now, self.params.max_age);
+        if max_age == 0 {
+            return;
+        }
+        let before = self.held.len();
+        self.held
+            .retain(|h| now.saturating_sub(h.sample.seq_t) <= max_age);
+        self.counts.expired += (before - self.held.len()) as u64;
+    }
+
     /// Offers a pair that passed the gate: `Some` = train on it, `None` = held out.
     pub fn route(&mut self, sample: Sample) -> Option<Sample> {
         if !self.params.enabled {
             return Some(sample);
         }
+        self.observe(sample.seq_t);
         self.offered += 1;
         if !self
             .offered
@@ -360,7 +481,15 @@ impl RegressionGuard {
             frozen: f64::NAN,
             holdout: self.held.len(),
         };
+        self.expire();
+        report.holdout = self.held.len();
         if self.held.len() < self.params.min_holdout.max(1) {
+            if !self.accepted_is_frozen {
+                // No fresh evidence is left for the accepted state: it goes back to frozen.
+                report.decision = GuardDecision::RolledBackToFrozen;
+                self.roll_back_to_frozen(adapter, &vars)?;
+                self.counts.stale += 1;
+            }
             self.counts.add(report.decision);
             return Ok(report);
         }
@@ -376,7 +505,20 @@ impl RegressionGuard {
                 [h.candidate, h.accepted.unwrap_or(f), f]
             })
             .collect();
-        let judged = decide(&scores, self.accepted_is_frozen, &self.params);
+        let (now, half_life) = (self.now, self.params.half_life);
+        let weights: Vec<f64> = self
+            .held
+            .iter()
+            .map(|h| match half_life > 0.0 {
+                true => 0.5f64.powf(now.saturating_sub(h.sample.seq_t) as f64 / half_life),
+                false => 1.0,
+            })
+            .collect();
+        let mut judged = decide_weighted(&scores, &weights, self.accepted_is_frozen, &self.params);
+        if judged.decision == GuardDecision::Waiting && !self.accepted_is_frozen {
+            judged.decision = GuardDecision::RolledBackToFrozen;
+            self.counts.stale += 1;
+        }
         report.decision = judged.decision;
         report.holdout = judged.pairs;
         (report.candidate, report.accepted, report.frozen) = judged.means;
@@ -394,18 +536,22 @@ impl RegressionGuard {
                 adapter.reset_optimizer()?;
                 self.accepted_optimizer = None;
             }
-            GuardDecision::RolledBackToFrozen => {
-                assign(&self.accepted, &self.frozen)?;
-                assign(&vars, &self.frozen)?;
-                self.accepted_is_frozen = true;
-                self.held.iter_mut().for_each(|h| h.accepted = h.frozen);
-                adapter.reset_optimizer()?;
-                self.accepted_optimizer = None;
-            }
+            GuardDecision::RolledBackToFrozen => self.roll_back_to_frozen(adapter, &vars)?,
             GuardDecision::Waiting | GuardDecision::Pending => {}
         }
         self.counts.add(report.decision);
         Ok(report)
+    }
+
+    /// Accepted state and training copy become the frozen network (fresh optimiser moments).
+    fn roll_back_to_frozen(&mut self, adapter: &mut Adapter, vars: &[Var]) -> Result<()> {
+        assign(&self.accepted, &self.frozen)?;
+        assign(vars, &self.frozen)?;
+        self.accepted_is_frozen = true;
+        self.held.iter_mut().for_each(|h| h.accepted = h.frozen);
+        adapter.reset_optimizer()?;
+        self.accepted_optimizer = None;
+        Ok(())
     }
 
     /// The optimiser state that belongs to the accepted refiners (`None` = fresh moments), for
@@ -475,15 +621,24 @@ pub struct Paired {
 }
 
 impl Paired {
-    /// Compares `a` with `b`, pair by pair.
+    /// Compares `a` with `b`, pair by pair, every pair weighing the same.
     pub fn of(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> Self {
-        let (mut n, mut sum, mut sq) = (0usize, 0f64, 0f64);
-        for (x, y) in a.zip(b) {
-            if x.is_finite() && y.is_finite() {
+        Self::weighted(a.zip(b).map(|(x, y)| (x, y, 1.0)))
+    }
+
+    /// Compares `a` with `b` over `(a, b, weight)` per pair: the weighted mean of the relative
+    /// changes and its standard error with Kish's effective number of pairs
+    /// `(Σw)² / Σw²` (equal weights: the plain mean and standard error).
+    pub fn weighted(pairs: impl Iterator<Item = (f64, f64, f64)>) -> Self {
+        let (mut n, mut sw, mut sw2, mut swr, mut swr2) = (0usize, 0f64, 0f64, 0f64, 0f64);
+        for (x, y, w) in pairs {
+            if x.is_finite() && y.is_finite() && w > 0.0 {
                 let r = (x - y) / y.max(1e-9);
                 n += 1;
-                sum += r;
-                sq += r * r;
+                sw += w;
+                sw2 += w * w;
+                swr += w * r;
+                swr2 += w * r * r;
             }
         }
         if n == 0 {
@@ -493,15 +648,16 @@ impl Paired {
                 n,
             };
         }
-        let mean = sum / n as f64;
-        let var = if n > 1 {
-            ((sq - n as f64 * mean * mean) / (n - 1) as f64).max(0.0)
+        let mean = swr / sw;
+        let n_eff = sw * sw / sw2;
+        let var = if n > 1 && n_eff > 1.0 + 1e-9 {
+            ((swr2 / sw - mean * mean) * n_eff / (n_eff - 1.0)).max(0.0)
         } else {
             0.0
         };
         Self {
             mean,
-            se: (var / n as f64).sqrt(),
+            se: (var / n_eff).sqrt(),
             n,
         }
     }
@@ -531,12 +687,27 @@ pub fn decide(
     accepted_is_frozen: bool,
     params: &GuardParams,
 ) -> Judged {
-    let usable: Vec<&[Validation; 3]> = scores
+    let weights = vec![1.0; scores.len()];
+    decide_weighted(scores, &weights, accepted_is_frozen, params)
+}
+
+/// [`decide`] with a weight per pair ([`RegressionGuard::check`]: `0.5^(age / half_life)`):
+/// every paired comparison is a weighted one ([`Paired::weighted`]).
+pub fn decide_weighted(
+    scores: &[[Validation; 3]],
+    weights: &[f64],
+    accepted_is_frozen: bool,
+    params: &GuardParams,
+) -> Judged {
+    let score = params.score;
+    let (usable, w): (Vec<&[Validation; 3]>, Vec<f64>) = scores
         .iter()
-        .filter(|s| s.iter().all(|v| v.sparse_rel.is_finite()))
-        .collect();
+        .zip(weights)
+        .filter(|(s, _)| s.iter().all(|v| score.of(v).is_finite()))
+        .map(|(s, w)| (s, *w))
+        .unzip();
     let n = usable.len();
-    let mean = |k: usize| usable.iter().map(|s| s[k].sparse_rel).sum::<f64>() / n as f64;
+    let mean = |k: usize| usable.iter().map(|s| score.of(&s[k])).sum::<f64>() / n as f64;
     let mut judged = Judged {
         decision: GuardDecision::Waiting,
         pairs: n,
@@ -546,23 +717,43 @@ pub fn decide(
         return judged;
     }
     judged.means = (mean(0), mean(1), mean(2));
-    let err = |k: usize| usable.iter().map(move |s| s[k].sparse_rel);
-    let cand_vs_acc = Paired::of(err(0), err(1));
-    let cand_vs_frozen = Paired::of(err(0), err(2));
-    let acc_vs_frozen = Paired::of(err(1), err(2));
+    let by = |f: &dyn Fn(&Validation) -> f64, a: usize, b: usize| {
+        Paired::weighted(usable.iter().zip(&w).map(|(s, w)| (f(&s[a]), f(&s[b]), *w)))
+    };
+    let err = |v: &Validation| score.of(v);
+    let cand_vs_acc = by(&err, 0, 1);
+    let cand_vs_frozen = by(&err, 0, 2);
+    let acc_vs_frozen = by(&err, 1, 2);
     let loss = |k: usize| usable.iter().map(|s| s[k].loss).sum::<f64>() / n as f64;
     let (cand_loss, acc_loss) = (loss(0), loss(1));
     let loss_ok = cand_loss.is_finite() && cand_loss <= (1.0 + params.margin) * acc_loss;
-    judged.decision =
-        if loss_ok && cand_vs_acc.better_by(params.margin) && cand_vs_frozen.better_by(0.0) {
-            GuardDecision::Accepted
-        } else if !accepted_is_frozen && acc_vs_frozen.mean > 0.0 {
-            GuardDecision::RolledBackToFrozen
-        } else if !cand_loss.is_finite() || cand_vs_acc.mean.is_nan() || cand_vs_acc.mean >= 0.0 {
-            GuardDecision::RolledBack
-        } else {
-            GuardDecision::Pending
-        };
+    // The veto's paired changes (mean only: the photometric differences are small and a
+    // standard-error bar on them would never let a candidate through).
+    let (veto_ok, veto_frozen) = match params.photometric_veto {
+        false => (true, false),
+        true => {
+            let photo = |v: &Validation| v.photometric;
+            let c_a = by(&photo, 0, 1);
+            let c_f = by(&photo, 0, 2);
+            let a_f = by(&photo, 1, 2);
+            let ok = c_f.mean < 0.0 && c_a.mean <= params.margin;
+            // Not finite (no score): no veto against frozen, but no acceptance either.
+            (ok, a_f.mean > 0.0)
+        }
+    };
+    judged.decision = if veto_ok
+        && loss_ok
+        && cand_vs_acc.better_by(params.margin)
+        && cand_vs_frozen.better_by(0.0)
+    {
+        GuardDecision::Accepted
+    } else if !accepted_is_frozen && (acc_vs_frozen.mean > 0.0 || veto_frozen) {
+        GuardDecision::RolledBackToFrozen
+    } else if !cand_loss.is_finite() || cand_vs_acc.mean.is_nan() || cand_vs_acc.mean >= 0.0 {
+        GuardDecision::RolledBack
+    } else {
+        GuardDecision::Pending
+    };
     judged
 }
 

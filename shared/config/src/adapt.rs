@@ -146,7 +146,37 @@ impl Default for GateConfig {
 /// The regression guard: a validation set of recent keyframe pairs that are never trained on
 /// scores the candidate refiners, the last accepted ones and the frozen network, pair by pair,
 /// by their depth error at the pairs' triangulated SLAM points and by the self-supervised loss
-/// (no ground truth; `sol_adapt::guard`). Constants chosen before measuring, not tuned.
+/// (no ground truth; `sol_adapt::guard`). `holdout_every`, `holdout_size`, `min_holdout`,
+/// `check_every` and `margin` were chosen before measuring, not tuned.
+///
+/// Fresh evidence (`max_age_frames` 60, `half_life_frames` 20, `photometric_veto`): chosen
+/// on 7-Scenes redkitchen (`tools/poison_bench.sh 300`; not swept, one setting tried after
+/// the window alone), confirmed on KITTI-07. Measured against main's rule (no expiry, equal
+/// weights, no veto), load 7-10, 2 cores shared:
+/// * poison bench (adapt_offline, 300 frames, 5° on 20 events from the 40th): poisoned
+///   window +18.19 % -> +0.00 % AbsRel against the frozen network, from its start to the
+///   end +3.62 % -> +2.84 % (the floor is +2 %: not met, see `sol_adapt::guard`);
+/// * 7-Scenes learner-paced 300 frames (`config/ablation/7scenes-full.toml --max-frames
+///   300 --save-depth`, `sol eval depth`): AbsRel 0.1694 -> 0.1676, frozen 0.1733;
+/// * KITTI-07 learner-paced (`config/kitti07-learner-paced.toml`, `sol eval traj --align
+///   sim3`), both rules run in the same session: ATE 0.301 m (3 accepted) -> 0.288 m (3
+///   accepted, 1.054x), `--no-adapt` 0.273 m: better than main's rule, still above the
+///   1.05x floor (the guard has no trajectory signal; both acceptances were right by its
+///   scores).
+/// * 7-Scenes learner-paced at `--stride 3` (the whole sequence, 334 frames): AbsRel 0.1972
+///   (6 accepted) -> 0.2080 (2 accepted), `--no-adapt` 0.2087; ATE Sim(3) 4.40 cm -> 5.42 cm,
+///   `--no-adapt` 5.17 cm. Within the floor (1.00x / 1.05x) but the gain is gone: the live
+///   system's keyframes come every ~12 dataset frames and every 5th used pair is held out,
+///   so a 60-frame window rarely holds `min_holdout` = 2 fresh pairs (53 of 61 checks
+///   waiting; 13 of 17 in the 300-frame stride-1 run). The bench's offline loop makes
+///   keyframes more often, which is where 60 was chosen.
+///
+/// A 3x longer memory (`max_age_frames` 180, `half_life_frames` 60, veto on) was measured
+/// the same way and is not the default: 7-Scenes 300 frames AbsRel 0.1686; stride 3 0.2009
+/// and ATE 3.88 cm (the gain back); KITTI-07 ATE 0.290 m; but the poison bench's window
+/// +22.78 % and to the end +10.39 % (the stale state served the window again). Evidence
+/// that is both fresh and plentiful needs more held-out pairs per frame (or an age counted
+/// in held-out pairs rather than frames); not done.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct GuardConfig {
@@ -167,6 +197,31 @@ pub struct GuardConfig {
     /// last accepted refiners' by `margin` plus one standard error over the pairs, and its
     /// self-supervised loss is at most `(1 + margin)` × theirs (default 0.01).
     pub margin: f64,
+    /// Held-out pairs whose keyframe is more than this many frames older than the newest
+    /// keyframe expire (0 = never). Fewer than `min_holdout` fresh pairs left: the accepted
+    /// refiners go back to the frozen network.
+    pub max_age_frames: u64,
+    /// The per-pair validation score that decides.
+    pub score: GuardScoreConfig,
+    /// The photometric error (SSIM + L1, depth median-scaled) can veto: no acceptance unless
+    /// it too says the candidate beats frozen, and back to frozen when it says frozen is
+    /// better than the accepted refiners on the fresh pairs.
+    pub photometric_veto: bool,
+    /// Frames after which a held-out pair weighs half as much in every comparison, so the
+    /// newest evidence counts most (0 = equal weights).
+    pub half_life_frames: f64,
+}
+
+/// The regression guard's deciding score (`sol_adapt::guard::GuardScore`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum GuardScoreConfig {
+    /// Scale-invariant relative depth error at the pair's triangulated points.
+    Sparse,
+    /// The self-supervised training loss.
+    Loss,
+    /// Unweighted photometric error (SSIM + L1) with the depth median-scaled to the SDD depth.
+    Photometric,
 }
 
 impl Default for GuardConfig {
@@ -178,6 +233,10 @@ impl Default for GuardConfig {
             min_holdout: 2,
             check_every: 4,
             margin: 0.01,
+            max_age_frames: 60,
+            score: GuardScoreConfig::Sparse,
+            photometric_veto: true,
+            half_life_frames: 20.0,
         }
     }
 }
@@ -460,6 +519,14 @@ impl AdaptConfig {
                 "must lie in [0, 1)",
             ));
         }
+        if !(g.half_life_frames.is_finite() && g.half_life_frames >= 0.0) {
+            return Err(invalid(
+                origin,
+                "adapt.guard.half_life_frames",
+                g.half_life_frames,
+                "must be finite and >= 0 (0 = equal weights)",
+            ));
+        }
         let s = self.stop.ema_smoothing;
         if !(s.is_finite() && (0.0..1.0).contains(&s)) {
             return Err(invalid(
@@ -527,6 +594,10 @@ mod tests {
         bad(&|c| c.guard.min_holdout = 9, "adapt.guard.min_holdout");
         bad(&|c| c.guard.check_every = 0, "adapt.guard.check_every");
         bad(&|c| c.guard.margin = 1.0, "adapt.guard.margin");
+        bad(
+            &|c| c.guard.half_life_frames = -1.0,
+            "adapt.guard.half_life_frames",
+        );
         let t: AdaptConfig =
             toml::from_str("[gate]\nmin_inliers = 50\n[guard]\nenabled = false\n").unwrap();
         assert_eq!(t.gate.min_inliers, 50);

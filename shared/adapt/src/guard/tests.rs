@@ -63,6 +63,10 @@ fn params() -> GuardParams {
         min_holdout: 2,
         check_every: 2,
         margin: 0.01,
+        max_age: 0,
+        score: GuardScore::Sparse,
+        photometric_veto: false,
+        half_life: 0.0,
     }
 }
 
@@ -225,8 +229,157 @@ fn a_rollback_resets_the_optimiser_moments() {
     }
 }
 
+/// A recent pair of a scene that changed: its triangulated points follow the slant
+/// `depth = 2·exp(slope·x)` (x from −1 to 1 across the image), so the flat state that was
+/// right on the old pairs is worse there than the frozen slant (0.4) when `slope` is nearer
+/// 0.4 than 0.
+fn slanted(k: u64, seq_t: u64, slope: f32) -> Sample {
+    let mut s = sample(k);
+    s.seq_t = seq_t;
+    for q in s.sparse.iter_mut() {
+        let x = 2.0 * (q.index as usize % W) as f32 / (W - 1) as f32 - 1.0;
+        q.depth = 2.0 * (slope * x).exp();
+    }
+    s
+}
+
+fn windowed(max_age: u64) -> GuardParams {
+    GuardParams {
+        holdout_size: 8,
+        max_age,
+        ..params()
+    }
+}
+
+/// Accepts the flat (true) plane on four held-out pairs of keyframes 2-8, then holds out two
+/// pairs of keyframes 1001 and 1003 of a changed scene on which the frozen slant is better.
+/// Returns the decision of the check after that.
+fn stale_then_recent(max_age: u64) -> (GuardReport, RegressionGuard, Vec<f32>) {
+    let net = Slant::new(0.4);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(windowed(max_age), &net.trainable_vars(), None).unwrap();
+    for k in 0..8 {
+        g.route(sample(k));
+    }
+    let good = [2f32.ln(), 0.0];
+    set(&net, good[0], good[1]);
+    let r = g.check(&mut ad, &net, 2).unwrap();
+    assert_eq!(r.decision, GuardDecision::Accepted, "{r:?}");
+    for k in 0..4 {
+        g.route(slanted(k, 1000 + k, 0.25));
+    }
+    let r = g.check(&mut ad, &net, 4).unwrap();
+    (r, g, values(&net))
+}
+
+/// A state better on old pairs but worse on the recent ones: with all pairs counted the old
+/// evidence keeps it published; with a window of 100 frames the old pairs expire and the
+/// recent ones send it back to the frozen network.
+#[test]
+fn stale_evidence_expires_and_recent_evidence_rolls_back_to_frozen() {
+    let (r, g, vals) = stale_then_recent(0);
+    assert_ne!(r.decision, GuardDecision::RolledBackToFrozen, "{r:?}");
+    assert_eq!(r.holdout, 6);
+    assert_eq!(vals, [2f32.ln(), 0.0], "old evidence keeps the state");
+    assert_eq!(g.counts().expired, 0);
+    let (r, g, vals) = stale_then_recent(100);
+    assert_eq!(r.decision, GuardDecision::RolledBackToFrozen, "{r:?}");
+    assert_eq!(r.holdout, 2, "only the recent pairs judge");
+    assert!(r.frozen < r.accepted, "{r:?}");
+    assert_eq!(vals, [0.5, 0.4], "back at the frozen values");
+    assert_eq!(g.counts().expired, 4);
+    assert_eq!(
+        g.counts().stale,
+        0,
+        "judged on fresh evidence, not for lack of it"
+    );
+}
+
+/// No fresh pair left (a long gated stretch: the newest keyframe is far ahead of every
+/// held-out pair): the accepted state cannot be vouched for and goes back to frozen.
+#[test]
+fn an_accepted_state_without_fresh_evidence_goes_back_to_frozen() {
+    let net = Slant::new(0.4);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(windowed(100), &net.trainable_vars(), None).unwrap();
+    for k in 0..4 {
+        g.route(sample(k));
+    }
+    set(&net, 2f32.ln(), 0.0);
+    assert_eq!(
+        g.check(&mut ad, &net, 2).unwrap().decision,
+        GuardDecision::Accepted
+    );
+    g.observe(50);
+    let r = g.check(&mut ad, &net, 4).unwrap();
+    assert_ne!(
+        r.decision,
+        GuardDecision::RolledBackToFrozen,
+        "50 frames later the evidence is still fresh: {r:?}"
+    );
+    assert_eq!(r.holdout, 2);
+    g.observe(200);
+    let r = g.check(&mut ad, &net, 6).unwrap();
+    assert_eq!(r.decision, GuardDecision::RolledBackToFrozen, "{r:?}");
+    assert_eq!((r.holdout, g.holdout_len()), (0, 0));
+    assert_eq!(values(&net), [0.5, 0.4]);
+    let seen = g
+        .with_accepted(&net.trainable_vars(), || values(&net))
+        .unwrap();
+    assert_eq!(seen, [0.5, 0.4], "inference gets the frozen network");
+    let c = g.counts();
+    assert_eq!((c.stale, c.expired, c.rolled_back_to_frozen), (1, 2, 1));
+    // Frozen again, nothing fresh: waiting, not another rollback.
+    assert_eq!(
+        g.check(&mut ad, &net, 8).unwrap().decision,
+        GuardDecision::Waiting
+    );
+}
+
+/// The frozen and accepted scores the guard keeps per pair are the ones a fresh validation
+/// of those states gives (bit for bit), also for pairs held out after the acceptance.
+#[test]
+fn cached_scores_equal_recomputed_ones() {
+    let net = Slant::new(0.4);
+    let mut ad = adapter(&net);
+    let mut g = RegressionGuard::new(windowed(0), &net.trainable_vars(), None).unwrap();
+    for k in 0..4 {
+        g.route(sample(k));
+    }
+    let good = [2f32.ln(), 0.05];
+    set(&net, good[0], good[1]);
+    assert_eq!(
+        g.check(&mut ad, &net, 2).unwrap().decision,
+        GuardDecision::Accepted
+    );
+    for k in 4..8 {
+        g.route(sample(k));
+    }
+    let candidate = [0.6, 0.2];
+    set(&net, candidate[0], candidate[1]);
+    g.check(&mut ad, &net, 4).unwrap();
+    let cached: Vec<(Sample, [Validation; 3])> =
+        g.held_scores().map(|(s, v)| (s.clone(), v)).collect();
+    assert_eq!(cached.len(), 4);
+    for (state, k) in [(candidate, 0), (good, 1), ([0.5, 0.4], 2)] {
+        set(&net, state[0], state[1]);
+        for (s, v) in &cached {
+            assert_eq!(
+                ad.validate(&net, s).unwrap(),
+                v[k],
+                "state {k}, pair {}",
+                s.seq_t
+            );
+        }
+    }
+}
+
 fn v(loss: f64, sparse_rel: f64) -> Validation {
-    Validation { loss, sparse_rel }
+    Validation {
+        loss,
+        sparse_rel,
+        photometric: f64::NAN,
+    }
 }
 
 /// `[candidate, accepted, frozen]` sparse errors per pair, every loss 1.
@@ -292,6 +445,41 @@ fn decision_rule() {
     assert_eq!(GuardDecision::from_code(0), None);
 }
 
+/// The photometric veto: a candidate the sparse error calls better is not accepted while the
+/// photometric error says it is not better than frozen, and an accepted state goes back to
+/// frozen as soon as the photometric error says frozen is better, whatever the sparse error says.
+#[test]
+fn the_photometric_error_vetoes() {
+    use GuardDecision::*;
+    let veto = GuardParams {
+        photometric_veto: true,
+        ..params()
+    };
+    let with_photo = |errs: &[[f64; 3]], photo: [f64; 3]| {
+        let mut p = pairs(errs);
+        for s in p.iter_mut() {
+            for (k, v) in s.iter_mut().enumerate() {
+                v.photometric = photo[k];
+            }
+        }
+        p
+    };
+    let sparse_better = [[0.18, 0.2, 0.2], [0.27, 0.3, 0.3]];
+    let agree = with_photo(&sparse_better, [0.19, 0.2, 0.2]);
+    assert_eq!(decide(&agree, true, &veto).decision, Accepted);
+    let disagree = with_photo(&sparse_better, [0.201, 0.2, 0.2]);
+    assert_eq!(decide(&disagree, true, &veto).decision, Pending);
+    assert_eq!(
+        decide(&disagree, true, &params()).decision,
+        Accepted,
+        "no veto"
+    );
+    // Accepted state better than frozen in sparse error, worse in photometric error.
+    let stale = with_photo(&[[0.2, 0.18, 0.2], [0.3, 0.27, 0.3]], [0.2, 0.21, 0.2]);
+    assert_eq!(decide(&stale, false, &veto).decision, RolledBackToFrozen);
+    assert_eq!(decide(&stale, false, &params()).decision, RolledBack);
+}
+
 #[test]
 fn paired_comparison() {
     let p = Paired::of([0.9, 1.8].into_iter(), [1.0, 2.0].into_iter());
@@ -304,6 +492,32 @@ fn paired_comparison() {
     assert_eq!(p.n, 2, "a non-finite pair is left out");
     assert!(p.mean.abs() < 1e-12 && (p.se - 0.2).abs() < 1e-12, "{p:?}");
     assert!(!p.better_by(0.0));
+    let w = Paired::weighted([(0.8, 1.0, 1.0), (1.2, 1.0, 1.0)].into_iter());
+    assert!((w.mean - p.mean).abs() < 1e-12 && (w.se - p.se).abs() < 1e-12);
+}
+
+/// Weights that halve with age: three old pairs that favour the accepted state are
+/// outweighed by the newest one that favours the frozen network (equal weights keep it).
+#[test]
+fn recent_pairs_weigh_more() {
+    use GuardDecision::*;
+    let errs = [
+        [0.2, 0.19, 0.2],
+        [0.2, 0.19, 0.2],
+        [0.2, 0.19, 0.2],
+        [0.22, 0.22, 0.2],
+    ];
+    let p = pairs(&errs);
+    assert_eq!(decide(&p, false, &params()).decision, RolledBack);
+    // Ages 60, 50, 40, 0 frames with a half-life of 20 frames.
+    let w: Vec<f64> = [60.0, 50.0, 40.0, 0.0]
+        .iter()
+        .map(|a: &f64| 0.5f64.powf(a / 20.0))
+        .collect();
+    assert_eq!(
+        decide_weighted(&p, &w, false, &params()).decision,
+        RolledBackToFrozen
+    );
 }
 
 /// The sparse error is the median-scaled AbsRel at the points: a map off by a constant factor
