@@ -139,6 +139,20 @@ pub fn invalid(origin: &Path, key: &str, value: impl ToString, reason: &str) -> 
     }
 }
 
+impl ConfigError {
+    /// The offending key, value and reason: those of [`ConfigError::Invalid`], else `section`,
+    /// an empty value and the error's message. For libraries that check these structs when
+    /// they are built in code and report it in an error type of their own.
+    pub fn into_key_value_reason(self, section: &str) -> (String, String, String) {
+        match self {
+            ConfigError::Invalid {
+                key, value, reason, ..
+            } => (key, value, reason),
+            other => (section.to_string(), String::new(), other.to_string()),
+        }
+    }
+}
+
 /// The data/models folder beside the checkout: `$SOL_SHARED` if set, else `../shared`.
 pub fn default_shared_dir() -> PathBuf {
     std::env::var_os("SOL_SHARED")

@@ -153,3 +153,23 @@ pub fn remove_stale_runs(min_age: std::time::Duration) -> Vec<String> {
     }
     cleaned
 }
+
+/// A run id whose resources are removed ([`remove_run_resources`]) when it is dropped: for a
+/// test or tool that creates nodes under a run id of its own. Declare it before the nodes so
+/// it drops after them, and the run leaves nothing in `/dev/shm`.
+pub struct RemoveOnDrop(pub String);
+
+impl std::ops::Deref for RemoveOnDrop {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        if let Err(e) = remove_run_resources(&self.0) {
+            tracing::warn!(run = %self.0, error = %e, "could not remove the run's resources");
+        }
+    }
+}

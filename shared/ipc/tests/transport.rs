@@ -5,25 +5,9 @@ use sol_messages::{FrameHeader, Header, PixelFormat};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// A test run id that removes the run's iceoryx2 files when dropped (declare it before the
-/// nodes so it drops after them), so the suite leaves nothing in /dev/shm.
-struct TestRun(String);
-
-impl std::ops::Deref for TestRun {
-    type Target = str;
-    fn deref(&self) -> &str {
-        &self.0
-    }
-}
-
-impl Drop for TestRun {
-    fn drop(&mut self) {
-        let _ = cleanup::remove_run_resources(&self.0);
-    }
-}
-
-fn run_id(tag: &str) -> TestRun {
-    TestRun(format!("t{tag}{}", std::process::id()))
+/// A test run id whose iceoryx2 files are removed when it drops.
+fn run_id(tag: &str) -> cleanup::RemoveOnDrop {
+    cleanup::RemoveOnDrop(format!("t{tag}{}", std::process::id()))
 }
 
 fn frame(seq: u64) -> FrameHeader {

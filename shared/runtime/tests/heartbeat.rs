@@ -1,46 +1,20 @@
 //! The heartbeat thread of the service runtime over the real transport.
 
 use sol_ipc::{cleanup, DeliveryMode, IpcNode, TopicOptions};
-use sol_messages::{FrameHeader, PixelFormat};
+use sol_messages::FrameHeader;
 use sol_runtime::heartbeat::{self, HeartbeatThread};
 use std::time::Duration;
 
-/// A test run id that removes the run's iceoryx2 files when dropped (declare it before the
-/// nodes so it drops after them), so the suite leaves nothing in /dev/shm.
-struct TestRun(String);
-
-impl std::ops::Deref for TestRun {
-    type Target = str;
-    fn deref(&self) -> &str {
-        &self.0
-    }
+/// A test run id whose iceoryx2 files are removed when it drops.
+fn run_id(tag: &str) -> cleanup::RemoveOnDrop {
+    cleanup::RemoveOnDrop(format!("t{tag}{}", std::process::id()))
 }
 
-impl Drop for TestRun {
-    fn drop(&mut self) {
-        let _ = cleanup::remove_run_resources(&self.0);
-    }
-}
-
-fn run_id(tag: &str) -> TestRun {
-    TestRun(format!("t{tag}{}", std::process::id()))
-}
-
-fn frame(seq: u64) -> FrameHeader {
-    FrameHeader {
-        seq,
-        width: 8,
-        height: 2,
-        stride: 8,
-        format: PixelFormat::Gray8,
-        ..Default::default()
-    }
-}
-
+/// Publishes one 16-byte frame numbered `seq`.
 fn send(p: &sol_ipc::Publisher<FrameHeader, u8>, seq: u64) {
     let mut loan = p.loan(16).unwrap();
-    *loan.header_mut() = frame(seq);
-    loan.write_from_fn(|i| (seq as u8).wrapping_add(i as u8));
+    loan.header_mut().seq = seq;
+    loan.payload_filled(0);
     loan.send().unwrap();
 }
 

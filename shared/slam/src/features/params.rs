@@ -13,20 +13,12 @@ pub use sol_config::orb::{OrbConfig as OrbParams, OrbMatchConfig as MatchParams}
 /// Checks `params` as [`OrbParams::validate`] does for a config file, as a [`FeatureError`]
 /// naming the `[slam.orb]` key (the parameters may come from code, not from a file).
 pub fn check(params: &OrbParams) -> Result<(), FeatureError> {
-    params
-        .validate(Path::new("ORB parameters"))
-        .map_err(|e| match e {
-            sol_config::ConfigError::Invalid {
-                key, value, reason, ..
-            } => FeatureError::InvalidParam {
-                name: key,
-                value,
-                reason,
-            },
-            other => FeatureError::InvalidParam {
-                name: "slam.orb".into(),
-                value: String::new(),
-                reason: other.to_string(),
-            },
-        })
+    params.validate(Path::new("ORB parameters")).map_err(|e| {
+        let (name, value, reason) = e.into_key_value_reason("slam.orb");
+        FeatureError::InvalidParam {
+            name,
+            value,
+            reason,
+        }
+    })
 }

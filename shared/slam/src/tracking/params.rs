@@ -39,19 +39,13 @@ impl TrackerParams {
     pub fn validate(&self) -> Result<(), SlamError> {
         self.tracker
             .validate(Path::new("tracker parameters"))
-            .map_err(|e| match e {
-                sol_config::ConfigError::Invalid {
-                    key, value, reason, ..
-                } => SlamError::Param {
-                    name: key,
+            .map_err(|e| {
+                let (name, value, reason) = e.into_key_value_reason("slam.tracker");
+                SlamError::Param {
+                    name,
                     value,
                     reason,
-                },
-                other => SlamError::Param {
-                    name: "slam.tracker".into(),
-                    value: String::new(),
-                    reason: other.to_string(),
-                },
+                }
             })
     }
 }
