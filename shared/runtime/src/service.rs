@@ -53,31 +53,29 @@ pub enum ServiceError {
     },
 }
 
-/// Arguments every service binary takes (the supervisor passes them).
-#[derive(Debug, Clone, clap::Parser)]
-pub struct ServiceArgs {
-    /// Config file (TOML).
-    #[arg(long)]
-    pub config: PathBuf,
-    /// Run id (scopes all topics and shared memory of the run).
-    #[arg(long)]
-    pub run_id: String,
-    /// Output folder of the run.
-    #[arg(long = "out")]
-    pub out_dir: Option<PathBuf>,
-    /// Dataset folder override.
+/// The run overrides of the command line, one definition for `sol run` and every service
+/// binary: `sol run` parses them and hands them to each service it starts
+/// ([`RunOverrides::to_args`]), which parses them again here.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct RunOverrideArgs {
+    /// Dataset folder (overrides `run.dataset`).
     #[arg(long)]
     pub dataset: Option<PathBuf>,
-    /// Pacing override: realtime | lockstep.
+    /// Output folder (overrides `run.out_dir`).
+    #[arg(long = "out")]
+    pub out_dir: Option<PathBuf>,
+    /// Pacing: realtime | lockstep.
     #[arg(long, value_parser = parse_mode)]
     pub mode: Option<RunMode>,
-    /// Stop after N published frames.
+    /// Stop after N frames published by the camera (counted after `--stride` and drops).
     #[arg(long)]
     pub max_frames: Option<u64>,
-    /// Publish every Nth frame of the dataset (`run.frame_stride`).
+    /// Publish every Nth dataset frame (overrides `run.frame_stride`; timestamps stay the
+    /// dataset's).
     #[arg(long = "stride")]
     pub frame_stride: Option<u64>,
-    /// Drop this fraction of the frames at random (`run.drop_fraction`).
+    /// Drop this fraction of the (strided) frames at random, seeded by `run.drop_seed`
+    /// (overrides `run.drop_fraction`).
     #[arg(long)]
     pub drop_fraction: Option<f64>,
     /// Write predicted depth maps to `<out>/depth/`.
@@ -86,18 +84,10 @@ pub struct ServiceArgs {
     /// Disable online adaptation.
     #[arg(long)]
     pub no_adapt: bool,
-    /// Record trace spans into `<out>/trace/<service>-<pid>.jsonl` (`sol run --trace`).
-    #[arg(long)]
-    pub trace: bool,
 }
 
-/// Parses `realtime` / `lockstep` for clap.
-pub fn parse_mode(s: &str) -> Result<RunMode, String> {
-    RunMode::parse(s).ok_or_else(|| format!("unknown mode {s:?} (realtime|lockstep)"))
-}
-
-impl ServiceArgs {
-    /// The command-line overrides as a [`RunOverrides`].
+impl RunOverrideArgs {
+    /// The overrides as a [`RunOverrides`].
     pub fn overrides(&self) -> RunOverrides {
         RunOverrides {
             dataset: self.dataset.clone(),
@@ -110,11 +100,35 @@ impl ServiceArgs {
             no_adapt: self.no_adapt,
         }
     }
+}
 
+/// Arguments every service binary takes (the supervisor passes them).
+#[derive(Debug, Clone, clap::Parser)]
+pub struct ServiceArgs {
+    /// Config file (TOML).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Run id (scopes all topics and shared memory of the run).
+    #[arg(long)]
+    pub run_id: String,
+    /// The run overrides `sol run` was given.
+    #[command(flatten)]
+    pub run: RunOverrideArgs,
+    /// Record trace spans into `<out>/trace/<service>-<pid>.jsonl` (`sol run --trace`).
+    #[arg(long)]
+    pub trace: bool,
+}
+
+/// Parses `realtime` / `lockstep` for clap.
+pub fn parse_mode(s: &str) -> Result<RunMode, String> {
+    RunMode::parse(s).ok_or_else(|| format!("unknown mode {s:?} (realtime|lockstep)"))
+}
+
+impl ServiceArgs {
     /// Loads the config file and applies the overrides.
     pub fn load_config(&self) -> Result<SolConfig, sol_config::ConfigError> {
         let mut cfg = SolConfig::load(&self.config)?;
-        self.overrides().apply(&mut cfg.run);
+        self.run.overrides().apply(&mut cfg.run);
         cfg.validate(&self.config)?;
         Ok(cfg)
     }
@@ -247,7 +261,11 @@ impl ServiceContext {
         init_tracing();
         install_signal_handlers();
         let config = args.load_config()?;
-        let out_dir = args.out_dir.clone().unwrap_or(config.run.out_dir.clone());
+        let out_dir = args
+            .run
+            .out_dir
+            .clone()
+            .unwrap_or(config.run.out_dir.clone());
         if args.trace {
             sol_trace::start(&trace_dir(&out_dir), kind.name()).map_err(|e| {
                 ServiceError::File {

@@ -16,7 +16,7 @@ mod watchdog;
 
 use anyhow::Context;
 use children::{Exit, ServiceProc};
-use sol_config::run::{RunMode, RunOverrides};
+use sol_config::run::RunOverrides;
 use sol_config::SolConfig;
 use sol_ipc::{topics, IpcNode, MsgPublisher, MsgSubscriber, TopicOptions};
 use sol_messages::{CameraInfo, Control, ControlCommand, Heartbeat, ServiceKind, NO_SEQ};
@@ -32,32 +32,9 @@ use std::time::{Duration, Instant};
 pub struct RunArgs {
     /// Config file (default `config/7scenes.toml`).
     pub config: Option<PathBuf>,
-    /// Dataset folder (overrides `run.dataset`).
-    #[arg(long)]
-    pub dataset: Option<PathBuf>,
-    /// Output folder (overrides `run.out_dir`).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Pacing: realtime | lockstep.
-    #[arg(long, value_parser = sol_runtime::service::parse_mode)]
-    pub mode: Option<RunMode>,
-    /// Stop after N frames published by the camera (counted after `--stride` and drops).
-    #[arg(long)]
-    pub max_frames: Option<u64>,
-    /// Publish every Nth dataset frame (overrides `run.frame_stride`; timestamps stay the
-    /// dataset's).
-    #[arg(long = "stride")]
-    pub frame_stride: Option<u64>,
-    /// Drop this fraction of the (strided) frames at random, seeded by `run.drop_seed`
-    /// (overrides `run.drop_fraction`).
-    #[arg(long)]
-    pub drop_fraction: Option<f64>,
-    /// Write predicted depth maps to `<out>/depth/`.
-    #[arg(long)]
-    pub save_depth: bool,
-    /// Disable online adaptation.
-    #[arg(long)]
-    pub no_adapt: bool,
+    /// Dataset, output folder, pacing, frame count and selection, depth saving, adaptation.
+    #[command(flatten)]
+    pub run: sol_runtime::service::RunOverrideArgs,
     /// Fault schedule, e.g. `kill:depth@10s, stall:slam@12s+800ms, kill:camera@frame:200`
     /// (SIGKILL / SIGSTOP then SIGCONT; times after start or camera frame numbers); each
     /// fault's detection and restart go into `report.json` `faults`.
@@ -70,21 +47,6 @@ pub struct RunArgs {
     /// costs one branch); the pieces are kept in `<out>/trace/`.
     #[arg(long, value_name = "FILE.json")]
     pub trace: Option<PathBuf>,
-}
-
-impl RunArgs {
-    fn overrides(&self) -> RunOverrides {
-        RunOverrides {
-            dataset: self.dataset.clone(),
-            out_dir: self.out.clone(),
-            mode: self.mode,
-            max_frames: self.max_frames,
-            frame_stride: self.frame_stride,
-            drop_fraction: self.drop_fraction,
-            save_depth: self.save_depth,
-            no_adapt: self.no_adapt,
-        }
-    }
 }
 
 /// Why the run ended.
@@ -142,7 +104,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("config/7scenes.toml"));
     let mut cfg = SolConfig::load(&config_file)?;
-    let overrides = args.overrides();
+    let overrides = args.run.overrides();
     overrides.apply(&mut cfg.run);
     cfg.validate(&config_file)?;
     let cpu_budget = cfg.resolve_budget(&config_file, sol_config::budget::available_cores())?;
