@@ -240,7 +240,9 @@ impl AdaptHalf {
         );
         let (dir, mut depth_cfg) = (models_dir.to_path_buf(), cfg.depth.clone());
         // The learner's kernel pool has its own size in the CPU budget.
-        depth_cfg.threads = cfg.budget.learner_threads;
+        depth_cfg.threads = cfg
+            .budget
+            .learner_pool(sol_config::budget::available_cores());
         // A learner-paced run waits for the learner: it is on the critical path, not spare.
         let class = if wait_for_learning {
             sol_config::budget::LearnerClass::Normal
@@ -640,7 +642,13 @@ fn loss_report(
         ),
         None => (f64::NAN, f64::NAN, f64::NAN, 0, 0),
     };
+    let counts = guard.map(|g| g.counts).unwrap_or_default();
+    let count = |n: u64| u32::try_from(n).unwrap_or(u32::MAX);
     LossReport {
+        held_out: count(counts.held_out),
+        held_out_on_demand: count(counts.held_out_on_demand),
+        expired: count(counts.expired),
+        stale: count(counts.stale),
         val_candidate,
         val_accepted,
         val_frozen,

@@ -84,6 +84,14 @@
 //! next pair (keyframe 285) ground truth says +38 % while sparse says −14 % and photometric
 //! −18 %: both self-supervised scores are wrong there, in the same direction.
 //!
+//! **Evidence on demand.** A realtime learner sees few usable pairs: in the README main job
+//! (7-Scenes, 30 Hz, 2 cores) 61 pairs passed the gate in 1000 frames, one every ~16 frames,
+//! so every 5th held out gave one per ~80 frames and a 60-frame window never held
+//! `min_holdout` = 2 (14 of 14 checks waiting, nothing ever published). With
+//! `hold_out_when_short` a pair is also held out whenever fewer than `min_holdout` fresh
+//! pairs are held; where pairs come often (learner-paced runs, the poison bench) the periodic
+//! rule already keeps the ring full and little changes.
+//!
 //! A rollback also resets the optimiser's moments (they belong to the abandoned trajectory);
 //! the step count and so the learning-rate schedule continue. Until `min_holdout` pairs with
 //! enough triangulated points are held out nothing can be judged: the decision is
@@ -129,6 +137,10 @@ pub struct GuardParams {
     /// Frames after which a held-out pair weighs half as much in every comparison (0 = all
     /// pairs weigh the same).
     pub half_life: f64,
+    /// Hold out on demand: a pair is held out whenever fewer than `min_holdout` fresh pairs
+    /// are held, besides every `holdout_every`-th, so that evidence stays both fresh and
+    /// plentiful when usable pairs come rarely (a realtime learner, a slow camera).
+    pub hold_out_when_short: bool,
 }
 
 /// Which per-pair validation score decides ([`Validation`]).
@@ -183,6 +195,7 @@ impl From<&sol_config::adapt::GuardConfig> for GuardParams {
             score: c.score.into(),
             photometric_veto: c.photometric_veto,
             half_life: c.half_life_frames,
+            hold_out_when_short: c.hold_out_when_short,
         }
     }
 }
@@ -245,10 +258,12 @@ pub struct GuardReport {
     pub frozen: f64,
     /// Held-out pairs that could judge (enough triangulated points).
     pub holdout: usize,
+    /// The guard's counts after this check (cumulative), for the run report.
+    pub counts: GuardCounts,
 }
 
-/// Decisions counted since the guard was built.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// Decisions counted since the guard was built (serialised as `adapt_offline`'s summary).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct GuardCounts {
     /// Checks that could not judge yet.
     pub waiting: u64,
@@ -262,6 +277,9 @@ pub struct GuardCounts {
     pub pending: u64,
     /// Pairs held out (never trained on).
     pub held_out: u64,
+    /// Of `held_out`: held out because fewer than `min_holdout` fresh pairs were held
+    /// (`hold_out_when_short`).
+    pub held_out_on_demand: u64,
     /// Held-out pairs that expired (older than `max_age`).
     pub expired: u64,
     /// Of `rolled_back_to_frozen`: because no fresh evidence was left for the accepted state.
@@ -436,12 +454,19 @@ impl RegressionGuard {
             return Some(sample);
         }
         self.observe(sample.seq_t);
+        self.expire();
         self.offered += 1;
-        if !self
+        let periodic = self
             .offered
-            .is_multiple_of(self.params.holdout_every as u64)
-        {
+            .is_multiple_of(self.params.holdout_every as u64);
+        let short = self.params.hold_out_when_short && self.held.len() < self.params.min_holdout;
+        if !periodic && !short {
             return Some(sample);
+        }
+        if short {
+            // The next periodic hold-out comes `holdout_every` pairs after this one.
+            self.offered = 0;
+            self.counts.held_out_on_demand += 1;
         }
         if self.held.len() == self.params.holdout_size {
             self.held.pop_front();
@@ -480,6 +505,7 @@ impl RegressionGuard {
             accepted: f64::NAN,
             frozen: f64::NAN,
             holdout: self.held.len(),
+            counts: self.counts,
         };
         self.expire();
         report.holdout = self.held.len();
@@ -491,6 +517,7 @@ impl RegressionGuard {
                 self.counts.stale += 1;
             }
             self.counts.add(report.decision);
+            report.counts = self.counts;
             return Ok(report);
         }
         self.score_missing(adapter, net, &vars)?;
@@ -540,6 +567,7 @@ impl RegressionGuard {
             GuardDecision::Waiting | GuardDecision::Pending => {}
         }
         self.counts.add(report.decision);
+        report.counts = self.counts;
         Ok(report)
     }
 

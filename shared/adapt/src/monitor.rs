@@ -222,6 +222,7 @@ mod tests {
             accepted: 0.5,
             frozen: 0.6,
             holdout: 3,
+            counts: Default::default(),
         };
         for guard in [
             None,

@@ -210,6 +210,9 @@ pub struct GuardConfig {
     /// Frames after which a held-out pair weighs half as much in every comparison, so the
     /// newest evidence counts most (0 = equal weights).
     pub half_life_frames: f64,
+    /// Also hold out a pair whenever fewer than `min_holdout` fresh pairs are held (default
+    /// true), so a learner that sees few usable pairs (realtime) still gets fresh evidence.
+    pub hold_out_when_short: bool,
 }
 
 /// The regression guard's deciding score (`sol_adapt::guard::GuardScore`).
@@ -237,6 +240,7 @@ impl Default for GuardConfig {
             score: GuardScoreConfig::Sparse,
             photometric_veto: true,
             half_life_frames: 20.0,
+            hold_out_when_short: true,
         }
     }
 }

@@ -181,6 +181,15 @@ pub struct LossReport {
     pub guard: u32,
     /// Held-out pairs the check scored.
     pub holdout: u32,
+    /// Pairs held out so far (cumulative, at the last check; 0 without one).
+    pub held_out: u32,
+    /// Of `held_out`: held out on demand (too few fresh pairs held).
+    pub held_out_on_demand: u32,
+    /// Held-out pairs that expired so far (older than the guard's `max_age_frames`).
+    pub expired: u32,
+    /// Roll-backs to the frozen network so far because no fresh evidence was left for the
+    /// accepted refiners (a subset of the checks with code 4).
+    pub stale: u32,
 }
 impl_header!(LossReport, step);
 

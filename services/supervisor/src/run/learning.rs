@@ -36,6 +36,13 @@ fn guard_of(r: &LossReport) -> Option<GuardReport> {
         accepted: r.val_accepted,
         frozen: r.val_frozen,
         holdout: r.holdout as usize,
+        counts: GuardCounts {
+            held_out: r.held_out.into(),
+            held_out_on_demand: r.held_out_on_demand.into(),
+            expired: r.expired.into(),
+            stale: r.stale.into(),
+            ..Default::default()
+        },
     })
 }
 
@@ -111,7 +118,9 @@ impl Learning {
 
     /// Summary for the report: the stop rule, and the regression guard's decisions (counted
     /// from the loss reports; the validation scores over time are `loss.csv`'s `val_*`
-    /// columns) with its last check.
+    /// columns) with its last check. `stale_to_frozen` (of `rolled_back_to_frozen`: no fresh
+    /// evidence left), `held_out`, `held_out_on_demand` and `expired` are the guard's own
+    /// cumulative counts at its last check.
     pub fn summary(&self) -> Value {
         let finite = |x: f64| x.is_finite().then_some(x);
         let last = self.last_check.map(|g| {
@@ -125,6 +134,7 @@ impl Learning {
             })
         });
         let g = &self.guard;
+        let held = self.last_check.map(|c| c.counts).unwrap_or_default();
         json!({
             "loss_reports": self.reports,
             "stop_learning_sent_at_step": self.stop_sent_at,
@@ -138,6 +148,10 @@ impl Learning {
                 "rolled_back": g.rolled_back,
                 "rolled_back_to_frozen": g.rolled_back_to_frozen,
                 "pending": g.pending,
+                "stale_to_frozen": held.stale,
+                "held_out": held.held_out,
+                "held_out_on_demand": held.held_out_on_demand,
+                "expired": held.expired,
                 "last_check": last,
             },
         })

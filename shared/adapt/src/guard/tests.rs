@@ -67,6 +67,7 @@ fn params() -> GuardParams {
         score: GuardScore::Sparse,
         photometric_veto: false,
         half_life: 0.0,
+        hold_out_when_short: false,
     }
 }
 
@@ -96,6 +97,50 @@ fn every_kth_pair_is_held_out_in_a_ring() {
     let mut g = RegressionGuard::new(off, &net.trainable_vars(), None).unwrap();
     assert!((0..4).all(|k| g.route(sample(k)).is_some()));
     assert!(!g.due(2));
+}
+
+/// On demand: while fewer than `min_holdout` fresh pairs are held, every pair is held out;
+/// then only every `holdout_every`-th (counted from the last one held out on demand). When
+/// the held pairs expire (a jump of 200 frames past `max_age`), the next pairs are held out
+/// again. Without the rule the first four pairs would all be trained on.
+#[test]
+fn pairs_are_held_out_on_demand_when_fresh_evidence_is_short() {
+    let net = Slant::new(0.4);
+    let on = GuardParams {
+        holdout_every: 5,
+        holdout_size: 8,
+        max_age: 100,
+        hold_out_when_short: true,
+        ..params()
+    };
+    let seqs = [1u64, 2, 3, 4, 5, 6, 7, 8, 300, 301, 302];
+    let route = |p: GuardParams| {
+        let mut g = RegressionGuard::new(p, &net.trainable_vars(), None).unwrap();
+        let routed: Vec<bool> = seqs
+            .iter()
+            .map(|&seq| {
+                let mut s = sample(0);
+                s.seq_t = seq;
+                g.route(s).is_some()
+            })
+            .collect();
+        (routed, g.counts())
+    };
+    let (routed, counts) = route(on);
+    let (t, f) = (true, false);
+    assert_eq!(routed, [f, f, t, t, t, t, f, t, f, f, t]);
+    assert_eq!(counts.held_out, 5);
+    assert_eq!(counts.held_out_on_demand, 4);
+    assert_eq!(
+        counts.expired, 3,
+        "the three pairs of frames 1-7 expire at frame 300"
+    );
+    let (routed, counts) = route(GuardParams {
+        hold_out_when_short: false,
+        ..on
+    });
+    assert_eq!(routed, [t, t, t, t, f, t, t, t, t, f, t]);
+    assert_eq!(counts.held_out_on_demand, 0);
 }
 
 /// Too few held-out pairs: waiting, the candidate is left as it is.

@@ -171,6 +171,8 @@ fn guarded_learner_publishes_only_checked_states() {
             min_holdout: 2,
             check_every: 2,
             margin: 0.0,
+            // Periodic hold-out only, so the first check has too few pairs (waiting).
+            hold_out_when_short: false,
             ..GuardParams::default()
         },
     };

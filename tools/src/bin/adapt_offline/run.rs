@@ -52,47 +52,11 @@ pub struct Report {
     /// Mean triangulated points per keyframe pair.
     pub triangulated_mean: f64,
     /// Regression guard decisions (`None` without the guard).
-    pub guard: Option<GuardSummary>,
+    pub guard: Option<GuardCounts>,
     /// Supervision gate: pairs used and refused per reason (`None` without the gate).
     pub gate: Option<GateSummary>,
     /// Poisoned-supervision window (`None` without `--poison-from`).
     pub poison: Option<PoisonSummary>,
-}
-
-/// The guard's decisions over the run.
-#[derive(Debug, Serialize)]
-pub struct GuardSummary {
-    /// Pairs held out for validation (never trained on).
-    pub held_out: u64,
-    /// Held-out pairs that expired (older than `max_age_frames`).
-    pub expired: u64,
-    /// Rollbacks to frozen because no fresh evidence was left.
-    pub stale: u64,
-    /// Checks without enough held-out pairs.
-    pub waiting: u64,
-    /// Candidates accepted (published to inference).
-    pub accepted: u64,
-    /// Rollbacks to the last accepted refiners.
-    pub rolled_back: u64,
-    /// Rollbacks to the frozen network.
-    pub rolled_back_to_frozen: u64,
-    /// Checks that found the candidate better but not by enough (training went on).
-    pub pending: u64,
-}
-
-impl From<GuardCounts> for GuardSummary {
-    fn from(c: GuardCounts) -> Self {
-        Self {
-            held_out: c.held_out,
-            expired: c.expired,
-            stale: c.stale,
-            waiting: c.waiting,
-            accepted: c.accepted,
-            rolled_back: c.rolled_back,
-            rolled_back_to_frozen: c.rolled_back_to_frozen,
-            pending: c.pending,
-        }
-    }
 }
 
 /// The supervision gate's verdicts over the run.
@@ -617,7 +581,7 @@ impl<'a> Loop<'a> {
             step_ms_p90: times.map(|t| t.1),
             matches_mean: nm as f64 / kf.max(1) as f64,
             triangulated_mean: nt as f64 / kf.max(1) as f64,
-            guard: self.guard.as_ref().map(|g| g.counts().into()),
+            guard: self.guard.as_ref().map(|g| g.counts()),
             gate: self.gate.as_ref().map(|g| {
                 let c = g.counts();
                 GateSummary {
