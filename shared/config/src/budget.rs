@@ -79,7 +79,9 @@ pub struct BudgetConfig {
     /// in the environment). candle's pool spin-waits between element-wise ops, so more than 1
     /// only steals time from sol's kernels on a small machine (default 1).
     pub candle_threads: usize,
-    /// Threads of the learner's kernel pool (its training copy of R-DepthNet; default 1).
+    /// Threads of the learner's kernel pool (its training copy of R-DepthNet); 0 = every core
+    /// the depth service may use (the budget's cores, or its affinity list when set). At
+    /// `SCHED_IDLE` a wider pool only takes cycles that would otherwise idle (default 1).
     pub learner_threads: usize,
     /// Scheduling class of the learner thread: `idle` (`SCHED_IDLE`, nice 19 where refused;
     /// default), `nice` (nice 19) or `normal`. Not applied in a learner-paced lockstep run
@@ -164,10 +166,15 @@ impl BudgetConfig {
         use crate::invalid;
         for (key, v) in [
             ("budget.candle_threads", self.candle_threads),
-            ("budget.learner_threads", self.learner_threads),
+            ("budget.learner_threads", self.learner_threads.max(1)),
         ] {
             if !(1..=64).contains(&v) {
-                return Err(invalid(origin, key, v, "must be in 1..=64"));
+                return Err(invalid(
+                    origin,
+                    key,
+                    v,
+                    "must be in 1..=64 (budget.learner_threads: 0 = all cores)",
+                ));
             }
         }
         for (name, n) in [
@@ -201,6 +208,31 @@ impl BudgetConfig {
         Ok(())
     }
 
+    /// The cores of the budget: `cores`, or `available` (at least 1) when it is 0.
+    pub fn cores_of(&self, available: usize) -> usize {
+        match self.cores {
+            0 => available.max(1),
+            n => n,
+        }
+    }
+
+    /// Threads of the learner's pool on a machine with `available` cores: `learner_threads`,
+    /// or for 0 the cores of the budget ([`BudgetConfig::cores_of`]), at most as many as the
+    /// depth service's affinity list names. One definition, used by the supervisor's check
+    /// and by the depth service that starts the pool.
+    pub fn learner_pool(&self, available: usize) -> usize {
+        match self.learner_threads {
+            0 => {
+                let cores = self.cores_of(available);
+                match self.affinity.depth.len() {
+                    0 => cores,
+                    n => n.min(cores),
+                }
+            }
+            n => n,
+        }
+    }
+
     /// Checks the budget against `available` cores (the machine's, or `budget.cores` when set)
     /// and returns what the supervisor applies. `depth_threads` is `depth.threads`,
     /// `tracking_threads` `slam.orb.threads` (the tracker's ORB pool); `realtime`
@@ -215,10 +247,12 @@ impl BudgetConfig {
         available: usize,
     ) -> Result<Budget, crate::ConfigError> {
         use crate::invalid;
-        let (cores, cores_from) = match self.cores {
-            0 => (available.max(1), "available_parallelism"),
-            n => (n, "config"),
+        let cores = self.cores_of(available);
+        let cores_from = match self.cores {
+            0 => "available_parallelism",
+            _ => "config",
         };
+        let learner = self.learner_pool(available);
         let busy = tracking_threads + depth_threads;
         if realtime && busy > cores {
             return Err(invalid(
@@ -233,7 +267,7 @@ impl BudgetConfig {
             ));
         }
         for (key, v) in [
-            ("budget.learner_threads", self.learner_threads),
+            ("budget.learner_threads", learner),
             ("budget.candle_threads", self.candle_threads),
         ] {
             if v > cores {
@@ -260,7 +294,7 @@ impl BudgetConfig {
                 threads: vec![
                     ("inference", depth_threads),
                     ("candle", self.candle_threads),
-                    ("learner", self.learner_threads),
+                    ("learner", learner),
                 ],
             },
             slam: ServiceBudget {
@@ -309,6 +343,37 @@ mod tests {
         assert!(b.resolve(p(), 1, 1, false, 1).is_ok());
     }
 
+    /// `learner_threads = 0`: the pool takes every core of the budget (or of the depth
+    /// service's affinity list), on any machine; a fixed count above the cores is refused.
+    #[test]
+    fn a_learner_pool_of_all_cores_fits_any_machine() {
+        let all = BudgetConfig {
+            learner_threads: 0,
+            ..Default::default()
+        };
+        for cores in [1, 2, 8] {
+            assert_eq!(all.learner_pool(cores), cores);
+            let r = all.resolve(p(), 1, 1, false, cores).unwrap();
+            assert!(r.depth.threads.contains(&("learner", cores)), "{r:?}");
+        }
+        let pinned = BudgetConfig {
+            affinity: PerService {
+                depth: vec![1],
+                ..Default::default()
+            },
+            ..all.clone()
+        };
+        assert_eq!(pinned.learner_pool(8), 1);
+        let declared = BudgetConfig { cores: 3, ..all };
+        assert_eq!(declared.learner_pool(8), 3);
+        let two = BudgetConfig {
+            learner_threads: 2,
+            ..Default::default()
+        };
+        assert_eq!(two.learner_pool(8), 2);
+        assert!(two.resolve(p(), 1, 1, false, 1).is_err());
+    }
+
     #[test]
     fn declared_cores_override_the_machine() {
         let b = BudgetConfig {
@@ -343,7 +408,7 @@ mod tests {
         assert_eq!(cfg.budget.affinity.get("slam"), Some(&vec![0]));
         assert_eq!(cfg.budget.affinity.get("adapt"), None);
         for (bad, key) in [
-            ("[budget]\nlearner_threads = 0\n", "budget.learner_threads"),
+            ("[budget]\nlearner_threads = 65\n", "budget.learner_threads"),
             ("[budget.nice]\nslam = 20\n", "budget.nice.slam"),
             (
                 "[budget.affinity]\ncamera = [4096]\n",

@@ -12,6 +12,7 @@
 //! let cfg = sol_config::SolConfig::load(std::path::Path::new("config/7scenes.toml")).unwrap();
 //! println!("{}", cfg.run.shared_dir.display());
 //! ```
+#![warn(missing_docs)]
 
 pub mod adapt;
 pub mod budget;

@@ -12,6 +12,7 @@
 //! let net = cam.resized(224, 224);
 //! assert!((net.fx - 585.0 * 224.0 / 640.0).abs() < 1e-12);
 //! ```
+#![warn(missing_docs)]
 
 pub mod align;
 pub mod camera;
