@@ -31,7 +31,10 @@ fn loss_steps(out: &std::path::Path) -> Vec<u64> {
 /// Frames of the run. Learning starts at the keyframe of frame 61 and the first checkpoint
 /// (step 12) follows the keyframe of frame 82. The restarted learner's sample buffer starts
 /// empty (only the refiners and the step count are checkpointed) and steps once it holds a
-/// batch (4 keyframe pairs, frame 140), so 165 frames give it two keyframes of steps.
+/// batch (4 keyframe pairs, frame 140), so 165 frames give it two keyframes of steps. The
+/// restarted regression guard would first hold out two pairs of its own
+/// (`adapt.guard.hold_out_when_short`), which needs ~6 keyframes more; the test turns that
+/// off (it is about the checkpoint, not the guard, whose hold-outs `shared/adapt` tests).
 const MAX_FRAMES: &str = "165";
 /// Longest wait for a step of the run; only a hung run reaches it.
 const HANG_CAP_S: u64 = 300;
@@ -46,7 +49,8 @@ fn killed_depth_service_keeps_what_it_learned() {
         format!(
             "[run]\nshared_dir = {:?}\ndataset = \"data/7scenes-redkitchen\"\nout_dir = {:?}\n\
              services = [\"camera\", \"depth\", \"slam\"]\nadapt = true\n\
-             [adapt]\nlockstep_wait_for_learning = true\n",
+             [adapt]\nlockstep_wait_for_learning = true\n\
+             [adapt.guard]\nhold_out_when_short = false\n",
             it::shared_dir().display().to_string(),
             out.display().to_string(),
         ),
