@@ -156,12 +156,15 @@ fn learner_paced_frames_held_back_for_learning_are_not_stalls() {
     // of one pair, no gate and no hold-out, so learning starts at the second keyframe. 12
     // steps per keyframe, 4x the hold of 3: those held a frame only 690 ms on an idle 2-core
     // machine once the learning step got cheaper, and the test failed there. The hold has to
-    // outlast stall_restart_ms for its "no stall" to mean anything.
+    // outlast stall_restart_ms for its "no stall" to mean anything. Detection at 700 ms (not
+    // 400): at load 9-11 (three builds beside the test) the SLAM's loop paused 404-417 ms
+    // without a runnable thread in 3 of 6 runs, with this session's and with the previous
+    // binary, well before any learning hold; what the test is about is the holds.
     let tmp = tempfile::tempdir().unwrap();
     let cfg = it::write_config(
         tmp.path(),
         &["camera", "depth", "slam"],
-        "stall_detect_ms = 400\nstall_restart_ms = 800\n\
+        "stall_detect_ms = 700\nstall_restart_ms = 800\n\
          [ipc]\nlockstep_resend_ms = 150000\n[slam]\nlockstep_depth_timeout_ms = 150000\n\
          [adapt]\nlockstep_wait_for_learning = true\nsteps_per_keyframe = 12\n\
          [adapt.gate]\nenabled = false\n[adapt.guard]\nenabled = false\n\

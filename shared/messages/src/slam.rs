@@ -212,8 +212,9 @@ mod tests {
         assert_eq!(offset_of!(KeyframeHeader, state), 148);
         assert_eq!(offset_of!(KeyframeHeader, inliers), 152);
         assert_eq!(offset_of!(KeyframeHeader, reproj_rmse_px), 156);
-        assert_eq!(size_of::<LossReport>(), 88 + 24 + 8);
+        assert_eq!(size_of::<LossReport>(), 88 + 24 + 8 + 16);
         assert_eq!(offset_of!(LossReport, guard), 112);
+        assert_eq!(offset_of!(LossReport, stale), 132);
     }
 
     #[test]
