@@ -5,11 +5,17 @@
 //! B×C×H×W tensor) per term. Measured at B = 4, 224×224 on this machine (`loss_timing` test):
 //! the composed candle graph took ≈ 0.2–0.3 s forward and 0.5–0.85 s backward.
 //!
-//! The ops compute in f64 on f32 or f64 tensors (f64 for the gradient checks) and match the
-//! composed reference ([`super::warp::project`], [`super::warp::bilinear_sample`],
-//! [`super::ssim::ssim_dissimilarity`]) to rounding; the tests check values and gradients.
+//! The projection and the bilinear sampling compute in f64 on f32 or f64 tensors (f64 for the
+//! gradient checks) and match the composed reference ([`super::warp::project`],
+//! [`super::warp::bilinear_sample`]) to rounding. The photometric op does the same on f64
+//! tensors ([`super::ssim::ssim_dissimilarity`] to rounding); on f32 tensors (every learning
+//! step) it runs the separable f32 kernels of `photo_f32`, which match its f64 path to f32
+//! rounding of the window statistics. The tests check values and gradients.
 
-use candle_core::{bail, CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
+use super::photo_f32;
+use candle_core::{
+    bail, CpuStorage, CustomOp2, CustomOp3, DType, Layout, Shape, Storage, Tensor, WithDType,
+};
 
 type CResult<T> = candle_core::Result<T>;
 
@@ -19,6 +25,17 @@ fn slice<'a, T: WithDType>(s: &'a CpuStorage, l: &Layout, op: &str) -> CResult<&
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&d[a..b]),
         None => bail!("{op}: inputs must be contiguous"),
+    }
+}
+
+/// Runs `f` on the contiguous data of a CPU tensor of element type `T` (no copy when it is
+/// contiguous).
+fn with_data<T: WithDType, R>(t: &Tensor, f: impl FnOnce(&[T]) -> CResult<R>) -> CResult<R> {
+    let t = t.contiguous()?;
+    let (st, l) = t.storage_and_layout();
+    match &*st {
+        Storage::Cpu(c) => f(slice::<T>(c, l, "tensor data")?),
+        _ => bail!("the fused loss ops run on the CPU only"),
     }
 }
 
@@ -185,11 +202,13 @@ struct Tap {
     in_v: bool,
 }
 
+#[inline]
 fn tap(u: f64, v: f64, w: usize, h: usize) -> Tap {
     let (umax, vmax) = ((w - 1) as f64 - 1e-6, (h - 1) as f64 - 1e-6);
     let (uc, vc) = (u.clamp(0.0, umax), v.clamp(0.0, vmax));
-    let (u0, v0) = (uc.floor(), vc.floor());
-    let (u0i, v0i) = ((u0 as usize).min(w - 2), (v0 as usize).min(h - 2));
+    // `as usize` truncates, which is `floor` for these non-negative values (NaN gives 0 both
+    // ways), without the libm call.
+    let (u0i, v0i) = ((uc as usize).min(w - 2), (vc as usize).min(h - 2));
     Tap {
         base: v0i * w + u0i,
         fx: uc - u0i as f64,
@@ -221,6 +240,49 @@ impl BilinearOp {
             }
         }
         out
+    }
+
+    /// The gradients (source, u, v) in f64 of f32 or f64 data: every value is read as f64,
+    /// so the f32 data gives what its f64 copy would.
+    fn bwd_values<T: WithDType>(
+        s: &[T],
+        uu: &[T],
+        vv: &[T],
+        g: &[T],
+        want_src: bool,
+        (b, c, h, w): (usize, usize, usize, usize),
+    ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let n = h * w;
+        let mut gs = if want_src {
+            vec![0.0; b * c * n]
+        } else {
+            Vec::new()
+        };
+        let (mut gu, mut gv) = (vec![0.0; b * n], vec![0.0; b * n]);
+        for bi in 0..b {
+            for i in 0..n {
+                let t = tap(uu[bi * n + i].to_f64(), vv[bi * n + i].to_f64(), w, h);
+                let (mut du, mut dv) = (0.0, 0.0);
+                for ci in 0..c {
+                    let off = (bi * c + ci) * n;
+                    let gi = g[off + i].to_f64();
+                    let at = |k: usize| s[off + t.base + k].to_f64();
+                    let (s00, s01, s10, s11) = (at(0), at(1), at(w), at(w + 1));
+                    du += gi * ((1.0 - t.fy) * (s01 - s00) + t.fy * (s11 - s10));
+                    dv += gi * ((1.0 - t.fx) * (s10 - s00) + t.fx * (s11 - s01));
+                    if want_src {
+                        let o = off + t.base;
+                        gs[o] += gi * (1.0 - t.fx) * (1.0 - t.fy);
+                        gs[o + 1] += gi * t.fx * (1.0 - t.fy);
+                        gs[o + w] += gi * (1.0 - t.fx) * t.fy;
+                        gs[o + w + 1] += gi * t.fx * t.fy;
+                    }
+                }
+                gu[bi * n + i] = if t.in_u { du } else { 0.0 };
+                gv[bi * n + i] = if t.in_v { dv } else { 0.0 };
+            }
+        }
+        (gs, gu, gv)
     }
 }
 
@@ -278,38 +340,23 @@ impl CustomOp3 for BilinearOp {
         grad: &Tensor,
     ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (b, c, h, w) = src.dims4()?;
-        let n = h * w;
         let want_src = src.track_op();
-        let (s, uu, vv, g) = (values(src)?, values(u)?, values(v)?, values(grad)?);
-        let mut gs = if want_src {
-            vec![0.0; b * c * n]
-        } else {
-            Vec::new()
-        };
-        let (mut gu, mut gv) = (vec![0.0; b * n], vec![0.0; b * n]);
-        for bi in 0..b {
-            for i in 0..n {
-                let t = tap(uu[bi * n + i], vv[bi * n + i], w, h);
-                let (mut du, mut dv) = (0.0, 0.0);
-                for ci in 0..c {
-                    let off = (bi * c + ci) * n;
-                    let gi = g[off + i];
-                    let at = |k: usize| s[off + t.base + k];
-                    let (s00, s01, s10, s11) = (at(0), at(1), at(w), at(w + 1));
-                    du += gi * ((1.0 - t.fy) * (s01 - s00) + t.fy * (s11 - s10));
-                    dv += gi * ((1.0 - t.fx) * (s10 - s00) + t.fx * (s11 - s01));
-                    if want_src {
-                        let o = off + t.base;
-                        gs[o] += gi * (1.0 - t.fx) * (1.0 - t.fy);
-                        gs[o + 1] += gi * t.fx * (1.0 - t.fy);
-                        gs[o + w] += gi * (1.0 - t.fx) * t.fy;
-                        gs[o + w + 1] += gi * t.fx * t.fy;
-                    }
-                }
-                gu[bi * n + i] = if t.in_u { du } else { 0.0 };
-                gv[bi * n + i] = if t.in_v { dv } else { 0.0 };
+        let dims = (b, c, h, w);
+        let (gs, gu, gv) = match src.dtype() {
+            DType::F32 => with_data::<f32, _>(src, |s| {
+                with_data(u, |uu| {
+                    with_data(v, |vv| {
+                        with_data(&grad.contiguous()?, |g| {
+                            Ok(Self::bwd_values(s, uu, vv, g, want_src, dims))
+                        })
+                    })
+                })
+            })?,
+            _ => {
+                let (s, uu, vv, g) = (values(src)?, values(u)?, values(v)?, values(grad)?);
+                Self::bwd_values(&s, &uu, &vv, &g, want_src, dims)
             }
-        }
+        };
         let gs = if want_src {
             Some(tensor_like(gs, src.shape(), src)?)
         } else {
@@ -476,6 +523,28 @@ impl CustomOp2 for PhotoOp {
                 self.name()
             );
         }
+        if let (CpuStorage::F32(_), CpuStorage::F32(_)) = (s1, s2) {
+            let (x, y) = (
+                slice::<f32>(s1, l1, self.name())?,
+                slice::<f32>(s2, l2, self.name())?,
+            );
+            let n = h * w;
+            let mut out = vec![0f32; b * n];
+            for bi in 0..b {
+                for ci in 0..c {
+                    let r = (bi * c + ci) * n..(bi * c + ci + 1) * n;
+                    photo_f32::plane_fwd(
+                        &x[r.clone()],
+                        &y[r],
+                        (h, w),
+                        self.alpha as f32,
+                        1.0 / c as f32,
+                        &mut out[bi * n..(bi + 1) * n],
+                    );
+                }
+            }
+            return Ok((CpuStorage::F32(out), Shape::from((b, 1, h, w))));
+        }
         let to64 = |s: &CpuStorage, l: &Layout| -> CResult<Vec<f64>> {
             Ok(match s {
                 CpuStorage::F32(_) => slice::<f32>(s, l, self.name())?
@@ -518,6 +587,31 @@ impl CustomOp2 for PhotoOp {
     ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
         let (b, c, h, w) = y.dims4()?;
         let n = h * w;
+        if y.dtype() == DType::F32 && x.dtype() == DType::F32 {
+            let g = grad.contiguous()?.affine(1.0 / c as f64, 0.0)?;
+            let gy = with_data::<f32, _>(x, |xv| {
+                with_data::<f32, _>(y, |yv| {
+                    with_data::<f32, _>(&g, |gv| {
+                        let mut gy = vec![0f32; b * c * n];
+                        for bi in 0..b {
+                            for ci in 0..c {
+                                let r = (bi * c + ci) * n..(bi * c + ci + 1) * n;
+                                photo_f32::plane_bwd(
+                                    &xv[r.clone()],
+                                    &yv[r.clone()],
+                                    &gv[bi * n..(bi + 1) * n],
+                                    (h, w),
+                                    self.alpha as f32,
+                                    &mut gy[r],
+                                );
+                            }
+                        }
+                        Ok(gy)
+                    })
+                })
+            })?;
+            return Ok((None, Some(Tensor::from_vec(gy, y.shape(), y.device())?)));
+        }
         let (xv, yv) = (values(x)?, values(y)?);
         let g: Vec<f64> = values(grad)?.into_iter().map(|v| v / c as f64).collect();
         let mut gy = vec![0.0; b * c * n];

@@ -22,6 +22,7 @@
 //! gives, or 1.
 
 pub mod fused;
+mod photo_f32;
 pub mod ssim;
 pub mod warp;
 

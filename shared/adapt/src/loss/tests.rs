@@ -317,3 +317,75 @@ fn fused_loss_matches_the_reference() {
         assert!(fused.3.iter().filter(|g| g.abs() > 1e-6).count() > H * W / 4);
     }
 }
+
+/// The f32 photometric kernels (separable window sums, every learning step) against the op's
+/// f64 path (per-pixel windows, checked against the composed reference above): per-pixel error
+/// and the gradient to the warped image, on textured 224×224-like content with a shifted,
+/// noisy copy, clamped pixels (|x − y| ≥ 1 impossible here, flat windows present) included.
+#[test]
+fn photometric_f32_kernels_match_the_f64_path() {
+    let (b, c, h, w) = (2usize, 3usize, 37usize, 53usize);
+    let n = b * c * h * w;
+    let tex = |i: usize, shift: f64| {
+        let x = (i % w) as f64 + shift;
+        let y = ((i / w) % h) as f64;
+        let ch = (i / (w * h)) as f64;
+        let flat = if (i % w) < 6 { 0.0 } else { 1.0 };
+        0.5 + flat * 0.35 * (0.31 * x + ch).sin() * (0.23 * y - 0.4 * ch).cos()
+    };
+    let xv: Vec<f64> = (0..n).map(|i| tex(i, 0.0)).collect();
+    let yv: Vec<f64> = (0..n)
+        .map(|i| (tex(i, 0.6) + 0.02 * ((i * 7919 % 101) as f64 / 101.0 - 0.5)).clamp(0.0, 1.0))
+        .collect();
+    let gv: Vec<f64> = (0..b * h * w)
+        .map(|i| {
+            if i % 11 == 0 {
+                0.0
+            } else {
+                1.0 + 0.5 * (i as f64 * 0.1).sin()
+            }
+        })
+        .collect();
+    let run = |dtype: DType| -> (Vec<f64>, Vec<f64>) {
+        let t = |v: &[f64], ch: usize| {
+            Tensor::from_vec(v.to_vec(), (b, ch, h, w), &Device::Cpu)
+                .unwrap()
+                .to_dtype(dtype)
+                .unwrap()
+        };
+        let (x, y) = (t(&xv, c), Var::from_tensor(&t(&yv, c)).unwrap());
+        let out = fused::photometric_fused(&x, y.as_tensor(), 0.85).unwrap();
+        let total = out.mul(&t(&gv, 1)).unwrap().sum_all().unwrap();
+        let grads = total.backward().unwrap();
+        let f64s = |t: &Tensor| -> Vec<f64> {
+            t.to_dtype(DType::F64)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap()
+        };
+        (f64s(&out), f64s(grads.get(y.as_tensor()).unwrap()))
+    };
+    let ((o32, g32), (o64, g64)) = (run(DType::F32), run(DType::F64));
+    let max_abs = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(u, v)| (u - v).abs())
+            .fold(0.0, f64::max)
+    };
+    let out_err = max_abs(&o32, &o64);
+    let g_scale = g64.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    let g_err = max_abs(&g32, &g64);
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let diff: Vec<f64> = g32.iter().zip(&g64).map(|(u, v)| u - v).collect();
+    eprintln!(
+        "photometric f32 vs f64: output max abs {out_err:.2e}, gradient max abs {g_err:.2e} \
+         of max {g_scale:.2e}, relative L2 {:.2e}",
+        norm(&diff) / norm(&g64)
+    );
+    assert!(out_err < 1e-5, "output {out_err}");
+    assert!(g_err < 1e-4 * g_scale, "gradient {g_err} of {g_scale}");
+    assert!(norm(&diff) < 1e-5 * norm(&g64));
+    assert!(g64.iter().filter(|v| v.abs() > 1e-3 * g_scale).count() > n / 2);
+}
