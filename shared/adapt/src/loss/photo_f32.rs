@@ -113,8 +113,8 @@ struct Means<'a> {
     exy: &'a [f32],
 }
 
-/// Fills `buf` (≥ 7·h·w floats) with the window means of `x`, `y` and returns them; the
-/// remaining planes of `buf` are free scratch for the caller (`buf[5n..]`).
+/// Fills the first 5·h·w floats of `buf` (≥ 7·h·w) with the window means of `x`, `y` and
+/// returns them; `buf[5n..7n]` is its scratch, free for the caller afterwards.
 fn means<'a>(x: &[f32], y: &[f32], buf: &'a mut [f32], (h, w): (usize, usize)) -> Means<'a> {
     let n = h * w;
     let (out, rest) = buf.split_at_mut(5 * n);
