@@ -345,7 +345,10 @@ fn run(args: Args) -> anyhow::Result<()> {
     let mut last_published = persisted
         .filter(|s| s.run_id == run_id)
         .map(|s| s.last_published_seq);
-    let mut stopped = !wait_for_consumers(&mut ctx, &ports, expected.len());
+    // The recorder (`run.record`) subscribes to the frames too, without acknowledging them:
+    // wait for it as well, so a lockstep recording starts with the first frame.
+    let subscribers = expected.len() + usize::from(cfg.run.record.is_some());
+    let mut stopped = !wait_for_consumers(&mut ctx, &ports, subscribers);
     let mut next = select::next_frame(&cfg.run, start, info.frames);
     while !stopped && !select::limit_reached(&cfg.run, published) {
         ctx.stats.add("frames_dropped", next.dropped);

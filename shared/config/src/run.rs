@@ -112,6 +112,11 @@ pub struct RunConfig {
     pub restart_backoff_reset_ms: u64,
     /// Grace period between the Shutdown request / SIGTERM and SIGKILL, ms (default 3000).
     pub shutdown_grace_ms: u64,
+    /// Record the run into this MCAP file (`--record PATH.mcap`): the supervisor then starts
+    /// the recorder service, which writes frames, depth, masks, poses, keyframes, loss rows
+    /// and latency with Foxglove's schemas (default none: no recorder).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub record: Option<PathBuf>,
 }
 
 impl Default for RunConfig {
@@ -137,6 +142,7 @@ impl Default for RunConfig {
             restart_backoff_max_ms: 5_000,
             restart_backoff_reset_ms: 10_000,
             shutdown_grace_ms: 3_000,
+            record: None,
         }
     }
 }
@@ -161,6 +167,8 @@ pub struct RunOverrides {
     pub save_depth: bool,
     /// `--no-adapt`.
     pub no_adapt: bool,
+    /// `--record PATH.mcap`.
+    pub record: Option<PathBuf>,
 }
 
 impl RunOverrides {
@@ -189,6 +197,9 @@ impl RunOverrides {
         }
         if self.no_adapt {
             run.adapt = false;
+        }
+        if let Some(r) = &self.record {
+            run.record = Some(r.clone());
         }
     }
 
@@ -219,6 +230,9 @@ impl RunOverrides {
         if self.no_adapt {
             a.push("--no-adapt".into());
         }
+        if let Some(r) = &self.record {
+            a.extend(["--record".to_string(), r.display().to_string()]);
+        }
         a
     }
 }
@@ -234,6 +248,16 @@ impl RunConfig {
                     "run.services",
                     s,
                     "unknown service (known: camera, depth, slam, adapt)",
+                ));
+            }
+        }
+        if let Some(r) = &self.record {
+            if r.file_name().is_none() {
+                return Err(crate::invalid(
+                    origin,
+                    "run.record",
+                    r.display(),
+                    "must name a file, e.g. run.mcap",
                 ));
             }
         }
@@ -351,6 +375,7 @@ mod tests {
             drop_fraction: Some(0.05),
             save_depth: true,
             no_adapt: true,
+            record: Some("r.mcap".into()),
         };
         let mut r = RunConfig::default();
         o.apply(&mut r);
@@ -363,6 +388,10 @@ mod tests {
             .windows(2)
             .any(|w| w[0] == "--mode" && w[1] == "lockstep"));
         assert!(args.contains(&"--no-adapt".to_string()));
+        assert_eq!(r.record, Some(PathBuf::from("r.mcap")));
+        assert!(args
+            .windows(2)
+            .any(|w| w[0] == "--record" && w[1] == "r.mcap"));
         assert_eq!(r.frame_stride, 3);
         assert_eq!(r.drop_fraction, 0.05);
         assert!(args.windows(2).any(|w| w[0] == "--stride" && w[1] == "3"));

@@ -23,6 +23,9 @@ pub enum ServiceKind {
     Adapt = 5,
     /// Test or benchmark tools.
     Tool = 6,
+    /// The MCAP recorder (`sol run --record`): a consumer of every data topic that no
+    /// publisher waits for (not a lockstep consumer).
+    Recorder = 7,
 }
 
 impl ServiceKind {
@@ -36,6 +39,7 @@ impl ServiceKind {
             ServiceKind::Slam => "slam",
             ServiceKind::Adapt => "adapt",
             ServiceKind::Tool => "tool",
+            ServiceKind::Recorder => "recorder",
         }
     }
 
@@ -49,6 +53,7 @@ impl ServiceKind {
             ServiceKind::Slam,
             ServiceKind::Adapt,
             ServiceKind::Tool,
+            ServiceKind::Recorder,
         ]
         .into_iter()
         .find(|k| k.name() == name)

@@ -84,6 +84,11 @@ pub struct RunOverrideArgs {
     /// Disable online adaptation.
     #[arg(long)]
     pub no_adapt: bool,
+    /// Record the run into an MCAP file (frames as JPEG, depth, masks, poses, keyframes, loss
+    /// and latency, Foxglove schemas) written by the recorder service off the critical path;
+    /// open it in Foxglove (overrides `run.record`).
+    #[arg(long, value_name = "PATH.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 impl RunOverrideArgs {
@@ -98,6 +103,7 @@ impl RunOverrideArgs {
             drop_fraction: self.drop_fraction,
             save_depth: self.save_depth,
             no_adapt: self.no_adapt,
+            record: self.record.clone(),
         }
     }
 }

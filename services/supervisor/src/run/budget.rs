@@ -22,6 +22,12 @@ pub struct Launch {
     pub env: Vec<(String, String)>,
 }
 
+/// nice of the recorder (`sol run --record`) relative to the supervisor's: the lowest class,
+/// like the learner's `nice` fallback. It is off the critical path (no publisher waits for
+/// it in realtime, it may drop and counts what it dropped), so it gets only the cycles the
+/// camera, tracking and inference leave.
+pub const RECORDER_NICE: i32 = 19;
+
 /// The nice of the calling process (`getpriority`), 0 when unreadable.
 fn own_nice() -> i32 {
     procfs::read_process(std::process::id() as i32).map_or(0, |s| s.nice as i32)
@@ -32,6 +38,12 @@ fn own_nice() -> i32 {
 /// declared, and for the depth service `CANDLE_NUM_THREADS` / `RAYON_NUM_THREADS` unless the
 /// caller's environment already sets them.
 pub fn launch_for(kind: ServiceKind, budget: &Budget, depth_threads: usize) -> Launch {
+    if kind == ServiceKind::Recorder {
+        return Launch {
+            nice: Some((own_nice() + RECORDER_NICE).clamp(-20, 19)),
+            ..Launch::default()
+        };
+    }
     let Some(b) = budget.service(kind.name()) else {
         return Launch::default();
     };
@@ -185,6 +197,10 @@ mod tests {
         }
         assert!(s.env.is_empty());
         assert!(launch_for(ServiceKind::Adapt, &b, 1).nice.is_none());
+        assert_eq!(
+            launch_for(ServiceKind::Recorder, &b, 1).nice,
+            Some((own_nice() + RECORDER_NICE).clamp(-20, 19))
+        );
     }
 
     #[test]

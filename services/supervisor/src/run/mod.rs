@@ -138,6 +138,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             ServiceProc::new(kind, &dir, launch)
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
+    if cfg.run.record.is_some() {
+        let launch = budget::launch_for(ServiceKind::Recorder, &cpu_budget, cfg.depth.threads);
+        procs.push(ServiceProc::new(ServiceKind::Recorder, &dir, launch)?);
+    }
     let mut child_args = vec![
         "--config".to_string(),
         config_file.display().to_string(),

@@ -176,6 +176,55 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
             services.get("depth").and_then(|c| c.get("counters")),
         ),
         "ipc_cleanup": { "dead_nodes_cleaned": s.cleanup.0, "files_removed": s.cleanup.1 },
+        "recording": services.get("recorder").map(|r| recording_summary(r, &sent)),
+    })
+}
+
+/// The `recording` section (`sol run --record`): the file, and per channel (recorder info
+/// `channel.<key>` = `"<mcap topic> <schema> <- <sol topic>"`) the samples its sol topic sent
+/// (all publishers), what the recorder received and wrote, and `dropped`: the samples the
+/// transport replaced before the recorder took them (realtime's newest-only delivery:
+/// `sent - received`) plus those its writer's queue refused. Poses of untracked frames are
+/// received but not written (`untracked`).
+fn recording_summary(recorder: &Value, sent: &BTreeMap<String, u64>) -> Value {
+    let counter = |k: &str| {
+        recorder
+            .pointer(&format!("/counters/{k}"))
+            .and_then(Value::as_u64)
+    };
+    let mut channels = Map::new();
+    let info = recorder.get("info").and_then(Value::as_object);
+    for (name, desc) in info.into_iter().flatten() {
+        let (Some(key), Some(desc)) = (name.strip_prefix("channel."), desc.as_str()) else {
+            continue;
+        };
+        let mut parts = desc.split(" <- ");
+        let (Some(head), Some(source)) = (parts.next(), parts.next()) else {
+            continue;
+        };
+        let topic = head.split_whitespace().next().unwrap_or(head);
+        let received = counter(&format!("received_{key}")).unwrap_or(0);
+        let queue_dropped = counter(&format!("dropped_{key}")).unwrap_or(0);
+        let sent_n = sent.get(source).copied().unwrap_or(0);
+        let mut c = json!({
+            "topic": topic,
+            "source": source,
+            "sent": sent_n,
+            "received": received,
+            "recorded": counter(&format!("recorded_{key}")).unwrap_or(0),
+            "dropped": sent_n.saturating_sub(received) + queue_dropped,
+            "dropped_by_queue": queue_dropped,
+        });
+        if key == "pose" {
+            c["untracked"] = json!(counter("untracked_pose").unwrap_or(0));
+        }
+        channels.insert(key.to_string(), c);
+    }
+    json!({
+        "file": recorder.pointer("/info/file"),
+        "channels": channels,
+        "dropped": channels.values().filter_map(|c| c["dropped"].as_u64()).sum::<u64>(),
+        "encode_errors": counter("encode_errors").unwrap_or(0),
     })
 }
 
@@ -376,6 +425,29 @@ fn demand_summary(slam: Option<&Value>, depth: Option<&Value>) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn recording_counts_transport_and_queue_drops_per_channel() {
+        let recorder = json!({
+            "counters": {"received_image": 8, "recorded_image": 7, "dropped_image": 1,
+                         "received_pose": 8, "recorded_pose": 6, "dropped_pose": 0,
+                         "untracked_pose": 2},
+            "info": {"file": "r.mcap",
+                     "channel.image": "/camera/image foxglove.CompressedImage <- camera/frames",
+                     "channel.pose": "/slam/pose foxglove.PoseInFrame <- slam/pose"},
+        });
+        let sent = BTreeMap::from([("camera/frames".to_string(), 10), ("slam/pose".into(), 8)]);
+        let r = recording_summary(&recorder, &sent);
+        assert_eq!(r["file"], "r.mcap");
+        let img = &r["channels"]["image"];
+        assert_eq!(
+            (img["sent"].as_u64(), img["dropped"].as_u64()),
+            (Some(10), Some(3))
+        );
+        assert_eq!(img["topic"], "/camera/image");
+        assert_eq!(r["channels"]["pose"]["untracked"], 2);
+        assert_eq!(r["dropped"], 3);
+    }
 
     #[test]
     fn gate_summary_reads_the_depth_counters() {

@@ -1,0 +1,479 @@
+//! The writer thread: owns the MCAP file, encodes what the receive loop hands it (JPEG,
+//! base64 JSON) and writes it. The receive loop never waits for it: a full queue drops the
+//! item and counts it ([`Sink::push`]). Buffers travel back for reuse, so a steady run
+//! allocates nothing per frame.
+
+use crate::channels::{self, Channel, COUNT};
+use crate::json::{self, RawShape};
+use serde::Serialize;
+use sol_messages::{
+    DepthHeader, FrameHeader, KeyframeHeader, LabelKind, LabelsHeader, LossReport, PixelFormat,
+    PoseMsg, TrackingState,
+};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// JPEG quality of the recorded frames.
+const JPEG_QUALITY: u8 = 85;
+
+/// Errors of the recording.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file could not be created or written.
+    #[error("cannot write recording {path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// The MCAP writer failed.
+    #[error("MCAP error in {path}: {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// The writer's error.
+        source: mcap::McapError,
+    },
+    /// The writer thread panicked or could not start.
+    #[error("recorder writer thread: {0}")]
+    Thread(String),
+}
+
+/// One item for the writer thread; byte buffers come from [`Sink::buffer`].
+#[derive(Debug)]
+pub enum Item {
+    /// A frame, pixels packed (`stride = width × channels`).
+    Frame(FrameHeader, Vec<u8>),
+    /// A depth map on `channel`, `f32` little-endian bytes.
+    Depth(Channel, DepthHeader, Vec<u8>),
+    /// A label image.
+    Labels(LabelsHeader, Vec<u8>),
+    /// A pose; `log_ns` is its frame's dataset time.
+    Pose(PoseMsg),
+    /// A keyframe event.
+    Keyframe(KeyframeHeader),
+    /// A loss row at `log_ns` (the dataset time of the newest frame when it came).
+    Loss(LossReport, u64),
+    /// A latency row.
+    Latency(LatencyRow),
+}
+
+impl Item {
+    /// The channel the item is written to.
+    pub fn channel(&self) -> Channel {
+        match self {
+            Item::Frame(..) => Channel::Image,
+            Item::Depth(c, ..) => *c,
+            Item::Labels(..) => Channel::Labels,
+            Item::Pose(..) => Channel::Pose,
+            Item::Keyframe(..) => Channel::Keyframes,
+            Item::Loss(..) => Channel::Loss,
+            Item::Latency(..) => Channel::Latency,
+        }
+    }
+
+    fn into_buffer(self) -> Option<Vec<u8>> {
+        match self {
+            Item::Frame(_, b) | Item::Depth(_, _, b) | Item::Labels(_, b) => Some(b),
+            _ => None,
+        }
+    }
+}
+
+/// `sol.Latency` of one pose.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LatencyRow {
+    /// The frame's dataset time.
+    pub timestamp: json::Time,
+    /// The frame.
+    pub frame_seq: u64,
+    /// Tracking state of the pose.
+    pub state: &'static str,
+    /// Camera publish → pose publish, ms.
+    pub frame_to_pose_ms: Option<f64>,
+    /// Camera publish → depth publish of the same frame, ms.
+    pub frame_to_depth_ms: Option<f64>,
+}
+
+/// Per-channel counts, shared by the receive loop and the writer thread.
+#[derive(Debug, Default)]
+pub struct Counts {
+    /// Messages written, per channel.
+    pub recorded: [AtomicU64; COUNT],
+    /// Items dropped because the writer's queue was full, per channel.
+    pub dropped: [AtomicU64; COUNT],
+    /// Items the writer could not encode (e.g. a frame whose size does not match its payload).
+    pub encode_errors: AtomicU64,
+}
+
+impl Counts {
+    /// Messages written on `c`.
+    pub fn recorded(&self, c: Channel) -> u64 {
+        self.recorded[c.index()].load(Ordering::Relaxed)
+    }
+
+    /// Items dropped on `c`.
+    pub fn dropped(&self, c: Channel) -> u64 {
+        self.dropped[c.index()].load(Ordering::Relaxed)
+    }
+}
+
+/// The receive loop's handle on the writer thread.
+pub struct Sink {
+    tx: Option<SyncSender<Item>>,
+    free: Receiver<Vec<u8>>,
+    counts: Arc<Counts>,
+    thread: Option<JoinHandle<Result<(), RecordError>>>,
+}
+
+impl Sink {
+    /// Creates `path` (and its folder), writes the schemas and channels and starts the writer
+    /// thread with a queue of `capacity` items.
+    pub fn start(path: &Path, capacity: usize) -> Result<Self, RecordError> {
+        let file_err = |e: std::io::Error| RecordError::File {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(file_err)?;
+        }
+        let file = File::create(path).map_err(file_err)?;
+        let mcap_err = |source| RecordError::Mcap {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("")
+            .library("sol-recorder")
+            .create(BufWriter::new(file))
+            .map_err(mcap_err)?;
+        let mut ids = [0u16; COUNT];
+        let mut schemas: BTreeMap<&str, u16> = BTreeMap::new();
+        for c in Channel::ALL {
+            let schema = match schemas.get(c.schema_name()) {
+                Some(&id) => id,
+                None => {
+                    let id = writer
+                        .add_schema(
+                            c.schema_name(),
+                            channels::SCHEMA_ENCODING,
+                            c.schema().as_bytes(),
+                        )
+                        .map_err(mcap_err)?;
+                    schemas.insert(c.schema_name(), id);
+                    id
+                }
+            };
+            ids[c.index()] = writer
+                .add_channel(
+                    schema,
+                    c.topic(),
+                    channels::MESSAGE_ENCODING,
+                    &BTreeMap::new(),
+                )
+                .map_err(mcap_err)?;
+        }
+        let (tx, rx) = mpsc::sync_channel::<Item>(capacity.max(1));
+        let (free_tx, free) = mpsc::sync_channel::<Vec<u8>>(capacity.max(1) + 4);
+        let counts = Arc::new(Counts::default());
+        let mut w = Writer {
+            path: path.to_path_buf(),
+            mcap: writer,
+            ids,
+            seq: [0; COUNT],
+            counts: counts.clone(),
+            free: free_tx,
+            body: Vec::new(),
+            jpeg: Vec::new(),
+        };
+        let thread = std::thread::Builder::new()
+            .name("sol-record".into())
+            .spawn(move || w.run(rx))
+            .map_err(|e| RecordError::Thread(e.to_string()))?;
+        Ok(Self {
+            tx: Some(tx),
+            free,
+            counts,
+            thread: Some(thread),
+        })
+    }
+
+    /// An empty byte buffer, reused from an item already written when there is one.
+    pub fn buffer(&self) -> Vec<u8> {
+        let mut b = self.free.try_recv().unwrap_or_default();
+        b.clear();
+        b
+    }
+
+    /// Hands `item` to the writer without waiting; false (counted as a drop on its channel)
+    /// when the queue is full or the writer has stopped.
+    pub fn push(&self, item: Item) -> bool {
+        let c = item.channel();
+        let Some(tx) = &self.tx else {
+            return false;
+        };
+        match tx.try_send(item) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                self.counts.dropped[c.index()].fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// The shared counts.
+    pub fn counts(&self) -> &Counts {
+        &self.counts
+    }
+
+    /// Lets the writer write what is queued, finish the file (summary, index) and stop.
+    pub fn finish(&mut self) -> Result<(), RecordError> {
+        self.tx = None;
+        match self.thread.take() {
+            Some(t) => t
+                .join()
+                .map_err(|_| RecordError::Thread("panicked".into()))?,
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for Sink {
+    fn drop(&mut self) {
+        if let Err(e) = self.finish() {
+            tracing::warn!(error = %e, "recording not finished");
+        }
+    }
+}
+
+/// The writer thread's state.
+struct Writer {
+    path: PathBuf,
+    mcap: mcap::Writer<BufWriter<File>>,
+    ids: [u16; COUNT],
+    seq: [u32; COUNT],
+    counts: Arc<Counts>,
+    free: SyncSender<Vec<u8>>,
+    /// The message body being built (reused).
+    body: Vec<u8>,
+    /// The JPEG of the frame being written (reused).
+    jpeg: Vec<u8>,
+}
+
+impl Writer {
+    fn run(&mut self, rx: Receiver<Item>) -> Result<(), RecordError> {
+        let mut result = Ok(());
+        while let Ok(item) = rx.recv() {
+            if result.is_err() {
+                // The file is broken: count what cannot be written any more.
+                self.counts.dropped[item.channel().index()].fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            result = self.write(item);
+            if let Err(e) = &result {
+                tracing::error!(error = %e, "recording stopped");
+            }
+        }
+        result?;
+        self.mcap.finish().map_err(|source| RecordError::Mcap {
+            path: self.path.clone(),
+            source,
+        })?;
+        Ok(())
+    }
+
+    fn write(&mut self, item: Item) -> Result<(), RecordError> {
+        let c = item.channel();
+        let log_ns = match self.encode(&item) {
+            Ok(ns) => ns,
+            Err(why) => {
+                self.counts.encode_errors.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!(channel = c.key(), why, "not recorded");
+                self.recycle(item);
+                return Ok(());
+            }
+        };
+        self.recycle(item);
+        let i = c.index();
+        let header = mcap::records::MessageHeader {
+            channel_id: self.ids[i],
+            sequence: self.seq[i],
+            log_time: log_ns,
+            publish_time: log_ns,
+        };
+        self.seq[i] = self.seq[i].wrapping_add(1);
+        self.mcap
+            .write_to_known_channel(&header, &self.body)
+            .map_err(|source| RecordError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
+        self.counts.recorded[i].fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+
+    fn recycle(&self, item: Item) {
+        if let Some(b) = item.into_buffer() {
+            let _ = self.free.try_send(b);
+        }
+    }
+
+    /// Builds the item's JSON body into `self.body`; returns its log time (ns).
+    fn encode(&mut self, item: &Item) -> Result<u64, String> {
+        let body = &mut self.body;
+        match item {
+            Item::Frame(h, pixels) => {
+                let ns = json::seconds_to_ns(h.dataset_time_s);
+                let color = match h.format {
+                    PixelFormat::Gray8 => image::ExtendedColorType::L8,
+                    PixelFormat::Rgb8 => image::ExtendedColorType::Rgb8,
+                };
+                let want = h.width as usize * h.height as usize * h.format.channels();
+                if pixels.len() != want || want == 0 {
+                    return Err(format!(
+                        "{} bytes for {}x{}",
+                        pixels.len(),
+                        h.width,
+                        h.height
+                    ));
+                }
+                self.jpeg.clear();
+                image::codecs::jpeg::JpegEncoder::new_with_quality(&mut self.jpeg, JPEG_QUALITY)
+                    .encode(pixels, h.width, h.height, color)
+                    .map_err(|e| e.to_string())?;
+                json::compressed_image(body, ns, "camera", "jpeg", &self.jpeg);
+                Ok(ns)
+            }
+            Item::Depth(_, h, bytes) => {
+                let ns = json::seconds_to_ns(h.dataset_time_s);
+                let shape = RawShape {
+                    width: h.width,
+                    height: h.height,
+                    encoding: "32FC1",
+                    step: h.width * 4,
+                };
+                json::raw_image(body, ns, "camera", shape, bytes);
+                Ok(ns)
+            }
+            Item::Labels(h, bytes) => {
+                let ns = json::seconds_to_ns(h.dataset_time_s);
+                let shape = RawShape {
+                    width: h.width,
+                    height: h.height,
+                    encoding: "mono8",
+                    step: h.width,
+                };
+                json::raw_image(body, ns, "camera", shape, bytes);
+                Ok(ns)
+            }
+            Item::Pose(p) => {
+                let ns = json::seconds_to_ns(p.dataset_time_s);
+                let pose = json::PoseInFrame::from_3x4(ns, "world", &p.camera_to_world);
+                json::to_buffer(body, &pose).map_err(|e| e.to_string())?;
+                Ok(ns)
+            }
+            Item::Keyframe(k) => {
+                let ns = json::seconds_to_ns(k.keyframe_time_s);
+                let t = &k.t_kf_from_neighbour;
+                let row = KeyframeRow {
+                    timestamp: json::Time::from_ns(ns),
+                    keyframe_seq: k.keyframe_seq,
+                    neighbour_seq: k.neighbour_seq,
+                    matches: k.n_matches,
+                    state: state_name(k.state),
+                    inliers: k.inliers,
+                    reproj_rmse_px: k.reproj_rmse_px,
+                    baseline_m: (t[3] * t[3] + t[7] * t[7] + t[11] * t[11]).sqrt(),
+                };
+                json::to_buffer(body, &row).map_err(|e| e.to_string())?;
+                Ok(ns)
+            }
+            Item::Loss(l, ns) => {
+                let row = LossRow {
+                    timestamp: json::Time::from_ns(*ns),
+                    step: l.step,
+                    keyframe_seq: l.keyframe_seq,
+                    total: l.total,
+                    photometric: l.photometric,
+                    smoothness: l.smoothness,
+                    geometric: l.geometric,
+                    depth: l.depth,
+                    lr: l.lr,
+                    step_ms: l.step_ms,
+                    guard: l.guard,
+                    holdout: l.holdout,
+                    val_candidate: json::finite(l.val_candidate),
+                    val_accepted: json::finite(l.val_accepted),
+                    val_frozen: json::finite(l.val_frozen),
+                };
+                json::to_buffer(body, &row).map_err(|e| e.to_string())?;
+                Ok(*ns)
+            }
+            Item::Latency(row) => {
+                json::to_buffer(body, row).map_err(|e| e.to_string())?;
+                Ok(row.timestamp.sec * 1_000_000_000 + u64::from(row.timestamp.nsec))
+            }
+        }
+    }
+}
+
+/// Prepares a label image for viewing: a dynamic mask's 1s become 255 (class ids stay).
+pub fn label_pixels_for_viewing(kind: LabelKind, bytes: &mut [u8]) {
+    if kind == LabelKind::DynamicMask {
+        for b in bytes.iter_mut() {
+            *b = if *b != 0 { 255 } else { 0 };
+        }
+    }
+}
+
+/// The name of a tracking state in the JSON channels.
+pub fn state_name(s: TrackingState) -> &'static str {
+    match s {
+        TrackingState::NotInitialised => "not_initialised",
+        TrackingState::Ok => "ok",
+        TrackingState::RecentlyLost => "recently_lost",
+        TrackingState::Lost => "lost",
+        TrackingState::Recovering => "recovering",
+    }
+}
+
+/// `sol.Keyframe`.
+#[derive(Serialize)]
+struct KeyframeRow {
+    timestamp: json::Time,
+    keyframe_seq: u64,
+    neighbour_seq: u64,
+    matches: u32,
+    state: &'static str,
+    inliers: u32,
+    reproj_rmse_px: f32,
+    baseline_m: f64,
+}
+
+/// `sol.Loss`.
+#[derive(Serialize)]
+struct LossRow {
+    timestamp: json::Time,
+    step: u64,
+    keyframe_seq: u64,
+    total: f64,
+    photometric: f64,
+    smoothness: f64,
+    geometric: f64,
+    depth: f64,
+    lr: f64,
+    step_ms: f64,
+    guard: u32,
+    holdout: u32,
+    val_candidate: Option<f64>,
+    val_accepted: Option<f64>,
+    val_frozen: Option<f64>,
+}
