@@ -10,11 +10,15 @@ use sol_runtime::service::ServiceContext;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// Items the writer thread may have queued: at 30 Hz about half a second of frames with their
-/// depth and poses, ~20 MB of raw 640×480 frames and depth at most. A writer further behind
-/// than that drops (counted) instead of growing memory, and what is queued at shutdown is
-/// written well within `run.shutdown_grace_ms`.
-const QUEUE: usize = 32;
+/// Items the writer thread may have queued: poses, keyframes, loss and latency rows are a
+/// few hundred bytes each, so the queue holds seconds of them.
+const QUEUE: usize = 512;
+
+/// How many of those may be images (frames, depth maps, masks): at 30 Hz about half a second
+/// of frames with their depth, ~20 MB of raw 640×480 data at most. A writer further behind
+/// than that drops images (counted) instead of growing memory, and what is queued at shutdown
+/// is written well within `run.shutdown_grace_ms`.
+const QUEUE_IMAGES: usize = 32;
 
 /// Longest wait for a frame before the other topics are drained: 10 ms, a third of a 30 Hz
 /// frame period, so a pose or depth map (one-sample buffers in realtime) is taken before the
@@ -75,7 +79,7 @@ impl Recorder {
         if instance > 0 {
             tracing::warn!(file = %path.display(), "restarted recorder: recording into a new file");
         }
-        let sink = Sink::start(&path, QUEUE)
+        let sink = Sink::start(&path, QUEUE, QUEUE_IMAGES)
             .with_context(|| format!("cannot record into {}", path.display()))?;
         let cfg = &ctx.config;
         let ports = Ports::open(

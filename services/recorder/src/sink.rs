@@ -1,7 +1,8 @@
 //! The writer thread: owns the MCAP file, encodes what the receive loop hands it (JPEG,
 //! base64 JSON) and writes it. The receive loop never waits for it: a full queue drops the
-//! item and counts it ([`Sink::push`]). Buffers travel back for reuse, so a steady run
-//! allocates nothing per frame.
+//! item and counts it ([`Sink::push`]). Images (frames, depth, labels) may fill only part of
+//! the queue, so a writer busy encoding frames still takes every pose, keyframe and loss row.
+//! Buffers travel back for reuse, so a steady run allocates nothing per frame.
 
 use crate::channels::{self, Channel, COUNT};
 use crate::json::{self, RawShape};
@@ -14,7 +15,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -79,6 +80,11 @@ impl Item {
         }
     }
 
+    /// Whether the item is an image (a large buffer, slow to encode).
+    pub fn is_image(&self) -> bool {
+        matches!(self, Item::Frame(..) | Item::Depth(..) | Item::Labels(..))
+    }
+
     fn into_buffer(self) -> Option<Vec<u8>> {
         match self {
             Item::Frame(_, b) | Item::Depth(_, _, b) | Item::Labels(_, b) => Some(b),
@@ -111,6 +117,8 @@ pub struct Counts {
     pub dropped: [AtomicU64; COUNT],
     /// Items the writer could not encode (e.g. a frame whose size does not match its payload).
     pub encode_errors: AtomicU64,
+    /// Images handed to the writer and not written yet.
+    images_queued: AtomicUsize,
 }
 
 impl Counts {
@@ -128,6 +136,7 @@ impl Counts {
 /// The receive loop's handle on the writer thread.
 pub struct Sink {
     tx: Option<SyncSender<Item>>,
+    image_capacity: usize,
     free: Receiver<Vec<u8>>,
     counts: Arc<Counts>,
     thread: Option<JoinHandle<Result<(), RecordError>>>,
@@ -135,8 +144,8 @@ pub struct Sink {
 
 impl Sink {
     /// Creates `path` (and its folder), writes the schemas and channels and starts the writer
-    /// thread with a queue of `capacity` items.
-    pub fn start(path: &Path, capacity: usize) -> Result<Self, RecordError> {
+    /// thread with a queue of `capacity` items, at most `image_capacity` of them images.
+    pub fn start(path: &Path, capacity: usize, image_capacity: usize) -> Result<Self, RecordError> {
         let file_err = |e: std::io::Error| RecordError::File {
             path: path.to_path_buf(),
             message: e.to_string(),
@@ -182,7 +191,8 @@ impl Sink {
                 .map_err(mcap_err)?;
         }
         let (tx, rx) = mpsc::sync_channel::<Item>(capacity.max(1));
-        let (free_tx, free) = mpsc::sync_channel::<Vec<u8>>(capacity.max(1) + 4);
+        let image_capacity = image_capacity.clamp(1, capacity.max(1));
+        let (free_tx, free) = mpsc::sync_channel::<Vec<u8>>(image_capacity + 4);
         let counts = Arc::new(Counts::default());
         let mut w = Writer {
             path: path.to_path_buf(),
@@ -200,6 +210,7 @@ impl Sink {
             .map_err(|e| RecordError::Thread(e.to_string()))?;
         Ok(Self {
             tx: Some(tx),
+            image_capacity,
             free,
             counts,
             thread: Some(thread),
@@ -214,18 +225,27 @@ impl Sink {
     }
 
     /// Hands `item` to the writer without waiting; false (counted as a drop on its channel)
-    /// when the queue is full or the writer has stopped.
+    /// when the queue, or for an image its image share, is full, or the writer has stopped.
     pub fn push(&self, item: Item) -> bool {
         let c = item.channel();
+        let image = item.is_image();
+        let drop = |counts: &Counts| {
+            if image {
+                counts.images_queued.fetch_sub(1, Ordering::Relaxed);
+            }
+            counts.dropped[c.index()].fetch_add(1, Ordering::Relaxed);
+            false
+        };
+        if image && self.counts.images_queued.fetch_add(1, Ordering::Relaxed) >= self.image_capacity
+        {
+            return drop(&self.counts);
+        }
         let Some(tx) = &self.tx else {
-            return false;
+            return drop(&self.counts);
         };
         match tx.try_send(item) {
             Ok(()) => true,
-            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-                self.counts.dropped[c.index()].fetch_add(1, Ordering::Relaxed);
-                false
-            }
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => drop(&self.counts),
         }
     }
 
@@ -275,6 +295,7 @@ impl Writer {
             if result.is_err() {
                 // The file is broken: count what cannot be written any more.
                 self.counts.dropped[item.channel().index()].fetch_add(1, Ordering::Relaxed);
+                self.recycle(item);
                 continue;
             }
             result = self.write(item);
@@ -321,6 +342,9 @@ impl Writer {
     }
 
     fn recycle(&self, item: Item) {
+        if item.is_image() {
+            self.counts.images_queued.fetch_sub(1, Ordering::Relaxed);
+        }
         if let Some(b) = item.into_buffer() {
             let _ = self.free.try_send(b);
         }
@@ -476,4 +500,52 @@ struct LossRow {
     val_candidate: Option<f64>,
     val_accepted: Option<f64>,
     val_frozen: Option<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A writer that cannot keep up with images still takes every pose: images fill only
+    /// their share of the queue; everything is counted, and the file is a valid MCAP.
+    #[test]
+    fn images_fill_only_their_share_and_every_item_is_counted() {
+        let dir = std::env::temp_dir().join(format!("sol-sink-{}", std::process::id()));
+        let path = dir.join("t.mcap");
+        let mut sink = Sink::start(&path, 64, 2).unwrap();
+        let h = FrameHeader {
+            width: 16,
+            height: 8,
+            stride: 16,
+            format: PixelFormat::Gray8,
+            dataset_time_s: 1.0,
+            ..Default::default()
+        };
+        let mut pushed_frames = 0;
+        for _ in 0..20 {
+            let mut b = sink.buffer();
+            b.resize(16 * 8, 7);
+            pushed_frames += u64::from(sink.push(Item::Frame(h, b)));
+        }
+        let pose = PoseMsg {
+            state: TrackingState::Ok,
+            dataset_time_s: 1.0,
+            ..Default::default()
+        };
+        for _ in 0..20 {
+            assert!(sink.push(Item::Pose(pose)), "a pose was refused");
+        }
+        sink.finish().unwrap();
+        let c = sink.counts();
+        assert_eq!(c.recorded(Channel::Image), pushed_frames);
+        assert_eq!(c.recorded(Channel::Image) + c.dropped(Channel::Image), 20);
+        assert_eq!(
+            (c.recorded(Channel::Pose), c.dropped(Channel::Pose)),
+            (20, 0)
+        );
+        let bytes = std::fs::read(&path).unwrap();
+        let n = mcap::MessageStream::new(&bytes).unwrap().count() as u64;
+        assert_eq!(n, pushed_frames + 20);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
