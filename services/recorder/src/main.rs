@@ -4,9 +4,9 @@
 //! channels for keyframes, loss rows and latency ([`channels`]).
 //!
 //! It subscribes like any other consumer but is off the critical path: it acknowledges no
-//! frame, runs at the lowest priority (`budget::RECORDER_NICE`), copies each sample out of
-//! shared memory and leaves the encoding to its writer thread ([`sink`]); what that cannot
-//! take is dropped and counted per channel in `report.json` `recording`.
+//! frame, runs below inference (`budget::RECORDER_NICE`), copies each sample out of shared
+//! memory and leaves the encoding to its writer thread at nice 19 ([`sink`]); what that
+//! cannot take is dropped and counted per channel in `report.json` `recording`.
 
 mod channels;
 mod json;

@@ -20,6 +20,9 @@ use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
+/// nice of the writer thread.
+const WRITER_NICE: i32 = 19;
+
 /// JPEG quality of the recorded frames.
 const JPEG_QUALITY: u8 = 85;
 
@@ -290,6 +293,11 @@ struct Writer {
 
 impl Writer {
     fn run(&mut self, rx: Receiver<Item>) -> Result<(), RecordError> {
+        // The encoding is nearly all of the recorder's CPU: the lowest class for it, whatever
+        // the receive loop runs at (raising one's own nice needs no privilege).
+        if let Err(e) = sol_runtime::sched::set_thread_nice(WRITER_NICE) {
+            tracing::warn!(error = %e, "recorder writer keeps the process's nice");
+        }
         let mut result = Ok(());
         while let Ok(item) = rx.recv() {
             if result.is_err() {

@@ -22,11 +22,14 @@ pub struct Launch {
     pub env: Vec<(String, String)>,
 }
 
-/// nice of the recorder (`sol run --record`) relative to the supervisor's: the lowest class,
-/// like the learner's `nice` fallback. It is off the critical path (no publisher waits for
-/// it in realtime, it may drop and counts what it dropped), so it gets only the cycles the
-/// camera, tracking and inference leave.
-pub const RECORDER_NICE: i32 = 19;
+/// nice of the recorder (`sol run --record`) relative to the supervisor's: below inference
+/// (`budget.nice.depth`, 5). The recorder is off the critical path (no publisher waits for
+/// it in realtime, it may drop and counts what it dropped); at this class its receive loop,
+/// which only copies samples out of shared memory, still wakes in time for most newest-only
+/// samples, and its writer thread (JPEG and base64 encoding, nearly all of its CPU) lowers
+/// itself to nice 19. With the whole process at nice 19 the receive loop missed a third of
+/// the poses (597 of 899 received, realtime main job at load 9-12).
+pub const RECORDER_NICE: i32 = 10;
 
 /// The nice of the calling process (`getpriority`), 0 when unreadable.
 fn own_nice() -> i32 {
