@@ -22,6 +22,15 @@ pub struct Launch {
     pub env: Vec<(String, String)>,
 }
 
+/// nice of the recorder (`sol run --record`) relative to the supervisor's: below inference
+/// (`budget.nice.depth`, 5). The recorder is off the critical path (no publisher waits for
+/// it in realtime, it may drop and counts what it dropped); at this class its receive loop,
+/// which only copies samples out of shared memory, still wakes in time for most newest-only
+/// samples, and its writer thread (JPEG and base64 encoding, nearly all of its CPU) lowers
+/// itself to nice 19. With the whole process at nice 19 the receive loop missed a third of
+/// the poses (597 of 899 received, realtime main job at load 9-12).
+pub const RECORDER_NICE: i32 = 10;
+
 /// The nice of the calling process (`getpriority`), 0 when unreadable.
 fn own_nice() -> i32 {
     procfs::read_process(std::process::id() as i32).map_or(0, |s| s.nice as i32)
@@ -32,6 +41,12 @@ fn own_nice() -> i32 {
 /// declared, and for the depth service `CANDLE_NUM_THREADS` / `RAYON_NUM_THREADS` unless the
 /// caller's environment already sets them.
 pub fn launch_for(kind: ServiceKind, budget: &Budget, depth_threads: usize) -> Launch {
+    if kind == ServiceKind::Recorder {
+        return Launch {
+            nice: Some((own_nice() + RECORDER_NICE).clamp(-20, 19)),
+            ..Launch::default()
+        };
+    }
     let Some(b) = budget.service(kind.name()) else {
         return Launch::default();
     };
@@ -185,6 +200,10 @@ mod tests {
         }
         assert!(s.env.is_empty());
         assert!(launch_for(ServiceKind::Adapt, &b, 1).nice.is_none());
+        assert_eq!(
+            launch_for(ServiceKind::Recorder, &b, 1).nice,
+            Some((own_nice() + RECORDER_NICE).clamp(-20, 19))
+        );
     }
 
     #[test]
