@@ -122,6 +122,11 @@ struct Args {
     /// `TrackerParams::verify_inlier_drop` (0 = off).
     #[arg(long)]
     verify_drop: Option<f32>,
+    /// Any `[slam.tracker]` key, or `[slam.orb]` key prefixed `orb.`, as `KEY=VALUE` (VALUE
+    /// in JSON: `motion_radius=10`, `orb.n_features=2000`); repeatable, applied after the
+    /// other flags.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
     /// Run twice and compare the trajectories bit for bit.
     #[arg(long)]
     determinism: bool,
@@ -231,6 +236,8 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     if let Some(r) = args.kf_ratio {
         params.tracker.keyframe_ratio = r;
     }
+    params.tracker = override_section(&params.tracker, &args.set, "")?;
+    params.orb = override_section(&params.orb, &args.set, "orb.")?;
     let mut tracker = Tracker::new(cam, params)?;
     let mut frame = Frame::default();
     let mut depth_buf = Vec::new();
@@ -470,4 +477,57 @@ fn main() -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `cfg` with each `KEY=VALUE` of `sets` whose key starts with `prefix` applied (the prefix
+/// stripped; VALUE parsed as JSON, else taken as a string).
+fn override_section<T>(cfg: &T, sets: &[String], prefix: &str) -> anyhow::Result<T>
+where
+    T: serde::Serialize + serde::de::DeserializeOwned,
+{
+    let mut v = serde_json::to_value(cfg)?;
+    for kv in sets {
+        let (k, val) = kv
+            .split_once('=')
+            .with_context(|| format!("--set {kv}: expected KEY=VALUE"))?;
+        let is_orb = k.starts_with("orb.");
+        let Some(k) = k
+            .strip_prefix(prefix)
+            .filter(|_| is_orb == !prefix.is_empty())
+        else {
+            continue;
+        };
+        let obj = v
+            .as_object_mut()
+            .context("config section is not an object")?;
+        anyhow::ensure!(obj.contains_key(k), "--set {kv}: no such key");
+        let parsed = serde_json::from_str(val).unwrap_or(serde_json::Value::String(val.into()));
+        obj.insert(k.to_string(), parsed);
+    }
+    serde_json::from_value(v).context("--set: a value of the wrong type")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn set_overrides_tracker_and_orb_keys_and_rejects_unknown_ones() {
+        let p = TrackerParams::default();
+        let sets = vec![
+            "motion_radius=15".to_string(),
+            "orb.n_features=2000".to_string(),
+        ];
+        let t = override_section(&p.tracker, &sets, "").unwrap();
+        assert_eq!(t.motion_radius, 15.0);
+        assert_eq!(t.keyframe_ratio, p.tracker.keyframe_ratio);
+        let o = override_section(&p.orb, &sets, "orb.").unwrap();
+        assert_eq!(o.n_features, 2000);
+        for bad in ["no_such_key=1", "motion_radius", "motion_radius=\"x\""] {
+            assert!(
+                override_section(&p.tracker, &[bad.to_string()], "").is_err(),
+                "{bad}"
+            );
+        }
+    }
 }

@@ -83,6 +83,7 @@ impl Tracker {
         drop(map);
         self.reference_kf = Some(kf_id);
         self.last_kf_seq = self.current.seq;
+        self.kf_depth_scale = depth_scale;
         self.velocity = None;
         self.failed_frames = 0;
         self.state = TrackingState::Ok;

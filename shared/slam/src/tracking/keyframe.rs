@@ -127,8 +127,20 @@ impl Tracker {
         }
         // The depth map's scale relative to the map (pseudo depth: its scale varies from frame
         // to frame; new points would otherwise mix scales with the points already tracked).
-        let depth_scale =
-            depth_scale_to_map(map, f).powf(self.params.tracker.depth_scale_align as f64);
+        // With too few tracked samples for an estimate, the last keyframe's scale is kept:
+        // falling back to the raw depth (1) would put this keyframe's points at another scale
+        // than the map once the map's scale has moved away from the depth's.
+        let depth_scale = depth_scale_to_map(map, f).map_or(self.kf_depth_scale, |r| {
+            r.powf(self.params.tracker.depth_scale_align as f64)
+        });
+        tracing::debug!(
+            target: "sol_slam::depth_scale",
+            seq = f.seq,
+            depth_scale,
+            "keyframe depth scale"
+        );
+        self.kf_depth_scale = depth_scale;
+        let f = &mut self.current;
         // New points from depth for untracked keypoints, closest first.
         let mut cand: Vec<(f32, usize)> = f
             .depth
@@ -196,8 +208,8 @@ fn rms_flow(
 const MIN_SCALE_SAMPLES: usize = 20;
 
 /// Median of (map-point depth in the frame's camera / depth-map value) over the frame's tracked
-/// inlier keypoints that have depth; 1 when there are too few.
-fn depth_scale_to_map(map: &Map, f: &super::Frame) -> f64 {
+/// inlier keypoints that have depth; `None` with fewer than [`MIN_SCALE_SAMPLES`].
+fn depth_scale_to_map(map: &Map, f: &super::Frame) -> Option<f64> {
     let mut ratios: Vec<f64> = f
         .map_points
         .iter()
@@ -213,10 +225,10 @@ fn depth_scale_to_map(map: &Map, f: &super::Frame) -> f64 {
         })
         .collect();
     if ratios.len() < MIN_SCALE_SAMPLES {
-        return 1.0;
+        return None;
     }
     ratios.sort_by(|a, b| a.total_cmp(b));
-    ratios[ratios.len() / 2]
+    Some(ratios[ratios.len() / 2])
 }
 
 /// The event of keyframe `id` against a covisible neighbour.
@@ -484,6 +496,31 @@ mod decision_tests {
         // A real drop in tracked points still inserts one at rest.
         assert!(need(flow, 200, Isometry3::identity()));
         assert!(need(off, 200, Isometry3::identity()));
+    }
+
+    /// A keyframe with too few tracked points with depth for its own depth-to-map scale makes
+    /// its points at the last keyframe's scale (here 0.5: the map at half the depth's scale),
+    /// not at the raw depth: a point of depth 4 lands 2 m ahead, and the scale carries on.
+    #[test]
+    fn too_few_scale_samples_keep_the_last_keyframes_scale() {
+        let n = 400;
+        // 5 tracked points (< MIN_SCALE_SAMPLES), none with depth in this frame.
+        let mut t = tracker(TrackerParams::default(), n, 5, Isometry3::identity());
+        t.kf_depth_scale = 0.5;
+        let mut kp = test_keypoint();
+        kp.x = 319.5;
+        kp.y = 239.5;
+        t.current.features.keypoints = vec![kp; n];
+        t.current.features.descriptors = (0..n).map(|j| Descriptor([j as u64, 1, 0, 0])).collect();
+        t.current.depth[n - 1] = 4.0;
+        let map = t.map.clone();
+        let mut map = map.lock().unwrap();
+        t.create_keyframe(&mut map);
+        let p = t.current.map_points[n - 1]
+            .and_then(|p| map.point(p))
+            .unwrap();
+        assert!((p.position.z - 2.0).abs() < 1e-9, "{}", p.position.z);
+        assert_eq!(t.kf_depth_scale, 0.5);
     }
 
     /// The measured RMS motion: 400 points 2 m ahead, camera turned by 5°.

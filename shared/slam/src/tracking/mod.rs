@@ -159,6 +159,9 @@ pub struct Tracker {
     pub(crate) lost_since: Option<f64>,
     pub(crate) reference_kf: Option<KeyFrameId>,
     pub(crate) last_kf_seq: u64,
+    /// Depth-to-map scale applied to the last keyframe's depth (1 at a map start without a
+    /// bridge): the fallback when a keyframe has too few samples for its own estimate.
+    pub(crate) kf_depth_scale: f64,
     pub(crate) last_ok: Option<(u64, Isometry3<f64>)>,
     pub(crate) failed_frames: usize,
     /// Local-map inliers of the previous tracked frame (0 after a failure).
@@ -238,6 +241,7 @@ impl Tracker {
             lost_since: None,
             reference_kf: None,
             last_kf_seq: 0,
+            kf_depth_scale: 1.0,
             last_ok: None,
             failed_frames: 0,
             prev_inliers: 0,

@@ -73,6 +73,7 @@ impl Tracker {
         self.last.pose_cw = pose_cw;
         self.current.pose_cw = pose_cw;
         self.last_ok = Some((self.last_kf_seq, pose_cw));
+        self.kf_depth_scale = 1.0;
         self.velocity = None;
         self.failed_frames = 0;
         self.state = TrackingState::RecentlyLost;
