@@ -493,7 +493,7 @@ where
         let is_orb = k.starts_with("orb.");
         let Some(k) = k
             .strip_prefix(prefix)
-            .filter(|_| is_orb == !prefix.is_empty())
+            .filter(|_| is_orb != prefix.is_empty())
         else {
             continue;
         };
