@@ -94,6 +94,14 @@ pub struct TrackerConfig {
     /// from it: the depth is multiplied by `r^a`, where r is the median ratio of tracked
     /// map-point depths to the depth map at the same keypoints. 1 = fully in the map's scale
     /// (pseudo depth whose scale varies from frame to frame), 0 = the depth as given.
+    /// KITTI-07 with FastDepth, where strided runs lose scale: the applied scale drifts with
+    /// the map (stride 3 offset 1: 0.95 at the start, 0.29 -> 0.12 over keyframes 145-157, the
+    /// end of the second turn, where the estimated steps are 8x too short; see
+    /// `tools/traj_segments.py`). Neither anchoring harder to the depth nor bounding the change
+    /// per keyframe helped (slam_run, lockstep, ATE Sim(3) cm, KITTI-07 strides 1, 2, 3,
+    /// 2 offset 1, 3 offsets 1, 2): 1 (default) 28.9/75.1/520/100/273/239; 0.5
+    /// 52.2/79.3/540/120/227/-; 0 50.5/99.0/355/112/226/-; |log change| per keyframe <= 0.1
+    /// 27.7/91.9/531/62.4/639/667, <= 0.05 28.0/132/462/39.7/392/590.
     pub depth_scale_align: f32,
     /// Fuse duplicate map points after triangulation (ORB-SLAM3 `SearchInNeighbors`, see
     /// `mapping::fuse`). Off by default: measured (stress bench, lockstep, load ~8, same
