@@ -212,6 +212,23 @@ pub struct GuardConfig {
     pub half_life_frames: f64,
     /// Also hold out a pair whenever fewer than `min_holdout` fresh pairs are held (default
     /// true), so a learner that sees few usable pairs (realtime) still gets fresh evidence.
+    ///
+    /// Chosen for the realtime main job (7-Scenes, 30 Hz, 2 cores), where without it every
+    /// check waited and nothing was ever published; measured on and off with the same build,
+    /// session 12 (learner-paced runs are deterministic: a rerun gave identical figures):
+    /// * realtime main job, load 1.3-2.5: off 43 steps, 10 of 10 checks waiting, 0 accepted;
+    ///   on 32-45 steps, 1-3 accepted per run; `--save-depth` AbsRel 0.2035 (on) against
+    ///   0.2061 `--no-adapt`; `--stride 3` 334/334 poses, 3 accepted;
+    /// * poison bench (`tools/poison_bench.sh 300`): poisoned window +0.00 % -> +1.04 %, from
+    ///   its start to the end +2.84 % -> -1.21 % against frozen (floor +2 %: met only with it);
+    /// * 7-Scenes learner-paced 300 frames: AbsRel 0.1676 -> 0.1695 (frozen 0.1733), ATE
+    ///   2.49 -> 3.18 cm (frozen 3.06);
+    /// * 7-Scenes learner-paced `--stride 3`: AbsRel 0.2080 -> 0.2048 (frozen 0.2087), ATE
+    ///   5.42 -> 9.97 cm (frozen 5.17: the error is in the last eighth, while inference served
+    ///   the frozen network; the SLAM's map had been built on switching depth);
+    /// * KITTI-07 learner-paced: ATE 0.288 -> 0.291 m (frozen 0.273).
+    /// On because it is the only setting under which the live system's learning ever reaches
+    /// inference and the poison floor holds; the stride-3 trajectory is the open cost.
     pub hold_out_when_short: bool,
 }
 
