@@ -227,6 +227,7 @@ pub struct GuardConfig {
     ///   5.42 -> 9.97 cm (frozen 5.17: the error is in the last eighth, while inference served
     ///   the frozen network; the SLAM's map had been built on switching depth);
     /// * KITTI-07 learner-paced: ATE 0.288 -> 0.291 m (frozen 0.273).
+    ///
     /// On because it is the only setting under which the live system's learning ever reaches
     /// inference and the poison floor holds; the stride-3 trajectory is the open cost.
     pub hold_out_when_short: bool,
