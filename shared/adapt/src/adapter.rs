@@ -10,6 +10,7 @@ use crate::loss::{median_scale, self_supervised_loss, LossParams, PairBatch, Pix
 use crate::sample::Sample;
 use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
+pub use sol_messages::LossTerms;
 use sol_networks::{Adam, AdamParams, AdamState, DepthTape};
 use std::collections::VecDeque;
 use std::time::Instant;
@@ -131,16 +132,8 @@ impl From<&sol_config::adapt::AdaptConfig> for AdapterParams {
 pub struct StepReport {
     /// Step number, from 1.
     pub step: u64,
-    /// Total loss.
-    pub total: f64,
-    /// W_s·L_p.
-    pub photometric: f64,
-    /// L_s.
-    pub smoothness: f64,
-    /// L_g.
-    pub geometric: f64,
-    /// L_d.
-    pub depth: f64,
+    /// The loss and its terms.
+    pub loss: LossTerms,
     /// Learning rate used by this step.
     pub lr: f64,
     /// Wall time of the step (forward, backward, update), milliseconds.
@@ -700,11 +693,13 @@ impl Adapter {
         }
         Ok(StepReport {
             step: 0,
-            total,
-            photometric: out.photometric,
-            smoothness: out.smoothness,
-            geometric: out.geometric,
-            depth: out.depth,
+            loss: LossTerms {
+                total,
+                photometric: out.photometric,
+                smoothness: out.smoothness,
+                geometric: out.geometric,
+                depth: out.depth,
+            },
             lr: 0.0,
             step_ms: 0.0,
             batch: picks.len(),

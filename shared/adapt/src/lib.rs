@@ -31,7 +31,7 @@ pub mod stop;
 mod test_util;
 pub mod worker;
 
-pub use adapter::{Adapter, AdapterParams, StepReport, TrainableDepth};
+pub use adapter::{Adapter, AdapterParams, LossTerms, StepReport, TrainableDepth};
 pub use error::{AdaptError, Result};
 pub use gate::{GateCounts, GateParams, GateReason, PoseQuality, PoseTrust, SupervisionGate};
 pub use guard::{GuardDecision, GuardParams, GuardReport, GuardScore, RegressionGuard};

@@ -23,7 +23,7 @@
 //! }
 //! ```
 
-use crate::adapter::StepReport;
+use crate::adapter::{LossTerms, StepReport};
 use crate::guard::{GuardDecision, GuardReport};
 use crate::stop::{StopDecision, StopParams, StopRule};
 use std::fs::File;
@@ -35,16 +35,8 @@ use std::path::Path;
 pub struct LossRow {
     /// Learning step.
     pub step: u64,
-    /// Total loss.
-    pub total: f64,
-    /// W_s·L_p.
-    pub photometric: f64,
-    /// L_s.
-    pub smoothness: f64,
-    /// L_g.
-    pub geometric: f64,
-    /// L_d.
-    pub depth: f64,
+    /// The loss and its terms.
+    pub loss: LossTerms,
     /// Learning rate.
     pub lr: f64,
     /// Step wall time (ms).
@@ -59,11 +51,7 @@ impl From<&StepReport> for LossRow {
     fn from(r: &StepReport) -> Self {
         Self {
             step: r.step,
-            total: r.total,
-            photometric: r.photometric,
-            smoothness: r.smoothness,
-            geometric: r.geometric,
-            depth: r.depth,
+            loss: r.loss,
             lr: r.lr,
             step_ms: r.step_ms,
             keyframe_seq: 0,
@@ -137,17 +125,17 @@ impl<W: Write> LearningMonitor<W> {
 
     /// Applies the rule to one report, logs it and returns the decision.
     pub fn on_loss(&mut self, r: &LossRow) -> std::io::Result<StopDecision> {
-        let d = self.rule.push(r.total);
+        let d = self.rule.push(r.loss.total);
         self.step_ms.push(r.step_ms);
         writeln!(
             self.out,
             "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:e},{:.2},{},{:.6},{},{},{}",
             r.step,
-            r.total,
-            r.photometric,
-            r.smoothness,
-            r.geometric,
-            r.depth,
+            r.loss.total,
+            r.loss.photometric,
+            r.loss.smoothness,
+            r.loss.geometric,
+            r.loss.depth,
             r.lr,
             r.step_ms,
             r.keyframe_seq,
@@ -194,7 +182,10 @@ mod tests {
         for (i, l) in [1.0, 0.5, 0.5, 0.5, 0.5, 0.5].iter().enumerate() {
             let row = LossRow {
                 step: i as u64 + 1,
-                total: *l,
+                loss: LossTerms {
+                    total: *l,
+                    ..Default::default()
+                },
                 step_ms: 10.0 * (i + 1) as f64,
                 ..Default::default()
             };
@@ -231,7 +222,10 @@ mod tests {
         ] {
             let row = LossRow {
                 step: 4,
-                total: 1.0,
+                loss: LossTerms {
+                    total: 1.0,
+                    ..Default::default()
+                },
                 guard,
                 ..Default::default()
             };

@@ -32,7 +32,7 @@ mod slam;
 pub use camera_info::{CameraInfo, DistortionModel, SourceKind, SOURCE_BYTES};
 pub use control::{Control, ControlCommand, Heartbeat, ServiceKind, ServicePhase};
 pub use images::{DepthHeader, FrameHeader, LabelKind, LabelsHeader, PixelFormat};
-pub use slam::{FeatureMatch, KeyframeHeader, LossReport, PoseMsg, TrackingState};
+pub use slam::{FeatureMatch, KeyframeHeader, LossReport, LossTerms, PoseMsg, TrackingState};
 
 /// Re-export so downstream crates can name the trait without depending on iceoryx2 directly.
 pub use iceoryx2::prelude::ZeroCopySend;
@@ -129,6 +129,7 @@ mod tests {
         is_zero_copy::<KeyframeHeader>();
         is_zero_copy::<FeatureMatch>();
         is_zero_copy::<LossReport>();
+        is_zero_copy::<LossTerms>();
         is_zero_copy::<Heartbeat>();
         is_zero_copy::<Control>();
         is_zero_copy::<CameraInfo>();

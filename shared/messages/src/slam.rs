@@ -139,6 +139,24 @@ impl Default for KeyframeHeader {
     }
 }
 
+/// The terms of one learning step's loss, `W_s·L_p + 0.1·L_s + M·(0.1·L_g + 0.1·L_d)`: the
+/// one definition the learner's step report, the loss message and `loss.csv`'s rows share.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("sol::LossTerms")]
+pub struct LossTerms {
+    /// Total weighted loss.
+    pub total: f64,
+    /// Photometric term (W_s·L_p).
+    pub photometric: f64,
+    /// Smoothness term (L_s, before its λ).
+    pub smoothness: f64,
+    /// Geometric (sparse) term (L_g, before its λ).
+    pub geometric: f64,
+    /// Depth consistency term (L_d, before its λ).
+    pub depth: f64,
+}
+
 /// Losses of one adaptation step (fixed size), consumed by the supervisor's stop rule, with
 /// the regression guard's check after the step, if any.
 #[repr(C)]
@@ -147,16 +165,8 @@ impl Default for KeyframeHeader {
 pub struct LossReport {
     /// Adaptation step counter.
     pub step: u64,
-    /// Total weighted loss.
-    pub total: f64,
-    /// Photometric term.
-    pub photometric: f64,
-    /// Smoothness term.
-    pub smoothness: f64,
-    /// Geometric (sparse) term.
-    pub geometric: f64,
-    /// Depth consistency term.
-    pub depth: f64,
+    /// The loss and its terms.
+    pub loss: LossTerms,
     /// Learning rate used.
     pub lr: f64,
     /// Wall time of the step in milliseconds.

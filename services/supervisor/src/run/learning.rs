@@ -85,11 +85,7 @@ impl Learning {
             }
             let row = LossRow {
                 step: r.step,
-                total: r.total,
-                photometric: r.photometric,
-                smoothness: r.smoothness,
-                geometric: r.geometric,
-                depth: r.depth,
+                loss: r.loss,
                 lr: r.lr,
                 step_ms: r.step_ms,
                 keyframe_seq: r.keyframe_seq,

@@ -532,8 +532,8 @@ impl<'a> Loop<'a> {
             if rep.step % 10 == 0 || rep.step <= 3 {
                 eprintln!(
                     "step {} frame {seq} loss {:.4} (p {:.4} s {:.4} g {:.4} d {:.4}) {:.0} ms (fwd {:.0} loss {:.0} bwd {:.0}) online AbsRel {:.4} baseline {:.4}",
-                    rep.step, rep.total, rep.photometric, rep.smoothness, rep.geometric,
-                    rep.depth, rep.step_ms, rep.forward_ms, rep.loss_ms, rep.backward_ms, self.online.mean.abs_rel, self.baseline.mean.abs_rel
+                    rep.step, rep.loss.total, rep.loss.photometric, rep.loss.smoothness,
+                    rep.loss.geometric, rep.loss.depth, rep.step_ms, rep.forward_ms, rep.loss_ms, rep.backward_ms, self.online.mean.abs_rel, self.baseline.mean.abs_rel
                 );
             }
             if d.stop {
