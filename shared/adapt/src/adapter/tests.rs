@@ -89,7 +89,10 @@ fn learning_loop_corrects_a_wrong_slant() {
     }
     assert_eq!(last.step, 81);
     assert_eq!(last.batch, 4);
-    assert!(last.loss.total < 0.5 * first.loss.total, "{first:?} -> {last:?}");
+    assert!(
+        last.loss.total < 0.5 * first.loss.total,
+        "{first:?} -> {last:?}"
+    );
     assert!(net.c1().abs() < 0.1, "slant {}", net.c1());
 }
 
