@@ -72,19 +72,19 @@ fn publish_keyframe(
         inliers: ev.quality.inliers as u32,
         reproj_rmse_px: ev.quality.rmse_px as f32,
     };
-    let matches: Vec<FeatureMatch> = ev
-        .matches
-        .iter()
-        .map(|m| FeatureMatch {
+    // Written straight into the loaned slice (its length is the number of matches): no
+    // per-keyframe copy.
+    loan.write_from_fn(|i| {
+        let m = &ev.matches[i];
+        FeatureMatch {
             u_kf: m.u_kf,
             v_kf: m.v_kf,
             depth_kf: m.depth_kf,
             u_nb: m.u_nb,
             v_nb: m.v_nb,
             depth_nb: m.depth_nb,
-        })
-        .collect();
-    loan.write_from_slice(&matches);
+        }
+    });
     loan.send()?;
     Ok(())
 }
