@@ -191,7 +191,8 @@ pub struct LossReport {
     pub guard: u32,
     /// Held-out pairs the check scored.
     pub holdout: u32,
-    /// Pairs held out so far (cumulative, at the last check; 0 without one).
+    /// Pairs held out so far by this learner instance (cumulative, at the last check; 0
+    /// without one; a restarted learner's guard starts again from 0).
     pub held_out: u32,
     /// Of `held_out`: held out on demand (too few fresh pairs held).
     pub held_out_on_demand: u32,

@@ -116,7 +116,8 @@ impl Learning {
     /// from the loss reports; the validation scores over time are `loss.csv`'s `val_*`
     /// columns) with its last check. `stale_to_frozen` (of `rolled_back_to_frozen`: no fresh
     /// evidence left), `held_out`, `held_out_on_demand` and `expired` are the guard's own
-    /// cumulative counts at its last check.
+    /// cumulative counts at its last check: after a restart of the depth service, those of the
+    /// restarted learner (its guard starts empty), while the decision counts above span the run.
     pub fn summary(&self) -> Value {
         let finite = |x: f64| x.is_finite().then_some(x);
         let last = self.last_check.map(|g| {
