@@ -1,4 +1,5 @@
-//! Which dataset frames the camera publishes: every `run.frame_stride`-th one, minus the
+//! Which dataset frames the camera publishes: every `run.frame_stride`-th one from
+//! `run.frame_stride_offset`, minus the
 //! seeded random drops of `run.drop_fraction`, up to `run.max_frames` published frames.
 
 use sol_config::run::RunConfig;
@@ -16,7 +17,7 @@ pub struct NextFrame {
 pub fn next_frame(run: &RunConfig, from: u64, frames: u64) -> NextFrame {
     let stride = run.frame_stride.max(1);
     let mut dropped = 0;
-    let mut i = from.div_ceil(stride).saturating_mul(stride);
+    let mut i = run.stride_grid_from(from);
     while i < frames {
         if run.publishes(i) {
             return NextFrame {
@@ -72,6 +73,21 @@ mod tests {
             ..run
         };
         assert!(limit_reached(&run, 2) && !limit_reached(&run, 1));
+    }
+
+    #[test]
+    fn stride_offset_shifts_the_grid_and_resume_stays_on_it() {
+        let run = RunConfig {
+            frame_stride: 4,
+            frame_stride_offset: 3,
+            ..Default::default()
+        };
+        assert_eq!(walk(&run, 16), (vec![3, 7, 11, 15], 0));
+        assert_eq!(next_frame(&run, 0, 16).index, Some(3));
+        // A camera resumed after frame 7 continues at 11, not at 8.
+        assert_eq!(next_frame(&run, 8, 16).index, Some(11));
+        assert_eq!(next_frame(&run, 16, 16).index, None);
+        assert!(!run.publishes(4) && run.publishes(7) && !run.publishes(0));
     }
 
     #[test]

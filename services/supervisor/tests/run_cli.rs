@@ -15,11 +15,14 @@ fn sol(args: &[&str]) -> std::process::Output {
 fn stride_and_drop_flags_are_documented_and_validated() {
     let help = String::from_utf8_lossy(&sol(&["run", "--help"]).stdout).to_string();
     assert!(
-        help.contains("--stride") && help.contains("--drop-fraction"),
+        help.contains("--stride")
+            && help.contains("--stride-offset")
+            && help.contains("--drop-fraction"),
         "{help}"
     );
     for (flag, value, key) in [
         ("--stride", "0", "run.frame_stride"),
+        ("--stride-offset", "1", "run.frame_stride_offset"),
         ("--drop-fraction", "1.5", "run.drop_fraction"),
     ] {
         let out = sol(&["run", "config/7scenes-rgbd.toml", flag, value]);

@@ -56,6 +56,10 @@ pub struct RunConfig {
     /// row per dataset frame (the skipped frames' rows are all `nan`, like any frame without a
     /// pose), so `sol eval traj --format kitti` pairs each pose with its own frame.
     pub frame_stride: u64,
+    /// First dataset frame of the stride grid, in [0, `frame_stride`): the camera publishes
+    /// frames `offset`, `offset + N`, `offset + 2N`, … (default 0). A strided run is one sample
+    /// of a motion; evaluating it at every offset tells a mechanism from a lucky start frame.
+    pub frame_stride_offset: u64,
     /// Fraction of the (strided) frames the camera drops at random, simulating a lossy camera,
     /// in [0, 1) (default 0). Which frames are dropped depends only on `drop_seed` and the frame
     /// index ([`crate::run::frame_dropped`]), so a restarted camera and the peers of
@@ -128,6 +132,7 @@ impl Default for RunConfig {
             mode: RunMode::Realtime,
             max_frames: 0,
             frame_stride: 1,
+            frame_stride_offset: 0,
             drop_fraction: 0.0,
             drop_seed: 0,
             save_depth: false,
@@ -161,6 +166,8 @@ pub struct RunOverrides {
     pub max_frames: Option<u64>,
     /// `--stride N`.
     pub frame_stride: Option<u64>,
+    /// `--stride-offset K`.
+    pub frame_stride_offset: Option<u64>,
     /// `--drop-fraction F`.
     pub drop_fraction: Option<f64>,
     /// `--save-depth`.
@@ -188,6 +195,9 @@ impl RunOverrides {
         }
         if let Some(n) = self.frame_stride {
             run.frame_stride = n;
+        }
+        if let Some(k) = self.frame_stride_offset {
+            run.frame_stride_offset = k;
         }
         if let Some(f) = self.drop_fraction {
             run.drop_fraction = f;
@@ -220,6 +230,9 @@ impl RunOverrides {
         }
         if let Some(n) = self.frame_stride {
             a.extend(["--stride".to_string(), n.to_string()]);
+        }
+        if let Some(k) = self.frame_stride_offset {
+            a.extend(["--stride-offset".to_string(), k.to_string()]);
         }
         if let Some(f) = self.drop_fraction {
             a.extend(["--drop-fraction".to_string(), f.to_string()]);
@@ -301,6 +314,14 @@ impl RunConfig {
                 "must be >= 1 (1 = every frame)",
             ));
         }
+        if self.frame_stride_offset >= self.frame_stride {
+            return Err(crate::invalid(
+                origin,
+                "run.frame_stride_offset",
+                self.frame_stride_offset,
+                "must be < run.frame_stride (0 = start at the first frame)",
+            ));
+        }
         if !(self.drop_fraction.is_finite() && (0.0..1.0).contains(&self.drop_fraction)) {
             return Err(crate::invalid(
                 origin,
@@ -320,10 +341,30 @@ impl RunConfig {
         Ok(())
     }
 
-    /// Whether the camera publishes dataset frame `index`: on the stride grid and not dropped.
+    /// Whether the camera publishes dataset frame `index`: on the stride grid (which starts at
+    /// `frame_stride_offset`) and not dropped.
     pub fn publishes(&self, index: u64) -> bool {
-        index.is_multiple_of(self.frame_stride.max(1))
-            && !frame_dropped(self.drop_seed, self.drop_fraction, index)
+        self.on_stride_grid(index) && !frame_dropped(self.drop_seed, self.drop_fraction, index)
+    }
+
+    /// Whether dataset frame `index` lies on the stride grid `offset + k·stride`, k ≥ 0.
+    pub fn on_stride_grid(&self, index: u64) -> bool {
+        index
+            .checked_sub(self.frame_stride_offset)
+            .is_some_and(|i| i.is_multiple_of(self.frame_stride.max(1)))
+    }
+
+    /// The first stride-grid frame at or after dataset index `from`.
+    pub fn stride_grid_from(&self, from: u64) -> u64 {
+        let stride = self.frame_stride.max(1);
+        let offset = self.frame_stride_offset;
+        if from <= offset {
+            return offset;
+        }
+        (from - offset)
+            .div_ceil(stride)
+            .saturating_mul(stride)
+            .saturating_add(offset)
     }
 
     /// The dataset folder, resolved against `shared_dir` when relative.
@@ -372,6 +413,7 @@ mod tests {
             mode: Some(RunMode::Lockstep),
             max_frames: Some(5),
             frame_stride: Some(3),
+            frame_stride_offset: Some(2),
             drop_fraction: Some(0.05),
             save_depth: true,
             no_adapt: true,
@@ -395,6 +437,10 @@ mod tests {
         assert_eq!(r.frame_stride, 3);
         assert_eq!(r.drop_fraction, 0.05);
         assert!(args.windows(2).any(|w| w[0] == "--stride" && w[1] == "3"));
+        assert_eq!(r.frame_stride_offset, 2);
+        assert!(args
+            .windows(2)
+            .any(|w| w[0] == "--stride-offset" && w[1] == "2"));
         assert!(args
             .windows(2)
             .any(|w| w[0] == "--drop-fraction" && w[1] == "0.05"));
@@ -412,6 +458,7 @@ mod tests {
         assert_eq!(RunConfig::default().frame_stride, 1);
         for bad in [
             "frame_stride = 0",
+            "frame_stride_offset = 3",
             "drop_fraction = 1.0",
             "drop_fraction = -0.1",
         ] {

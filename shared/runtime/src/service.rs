@@ -74,6 +74,10 @@ pub struct RunOverrideArgs {
     /// dataset's).
     #[arg(long = "stride")]
     pub frame_stride: Option<u64>,
+    /// Start the stride grid at dataset frame K, 0 ≤ K < stride (overrides
+    /// `run.frame_stride_offset`).
+    #[arg(long = "stride-offset")]
+    pub frame_stride_offset: Option<u64>,
     /// Drop this fraction of the (strided) frames at random, seeded by `run.drop_seed`
     /// (overrides `run.drop_fraction`).
     #[arg(long)]
@@ -100,6 +104,7 @@ impl RunOverrideArgs {
             mode: self.mode,
             max_frames: self.max_frames,
             frame_stride: self.frame_stride,
+            frame_stride_offset: self.frame_stride_offset,
             drop_fraction: self.drop_fraction,
             save_depth: self.save_depth,
             no_adapt: self.no_adapt,

@@ -438,7 +438,10 @@ fn progress_state(
         .filter(|&n| n > 0)
         .map(|n| match cfg.run.max_frames {
             0 => n,
-            m => n.min(m.saturating_mul(stride)),
+            m => n.min(
+                m.saturating_mul(stride)
+                    .saturating_add(cfg.run.frame_stride_offset),
+            ),
         });
     progress::ProgressState {
         camera_seq: seq_of(ServiceKind::Camera),

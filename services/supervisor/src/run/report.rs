@@ -156,6 +156,7 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
         "mode": s.config.run.mode.name(),
         "max_frames": s.config.run.max_frames,
         "frame_stride": s.config.run.frame_stride,
+        "frame_stride_offset": s.config.run.frame_stride_offset,
         "drop_fraction": s.config.run.drop_fraction,
         "exit": { "reason": s.exit_reason, "detail": s.exit_detail },
         "duration_s": s.duration_s,
