@@ -322,6 +322,14 @@ impl Watch {
         let Some((kind, since)) = stall else {
             return Verdict::Fine;
         };
+        // A stall that changes kind (a hung loop whose process then stops sending heartbeats,
+        // as a SIGSTOP shows: the loop stops first, the heartbeat thread a moment later) is one
+        // stall: it began at the earlier sign of life, and the restart clock runs from there,
+        // so the restart follows the first detection by `restart - detect`, not by more.
+        let since = self
+            .open
+            .and_then(|i| self.events.get(i))
+            .map_or(since, |e| e.since.min(since));
         if self.open_kind() != Some(kind) {
             self.close(now, StallEnd::Resumed);
             let what = match kind {
@@ -605,6 +613,35 @@ mod tests {
         );
         assert_eq!(v.len(), 1);
         assert!(matches!(&v[0].1, Verdict::Restart(why) if why.contains("no_progress")));
+    }
+
+    #[test]
+    fn a_hung_loop_that_then_falls_silent_restarts_from_the_first_sign_of_the_stall() {
+        let t0 = Instant::now();
+        let mut w = Watch::default();
+        w.new_instance(t0);
+        // The loop stops turning at 1000 ms; heartbeats go on until 1400 ms, then stop too
+        // (a SIGSTOP: the loop was blocked first). One stall, begun at 1000 ms: detected at
+        // 1600 (no progress), restarted at 2200, not 1200 ms after the last heartbeat (2600).
+        // (Driven up to the restart: the supervisor kills the instance there.)
+        let v = drive(
+            &mut w,
+            t0,
+            2_200,
+            |t| (t <= 1_400).then_some((t.min(1_000) / 200 + 1, ServicePhase::Running)),
+            true,
+        );
+        assert_eq!(w.events[0].kind, StallKind::NoProgress);
+        assert_eq!(
+            w.events[0].detected_at.duration_since(t0),
+            Duration::from_millis(1_600)
+        );
+        assert_eq!(v.len(), 1, "{v:?}");
+        assert_eq!(v[0].0, 2_200, "restart 600 ms after the first detection");
+        assert!(w
+            .events
+            .iter()
+            .all(|e| e.since == t0 + Duration::from_millis(1_000)));
     }
 
     #[test]
