@@ -11,7 +11,7 @@ use std::time::Duration;
 const FRAMES: u64 = 30;
 
 /// The MCAP topic and schema of every recorded channel (report key first).
-const CHANNELS: [(&str, &str, &str); 8] = [
+const CHANNELS: [(&str, &str, &str); 9] = [
     ("image", "/camera/image", "foxglove.CompressedImage"),
     ("sensor_depth", "/camera/depth", "foxglove.RawImage"),
     ("depth", "/depth/depth", "foxglove.RawImage"),
@@ -20,6 +20,11 @@ const CHANNELS: [(&str, &str, &str); 8] = [
     ("keyframes", "/slam/keyframes", "sol.Keyframe"),
     ("loss", "/adapt/loss", "sol.Loss"),
     ("latency", "/latency", "sol.Latency"),
+    (
+        "calibration",
+        "/camera/calibration",
+        "foxglove.CameraCalibration",
+    ),
 ];
 
 /// Standard base64 (as Foxglove's JSON encoding writes `bytes`) back to bytes.
@@ -116,7 +121,7 @@ fn a_recorded_run_opens_with_the_mcap_reader_and_adds_up_with_the_report() {
             "{topic}: {c}"
         );
         let received = c["received"].as_u64().unwrap();
-        let untracked = c["untracked"].as_u64().unwrap_or(0);
+        let untracked = c["untracked"].as_u64().unwrap_or(0) + c["repeats"].as_u64().unwrap_or(0);
         let queue = c["dropped_by_queue"].as_u64().unwrap();
         assert_eq!(recorded + queue + untracked, received, "{topic}: {c}");
         // Lockstep delivery is lossless: the recorder received every sample sent.
@@ -152,6 +157,28 @@ fn a_recorded_run_opens_with_the_mcap_reader_and_adds_up_with_the_report() {
         .filter(|v| *v > 0.0)
         .collect();
     assert!(!valid.is_empty() && valid.iter().all(|v| v.is_finite() && *v < 100.0));
+
+    // The calibration: once, at the first frame's time, with the dataset's intrinsics
+    // (7-Scenes redkitchen's camera.toml: fx = fy = 585, cx = 320, cy = 240, no distortion).
+    let cal = &messages["/camera/calibration"];
+    assert_eq!(cal.len(), 1, "{cal:?}");
+    let cal = &cal[0];
+    assert_eq!(cal["frame_id"], frame["frame_id"]);
+    assert_eq!(
+        (cal["width"].as_u64(), cal["height"].as_u64()),
+        (Some(640), Some(480))
+    );
+    assert_eq!(timestamp_s(cal), timestamp_s(frame));
+    let k: Vec<f64> = cal["K"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(k, [585.0, 0.0, 320.0, 0.0, 585.0, 240.0, 0.0, 0.0, 1.0]);
+    assert_eq!(cal["P"].as_array().unwrap().len(), 12);
+    assert_eq!(cal["distortion_model"], "plumb_bob");
+    assert!(cal["D"].as_array().unwrap().iter().all(|v| v == 0.0));
 
     // Every recorded pose is a row of trajectory.tum (same time, position, orientation).
     let tum = std::fs::read_to_string(run.out.join("trajectory.tum")).unwrap();

@@ -23,6 +23,7 @@ CHANNELS = {
     "/slam/keyframes": "sol.Keyframe",
     "/adapt/loss": "sol.Loss",
     "/latency": "sol.Latency",
+    "/camera/calibration": "foxglove.CameraCalibration",
 }
 
 

@@ -22,10 +22,14 @@ pub enum Channel {
     Loss,
     /// Per-pose latency: camera publish → depth and → pose publish (`sol.Latency`, JSON).
     Latency,
+    /// The camera's calibration (`foxglove.CameraCalibration`, frame `camera`): written
+    /// once it is known, and again when it changes, so Foxglove's 3D panel can project the
+    /// images and depth.
+    Calibration,
 }
 
 /// Number of channels.
-pub const COUNT: usize = 8;
+pub const COUNT: usize = 9;
 
 impl Channel {
     /// Every channel, in [`Channel::index`] order.
@@ -38,6 +42,7 @@ impl Channel {
         Channel::Keyframes,
         Channel::Loss,
         Channel::Latency,
+        Channel::Calibration,
     ];
 
     /// Position in [`Channel::ALL`].
@@ -56,6 +61,7 @@ impl Channel {
             Channel::Keyframes => "keyframes",
             Channel::Loss => "loss",
             Channel::Latency => "latency",
+            Channel::Calibration => "calibration",
         }
     }
 
@@ -70,6 +76,7 @@ impl Channel {
             Channel::Keyframes => "/slam/keyframes",
             Channel::Loss => "/adapt/loss",
             Channel::Latency => "/latency",
+            Channel::Calibration => "/camera/calibration",
         }
     }
 
@@ -83,6 +90,7 @@ impl Channel {
             Channel::Pose | Channel::Latency => topics::POSE,
             Channel::Keyframes => topics::KEYFRAMES,
             Channel::Loss => topics::LOSS,
+            Channel::Calibration => topics::CAMERA_INFO,
         }
     }
 
@@ -95,6 +103,7 @@ impl Channel {
             Channel::Keyframes => "sol.Keyframe",
             Channel::Loss => "sol.Loss",
             Channel::Latency => "sol.Latency",
+            Channel::Calibration => "foxglove.CameraCalibration",
         }
     }
 
@@ -107,6 +116,7 @@ impl Channel {
             Channel::Keyframes => KEYFRAME,
             Channel::Loss => LOSS,
             Channel::Latency => LATENCY,
+            Channel::Calibration => CAMERA_CALIBRATION,
         }
     }
 }
@@ -165,6 +175,14 @@ const LATENCY: &str = concat!(
     r#"{"title":"sol.Latency","type":"object","properties":{"timestamp":"#,
     time_schema!(),
     r#","frame_seq":{"type":"integer"},"state":{"type":"string"},"frame_to_pose_ms":{"type":["number","null"]},"frame_to_depth_ms":{"type":["number","null"]}}}"#
+);
+
+/// `foxglove.CameraCalibration` (timestamp, frame_id, width, height, distortion_model, D, K,
+/// R, P; K, R row-major 3×3, P row-major 3×4, as in ROS `sensor_msgs/CameraInfo`).
+const CAMERA_CALIBRATION: &str = concat!(
+    r#"{"title":"foxglove.CameraCalibration","type":"object","properties":{"timestamp":"#,
+    time_schema!(),
+    r#","frame_id":{"type":"string"},"width":{"type":"integer","minimum":0},"height":{"type":"integer","minimum":0},"distortion_model":{"type":"string"},"D":{"type":"array","items":{"type":"number"}},"K":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"R":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"P":{"type":"array","items":{"type":"number"},"minItems":12,"maxItems":12}}}"#
 );
 
 #[cfg(test)]

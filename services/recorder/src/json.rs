@@ -185,6 +185,53 @@ impl<'a> PoseInFrame<'a> {
     }
 }
 
+/// `foxglove.CameraCalibration` of a pinhole camera with radial-tangential distortion
+/// (`plumb_bob`, D = k1 k2 p1 p2 k3) or none (D all 0, still `plumb_bob`, which Foxglove
+/// reads as undistorted).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CameraCalibration<'a> {
+    /// When it applies from.
+    pub timestamp: Time,
+    /// The frame of the images it calibrates.
+    pub frame_id: &'a str,
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Distortion model name.
+    pub distortion_model: &'a str,
+    /// Distortion coefficients.
+    #[serde(rename = "D")]
+    pub d: [f64; 5],
+    /// Intrinsic matrix, row-major 3×3.
+    #[serde(rename = "K")]
+    pub k: [f64; 9],
+    /// Rectification rotation, row-major 3×3 (identity: a monocular camera).
+    #[serde(rename = "R")]
+    pub r: [f64; 9],
+    /// Projection matrix, row-major 3×4 (`[K | 0]`).
+    #[serde(rename = "P")]
+    pub p: [f64; 12],
+}
+
+impl<'a> CameraCalibration<'a> {
+    /// The calibration of `info` in `frame_id` at `ns`.
+    pub fn of(ns: u64, frame_id: &'a str, info: &sol_messages::CameraInfo) -> Self {
+        let (fx, fy, cx, cy) = (info.fx, info.fy, info.cx, info.cy);
+        Self {
+            timestamp: Time::from_ns(ns),
+            frame_id,
+            width: info.width,
+            height: info.height,
+            distortion_model: "plumb_bob",
+            d: info.distortion,
+            k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        }
+    }
+}
+
 /// Serialises `value` into `out`, replacing it.
 pub fn to_buffer<T: Serialize>(out: &mut Vec<u8>, value: &T) -> Result<(), serde_json::Error> {
     out.clear();

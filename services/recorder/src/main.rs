@@ -1,6 +1,7 @@
 //! sol-recorder-service: records a run into an MCAP file (`sol run --record PATH.mcap`) that
 //! Foxglove opens: frames as JPEG (`foxglove.CompressedImage`), sensor and predicted depth
-//! (`foxglove.RawImage`, `32FC1`), masks (`mono8`), poses (`foxglove.PoseInFrame`) and JSON
+//! (`foxglove.RawImage`, `32FC1`), masks (`mono8`), poses (`foxglove.PoseInFrame`), the
+//! camera's calibration (`foxglove.CameraCalibration`) and JSON
 //! channels for keyframes, loss rows and latency ([`channels`]).
 //!
 //! It subscribes like any other consumer but is off the critical path: it acknowledges no

@@ -7,7 +7,8 @@ use crate::json;
 use crate::sink::{self, Item, LatencyRow, Sink};
 use sol_ipc::{topics, IpcError, IpcNode, MsgSubscriber, Subscriber, TopicOptions};
 use sol_messages::{
-    DepthHeader, FeatureMatch, FrameHeader, KeyframeHeader, LabelsHeader, LossReport, PoseMsg,
+    CameraInfo, DepthHeader, FeatureMatch, FrameHeader, KeyframeHeader, LabelsHeader, LossReport,
+    PoseMsg,
 };
 use std::time::Duration;
 
@@ -58,6 +59,15 @@ pub struct Ports {
     pose: MsgSubscriber<PoseMsg>,
     keyframes: Subscriber<KeyframeHeader, FeatureMatch>,
     loss: MsgSubscriber<LossReport>,
+    calibration: MsgSubscriber<CameraInfo>,
+    /// A calibration received before any frame: written with the first frame's time, so
+    /// it lies on the recording's time line (Foxglove applies the latest one before a frame).
+    calibration_pending: Option<CameraInfo>,
+    /// The last calibration written (a restarted camera announcing it again is no change).
+    calibration_written: Option<CameraInfo>,
+    /// Calibrations received and not written: the one written last announced again, or one
+    /// replaced by a newer one before the first frame.
+    calibration_repeats: u64,
     /// Samples received per channel (the latency channel counts poses).
     received: [u64; COUNT],
     /// Poses without a pose (not tracked): received, not written on the pose channel.
@@ -82,6 +92,7 @@ impl Ports {
         let pose = node.msg_subscriber(topics::POSE, &data)?;
         let keyframes = node.subscriber(topics::KEYFRAMES, &events)?;
         let loss = node.msg_subscriber(topics::LOSS, &TopicOptions::control())?;
+        let calibration = node.msg_subscriber(topics::CAMERA_INFO, &TopicOptions::camera_info())?;
         let frames = node.subscriber(topics::FRAMES, &data)?;
         Ok(Self {
             frames,
@@ -91,6 +102,10 @@ impl Ports {
             pose,
             keyframes,
             loss,
+            calibration,
+            calibration_pending: None,
+            calibration_written: None,
+            calibration_repeats: 0,
             received: [0; COUNT],
             untracked: 0,
             recent: Recent::new(),
@@ -109,6 +124,11 @@ impl Ports {
         self.untracked
     }
 
+    /// Calibrations received but not written (repeats of the one written, or superseded).
+    pub fn calibration_repeats(&self) -> u64 {
+        self.calibration_repeats
+    }
+
     /// The newest frame received.
     pub fn newest_frame_seq(&self) -> Option<u64> {
         self.newest_frame_seq
@@ -118,8 +138,8 @@ impl Ports {
     /// first (the latency rows look their frame up), and hands it to `sink`. Returns the
     /// samples taken.
     pub fn drain(&mut self, sink: &Sink, wait: Duration) -> Result<usize, IpcError> {
-        let mut n = 0;
         let mut next = self.frames.recv_timeout(wait)?;
+        let mut n = self.take_calibration()?;
         while let Some(f) = next {
             let h = *f.header();
             let mut pixels = sink.buffer();
@@ -130,6 +150,7 @@ impl Ports {
             self.newest_frame_seq = Some(self.newest_frame_seq.map_or(h.seq, |s| s.max(h.seq)));
             self.count(Channel::Image);
             sink.push(Item::Frame(h, pixels));
+            self.write_calibration(sink);
             n += 1;
             next = self.frames.try_recv()?;
         }
@@ -179,7 +200,46 @@ impl Ports {
             sink.push(Item::Loss(l, self.newest_frame_ns));
             n += 1;
         }
+        n += self.take_calibration()?;
+        self.write_calibration(sink);
         Ok(n)
+    }
+
+    /// Takes the calibrations received; the newest becomes the pending one.
+    fn take_calibration(&mut self) -> Result<usize, IpcError> {
+        let mut n = 0;
+        while let Some(info) = self.calibration.try_recv()? {
+            self.count(Channel::Calibration);
+            if self.calibration_pending.replace(info).is_some() {
+                self.calibration_repeats += 1;
+            }
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// Hands a pending calibration to `sink` once a frame gave it a time, unless it is the
+    /// calibration written last.
+    fn write_calibration(&mut self, sink: &Sink) {
+        if self.newest_frame_seq.is_none() {
+            return;
+        }
+        let Some(info) = self.calibration_pending.take() else {
+            return;
+        };
+        if self
+            .calibration_written
+            .is_some_and(|w| w.same_calibration(&info))
+        {
+            self.calibration_repeats += 1;
+            return;
+        }
+        if sink.push(Item::Calibration(Box::new(info), self.newest_frame_ns)) {
+            self.calibration_written = Some(info);
+        } else {
+            // The queue was full (counted as a drop): try again on the next turn.
+            self.calibration_pending = Some(info);
+        }
     }
 
     fn count(&mut self, c: Channel) {

@@ -143,6 +143,10 @@ impl Recorder {
         }
         st.insert("untracked_pose".into(), self.ports.untracked());
         st.insert(
+            "repeated_calibration".into(),
+            self.ports.calibration_repeats(),
+        );
+        st.insert(
             "encode_errors".into(),
             counts
                 .encode_errors

@@ -8,8 +8,8 @@ use crate::channels::{self, Channel, COUNT};
 use crate::json::{self, RawShape};
 use serde::Serialize;
 use sol_messages::{
-    DepthHeader, FrameHeader, KeyframeHeader, LabelKind, LabelsHeader, LossReport, PixelFormat,
-    PoseMsg, TrackingState,
+    CameraInfo, DepthHeader, FrameHeader, KeyframeHeader, LabelKind, LabelsHeader, LossReport,
+    PixelFormat, PoseMsg, TrackingState,
 };
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -67,6 +67,8 @@ pub enum Item {
     Loss(LossReport, u64),
     /// A latency row.
     Latency(LatencyRow),
+    /// The camera's calibration at `log_ns` (the dataset time of the frame it came with).
+    Calibration(Box<CameraInfo>, u64),
 }
 
 impl Item {
@@ -80,6 +82,7 @@ impl Item {
             Item::Keyframe(..) => Channel::Keyframes,
             Item::Loss(..) => Channel::Loss,
             Item::Latency(..) => Channel::Latency,
+            Item::Calibration(..) => Channel::Calibration,
         }
     }
 
@@ -452,6 +455,11 @@ impl Writer {
             Item::Latency(row) => {
                 json::to_buffer(body, row).map_err(|e| e.to_string())?;
                 Ok(row.timestamp.sec * 1_000_000_000 + u64::from(row.timestamp.nsec))
+            }
+            Item::Calibration(info, ns) => {
+                let cal = json::CameraCalibration::of(*ns, "camera", info);
+                json::to_buffer(body, &cal).map_err(|e| e.to_string())?;
+                Ok(*ns)
             }
         }
     }

@@ -186,7 +186,8 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
 /// (all publishers), what the recorder received and wrote, and `dropped`: the samples the
 /// transport replaced before the recorder took them (realtime's newest-only delivery:
 /// `sent - received`) plus those its writer's queue refused. Poses of untracked frames are
-/// received but not written (`untracked`).
+/// received but not written (`untracked`), and so are calibrations that repeat the one written
+/// (`repeats`).
 fn recording_summary(recorder: &Value, sent: &BTreeMap<String, u64>) -> Value {
     let counter = |k: &str| {
         recorder
@@ -218,6 +219,9 @@ fn recording_summary(recorder: &Value, sent: &BTreeMap<String, u64>) -> Value {
         });
         if key == "pose" {
             c["untracked"] = json!(counter("untracked_pose").unwrap_or(0));
+        }
+        if key == "calibration" {
+            c["repeats"] = json!(counter("repeated_calibration").unwrap_or(0));
         }
         channels.insert(key.to_string(), c);
     }
