@@ -100,3 +100,47 @@ fn fifo_fed_frames_run_through_every_service_and_a_truncated_end_ends_the_run() 
     drop(run);
     it::assert_no_processes(&run_id);
 }
+
+/// A V4L2 camera that is not there (this machine has none) or a node that is not a camera:
+/// the run ends as `bad_input` (exit 2) within seconds, the log names the device, no service
+/// is left behind.
+#[test]
+fn a_v4l2_source_that_is_no_camera_is_bad_input_naming_the_device() {
+    for (device, says) in [
+        ("/dev/video-none", "missing V4L2 device: /dev/video-none"),
+        ("/dev/null", "not a V4L2 device"),
+    ] {
+        let tmp = tempfile::tempdir().unwrap();
+        let cfg = tmp.path().join("config.toml");
+        std::fs::write(
+            &cfg,
+            format!(
+                "[run]\nshared_dir = {:?}\nout_dir = {:?}\nservices = [\"camera\", \"depth\", \"slam\"]\n\
+                 adapt = false\n[camera]\nsource = \"v4l2:{device}\"\n\
+                 [camera.intrinsics]\nfx = 585.0\nfy = 585.0\ncx = 320.0\ncy = 240.0\n\
+                 width = 640\nheight = 480\n",
+                it::shared_dir().display().to_string(),
+                tmp.path().join("out").display().to_string(),
+            ),
+        )
+        .unwrap();
+        let run_id = it::test_run_id("v4l2");
+        let out = std::process::Command::new(it::bin_dir().join("sol"))
+            .arg("run")
+            .arg(&cfg)
+            .env("SOL_RUN_ID", &run_id)
+            .env("SOL_BIN_DIR", it::bin_dir())
+            .env("RUST_LOG", "warn")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{device}: {err}");
+        assert!(err.contains(says), "{device}: {err}");
+        let report: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(tmp.path().join("out").join("report.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(report["exit"]["reason"], "bad_input", "{report}");
+        it::assert_no_processes(&run_id);
+    }
+}

@@ -37,6 +37,7 @@ use anyhow::Context;
 use clap::Parser;
 use sol_config::run::RunMode;
 use sol_datasets::pipe::{is_pipe, PipeSource, PipeSpec};
+use sol_datasets::v4l2::{is_v4l2, V4l2Source, V4l2Spec};
 use sol_datasets::{open_dataset, DatasetError, Frame, FrameSource};
 use sol_ipc::{clock, topics, Publisher};
 use sol_messages::{ControlCommand, DepthHeader, FrameHeader, PixelFormat, ServiceKind};
@@ -228,9 +229,8 @@ fn needs_calibration(cfg: &sol_config::SolConfig) -> bool {
 fn run(args: Args) -> anyhow::Result<()> {
     let mut ctx = ServiceContext::start(ServiceKind::Camera, args.service.clone())?;
     let cfg = ctx.config.clone();
-    let live = is_pipe(&cfg.camera.source);
+    let live = is_pipe(&cfg.camera.source) || is_v4l2(&cfg.camera.source);
     let (dataset, mut src): (PathBuf, Box<dyn FrameSource>) = if live {
-        let spec = PipeSpec::parse(&cfg.camera.source)?;
         if cfg.run.mode == RunMode::Lockstep {
             return Err(DatasetError::PipeSpec {
                 spec: cfg.camera.source.clone(),
@@ -239,9 +239,21 @@ fn run(args: Args) -> anyhow::Result<()> {
             .into());
         }
         let stall = Duration::from_millis(cfg.camera.pipe_stall_ms);
-        let pipe = PipeSource::open(spec, &source::open_options(&cfg.camera)?, stall)?
-            .with_wait_hook(sol_runtime::heartbeat::mark_progress);
-        (PathBuf::from(&cfg.camera.source), Box::new(pipe))
+        let opts = source::open_options(&cfg.camera)?;
+        let src: Box<dyn FrameSource> = if is_v4l2(&cfg.camera.source) {
+            let spec = V4l2Spec::parse(&cfg.camera.source)?;
+            Box::new(
+                V4l2Source::open(spec, &opts, stall)?
+                    .with_wait_hook(sol_runtime::heartbeat::mark_progress),
+            )
+        } else {
+            let spec = PipeSpec::parse(&cfg.camera.source)?;
+            Box::new(
+                PipeSource::open(spec, &opts, stall)?
+                    .with_wait_hook(sol_runtime::heartbeat::mark_progress),
+            )
+        };
+        (PathBuf::from(&cfg.camera.source), src)
     } else {
         let dataset = cfg.run.dataset_path();
         let src = open_dataset(&dataset, &source::open_options(&cfg.camera)?)?;

@@ -43,6 +43,7 @@ pub fn camera_info(info: &SourceInfo) -> Option<CameraInfo> {
             DatasetKind::ImageFolder => SourceKind::ImageFolder,
             DatasetKind::Euroc => SourceKind::Euroc,
             DatasetKind::Pipe => SourceKind::Pipe,
+            DatasetKind::V4l2 => SourceKind::V4l2,
         },
         ..CameraInfo::from_camera(cam)
     };

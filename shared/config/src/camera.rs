@@ -5,6 +5,8 @@ use std::path::Path;
 
 /// Prefix of a raw pipe `camera.source`.
 pub const PIPE_PREFIX: &str = "pipe:";
+/// Prefix of a V4L2 camera `camera.source`.
+pub const V4L2_PREFIX: &str = "v4l2:";
 
 /// Pixel format the camera publishes.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
@@ -138,9 +140,11 @@ impl TryFrom<IntrinsicsToml> for Intrinsics {
 pub struct CameraConfig {
     /// Where frames come from: empty = the dataset folder `run.dataset` (default); or a raw
     /// pipe `pipe:WIDTHxHEIGHT@FPS:rgb24|gray8[:PATH]` (stdin when `PATH` is absent or `-`, else
-    /// a FIFO), realtime mode only, intrinsics from `[camera.intrinsics]`.
+    /// a FIFO); or a V4L2 camera `v4l2:DEVICE[:yuyv|mjpeg]` (size from `[camera.intrinsics]`,
+    /// rate from `rate_hz`). Live sources: realtime mode only, intrinsics from
+    /// `[camera.intrinsics]`.
     pub source: String,
-    /// Pipe sources: no byte for this long is a gap (warned and counted as `stream_gaps`; the
+    /// Live sources (pipe, V4L2): no data for this long is a gap (warned and counted as `stream_gaps`; the
     /// camera reads on), ms (default 1000).
     pub pipe_stall_ms: u64,
     /// Pixel format of published frames (default `native`).
@@ -203,12 +207,16 @@ impl CameraConfig {
                 ))
             }
         };
-        if !self.source.is_empty() && !self.source.starts_with(PIPE_PREFIX) {
+        if !self.source.is_empty()
+            && !self.source.starts_with(PIPE_PREFIX)
+            && !self.source.starts_with(V4L2_PREFIX)
+        {
             return Err(crate::invalid(
                 origin,
                 "camera.source",
                 &self.source,
-                "expected empty (the dataset) or pipe:WIDTHxHEIGHT@FPS:rgb24|gray8[:PATH]",
+                "expected empty (the dataset), pipe:WIDTHxHEIGHT@FPS:rgb24|gray8[:PATH] or \
+                 v4l2:DEVICE[:yuyv|mjpeg]",
             ));
         }
         if self.pipe_stall_ms == 0 {

@@ -45,42 +45,18 @@ impl Decoder {
         out: &mut Vec<u8>,
     ) -> Result<Decoded, String> {
         self.load(path)?;
-        check_jpeg_complete(&self.file)?;
-        let reader = ImageReader::new(Cursor::new(&self.file[..]))
-            .with_guessed_format()
-            .map_err(|e| e.to_string())?;
-        let decoder = reader.into_decoder().map_err(|e| e.to_string())?;
-        let (width, height) = decoder.dimensions();
-        let color = decoder.color_type();
-        let n = width as usize * height as usize;
-        let native = match color {
-            ColorType::L8 | ColorType::La8 | ColorType::L16 | ColorType::La16 => PixelFormat::Gray8,
-            _ => PixelFormat::Rgb8,
-        };
-        let format = match want {
-            OutputFormat::Native => native,
-            OutputFormat::Gray8 => PixelFormat::Gray8,
-            OutputFormat::Rgb8 => PixelFormat::Rgb8,
-        };
-        out.resize(n * format.bytes_per_pixel(), 0);
-        let direct = matches!(
-            (color, format),
-            (ColorType::L8, PixelFormat::Gray8) | (ColorType::Rgb8, PixelFormat::Rgb8)
-        );
-        if direct {
-            decoder.read_image(out).map_err(|e| e.to_string())?;
-        } else {
-            self.scratch.resize(decoder.total_bytes() as usize, 0);
-            decoder
-                .read_image(&mut self.scratch)
-                .map_err(|e| e.to_string())?;
-            convert(&self.scratch, color, format, out)?;
-        }
-        Ok(Decoded {
-            width,
-            height,
-            format,
-        })
+        decode_bytes(&self.file, &mut self.scratch, want, out)
+    }
+
+    /// Decodes a PNG or JPEG image held in memory (e.g. an MJPEG camera frame) into `out` in
+    /// the requested format; as [`Self::decode_image`] otherwise.
+    pub fn decode_image_bytes(
+        &mut self,
+        bytes: &[u8],
+        want: OutputFormat,
+        out: &mut Vec<u8>,
+    ) -> Result<Decoded, String> {
+        decode_bytes(bytes, &mut self.scratch, want, out)
     }
 
     /// Decodes a 16-bit single-channel PNG at `path` into metres (`value / factor`, 0 stays 0).
@@ -114,6 +90,49 @@ impl Decoder {
         }));
         Ok((width, height))
     }
+}
+
+/// Decodes `bytes` (PNG or JPEG) into `out` in format `want`; `scratch` holds a conversion.
+fn decode_bytes(
+    bytes: &[u8],
+    scratch: &mut Vec<u8>,
+    want: OutputFormat,
+    out: &mut Vec<u8>,
+) -> Result<Decoded, String> {
+    check_jpeg_complete(bytes)?;
+    let reader = ImageReader::new(Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| e.to_string())?;
+    let decoder = reader.into_decoder().map_err(|e| e.to_string())?;
+    let (width, height) = decoder.dimensions();
+    let color = decoder.color_type();
+    let n = width as usize * height as usize;
+    let native = match color {
+        ColorType::L8 | ColorType::La8 | ColorType::L16 | ColorType::La16 => PixelFormat::Gray8,
+        _ => PixelFormat::Rgb8,
+    };
+    let format = match want {
+        OutputFormat::Native => native,
+        OutputFormat::Gray8 => PixelFormat::Gray8,
+        OutputFormat::Rgb8 => PixelFormat::Rgb8,
+    };
+    out.resize(n * format.bytes_per_pixel(), 0);
+    let direct = matches!(
+        (color, format),
+        (ColorType::L8, PixelFormat::Gray8) | (ColorType::Rgb8, PixelFormat::Rgb8)
+    );
+    if direct {
+        decoder.read_image(out).map_err(|e| e.to_string())?;
+    } else {
+        scratch.resize(decoder.total_bytes() as usize, 0);
+        decoder.read_image(scratch).map_err(|e| e.to_string())?;
+        convert(scratch, color, format, out)?;
+    }
+    Ok(Decoded {
+        width,
+        height,
+        format,
+    })
 }
 
 /// Rejects a JPEG whose data does not end in the EOI marker (FF D9), ignoring trailing zeros.

@@ -83,9 +83,10 @@ pub enum DatasetError {
         /// Decoder message.
         reason: String,
     },
-    /// A pipe source string (`pipe:WIDTHxHEIGHT@FPS:rgb24|gray8[:PATH]`) that does not parse,
-    /// or a pipe used where it cannot be.
-    #[error("invalid pipe source {spec:?}: {reason}")]
+    /// A live source string (`pipe:WIDTHxHEIGHT@FPS:rgb24|gray8[:PATH]`,
+    /// `v4l2:DEVICE[:yuyv|mjpeg]`) that does not parse, a device that cannot deliver what it
+    /// names, or a live source used where it cannot be.
+    #[error("invalid live source {spec:?}: {reason}")]
     PipeSpec {
         /// The source string.
         spec: String,

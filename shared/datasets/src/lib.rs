@@ -4,7 +4,7 @@
 //! * [`open_dataset`] detects the layout of a folder — TUM RGB-D ([`tum`]), KITTI odometry and
 //!   KITTI raw ([`kitti`]), the left camera of an ASL / EuRoC folder ([`euroc`]), a plain image
 //!   folder ([`folder`]) — and returns a [`FrameSource`]; [`pipe::PipeSource`] reads raw frames
-//!   from stdin or a FIFO (a live source).
+//!   from stdin or a FIFO and [`v4l2::V4l2Source`] from a V4L2 camera (live sources).
 //! * Calibration travels with the data ([`calib`]): `camera.toml` / `calib.txt` / `cam.txt`
 //!   override the config's intrinsics, and [`SourceInfo::calibration`] says which was used.
 //! * Frames decode into caller-owned buffers ([`Frame`], [`FrameSource::read_next`]).
@@ -35,6 +35,8 @@ pub mod pipe;
 pub mod source;
 pub mod trajectory;
 pub mod tum;
+#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+pub mod v4l2;
 
 pub use calib::{CalibrationOrigin, CameraToml};
 pub use decode::{write_depth_png, Decoder};
@@ -92,7 +94,7 @@ pub fn open_dataset(root: &Path, opts: &OpenOptions) -> Result<IndexedSource, Da
         DatasetKind::KittiRaw => kitti::open_raw(root, opts),
         DatasetKind::ImageFolder => folder::open(root, opts),
         DatasetKind::Euroc => euroc::open(root, opts),
-        DatasetKind::Pipe => Err(DatasetError::UnknownLayout {
+        DatasetKind::Pipe | DatasetKind::V4l2 => Err(DatasetError::UnknownLayout {
             path: root.to_path_buf(),
         }),
     }

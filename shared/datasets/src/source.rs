@@ -51,6 +51,8 @@ pub enum DatasetKind {
     Euroc,
     /// Raw frames on a pipe ([`crate::pipe`]): a live stream, no dataset folder.
     Pipe,
+    /// A V4L2 camera (`crate::v4l2`): a live stream, no dataset folder.
+    V4l2,
 }
 
 /// Description of an opened dataset (what the run report records).

@@ -44,6 +44,8 @@ pub enum SourceKind {
     Euroc = 5,
     /// Raw frames on a pipe (stdin or a FIFO).
     Pipe = 6,
+    /// A V4L2 camera.
+    V4l2 = 7,
 }
 
 /// Calibration of the frames on `camera/frames` (fixed size, 400 bytes).
