@@ -141,6 +141,7 @@ pub struct V4l2Source {
     read_any: bool,
     eof: bool,
     t0: Option<f64>,
+    opened: Instant,
     on_wait: Option<fn()>,
 }
 
@@ -214,6 +215,7 @@ impl V4l2Source {
             read_any: false,
             eof: false,
             t0: None,
+            opened: Instant::now(),
             on_wait: None,
         };
         src.start()?;
@@ -425,7 +427,11 @@ impl FrameSource for V4l2Source {
                 reason,
             });
         }
-        let t = b.timestamp.tv_sec as f64 + b.timestamp.tv_usec as f64 * 1e-6;
+        // The driver's capture time; a driver that leaves it zero gets the arrival time.
+        let t = match b.timestamp.tv_sec as f64 + b.timestamp.tv_usec as f64 * 1e-6 {
+            0.0 => self.opened.elapsed().as_secs_f64(),
+            t => t,
+        };
         let t0 = *self.t0.get_or_insert(t);
         frame.seq = seq;
         frame.timestamp = t - t0;
