@@ -19,6 +19,7 @@ use crate::resume::{CheckpointFiles, LearnState, CHECKPOINT_EVERY_STEPS};
 use anyhow::{Context, Result};
 use candle_core::{Tensor, Var};
 use sol_adapt::gate::{GateMatch, PairEvidence};
+use sol_adapt::phases::{Phase, PhaseTimes};
 use sol_adapt::sdd::PixelMatch;
 use sol_adapt::{
     AdaptEvent, AdaptJob, AdaptWorker, AdapterParams, GateParams, GateReason, GuardParams,
@@ -159,6 +160,8 @@ pub struct AdaptHalf {
     gate_matches: Vec<GateMatch>,
     /// Keyframe → first inference with refiners learned from it.
     refined: RefinedLatency,
+    /// The learner's newest cumulative time per phase, and the part already counted.
+    phases: (PhaseTimes, PhaseTimes),
 }
 
 /// Keyframe qualities remembered for judging later pairs' neighbours.
@@ -278,6 +281,7 @@ impl AdaptHalf {
             qualities: VecDeque::with_capacity(QUALITY_MEMORY),
             gate_matches: Vec::new(),
             refined: RefinedLatency::new(),
+            phases: Default::default(),
         };
         if resume.is_some_and(|r| r.stopped) {
             half.stop();
@@ -481,7 +485,9 @@ impl AdaptHalf {
                     report,
                     keyframe_seq,
                     guard,
+                    times,
                 } => {
+                    self.phases.0 = *times;
                     // Handled here, not by `between_frames`: the step counts here too.
                     self.refined.on_step(*keyframe_seq);
                     reports.push(loss_report(report, *keyframe_seq, guard.as_ref()));
@@ -561,7 +567,9 @@ impl AdaptHalf {
                     report,
                     keyframe_seq,
                     guard,
+                    times,
                 } => {
+                    self.phases.0 = times;
                     self.refined.on_step(keyframe_seq);
                     reports.push(loss_report(&report, keyframe_seq, guard.as_ref()));
                 }
@@ -602,6 +610,30 @@ impl AdaptHalf {
     /// the keyframes the current refiners learned from, once each.
     pub fn inferred(&mut self, span: &sol_trace::Span) {
         self.refined.on_inference(|kf| span.flow(kf));
+    }
+
+    /// Adds the learner's time per phase since the last call to `stats`
+    /// (`learner_<phase>_{cpu,runqueue,wall}_us`, see [`sol_adapt::phases`]).
+    pub fn count_phases(&mut self, stats: &mut sol_runtime::service::ServiceStats) {
+        let (now, counted) = &mut self.phases;
+        if now == counted {
+            return;
+        }
+        let us = |ns: u64| ns / 1000;
+        for p in Phase::ALL {
+            let (a, b) = (now.get(p), counted.get(p));
+            for (what, x, y) in [
+                ("cpu", a.cpu_ns, b.cpu_ns),
+                ("runqueue", a.runqueue_ns, b.runqueue_ns),
+                ("wall", a.wall_ns, b.wall_ns),
+            ] {
+                let d = us(x).saturating_sub(us(y));
+                if d > 0 {
+                    stats.add(&format!("learner_{}_{what}_us", p.name()), d);
+                }
+            }
+        }
+        *counted = *now;
     }
 
     /// Learning steps whose weights the inference network now uses.

@@ -234,6 +234,7 @@ impl DepthService {
             for r in a.between_frames(&self.net)? {
                 self.loss_pub.send(r)?;
             }
+            a.count_phases(&mut ctx.stats);
         }
         if self.demand.is_some() {
             return self.step_on_demand(ctx, false);
@@ -610,6 +611,7 @@ impl DepthService {
             for r in a.between_frames(&self.net)? {
                 self.loss_pub.send(r)?;
             }
+            a.count_phases(&mut ctx.stats);
         }
         ctx.stats.add("frames_processed", self.processed);
         Ok(())

@@ -11,6 +11,7 @@
 //! - [`loss`]: the differentiable loss W_s·L_p + λ1·L_s + M·(λ2·L_g + λ3·L_d) with bilinear warping.
 //! - [`sdd`]: sparse depth from two-view triangulation, densified per grid cell and class.
 //! - [`worker`]: the learning thread of the depth service (jobs in; losses and weights out).
+//! - [`phases`]: CPU, run-queue and wall time of the learner per phase of its loop.
 //! - [`stop`]: the stop-learning rule (EMA of the loss, variance over a window).
 //!
 //! Everything here runs in one process; the depth service wraps it in a thread.
@@ -23,6 +24,7 @@ pub mod gate;
 pub mod guard;
 pub mod loss;
 pub mod monitor;
+pub mod phases;
 pub mod refined_net;
 pub mod sample;
 pub mod sdd;

@@ -9,6 +9,7 @@
 
 use crate::adapter::{Adapter, AdapterParams, StepReport, TrainableDepth};
 use crate::guard::{GuardDecision, GuardParams, GuardReport, RegressionGuard};
+use crate::phases::{Phase, PhaseClock, PhaseTimes};
 use crate::sample::{PairInputs, SampleBuilder, SampleOptions};
 use crate::sdd::PixelMatch;
 use candle_core::Device;
@@ -72,6 +73,9 @@ pub enum AdaptEvent<S> {
         keyframe_seq: u64,
         /// The regression guard's check after this step, if one ran.
         guard: Option<GuardReport>,
+        /// The learner's time per phase since it started, up to and including this step
+        /// and its check.
+        times: PhaseTimes,
     },
     /// New refiner weights to swap into the inference network.
     Weights {
@@ -344,6 +348,8 @@ fn learner<N, F, S>(
         guard: guard.as_mut(),
         events: &events,
         stop_flag: &stop_flag,
+        // After setup: the network's pool threads exist now.
+        clock: PhaseClock::for_this_thread(),
     };
     loop {
         let replay = params.replay_when_idle && !stop_flag.load(Ordering::SeqCst);
@@ -354,7 +360,10 @@ fn learner<N, F, S>(
                 Err(TryRecvError::Disconnected) => return,
             }
         } else {
-            match jobs.recv() {
+            lp.clock.enter(Phase::Idle);
+            let got = jobs.recv();
+            lp.clock.enter(Phase::Other);
+            match got {
                 Ok(c) => Some(c),
                 Err(_) => return,
             }
@@ -366,7 +375,9 @@ fn learner<N, F, S>(
                     lp.send_weights();
                 } else {
                     // A failing replay step must not spin; the next job may fix the batch.
+                    lp.clock.enter(Phase::Idle);
                     std::thread::sleep(std::time::Duration::from_millis(50));
+                    lp.clock.enter(Phase::Other);
                 }
             }
             Some(Command::Stop) => {
@@ -389,6 +400,8 @@ struct LearnerLoop<'a, N: SnapshotDepth> {
     guard: Option<&'a mut RegressionGuard>,
     events: &'a mpsc::Sender<AdaptEvent<N::Snapshot>>,
     stop_flag: &'a AtomicBool,
+    /// Time per phase of this loop.
+    clock: PhaseClock,
 }
 
 impl<N: SnapshotDepth> LearnerLoop<'_, N> {
@@ -409,6 +422,7 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
             t_t_from_s: &job.t_t_from_s,
         };
         let min_points = self.params.min_points;
+        self.clock.enter(Phase::Sample);
         let span = sol_trace::span("learning sample", job.seq_t);
         span.flow(job.seq_t);
         let built = self.builder.build(&inputs);
@@ -446,6 +460,7 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
             }
             Ok(accepted)
         });
+        self.clock.enter(Phase::Other);
         let mut steps = 0;
         match result {
             Err(e) => {
@@ -474,7 +489,9 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
             return false;
         }
         let start = sol_trace::now_ns();
+        self.clock.enter(Phase::Step);
         let stepped = self.adapter.step(self.net);
+        self.clock.enter(Phase::Other);
         match stepped {
             Ok(Some(report)) => {
                 tracing::debug!(
@@ -494,15 +511,21 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
                     dur,
                     keyframe_seq,
                 );
+                self.clock.enter(Phase::Guard);
                 let guard = self.check(report.step);
+                // The snapshot after a check is charged to the guard too, in the next
+                // step's cumulative times (this event goes first, as the weights follow it).
+                self.clock.enter(Phase::Guard);
                 let _ = self.events.send(AdaptEvent::Step {
                     report,
                     keyframe_seq,
                     guard,
+                    times: self.clock.totals(),
                 });
                 if let Some(g) = guard {
                     self.send_guarded_weights(g.decision);
                 }
+                self.clock.enter(Phase::Other);
                 true
             }
             Ok(None) => false,

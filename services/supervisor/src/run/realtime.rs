@@ -134,6 +134,33 @@ fn learner_ms_per_step(cpu_s: &[(String, f64)], steps: u64) -> Option<f64> {
     (steps > 0).then(|| (s * 1e3 / steps as f64 * 10.0).round() / 10.0)
 }
 
+/// The learner's time per phase of its loop (`sol_adapt::phases`, from the depth service's
+/// `learner_<phase>_{cpu,runqueue,wall}_us` counters, up to its last step): per phase, CPU
+/// seconds of the learner's threads, seconds they waited runnable for a CPU, wall seconds,
+/// and CPU ms per learning step; `null` before the first step.
+fn learner_phases(c: &BTreeMap<String, BTreeMap<String, u64>>, steps: u64) -> Value {
+    let s = |us: u64| (us as f64 / 1e4).round() / 100.0;
+    let mut out = Map::new();
+    for p in sol_adapt::phases::Phase::ALL {
+        let get = |what: &str| counter(c, "depth", &format!("learner_{}_{what}_us", p.name()));
+        let cpu = get("cpu");
+        out.insert(
+            p.name().into(),
+            json!({
+                "cpu_s": s(cpu),
+                "runqueue_s": s(get("runqueue")),
+                "wall_s": s(get("wall")),
+                "cpu_ms_per_step": (steps > 0)
+                    .then(|| (cpu as f64 / 1e3 / steps as f64 * 10.0).round() / 10.0),
+            }),
+        );
+    }
+    match steps > 0 {
+        true => Value::Object(out),
+        false => Value::Null,
+    }
+}
+
 /// Builds the section.
 pub fn section(i: &RealtimeInputs<'_>) -> Value {
     let published = counter(i.counters, "camera", "frames_published");
@@ -183,6 +210,7 @@ pub fn section(i: &RealtimeInputs<'_>) -> Value {
             "steps": i.learning_steps,
             "steps_per_s": per_s(i.learning_steps as f64),
             "cpu_ms_per_step": learner_ms_per_step(&i.cpu_s, i.learning_steps),
+            "phases": learner_phases(i.counters, i.learning_steps),
         },
         "cpu_s": cpu,
         "cpu_cores_used": per_s(total),
@@ -230,6 +258,15 @@ mod tests {
                     ("frames_within_deadline".to_string(), 75),
                 ]),
             ),
+            (
+                "depth".to_string(),
+                BTreeMap::from([
+                    ("learner_step_cpu_us".to_string(), 800_000u64),
+                    ("learner_step_runqueue_us".to_string(), 250_000),
+                    ("learner_step_wall_us".to_string(), 1_100_000),
+                    ("learner_guard_cpu_us".to_string(), 200_000),
+                ]),
+            ),
         ]);
         let v = section(&RealtimeInputs {
             hists: &hists,
@@ -251,6 +288,14 @@ mod tests {
         assert_eq!(v["learning"]["steps_per_s"], 2.0);
         // 1 s of learner CPU over 20 steps.
         assert_eq!(v["learning"]["cpu_ms_per_step"], 50.0);
+        // Of which 40 ms in the steps themselves and 10 ms in the guard's checks.
+        let ph = &v["learning"]["phases"];
+        assert_eq!(ph["step"]["cpu_ms_per_step"], 40.0);
+        assert_eq!(ph["step"]["cpu_s"], 0.8);
+        assert_eq!(ph["step"]["runqueue_s"], 0.25);
+        assert_eq!(ph["step"]["wall_s"], 1.1);
+        assert_eq!(ph["guard"]["cpu_ms_per_step"], 10.0);
+        assert_eq!(ph["sample"]["cpu_s"], 0.0);
         assert_eq!(v["cpu_s"]["total"], 8.0);
         assert_eq!(v["cpu_cores_used"], 0.8);
         let p99 = v["glass_to_pose_ms"]["p99"].as_f64().unwrap();

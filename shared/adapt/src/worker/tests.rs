@@ -53,14 +53,20 @@ fn learner_thread_reports_steps_weights_and_stops() {
         assert!(w.submit(job(&cam, k)));
     }
     let (mut steps, mut last_weights, mut errors) = (0, None, 0);
+    let mut step_wall = 0;
     while steps < 6 {
         match w
             .recv_timeout(Duration::from_secs(30))
             .expect("learner stalled")
         {
-            AdaptEvent::Step { report, .. } => {
+            AdaptEvent::Step { report, times, .. } => {
                 steps += 1;
                 assert_eq!(report.step, steps);
+                // Every step is charged to the step phase, after the samples it needed.
+                let (st, sa) = (times.get(Phase::Step), times.get(Phase::Sample));
+                assert!(st.wall_ns > step_wall, "{times:?}");
+                assert!(sa.wall_ns > 0, "{times:?}");
+                step_wall = st.wall_ns;
             }
             AdaptEvent::Weights { step, snapshot, .. } => last_weights = Some((step, snapshot)),
             AdaptEvent::Error(_) => errors += 1,
