@@ -487,7 +487,7 @@ impl AdaptHalf {
                     guard,
                     times,
                 } => {
-                    self.phases.0 = *times;
+                    self.phases.0 = **times;
                     // Handled here, not by `between_frames`: the step counts here too.
                     self.refined.on_step(*keyframe_seq);
                     reports.push(loss_report(report, *keyframe_seq, guard.as_ref()));
@@ -569,7 +569,7 @@ impl AdaptHalf {
                     guard,
                     times,
                 } => {
-                    self.phases.0 = times;
+                    self.phases.0 = *times;
                     self.refined.on_step(keyframe_seq);
                     reports.push(loss_report(&report, keyframe_seq, guard.as_ref()));
                 }

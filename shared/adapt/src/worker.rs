@@ -74,8 +74,8 @@ pub enum AdaptEvent<S> {
         /// The regression guard's check after this step, if one ran.
         guard: Option<GuardReport>,
         /// The learner's time per phase since it started, up to and including this step
-        /// and its check.
-        times: PhaseTimes,
+        /// and its check (boxed: the other events stay small).
+        times: Box<PhaseTimes>,
     },
     /// New refiner weights to swap into the inference network.
     Weights {
@@ -520,7 +520,7 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
                     report,
                     keyframe_seq,
                     guard,
-                    times: self.clock.totals(),
+                    times: Box::new(self.clock.totals()),
                 });
                 if let Some(g) = guard {
                     self.send_guarded_weights(g.decision);
