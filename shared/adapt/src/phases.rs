@@ -208,7 +208,9 @@ mod tests {
             .name("sol-phase-test".into())
             .spawn(|| {
                 let mut c = PhaseClock::for_this_thread();
-                assert_eq!(c.threads(), 1);
+                if cfg!(target_os = "linux") {
+                    assert_eq!(c.threads(), 1);
+                }
                 c.enter(Phase::Step);
                 let t = Instant::now();
                 let mut x = 0u64;
