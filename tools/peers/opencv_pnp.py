@@ -3,7 +3,7 @@
 
 ORB 1000 features, brute-force Hamming matching with cross-check to the previous frame, 3-D
 points from the previous frame's depth, cv2.solvePnPRansac + cv2.solvePnPRefineLM; no map.
-Frames are chosen as sol's camera does (every --stride-th, minus the seeded --drop-fraction drops
+Frames are chosen as sol's camera does (every --stride-th from --stride-offset, minus the seeded --drop-fraction drops
 of sol_config::run::frame_dropped, at most --max-frames). Depth: the dataset's (TUM layout,
 RGB-D) or --depth-dir PNGs named <timestamp>.png, value/--depth-scale metres (the predictions a
 `sol run --save-depth` wrote: the same pseudo depth sol used). Writes a TUM trajectory (--out)
@@ -47,6 +47,7 @@ def main():
         a.add_argument(k, default=d)
     a.add_argument("--depth-scale", type=float, default=5000.0)
     a.add_argument("--stride", type=int, default=1)
+    a.add_argument("--stride-offset", type=int, default=0, help="first frame of the strided subsequence (slam_run --stride-offset)")
     a.add_argument("--drop-fraction", type=float, default=0.0)
     a.add_argument("--drop-seed", type=int, default=0)
     a.add_argument("--max-frames", type=int, default=0)
@@ -56,7 +57,7 @@ def main():
         return print(json.dumps([i for i in range(1000) if dropped(0, 0.05, i)]))
     cv2.setNumThreads(1)
     frames, K, factor = load(o.dataset)
-    sel = [i for i in range(0, len(frames), o.stride) if not dropped(o.drop_seed, o.drop_fraction, i)]
+    sel = [i for i in range(o.stride_offset % o.stride, len(frames), o.stride) if not dropped(o.drop_seed, o.drop_fraction, i)]
     sel = sel[: o.max_frames] if o.max_frames > 0 else sel
     orb, bf = cv2.ORB_create(1000, 1.2, 8), cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
     Kinv, pose, prev, poses, ms, lost = np.linalg.inv(K), np.eye(4), None, {}, [], 0
