@@ -8,7 +8,8 @@
 #
 #   tools/stride_offsets.sh CASE...         CASE = rgbd-sN | pseudo-sN | kitti-sN
 #
-# rgbd: 7-Scenes redkitchen, dataset depth, ATE SE(3). pseudo: 7-Scenes with predicted depth
+# rgbd: 7-Scenes redkitchen, dataset depth (with config/7scenes-rgbd.toml's
+# depth_residual_baseline), ATE SE(3). pseudo: 7-Scenes with predicted depth
 # PNGs from $DEPTH_7S, ATE Sim(3). kitti: KITTI-07 with predicted depth from $DEPTH_KITTI,
 # ATE Sim(3). Predicted depth folders hold `<timestamp>.png` (metres × 5000), as written by
 # `net_predict_dataset` or by `sol run --save-depth` (its `depth/` folder).
@@ -52,7 +53,8 @@ for c in "$@"; do
     kind=${c%%-*} stride=${c#*-s}
     [[ $stride =~ ^[0-9]+$ ]] && [ "$stride" -ge 1 ] || { echo "bad case $c (rgbd-sN, pseudo-sN, kitti-sN)" >&2; exit 2; }
     case $kind in
-        rgbd) data=$SCENES dm=(--depth dataset) gt=$SCENES/groundtruth.txt fmt=tum align=se3 pdepth=() ;;
+        # slam_run takes the built-in tracker defaults: rgbd adds the key config/7scenes-rgbd.toml sets.
+        rgbd) data=$SCENES dm=(--depth dataset --set depth_residual_baseline=0.08) gt=$SCENES/groundtruth.txt fmt=tum align=se3 pdepth=() ;;
         pseudo) data=$SCENES dm=(--depth predicted --depth-dir "$D7") gt=$SCENES/groundtruth.txt fmt=tum align=sim3 pdepth=(--depth-dir "$D7") ;;
         kitti) data=$KITTI dm=(--depth predicted --depth-dir "$DK") gt=$KITTI/poses/07.txt fmt=kitti align=sim3 pdepth=(--depth-dir "$DK") ;;
         *) echo "bad case $c (rgbd-sN, pseudo-sN, kitti-sN)" >&2; exit 2 ;;

@@ -54,6 +54,22 @@ pub struct TrackerConfig {
     pub max_frames_between_keyframes: u64,
     /// Depth (metres of the depth map) below which a point is "close" (ORB-SLAM: 40 × baseline).
     pub close_depth: f32,
+    /// Virtual baseline (metres of the depth map) of the depth residual in motion-only pose
+    /// optimisation, ORB-SLAM's RGB-D "stereo" edge: a keypoint with measured depth
+    /// 0 < d < `close_depth` also has the residual of its virtual right-image coordinate
+    /// u − fx·b/d (`sol_slam::optim::pose`; d × the keyframe depth scale, χ² 7.815, weight 1/σ²
+    /// of the octave), so the depth's σ grows as z²/(fx·b). 0 = off (2-D residuals only), the
+    /// default: it is for sensor depth (config/7scenes-rgbd.toml sets 0.08 ≈ ORB-SLAM's TUM
+    /// RGB-D Camera.bf 40 at fx ≈ 517, not tuned). With predicted depth it breaks KITTI-07.
+    /// Measured (tools/stride_offsets.sh, slam_run lockstep, median over offsets 0..min(N,5)-1,
+    /// ATE cm SE(3) for RGB-D, Sim(3) otherwise; off → 0.08):
+    /// - 7-Scenes RGB-D strides 1/10/15: 4.64/5.39/5.21 → 4.19/5.23/6.21 (all depths instead
+    ///   of close ones: 4.17/5.88/6.37; strides 3/6 with all depths 4.74/4.71 → 4.15/4.39;
+    ///   raw depth instead of × the keyframe scale: stride 6 6.05, stride 10 5.16);
+    /// - 7-Scenes pseudo RGB-D (FastDepth) stride 10, all depths: 17.59 → 15.47;
+    /// - KITTI-07 (FastDepth) stride 1: 28.9 → 880 (close depths, 36 frames without pose),
+    ///   781 (all depths); strides 2/3 (all depths) 87.8/273 → 502/767.
+    pub depth_residual_baseline: f32,
     /// A motion-model pose with fewer local-map inliers than this is checked against a RANSAC
     /// PnP pose from reference-keyframe matches; the one with more inliers is kept (0 = never).
     /// 60 = 2 × `min_local_map_inliers`, chosen before measuring. Measured (slam_run, lockstep,
@@ -148,6 +164,7 @@ impl Default for TrackerConfig {
             keyframe_max_flow: 0.0,
             max_frames_between_keyframes: 30,
             close_depth: 3.5,
+            depth_residual_baseline: 0.0,
             verify_below_inliers: 60,
             verify_inlier_drop: 0.5,
             lost_after_frames: 5,
@@ -189,6 +206,14 @@ impl TrackerConfig {
                 "slam.tracker.motion_radius",
                 self.motion_radius.to_string(),
                 "radii must be positive",
+            );
+        }
+        let b = self.depth_residual_baseline;
+        if !(b.is_finite() && b >= 0.0) {
+            return bad(
+                "slam.tracker.depth_residual_baseline",
+                b.to_string(),
+                "must be a non-negative number of metres (0 = off)",
             );
         }
         if !(0.0..=1.0).contains(&self.depth_scale_align) {
@@ -282,6 +307,14 @@ mod tests {
             ("keyframe_ratio = 0.0", "slam.tracker.keyframe_ratio"),
             ("min_init_points = 3", "slam.tracker.min_init_points"),
             ("lost_after_s = -1.0", "slam.tracker.lost_after_s"),
+            (
+                "depth_residual_baseline = -0.08",
+                "slam.tracker.depth_residual_baseline",
+            ),
+            (
+                "depth_residual_baseline = inf",
+                "slam.tracker.depth_residual_baseline",
+            ),
         ] {
             let err = crate::SolConfig::from_toml_str(&format!("[slam.tracker]\n{toml}\n"), p)
                 .unwrap_err()

@@ -1,9 +1,10 @@
 //! Non-linear least squares on SE(3): motion-only BA ([`pose`]) and local BA ([`local_ba`]).
 //!
-//! Both minimise the PLAIN 2-D reprojection residual `e = p_uv − π(T·P_w)` of the paper's
-//! equation (e): there is no virtual right-camera term, so a global scale error in the depth
-//! that created the map points cancels (scaling every point and translation by `s` leaves `e`
-//! unchanged). Poses are world-to-camera `T_cw` and are updated by the LEFT perturbation
+//! Both minimise the 2-D reprojection residual `e = p_uv − π(T·P_w)` of the paper's
+//! equation (e), under which a global scale error in the depth that created the map points
+//! cancels (scaling every point and translation by `s` leaves `e` unchanged). Motion-only BA
+//! can add ORB-SLAM's RGB-D virtual right-camera term for keypoints with measured depth (see
+//! [`pose`]; `slam.tracker.depth_residual_baseline`), which ties the pose to that depth. Poses are world-to-camera `T_cw` and are updated by the LEFT perturbation
 //! `T ← exp(ξ)·T` with the twist order (ρ, φ) of [`sol_geometry::se3`]. Keypoint pixels are
 //! undistorted once per frame by the tracker ([`crate::tracking::undistort`]), so the plain
 //! pinhole projection below is exact.
@@ -19,6 +20,10 @@ use sol_geometry::PinholeCamera;
 
 /// χ² threshold of a 2-D residual at 95 % (two degrees of freedom).
 pub const CHI2_2D: f64 = 5.991;
+
+/// χ² threshold of a 3-D residual (u, v and the virtual right-image u_R) at 95 % (three
+/// degrees of freedom; ORB-SLAM's stereo/RGB-D edges).
+pub const CHI2_3D: f64 = 7.815;
 
 /// Left-multiplies a pose by `exp(ξ)` and re-normalises the rotation quaternion.
 ///

@@ -232,6 +232,7 @@ impl Tracker {
                 .get(kp.level as usize)
                 .copied()
                 .unwrap_or(1.0) as f64,
+            depth: 0.0,
         }
     }
 
@@ -248,6 +249,11 @@ impl Tracker {
             self.obs.push(obs);
             self.obs_kp.push(i);
         }
+    }
+
+    /// fx × `depth_residual_baseline` (0 = the depth residual is off).
+    fn depth_residual_bf(&self) -> f64 {
+        self.cam.fx * self.params.tracker.depth_residual_baseline as f64
     }
 
     /// Drops the associations flagged in `obs_out`.
@@ -268,12 +274,29 @@ impl Tracker {
         self.gather_observations(map);
         self.obs_out.clear();
         self.obs_out.resize(self.obs.len(), false);
+        let bf = self.depth_residual_bf();
+        if bf > 0.0 {
+            // Close depth only (`close_depth`, ORB-SLAM's ThDepth), in map units: × the scale
+            // new keyframe points get from the same depth.
+            let (scale, close) = (self.kf_depth_scale, self.params.tracker.close_depth);
+            for (o, &i) in self.obs.iter_mut().zip(&self.obs_kp) {
+                let z = self.current.depth.get(i).copied().unwrap_or(0.0);
+                o.depth = if z > 0.0 && z < close {
+                    z as f64 * scale
+                } else {
+                    0.0
+                };
+            }
+        }
         let report = optimize_pose(
             &self.cam,
             &mut self.current.pose_cw,
             &self.obs,
             &mut self.obs_out,
-            &PoseOptimParams::default(),
+            &PoseOptimParams {
+                bf,
+                ..Default::default()
+            },
         );
         self.apply_outliers();
         self.pose_rmse_px =

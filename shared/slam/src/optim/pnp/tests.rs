@@ -38,6 +38,7 @@ fn scene(n: usize, n_out: usize, sigma: f64, seed: u64) -> Vec<PoseObservation> 
                 point_world: pw.coords,
                 pixel,
                 inv_sigma2: 1.0 / (s * s),
+                depth: 0.0,
             }
         })
         .collect()
