@@ -63,9 +63,10 @@ pub struct TrackerConfig {
     /// RGB-D Camera.bf 40 at fx ≈ 517, not tuned). With predicted depth it breaks KITTI-07.
     /// Measured (tools/stride_offsets.sh, slam_run lockstep, median over offsets 0..min(N,5)-1,
     /// ATE cm SE(3) for RGB-D, Sim(3) otherwise; off → 0.08):
-    /// - 7-Scenes RGB-D strides 1/10/15: 4.64/5.39/5.21 → 4.19/5.23/6.21 (all depths instead
-    ///   of close ones: 4.17/5.88/6.37; strides 3/6 with all depths 4.74/4.71 → 4.15/4.39;
-    ///   raw depth instead of × the keyframe scale: stride 6 6.05, stride 10 5.16);
+    /// - 7-Scenes RGB-D strides 1/3/6/10/15: 4.64/4.74/4.71/5.39/5.21 → 4.19/4.15/4.41/5.23/6.21
+    ///   (stride 15 worse; RPE rotation 0.239/0.365/0.584/0.866/1.238 →
+    ///   0.235/0.370/0.589/0.862/1.254); all depths instead of close ones: 4.17/4.15/4.39/5.88/
+    ///   6.37; raw depth instead of × the keyframe scale: stride 6 6.05, stride 10 5.16;
     /// - 7-Scenes pseudo RGB-D (FastDepth) stride 10, all depths: 17.59 → 15.47;
     /// - KITTI-07 (FastDepth) stride 1: 28.9 → 880 (close depths, 36 frames without pose),
     ///   781 (all depths); strides 2/3 (all depths) 87.8/273 → 502/767.
