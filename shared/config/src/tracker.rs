@@ -53,7 +53,28 @@ pub struct TrackerConfig {
     /// Insert a keyframe at least this often (frames; ORB-SLAM: fps).
     pub max_frames_between_keyframes: u64,
     /// Depth (metres of the depth map) below which a point is "close" (ORB-SLAM: 40 × baseline).
+    /// A keyframe makes map points from depth for every untracked close keypoint and at least
+    /// the 100 closest; too few tracked close points insert a keyframe.
     pub close_depth: f32,
+    /// With predicted depth (pseudo RGB-D), a keypoint is close only below this fraction of the
+    /// median depth of the frame's keypoints as well as below `close_depth` (0 = off:
+    /// `close_depth` alone), in the keyframe decision and in which keypoints a keyframe makes
+    /// points from. Sensor depth (RGB-D) is unaffected. Why: a network's metres are not a
+    /// sensor's. FastDepth puts KITTI-07's median at ~2.85 m (p5 1.2 m), under the 3.5 m meant
+    /// for a Kinect, so every KITTI point is "close": each keyframe makes 600 points from
+    /// depth, out to the far ones whose predicted depth is least reliable, and the keyframe
+    /// depth scale fitted to that map shrinks at the turns (stride 3 offset 1: 1.0 -> 0.12).
+    /// Off by default: it fixes strided KITTI but breaks 7-Scenes at stride 1, where the few
+    /// points per keyframe make a keyframe nearly every frame (79 -> 696 keyframes) and the
+    /// map loses scale. Measured (`slam_run --depth predicted`, FastDepth, lockstep, ATE Sim(3)
+    /// cm, off -> 0.5): KITTI-07 stride 1 28.9 -> 35.3; stride 2 offsets 0/1 75.1/100.4 ->
+    /// 34.1/33.5; stride 3 offsets 0/1/2 520/273/239 -> 36.8/597/30.6 (offset 1: lost in the
+    /// first turn, a new unbridged map); 0.4 and 0.6 alike (s3o1 294/644). 7-Scenes
+    /// redkitchen stride 1 5.66 -> 45.3, stride 3 8.71 -> 10.6, stride 10 offsets 0-9 median
+    /// 18.7 -> 18.1, max 37.9 -> 36.6. Applying it to point creation only (the keyframe
+    /// decision at `close_depth`): the same on KITTI, 7-Scenes stride 1 52.2 (653 keyframes);
+    /// without the close-point keyframe rule too, 52.8.
+    pub predicted_close_fraction: f32,
     /// A motion-model pose with fewer local-map inliers than this is checked against a RANSAC
     /// PnP pose from reference-keyframe matches; the one with more inliers is kept (0 = never).
     /// 60 = 2 × `min_local_map_inliers`, chosen before measuring. Measured (slam_run, lockstep,
@@ -148,6 +169,7 @@ impl Default for TrackerConfig {
             keyframe_max_flow: 0.0,
             max_frames_between_keyframes: 30,
             close_depth: 3.5,
+            predicted_close_fraction: 0.0,
             verify_below_inliers: 60,
             verify_inlier_drop: 0.5,
             lost_after_frames: 5,
@@ -227,6 +249,14 @@ impl TrackerConfig {
                 "at least 10",
             );
         }
+        let c = self.predicted_close_fraction;
+        if !(c.is_finite() && c >= 0.0) {
+            return bad(
+                "slam.tracker.predicted_close_fraction",
+                c.to_string(),
+                "must be a non-negative fraction of the median depth (0 = off)",
+            );
+        }
         let f = self.keyframe_max_flow;
         if !(f.is_finite() && (0.0..1.0).contains(&f)) {
             return bad(
@@ -279,6 +309,10 @@ mod tests {
         for (toml, key) in [
             ("keyframe_max_flow = -0.1", "slam.tracker.keyframe_max_flow"),
             ("keyframe_max_flow = nan", "slam.tracker.keyframe_max_flow"),
+            (
+                "predicted_close_fraction = -0.5",
+                "slam.tracker.predicted_close_fraction",
+            ),
             ("keyframe_ratio = 0.0", "slam.tracker.keyframe_ratio"),
             ("min_init_points = 3", "slam.tracker.min_init_points"),
             ("lost_after_s = -1.0", "slam.tracker.lost_after_s"),

@@ -202,6 +202,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     let cam = src.info().camera.context("dataset has no calibration")?;
     let mut params = TrackerParams {
         lockstep: !args.no_lockstep,
+        predicted_depth: matches!(args.depth, DepthMode::Predicted),
         ..Default::default()
     };
     if let Some(t) = args.orb_threads {

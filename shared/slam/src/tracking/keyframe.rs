@@ -46,8 +46,24 @@ pub struct KeyframeEvent {
 }
 
 impl Tracker {
+    /// The current frame's close-depth limit: `close_depth`, and with predicted depth also
+    /// [`close_limit`]'s fraction of the frame's median keypoint depth.
+    pub(crate) fn current_close_limit(&mut self) -> f32 {
+        let t = &self.params.tracker;
+        if !self.params.predicted_depth {
+            return t.close_depth;
+        }
+        close_limit(
+            &self.current.depth,
+            t.close_depth,
+            t.predicted_close_fraction,
+            &mut self.close_scratch,
+        )
+    }
+
     /// ORB-SLAM2's RGB-D keyframe criteria.
-    pub(crate) fn need_new_keyframe(&self, map: &Map, inliers: usize) -> bool {
+    pub(crate) fn need_new_keyframe(&mut self, map: &Map, inliers: usize) -> bool {
+        let close = self.current_close_limit();
         let Some(rk) = self.reference_kf.and_then(|k| map.keyframe(k)) else {
             return true;
         };
@@ -60,7 +76,7 @@ impl Tracker {
         let f = &self.current;
         let (mut tracked_close, mut untracked_close) = (0usize, 0usize);
         for (i, &z) in f.depth.iter().enumerate() {
-            if z > 0.0 && z < self.params.tracker.close_depth {
+            if z > 0.0 && z < close {
                 if f.map_points[i].is_some() && !f.outlier[i] {
                     tracked_close += 1;
                 } else {
@@ -103,6 +119,7 @@ impl Tracker {
     /// points for the closest untracked keypoints with depth, covisibility links; hands it to
     /// local mapping and returns the event for SDD.
     pub(crate) fn create_keyframe(&mut self, map: &mut Map) -> Option<KeyframeEvent> {
+        let close = self.current_close_limit();
         let f = &mut self.current;
         let kf = KeyFrame {
             id: 0,
@@ -152,9 +169,7 @@ impl Tracker {
         cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let pose_wc = f.pose_cw.inverse();
         for (n, &(z, i)) in cand.iter().enumerate() {
-            if n >= self.params.tracker.max_new_points
-                || (z > self.params.tracker.close_depth && n >= 100)
-            {
+            if n >= self.params.tracker.max_new_points || (z > close && n >= MIN_NEW_DEPTH_POINTS) {
                 break;
             }
             let k = &f.features.keypoints[i];
@@ -176,6 +191,32 @@ impl Tracker {
         }
         event
     }
+}
+
+/// Points a keyframe makes from depth even when fewer of its keypoints are close (ORB-SLAM's
+/// `CreateNewKeyFrame`: the 100 closest).
+const MIN_NEW_DEPTH_POINTS: usize = 100;
+
+/// The depth below which a keypoint is close: `close_depth`, lowered to `fraction` × the median
+/// of `depth`'s positive values when `fraction > 0` (predicted depth, whose metres are not a
+/// sensor's; `scratch` holds the copy the median is selected in).
+pub(crate) fn close_limit(
+    depth: &[f32],
+    close_depth: f32,
+    fraction: f32,
+    scratch: &mut Vec<f32>,
+) -> f32 {
+    if fraction <= 0.0 {
+        return close_depth;
+    }
+    scratch.clear();
+    scratch.extend(depth.iter().copied().filter(|&z| z > 0.0));
+    if scratch.is_empty() {
+        return close_depth;
+    }
+    let mid = scratch.len() / 2;
+    let (_, median, _) = scratch.select_nth_unstable_by(mid, f32::total_cmp);
+    close_depth.min(fraction * *median)
 }
 
 /// RMS image motion (px) of frame `f`'s inlier map points between the pose `ref_cw` and the
@@ -456,7 +497,7 @@ mod decision_tests {
     }
 
     fn need(params: TrackerParams, tracked: usize, pose_cw: Isometry3<f64>) -> bool {
-        let t = tracker(params, 400, tracked, pose_cw);
+        let mut t = tracker(params, 400, tracked, pose_cw);
         let map = t.map.clone();
         let map = map.lock().unwrap();
         t.need_new_keyframe(&map, tracked)
@@ -521,6 +562,59 @@ mod decision_tests {
             .unwrap();
         assert!((p.position.z - 2.0).abs() < 1e-9, "{}", p.position.z);
         assert_eq!(t.kf_depth_scale, 0.5);
+    }
+
+    /// The close limit: `close_depth` without a fraction; with one, that fraction of the median
+    /// of the positive depths (missing depth, 0, is not counted), never above `close_depth`.
+    #[test]
+    fn close_limit_is_a_fraction_of_the_frames_median_depth() {
+        let mut scratch = Vec::new();
+        let depth = [5.0, 0.0, 1.0, 4.0, 0.0, 2.0, 3.0];
+        assert_eq!(close_limit(&depth, 3.5, 0.0, &mut scratch), 3.5);
+        assert_eq!(close_limit(&depth, 3.5, 0.5, &mut scratch), 1.5);
+        assert_eq!(close_limit(&depth, 1.0, 0.5, &mut scratch), 1.0);
+        assert_eq!(close_limit(&[0.0; 4], 3.5, 0.5, &mut scratch), 3.5);
+        // Scale-free: the same view at 10x the depth has 10x the limit (below close_depth).
+        let far: Vec<f32> = depth.iter().map(|z| z * 10.0).collect();
+        assert_eq!(close_limit(&far, 100.0, 0.5, &mut scratch), 15.0);
+    }
+
+    /// A keyframe whose 395 untracked keypoints all have depth between 1 and 3 m (under
+    /// `close_depth` 3.5): sensor depth makes a point for every one of them; predicted depth
+    /// with `predicted_close_fraction` 0.5 (limit ≈ 1 m, half the median 2 m) only the
+    /// [`MIN_NEW_DEPTH_POINTS`] closest, so no point comes from the far half of the view.
+    #[test]
+    fn predicted_depth_makes_points_only_from_the_close_part_of_the_view() {
+        let n = 400;
+        let made = |predicted: bool| {
+            let mut params = TrackerParams::default();
+            params.predicted_depth = predicted;
+            params.tracker.predicted_close_fraction = 0.5;
+            let mut t = tracker(params, n, 5, Isometry3::identity());
+            let mut kp = test_keypoint();
+            kp.x = 319.5;
+            kp.y = 239.5;
+            t.current.features.keypoints = vec![kp; n];
+            t.current.features.descriptors =
+                (0..n).map(|j| Descriptor([j as u64, 1, 0, 0])).collect();
+            for j in 5..n {
+                // Farthest first in keypoint order, so the order of creation is by depth.
+                t.current.depth[j] = 3.0 - 2.0 * (j - 5) as f32 / (n - 6) as f32;
+            }
+            let map = t.map.clone();
+            let mut map = map.lock().unwrap();
+            t.create_keyframe(&mut map);
+            let depths: Vec<f32> = (5..n)
+                .filter(|&j| t.current.map_points[j].is_some())
+                .map(|j| t.current.depth[j])
+                .collect();
+            depths
+        };
+        assert_eq!(made(false).len(), n - 5);
+        let close = made(true);
+        assert_eq!(close.len(), MIN_NEW_DEPTH_POINTS);
+        let far = close.iter().copied().fold(0.0f32, f32::max);
+        assert!(far < 1.6, "farthest point made from predicted depth: {far}");
     }
 
     /// The measured RMS motion: 400 points 2 m ahead, camera turned by 5°.

@@ -193,6 +193,8 @@ pub struct Tracker {
     /// Scratch of the relocalisation candidates nearest to the last pose (distance, keyframe).
     pub(crate) reloc_near: Vec<(f64, KeyFrameId)>,
     pub(crate) ratios: Vec<f64>,
+    /// Scratch of the close-depth limit (the frame's keypoint depths, see [`keyframe`]).
+    pub(crate) close_scratch: Vec<f32>,
     /// Reprojection RMSE (px) of the last pose optimisation.
     pub(crate) pose_rmse_px: f64,
     /// The last tracked frame (for the bridge after a loss).
@@ -266,6 +268,7 @@ impl Tracker {
             reloc_kfs: Vec::new(),
             reloc_near: Vec::new(),
             ratios: Vec::new(),
+            close_scratch: Vec::new(),
             pose_rmse_px: 0.0,
             anchor: Anchor::default(),
             reloc_try: RelocTry::default(),

@@ -21,6 +21,10 @@ pub struct TrackerParams {
     /// Wait for local mapping to finish each keyframe before the next frame (bit-exact runs;
     /// set from the run mode, lockstep).
     pub lockstep: bool,
+    /// The depth maps are a network's prediction (pseudo RGB-D), not a sensor's: "close"
+    /// then also means close relative to the frame's own depths
+    /// (`slam.tracker.predicted_close_fraction`). Set from the depth source, not a setting.
+    pub predicted_depth: bool,
 }
 
 impl Default for TrackerParams {
@@ -29,6 +33,7 @@ impl Default for TrackerParams {
             orb: OrbParams::default(),
             tracker: TrackerConfig::default(),
             lockstep: true,
+            predicted_depth: false,
         }
     }
 }
