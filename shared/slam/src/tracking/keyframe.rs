@@ -587,9 +587,14 @@ mod decision_tests {
     fn predicted_depth_makes_points_only_from_the_close_part_of_the_view() {
         let n = 400;
         let made = |predicted: bool| {
-            let mut params = TrackerParams::default();
-            params.predicted_depth = predicted;
-            params.tracker.predicted_close_fraction = 0.5;
+            let params = TrackerParams {
+                tracker: crate::TrackerConfig {
+                    predicted_close_fraction: 0.5,
+                    ..Default::default()
+                },
+                predicted_depth: predicted,
+                ..Default::default()
+            };
             let mut t = tracker(params, n, 5, Isometry3::identity());
             let mut kp = test_keypoint();
             kp.x = 319.5;
