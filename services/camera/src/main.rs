@@ -406,6 +406,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             ctx.stats.add("depth_published", 1);
         }
         published += 1;
+        // Exact over restarts (`published` comes back from the state file, written per frame).
+        ctx.stats.set_total("frames_published", published);
         last_published = Some(frame.seq);
         ctx.set_last_seq(frame.seq);
         if let Some(gate) = gate.as_mut() {

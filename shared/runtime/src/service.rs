@@ -165,8 +165,15 @@ pub struct ServiceStats {
     pub service: String,
     /// Process id.
     pub pid: u32,
-    /// Counters, e.g. `frames_read`, `frames_published`, `frames_skipped`.
+    /// Counters, e.g. `frames_read`, `frames_published`, `frames_skipped`: this instance's
+    /// counts, summed over instances by the supervisor.
     pub counters: BTreeMap<String, u64>,
+    /// Run-wide totals a service keeps exactly across its restarts (restored from its persisted
+    /// state): the supervisor takes the largest instance's value for the counter of the same
+    /// name instead of the sum. A SIGKILLed instance's counters are those of its last stats
+    /// write, up to a second old, so a sum undercounts after a kill; a total does not.
+    #[serde(default)]
+    pub totals: BTreeMap<String, u64>,
     /// Free-form facts, e.g. `calibration_source`.
     pub info: BTreeMap<String, String>,
     /// publish→receive latency per received topic (short topic name), and the named
@@ -183,6 +190,11 @@ impl ServiceStats {
     /// Adds `n` to counter `name`.
     pub fn add(&mut self, name: &str, n: u64) {
         *self.counters.entry(name.to_string()).or_insert(0) += n;
+    }
+
+    /// Sets the run-wide total of counter `name` (see [`Self::totals`]).
+    pub fn set_total(&mut self, name: &str, n: u64) {
+        self.totals.insert(name.to_string(), n);
     }
 
     /// Stores the latency histogram of a received topic.

@@ -53,6 +53,24 @@ pub struct RunSummary<'a> {
     pub budget: &'a sol_config::budget::Budget,
 }
 
+/// The counters of a service over its instances: each counter summed, except those a service
+/// keeps as a run-wide total (`ServiceStats::totals`), which are the largest instance's total.
+fn merge_counters(instances: &[ServiceStats]) -> BTreeMap<String, u64> {
+    let mut counters: BTreeMap<String, u64> = BTreeMap::new();
+    let mut totals: BTreeMap<String, u64> = BTreeMap::new();
+    for st in instances {
+        for (k, v) in &st.counters {
+            *counters.entry(k.clone()).or_insert(0) += v;
+        }
+        for (k, v) in &st.totals {
+            let t = totals.entry(k.clone()).or_insert(0);
+            *t = (*t).max(*v);
+        }
+    }
+    counters.extend(totals);
+    counters
+}
+
 /// Builds the report from the summary and the stats files.
 pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) -> Value {
     let mut services = Map::new();
@@ -63,13 +81,10 @@ pub fn build(s: &RunSummary<'_>, stats: &BTreeMap<String, Vec<ServiceStats>>) ->
     for p in s.procs {
         let name = p.kind.name();
         let inst = stats.get(name).map(Vec::as_slice).unwrap_or(&[]);
-        let mut counters: BTreeMap<String, u64> = BTreeMap::new();
+        let counters = merge_counters(inst);
         let mut info: BTreeMap<String, String> = BTreeMap::new();
         let mut hists: BTreeMap<String, LatencyHistogram> = BTreeMap::new();
         for st in inst {
-            for (k, v) in &st.counters {
-                *counters.entry(k.clone()).or_insert(0) += v;
-            }
             info.extend(st.info.clone());
             for (topic, n) in &st.sent {
                 *sent.entry(topic.clone()).or_insert(0) += n;
@@ -430,6 +445,28 @@ fn demand_summary(slam: Option<&Value>, depth: Option<&Value>) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn run_totals_replace_the_sum_of_a_killed_instances_stale_counts() {
+        // The first camera was SIGKILLed after publishing 650 frames; its last stats write
+        // said 640. The second published the remaining 350 and keeps the run total.
+        let stats = |published, total| ServiceStats {
+            counters: BTreeMap::from([
+                ("frames_published".to_string(), published),
+                ("frames_read".to_string(), published),
+            ]),
+            totals: BTreeMap::from([("frames_published".to_string(), total)]),
+            ..Default::default()
+        };
+        let c = merge_counters(&[stats(640, 640), stats(350, 1000)]);
+        assert_eq!(c["frames_published"], 1000);
+        assert_eq!(c["frames_read"], 990, "counters without a total are summed");
+        let old = ServiceStats {
+            counters: BTreeMap::from([("frames_published".to_string(), 5)]),
+            ..Default::default()
+        };
+        assert_eq!(merge_counters(&[old.clone(), old])["frames_published"], 10);
+    }
 
     #[test]
     fn recording_counts_transport_and_queue_drops_per_channel() {
