@@ -230,6 +230,25 @@ fn names_file<T, E: std::fmt::Display>(r: Result<T, E>, file: &str) -> Result<()
     Ok(())
 }
 
+/// A fresh scratch folder for one case, on tmpfs (`/dev/shm`) where there is one. Creating and
+/// deleting a folder per case on a disk file system is journal work: on ext4 it was 5 ms of
+/// I/O wait per case (90 000 cases of one parser took over 10 minutes, 75 % of the CPU in the
+/// kernel), against microseconds in memory.
+fn scratch() -> tempfile::TempDir {
+    let shm = Path::new("/dev/shm");
+    let builder = {
+        let mut b = tempfile::Builder::new();
+        b.prefix("sol-fuzz-");
+        b
+    };
+    if shm.is_dir() {
+        if let Ok(dir) = builder.tempdir_in(shm) {
+            return dir;
+        }
+    }
+    builder.tempdir().expect("tempdir")
+}
+
 fn read(p: impl AsRef<Path>) -> Vec<u8> {
     std::fs::read(p.as_ref()).unwrap_or_else(|e| panic!("{}: {e}", p.as_ref().display()))
 }
@@ -256,7 +275,7 @@ mod trajectories {
         name: &str,
         fmt: TrajectoryFormat,
     ) -> Result<(), TestCaseError> {
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = scratch();
         let p = dir.path().join(name);
         std::fs::write(&p, apply(seed, e)).expect("write");
         names_file(Trajectory::load(&p, fmt), name)
@@ -322,7 +341,7 @@ mod datasets {
     /// A 7-Scenes folder whose `which` file is mutated (images linked from ../shared).
     fn tum_case(which: usize, e: &[Edit]) -> Result<(), TestCaseError> {
         let src = shared().join("data/7scenes-redkitchen");
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = scratch();
         let files = ["rgb.txt", "depth.txt", "associations.txt", "camera.toml"];
         copy_mutated(&src, dir.path(), &files, 12, which, e);
         symlink(&src.join("rgb"), &dir.path().join("rgb"));
@@ -346,7 +365,7 @@ mod datasets {
 
     fn kitti_case(which: usize, e: &[Edit]) -> Result<(), TestCaseError> {
         let src = shared().join("data/kitti-odometry-07/sequences/07");
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = scratch();
         let seq = dir.path().join("sequences/07");
         std::fs::create_dir_all(&seq).expect("mkdir");
         copy_mutated(&src, &seq, &["calib.txt", "times.txt"], 8, which, e);
@@ -356,7 +375,7 @@ mod datasets {
 
     fn euroc_case(which: usize, e: &[Edit]) -> Result<(), TestCaseError> {
         let src = shared().join("data/euroc-v101-micro/mav0/cam0");
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = scratch();
         let cam = dir.path().join("mav0/cam0");
         std::fs::create_dir_all(&cam).expect("mkdir");
         copy_mutated(&src, &cam, &["data.csv", "sensor.yaml"], 40, which, e);
@@ -458,7 +477,7 @@ mod files {
         let colour = read(first_file(&shared().join("data/7scenes-redkitchen/rgb")));
         fuzz("images", cases(), |r| {
             let png = r.random_bool(0.5);
-            let dir = tempfile::tempdir().expect("tempdir");
+            let dir = scratch();
             let name = if png { "d.png" } else { "c.jpg" };
             let p = dir.path().join(name);
             let seed = if png { &depth } else { &colour };
@@ -509,7 +528,7 @@ mod network {
         let src = shared().join("models/fastdepth-nyu-224");
         let seed = read(src.join("graph.json"));
         fuzz("fastdepth_graph_json", (cases() / 4).max(8), |r| {
-            let dir = tempfile::tempdir().expect("tempdir");
+            let dir = scratch();
             std::fs::write(
                 dir.path().join("graph.json"),
                 apply(&seed, &number_edits(r)),
