@@ -92,6 +92,11 @@ pub enum SegmenterKind {
     Cityscapes,
 }
 
+/// Smallest segmenter input width or height: at output stride 16 the features are then 5 wide.
+pub const MIN_SEGMENTER_SIDE: u32 = 65;
+/// Largest segmenter input width or height (twice the networks' own; buffers grow with it).
+pub const MAX_SEGMENTER_SIDE: u32 = 1025;
+
 /// Segmenter and instance-extraction settings.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -102,6 +107,12 @@ pub struct SegmenterConfig {
     pub connectivity: u8,
     /// Instances smaller than this many pixels (at image resolution) are dropped.
     pub min_instance_area: usize,
+    /// Network input `[width, height]` in pixels; absent = the network's own (513 × 513 for
+    /// both DeepLabs). The layers are fully convolutional and the ASPP pools globally, so any
+    /// size works; the cost is about proportional to its area (the image is resized to it and
+    /// the labels are upsampled back to the image). Sizes of the form 16k + 1 keep the
+    /// align-corners grid of the output stride (257, 321, 385, 449, 513).
+    pub input_size: Option<[u32; 2]>,
 }
 
 impl Default for SegmenterConfig {
@@ -110,6 +121,7 @@ impl Default for SegmenterConfig {
             kind: SegmenterKind::Pascal,
             connectivity: 8,
             min_instance_area: 200,
+            input_size: None,
         }
     }
 }
@@ -185,6 +197,21 @@ impl DepthConfig {
                 "must be 4 or 8",
             ));
         }
+        if let Some(size) = s.input_size {
+            if !size
+                .iter()
+                .all(|v| (MIN_SEGMENTER_SIDE..=MAX_SEGMENTER_SIDE).contains(v))
+            {
+                return Err(invalid(
+                    origin,
+                    "depth.segmenter.input_size",
+                    format!("{size:?}"),
+                    &format!(
+                        "width and height must be {MIN_SEGMENTER_SIDE}..={MAX_SEGMENTER_SIDE} (or leave the key out for the network's own)"
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -207,5 +234,31 @@ mod tests {
                 .unwrap_err()
                 .to_string();
         assert!(err.contains("depth.refiner.rank"), "{err}");
+    }
+
+    #[test]
+    fn segmenter_input_size_is_the_networks_own_or_in_range() {
+        let parse = |size: &str| {
+            crate::SolConfig::from_toml_str(
+                &format!("[depth.segmenter]\n{size}\n"),
+                Path::new("d.toml"),
+            )
+        };
+        assert_eq!(parse("").unwrap().depth.segmenter.input_size, None);
+        assert_eq!(
+            parse("input_size = [513, 385]")
+                .unwrap()
+                .depth
+                .segmenter
+                .input_size,
+            Some([513, 385])
+        );
+        for bad in ["[1, 385]", "[385, 64]", "[513, 1026]"] {
+            let err = parse(&format!("input_size = {bad}"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("depth.segmenter.input_size"), "{err}");
+            assert!(err.contains("d.toml"), "{err}");
+        }
     }
 }

@@ -7,8 +7,15 @@ use sol_config::depth::{SegmenterConfig, SegmenterKind};
 use sol_networks::{ImageRef, PixelLayout, Segmenter};
 
 fn agreement(kind: SegmenterKind) -> f64 {
+    agreement_at(kind, None)
+}
+
+/// The worst share of pixels whose class agrees with the float graph's, over the reference
+/// images, with the network input at `input_size` (`None` = the network's own).
+fn agreement_at(kind: SegmenterKind, input_size: Option<[u32; 2]>) -> f64 {
     let cfg = SegmenterConfig {
         kind,
+        input_size,
         ..Default::default()
     };
     let mut seg = Segmenter::load(&common::models(), &cfg, 2).unwrap();
@@ -56,4 +63,14 @@ fn pascal_deeplab_matches_reference() {
 fn cityscapes_deeplab_matches_reference() {
     let a = agreement(SegmenterKind::Cityscapes);
     assert!(a >= 0.995, "agreement {a}");
+}
+
+/// A smaller input (`depth.segmenter.input_size`) runs the same layers at another size: labels
+/// still come out at the image resolution and mostly agree with the graph at 513 (the bound is
+/// loose; `seg_resolution` measures the agreement on datasets). A plan that kept 513-sized
+/// assumptions would fail the input check or produce garbage labels here.
+#[test]
+fn a_smaller_input_size_keeps_most_labels() {
+    let a = agreement_at(SegmenterKind::Pascal, Some([385, 321]));
+    assert!((0.8..1.0).contains(&a), "agreement at 385 x 321: {a}");
 }
