@@ -230,8 +230,14 @@ impl TrainableDepth for RealNet {
     }
 }
 
-/// R-DepthNet with refiners at the defaults, `threads` kernel threads.
+/// R-DepthNet with refiners at the defaults, one kernel thread.
 fn real_net(taped: bool) -> RealNet {
+    real_net_threads(taped, 1)
+}
+
+/// R-DepthNet with refiners at the defaults, `threads` kernel threads (≥ 2: the taped pass
+/// runs the batch in chunks side by side).
+fn real_net_threads(taped: bool, threads: usize) -> RealNet {
     let models = std::env::var_os("SOL_SHARED")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| {
@@ -246,9 +252,67 @@ fn real_net(taped: bool) -> RealNet {
         scale_shift_gain: rc.scale_shift_gain,
     };
     RealNet(
-        sol_networks::DepthNet::load_dir(&models, Some(init), 1).unwrap(),
+        sol_networks::DepthNet::load_dir(&models, Some(init), threads).unwrap(),
         taped,
     )
+}
+
+/// With two kernel threads the taped pass runs the batch as two chunks side by side: the
+/// loss and every refiner gradient agree with the one-pass network's to float rounding (the
+/// chunks' gradients are summed instead of accumulated in one kernel), and two runs agree
+/// bit for bit. Breaks if a chunk is dropped, misplaced or its gradient not summed.
+#[test]
+fn chunked_taped_pass_gives_the_one_pass_gradients() {
+    let samples = chain_samples();
+    let refs: Vec<&Sample> = samples.iter().collect();
+    let x = Tensor::rand(0f32, 1f32, (4, 3, 224, 224), &Device::Cpu).unwrap();
+    let chunked = real_net_threads(true, 2);
+    let (_, tape) = chunked.0.forward_taped(&x).unwrap();
+    assert_eq!(tape.chunks(), 2);
+    let mut runs = Vec::new();
+    for threads in [1, 2, 2] {
+        let net = real_net_threads(true, threads);
+        let params = AdapterParams {
+            source_depth_grad: true,
+            ..Default::default()
+        };
+        let mut ad = Adapter::new(
+            params,
+            [112.0, 112.0, 111.5, 111.5],
+            224,
+            224,
+            net.trainable_vars(),
+            &Device::Cpu,
+        )
+        .unwrap();
+        for s in chain_samples() {
+            ad.push(s).unwrap();
+        }
+        let (loss, images, grads) = ad.loss_and_gradients(&net, &refs).unwrap();
+        runs.push((loss, images, grad_values(&net, &grads)));
+    }
+    let (one, two, again) = (&runs[0], &runs[1], &runs[2]);
+    assert_eq!(one.0.to_bits(), two.0.to_bits(), "same depth, same loss");
+    assert_eq!((one.1, two.1), (5, 5));
+    assert_eq!(two.0.to_bits(), again.0.to_bits());
+    let mut nonzero = 0;
+    for (i, (a, b)) in one.2.iter().zip(&two.2).enumerate() {
+        assert_eq!(a.len(), b.len());
+        let scale = a.iter().fold(0f32, |m, v| m.max(v.abs()));
+        nonzero += usize::from(scale > 0.0);
+        for (x, y) in a.iter().zip(b) {
+            assert!(
+                (x - y).abs() <= 1e-4 * scale + 1e-12,
+                "tensor {i}: {x} vs {y} (max |g| {scale})"
+            );
+        }
+    }
+    assert!(
+        nonzero > one.2.len() / 2,
+        "{nonzero} of {} tensors have a gradient",
+        one.2.len()
+    );
+    assert_eq!(two.2, again.2, "a chunked pass is deterministic");
 }
 
 /// A learner over `net` holding the chain samples, after one update (so that no refiner is

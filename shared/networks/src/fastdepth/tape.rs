@@ -8,6 +8,15 @@
 //! tensor with two consumers (an encoder output that is also a decoder skip) sums its two
 //! gradients once. Bit for bit candle's gradients: the ops' backward functions are the same,
 //! `0 + g` is `g`, and a sum of two is the same in either order.
+//!
+//! **Batch chunks in parallel.** With a kernel pool of k ≥ 2 threads the batch is cut into
+//! k contiguous chunks (at most one per image) that go through the network side by side, one
+//! per pool thread, forward and backward. The network maps every image on its own, so the depth
+//! is bit for bit that of the whole batch; the refiners' gradients are the chunks' gradients
+//! summed in chunk order, which differs from one whole-batch pass by float rounding only (and
+//! is the same from run to run). A layer's kernels parallelise inside one image's rows and
+//! channels, which on small 224 × 224 maps left a second thread mostly waiting; a chunk per
+//! thread keeps both busy and only meets once per pass.
 
 use super::DepthNet;
 use crate::error::{NetError, Result};
@@ -16,8 +25,16 @@ use crate::refiner::{Fused, RefinedConv};
 use candle_core::backprop::GradStore;
 use candle_core::{CustomOp1, CustomOp2, CustomOp3, Tensor};
 
-/// What a taped forward pass keeps for [`DepthNet::backward_taped`].
+/// What a taped forward pass keeps for [`DepthNet::backward_taped`]: one tape per batch
+/// chunk, in batch order.
 pub struct DepthTape {
+    chunks: Vec<ChunkTape>,
+}
+
+/// The tape of one contiguous chunk of the batch.
+struct ChunkTape {
+    /// Images in the chunk.
+    batch: usize,
     /// Input and output of every refined layer, in execution order.
     layers: Vec<(Tensor, Tensor)>,
     /// Input of every decoder block's resize, in execution order.
@@ -27,9 +44,32 @@ pub struct DepthTape {
 impl std::fmt::Debug for DepthTape {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("DepthTape")
-            .field("layers", &self.layers.len())
+            .field("chunks", &self.chunks.len())
+            .field("layers", &self.chunks.first().map_or(0, |c| c.layers.len()))
             .finish()
     }
+}
+
+impl DepthTape {
+    /// Batch chunks that went through the network side by side (1 = one pass).
+    pub fn chunks(&self) -> usize {
+        self.chunks.len()
+    }
+}
+
+/// `(start, len)` of `k` contiguous chunks of a batch of `b` (the first `b % k` one longer).
+fn chunk_bounds(b: usize, k: usize) -> Vec<(usize, usize)> {
+    let k = k.clamp(1, b.max(1));
+    let (base, extra) = (b / k, b % k);
+    let mut start = 0;
+    (0..k)
+        .map(|i| {
+            let len = base + usize::from(i < extra);
+            let r = (start, len);
+            start += len;
+            r
+        })
+        .collect()
 }
 
 fn no_refiner() -> NetError {
@@ -83,13 +123,35 @@ fn back(
 
 impl DepthNet {
     /// [`Self::forward`] outside candle's graph: the same depth (bit for bit), and a tape for
-    /// [`Self::backward_taped`]. Needs refiners on every layer.
+    /// [`Self::backward_taped`]. Needs refiners on every layer. With a pool of k ≥ 2 threads
+    /// the batch runs as k chunks side by side (module docs).
     pub fn forward_taped(&self, x: &Tensor) -> Result<(Tensor, DepthTape)> {
-        self.pool.install(|| self.forward_taped_inner(x))
+        self.pool.install(|| {
+            let b = x.dims().first().copied().unwrap_or(0);
+            let bounds = chunk_bounds(b, self.pool.current_num_threads());
+            if bounds.len() <= 1 {
+                let (depth, tape) = self.forward_taped_inner(x)?;
+                return Ok((depth, DepthTape { chunks: vec![tape] }));
+            }
+            use rayon::prelude::*;
+            let parts: Vec<Result<(Tensor, ChunkTape)>> = bounds
+                .par_iter()
+                .map(|&(start, len)| self.forward_taped_inner(&x.narrow(0, start, len)?))
+                .collect();
+            let mut depths = Vec::with_capacity(parts.len());
+            let mut chunks = Vec::with_capacity(parts.len());
+            for part in parts {
+                let (depth, tape) = part?;
+                depths.push(depth);
+                chunks.push(tape);
+            }
+            Ok((Tensor::cat(&depths, 0)?, DepthTape { chunks }))
+        })
     }
 
-    fn forward_taped_inner(&self, x: &Tensor) -> Result<(Tensor, DepthTape)> {
+    fn forward_taped_inner(&self, x: &Tensor) -> Result<(Tensor, ChunkTape)> {
         self.check_input(x)?;
+        let batch = x.dims().first().copied().unwrap_or(0);
         let mut layers = Vec::with_capacity(2 + 2 * (self.encoder.len() + self.decoder.len()));
         let mut lows = Vec::with_capacity(self.decoder.len());
         let mut y = run(&self.stem, &x.detach(), false, &mut layers)?;
@@ -112,31 +174,69 @@ impl DepthNet {
             };
         }
         let depth = run(&self.head, &y, true, &mut layers)?;
-        Ok((depth, DepthTape { layers, lows }))
+        Ok((
+            depth,
+            ChunkTape {
+                batch,
+                layers,
+                lows,
+            },
+        ))
     }
 
     /// The backward pass of a [`Self::forward_taped`] call for the depth's gradient `grad`:
     /// every refiner tensor's gradient is inserted into `grads` (keyed by its `Var`), as
-    /// candle's `backward` would give it.
+    /// candle's `backward` would give it. The chunks of a chunked pass run side by side, each
+    /// into its own store; their gradients are then summed in chunk order.
     pub fn backward_taped(
         &self,
         tape: DepthTape,
         grad: &Tensor,
         grads: &mut GradStore,
     ) -> Result<()> {
-        self.pool
-            .install(|| self.backward_taped_inner(tape, grad, grads))
+        self.pool.install(|| {
+            let DepthTape { mut chunks } = tape;
+            if chunks.len() == 1 {
+                let chunk = chunks.pop().ok_or_else(short_tape)?;
+                return self.backward_taped_inner(chunk, grad, grads);
+            }
+            let mut starts = Vec::with_capacity(chunks.len());
+            let mut start = 0;
+            for c in &chunks {
+                starts.push(start);
+                start += c.batch;
+            }
+            if grad.dims().first().copied() != Some(start) {
+                return Err(short_tape());
+            }
+            use rayon::prelude::*;
+            let stores: Vec<Result<GradStore>> = chunks
+                .into_par_iter()
+                .zip(starts)
+                .map(|(chunk, start)| {
+                    let g = grad.narrow(0, start, chunk.batch)?;
+                    let mut store = GradStore::default();
+                    self.backward_taped_inner(chunk, &g, &mut store)?;
+                    Ok(store)
+                })
+                .collect();
+            for store in stores {
+                grads.extend(store?)?;
+            }
+            Ok(())
+        })
     }
 
     fn backward_taped_inner(
         &self,
-        tape: DepthTape,
+        tape: ChunkTape,
         grad: &Tensor,
         grads: &mut GradStore,
     ) -> Result<()> {
-        let DepthTape {
+        let ChunkTape {
             mut layers,
             mut lows,
+            ..
         } = tape;
         let t = &mut layers;
         let mut g = back(&self.head, grad, true, t, grads)?.ok_or_else(short_tape)?;
@@ -177,5 +277,19 @@ impl DepthNet {
             return Err(short_tape());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::chunk_bounds;
+
+    #[test]
+    fn chunks_cover_the_batch_in_order() {
+        assert_eq!(chunk_bounds(4, 2), vec![(0, 2), (2, 2)]);
+        assert_eq!(chunk_bounds(5, 2), vec![(0, 3), (3, 2)]);
+        assert_eq!(chunk_bounds(3, 8), vec![(0, 1), (1, 1), (2, 1)]);
+        assert_eq!(chunk_bounds(4, 1), vec![(0, 4)]);
+        assert_eq!(chunk_bounds(0, 2), vec![(0, 0)]);
     }
 }
