@@ -21,7 +21,10 @@
 # per case and offset is kept there and reused), SLAM_RUN (default target/release/slam_run),
 # SOL (default target/release/sol, for `sol eval traj`), SOL_SHARED (default ../shared),
 # DEPTH_7S / DEPTH_KITTI (default out/depthcache/7s, out/depthcache/kitti), PYTHON.
-# The last line per case, `CASE median ...`, is the one to compare between builds.
+# The line per case `CASE median ...` is the one to compare between builds; it evaluates the
+# poses as published online (`sol.tum`). `CASE final median ...` evaluates the final
+# keyframe-relative trajectory of the same runs (`sol.final.tum`, slam_run --out-final: each
+# frame relative to its reference keyframe after the last local BA, as ORB-SLAM3 saves it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SLAM_RUN=${SLAM_RUN:-target/release/slam_run}
@@ -65,10 +68,13 @@ for c in "$@"; do
         d=$OUT/$c-o$o
         mkdir -p "$d"
         "$SLAM_RUN" --dataset "$data" "${dm[@]}" --stride "$stride" --stride-offset $o \
-            --out "$d/sol.tum" "${xargs_[@]}" >"$d/sol.log" 2>&1 || echo "$c offset $o: slam_run failed (see $d/sol.log)" >&2
+            --out "$d/sol.tum" --out-final "$d/sol.final.tum" "${xargs_[@]}" >"$d/sol.log" 2>&1 || echo "$c offset $o: slam_run failed (see $d/sol.log)" >&2
         est=$d/sol.tum
         [ $fmt = kitti ] && est=$d/sol.kitti
         s=$(evaluate "$gt" "$est" $fmt $align)
+        fest=$d/sol.final.tum
+        [ $fmt = kitti ] && fest=$d/sol.final.kitti
+        sf=$(evaluate "$gt" "$fest" $fmt $align)
         lost=$(sed -n 's/.*frames-without-pose \([0-9]*\).*/\1/p' "$d/sol.log" | head -1)
         p="- -"
         if [ "$PEER" = 1 ]; then
@@ -84,7 +90,7 @@ for c in "$@"; do
             fi
             [ -s "$pc" ] && p=$(cat "$pc")
         fi
-        rows+="$o $s ${lost:--} $p"$'\n'
+        rows+="$o $s ${lost:--} $p $sf"$'\n'
     done
     "$PY" - "$c" "$rows" <<'EOF'
 import math, statistics, sys
@@ -92,7 +98,7 @@ case, text = sys.argv[1], sys.argv[2]
 rows = [l.split() for l in text.splitlines() if l.strip()]
 num = lambda v: float(v) if v not in ("-", "nan") else math.nan
 print(f"{'case':<12} {'off':>3} {'ATE cm':>7} {'peer':>7} {'RPE deg':>8} {'peer':>7} {'no pose':>7}")
-for o, ate, rpe, lost, pate, prpe in rows:
+for o, ate, rpe, lost, pate, prpe, _, _ in rows:
     print(f"{case:<12} {o:>3} {ate:>7} {pate:>7} {rpe:>8} {prpe:>7} {lost:>7}")
 def stat(i, f):
     v = [num(r[i]) for r in rows]
@@ -102,5 +108,9 @@ for name, f in (("median", statistics.median), ("max", max)):
     ate, rpe, pate, prpe = (stat(i, f) for i in (1, 2, 4, 5))
     ratio = rpe / prpe if prpe and not math.isnan(prpe) else math.nan
     print(f"{case:<12} {name:>6} ATE {ate:.2f} peer {pate:.2f}  RPE {rpe:.3f} peer {prpe:.3f} (x{ratio:.2f})  offsets {len(rows)}")
+for name, f in (("median", statistics.median), ("max", max)):
+    ate, rpe, prpe = (stat(i, f) for i in (6, 7, 5))
+    ratio = rpe / prpe if prpe and not math.isnan(prpe) else math.nan
+    print(f"{case:<12} final {name:>6} ATE {ate:.2f}  RPE {rpe:.3f} (x{ratio:.2f})")
 EOF
 done

@@ -21,6 +21,7 @@ pub mod tracking;
 pub use depth::DepthView;
 pub use error::SlamError;
 pub use tracking::{
-    KeyframeEvent, KeyframeMatch, PoseSource, RestoredMap, TrackBreak, TrackCounters, TrackQuality,
-    TrackResult, TrackTimings, Tracker, TrackerConfig, TrackerParams, TrackingState,
+    FrameReference, KeyframeEvent, KeyframeMatch, PoseSource, RestoredMap, TrackBreak,
+    TrackCounters, TrackQuality, TrackResult, TrackTimings, Tracker, TrackerConfig, TrackerParams,
+    TrackingState,
 };

@@ -18,7 +18,7 @@ use rand_distr::{Distribution, Normal};
 use sol_datasets::{open_dataset, Frame, FrameSource, OpenOptions, OutputFormat, Trajectory};
 use sol_metrics::{Alignment, Association, TrajEvalOptions};
 use sol_slam::features::{rgb_to_gray, GrayImageView};
-use sol_slam::{DepthView, Tracker, TrackerParams, TrackingState};
+use sol_slam::{DepthView, FrameReference, Tracker, TrackerParams, TrackingState};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -57,6 +57,12 @@ struct Args {
     /// Output trajectory (TUM format); a `.kitti` sibling is written for KITTI sources.
     #[arg(long, default_value = "out/slam_run.tum")]
     out: PathBuf,
+    /// Also write the final keyframe-relative trajectory here (TUM; `.kitti` sibling for KITTI
+    /// sources): each frame's pose relative to its reference keyframe composed with that
+    /// keyframe's pose at the end of the run, as ORB-SLAM3 saves its trajectory. `--out` keeps
+    /// the poses as published online.
+    #[arg(long)]
+    out_final: Option<PathBuf>,
     /// Scale applied by `--depth corrupt`.
     #[arg(long, default_value_t = 1.3)]
     corrupt_scale: f32,
@@ -161,6 +167,8 @@ fn thread_cpu_s() -> f64 {
 /// One run's output.
 struct RunOutput {
     traj: Trajectory,
+    /// The final keyframe-relative trajectory (empty without `--out-final`).
+    final_traj: Trajectory,
     times_ms: Vec<f64>,
     /// Tracking thread CPU time per frame (ms), `Tracker::track` only.
     cpu_ms: Vec<f64>,
@@ -247,6 +255,7 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     let noise = Normal::new(0.0f32, args.corrupt_noise.max(1e-9))?;
     let mut out = RunOutput {
         traj: Trajectory::default(),
+        final_traj: Trajectory::default(),
         times_ms: Vec::new(),
         cpu_ms: Vec::new(),
         stages: Vec::new(),
@@ -261,6 +270,13 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     }
     let mut file = std::io::BufWriter::new(std::fs::File::create(&args.out)?);
     let mut frame_poses: Vec<Option<sol_geometry::Isometry3<f64>>> = Vec::new();
+    // Per posed frame: dataset index, timestamp, published pose, reference keyframe.
+    let mut references: Vec<(
+        usize,
+        f64,
+        sol_geometry::Isometry3<f64>,
+        Option<FrameReference>,
+    )> = Vec::new();
     let mut frame_log = match &args.frame_log {
         Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p)?)),
         None => None,
@@ -344,6 +360,9 @@ fn run_once(args: &Args) -> Result<RunOutput> {
             frame_poses.resize(frame_index + 1, None);
         }
         frame_poses[frame_index] = r.pose;
+        if let (Some(p), true) = (r.pose, args.out_final.is_some()) {
+            references.push((frame_index, frame.timestamp, p, r.reference));
+        }
         if let Some(p) = r.pose {
             let t = p.translation.vector;
             let q = p.rotation;
@@ -357,6 +376,32 @@ fn run_once(args: &Args) -> Result<RunOutput> {
     }
     file.flush()?;
     tracker.wait_for_mapping()?;
+    if let Some(path) = &args.out_final {
+        let mut text = String::new();
+        let mut final_poses = vec![None; frame_poses.len()];
+        for (index, timestamp, online, reference) in &references {
+            // A frame of a map dropped after a loss keeps its published pose.
+            let mut p = *online;
+            if let Some(r) = reference {
+                p = tracker.final_pose(r)?.unwrap_or(p);
+            }
+            let (t, q) = (p.translation.vector, p.rotation);
+            text.push_str(&format!(
+                "{:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
+                timestamp, t.x, t.y, t.z, q.i, q.j, q.k, q.w
+            ));
+            out.final_traj.push(*timestamp, p);
+            final_poses[*index] = Some(p);
+        }
+        sol_datasets::trajectory::write_atomic(path, text.as_bytes())?;
+        if src.info().kind == sol_datasets::DatasetKind::KittiOdometry {
+            let mut rows = String::new();
+            for p in &final_poses {
+                sol_datasets::trajectory::push_kitti_row(&mut rows, p.as_ref());
+            }
+            sol_datasets::trajectory::write_atomic(&path.with_extension("kitti"), rows.as_bytes())?;
+        }
+    }
     out.breaks = tracker.breaks().len();
     out.counters = tracker.counters();
     if src.info().kind == sol_datasets::DatasetKind::KittiOdometry {
@@ -439,7 +484,12 @@ fn main() -> Result<()> {
     println!("stage ms (median/p99): {}", text.join("  "));
     let src = open_dataset(&args.dataset, &OpenOptions::default())?;
     if let Some(gt) = src.info().load_ground_truth()? {
-        for alignment in [Alignment::Se3, Alignment::Sim3] {
+        let finals = [("", &out.traj), ("final ", &out.final_traj)];
+        for ((label, traj), alignment) in finals
+            .iter()
+            .filter(|(_, t)| !t.timestamps.is_empty())
+            .flat_map(|f| [(f, Alignment::Se3), (f, Alignment::Sim3)])
+        {
             let opts = TrajEvalOptions {
                 association: Association::Time { max_diff: 0.01 },
                 alignment,
@@ -448,12 +498,12 @@ fn main() -> Result<()> {
             match sol_metrics::evaluate_trajectory(
                 &gt.timestamps,
                 &gt.poses,
-                &out.traj.timestamps,
-                &out.traj.poses,
+                &traj.timestamps,
+                &traj.poses,
                 &opts,
             ) {
                 Ok(r) => println!(
-                    "ATE {:?}: rmse {:.4} m (matched {}, scale {:.4}) RPE rot {:.3} deg trans {:.4} m",
+                    "{label}ATE {:?}: rmse {:.4} m (matched {}, scale {:.4}) RPE rot {:.3} deg trans {:.4} m",
                     alignment,
                     r.ate_rmse_m,
                     r.matched,
@@ -461,7 +511,7 @@ fn main() -> Result<()> {
                     r.rpe_rot_rmse_deg,
                     r.rpe_trans_rmse_m
                 ),
-                Err(e) => println!("ATE {alignment:?}: {e}"),
+                Err(e) => println!("{label}ATE {alignment:?}: {e}"),
             }
         }
     }

@@ -93,6 +93,9 @@ pub struct Map {
     points: Vec<Option<MapPoint>>,
     /// Points merged into another one by fusion: old id → the id that replaced it.
     replaced: BTreeMap<MapPointId, MapPointId>,
+    /// Culled keyframes: id → (its parent then, T_keyframe_parent), so a pose stored relative
+    /// to a culled keyframe still resolves through the spanning tree ([`Map::keyframe_pose`]).
+    retired: BTreeMap<KeyFrameId, (KeyFrameId, Isometry3<f64>)>,
     /// Keyframe database (for a future loop closer / relocaliser).
     pub database: KeyframeDatabase,
     /// Scale ratio between pyramid levels (for scale prediction of points).
@@ -120,7 +123,27 @@ impl Map {
             *p = None;
         }
         self.replaced.clear();
+        self.retired.clear();
         self.database.clear();
+    }
+
+    /// World-to-camera pose of keyframe `id` as the map holds it now: its own pose while it
+    /// lives, else (culled) its pose relative to its parent at culling composed with the
+    /// parent's current pose, recursively (ORB-SLAM3's trajectory saving through `mTcp`).
+    /// `None` for an unknown id, a culled keyframe without parent or a cleared map.
+    pub fn keyframe_pose(&self, id: KeyFrameId) -> Option<Isometry3<f64>> {
+        let mut t = Isometry3::identity();
+        let mut id = id;
+        // A chain is at most as long as the number of culled keyframes.
+        for _ in 0..=self.retired.len() {
+            if let Some(k) = self.keyframe(id) {
+                return Some(t * k.pose_cw);
+            }
+            let (parent, t_kp) = self.retired.get(&id)?;
+            t *= t_kp;
+            id = *parent;
+        }
+        None
     }
 
     /// Keyframe by id, if it still exists.
@@ -262,6 +285,10 @@ impl Map {
         let Some(kf) = self.keyframes.get_mut(id).and_then(Option::take) else {
             return;
         };
+        if let Some((p, parent)) = kf.parent.and_then(|p| Some((p, self.keyframe(p)?))) {
+            self.retired
+                .insert(id, (p, kf.pose_cw * parent.pose_cw.inverse()));
+        }
         for p in kf.map_points.iter().flatten() {
             if let Some(mp) = self.point_mut(*p) {
                 mp.observations.remove(&id);

@@ -231,3 +231,41 @@ fn a_replaced_point_is_gone_from_every_keyframe_and_resolves_to_its_survivor() {
     map.erase_point(p1);
     assert_eq!(map.resolve(extra), None);
 }
+
+/// A culled keyframe's pose resolves through its parent: it keeps its pose relative to the
+/// parent at culling and follows the parent when a later BA moves it, also across a chain
+/// of culled keyframes; a cleared map resolves nothing.
+#[test]
+fn culled_keyframe_pose_follows_its_parent() {
+    let mut map = Map::new(1.2, 8);
+    let a = map.add_keyframe(keyframe(0, 4, 0.0));
+    let b = map.add_keyframe(keyframe(5, 4, 0.1));
+    let c = map.add_keyframe(keyframe(9, 4, 0.3));
+    map.keyframe_mut(b).unwrap().parent = Some(a);
+    map.keyframe_mut(c).unwrap().parent = Some(b);
+    let rot = Isometry3::rotation(Vector3::new(0.0, 0.02, 0.0));
+    map.keyframe_mut(c).unwrap().pose_cw = rot * map.keyframe(c).unwrap().pose_cw;
+    let (a_cw, b_cw, c_cw) = (
+        map.keyframe(a).unwrap().pose_cw,
+        map.keyframe(b).unwrap().pose_cw,
+        map.keyframe(c).unwrap().pose_cw,
+    );
+    assert_eq!(map.keyframe_pose(c), Some(c_cw));
+    map.erase_keyframe(c);
+    map.erase_keyframe(b);
+    assert!(map.keyframe(c).is_none() && map.keyframe(b).is_none());
+    let close = |x: Isometry3<f64>, y: Isometry3<f64>| (x.inverse() * y).to_homogeneous();
+    let near = |x: Isometry3<f64>, y: Isometry3<f64>| {
+        (close(x, y) - nalgebra::Matrix4::identity()).norm() < 1e-12
+    };
+    assert!(near(map.keyframe_pose(b).unwrap(), b_cw));
+    assert!(near(map.keyframe_pose(c).unwrap(), c_cw));
+    // A BA moves the surviving root: both culled keyframes move with it, rigidly.
+    let shift = Isometry3::translation(0.05, -0.02, 0.01);
+    map.keyframe_mut(a).unwrap().pose_cw = a_cw * shift;
+    assert!(near(map.keyframe_pose(c).unwrap(), c_cw * shift));
+    assert!(near(map.keyframe_pose(b).unwrap(), b_cw * shift));
+    map.clear();
+    assert_eq!(map.keyframe_pose(c), None);
+    assert_eq!(map.keyframe_pose(a), None);
+}

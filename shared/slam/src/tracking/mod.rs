@@ -98,6 +98,9 @@ pub struct TrackResult {
     pub local_map_points: usize,
     /// Where the pose came from and how well it fits (source `None` without a pose).
     pub quality: TrackQuality,
+    /// The pose relative to the frame's reference keyframe (`None` without a pose): with
+    /// [`Tracker::final_pose`] at the end of a run it gives the frame's pose in the final map.
+    pub reference: Option<FrameReference>,
     /// Time spent in tracking (extraction to keyframe decision), seconds: the tracker's own
     /// time, without [`TrackResult::mapping_wait_s`].
     pub tracking_s: f64,
@@ -123,6 +126,18 @@ pub struct TrackTimings {
     pub pose_s: f64,
     /// The keyframe decision and, when taken, keyframe creation (new points from depth).
     pub keyframe_s: f64,
+}
+
+/// A tracked frame's pose relative to its reference keyframe (ORB-SLAM3's
+/// `mlRelativeFramePoses`): the keyframe it shared the most points with, or the keyframe it
+/// became. Local BA moves keyframes after their frames were published; a pose stored this
+/// way follows its keyframe.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameReference {
+    /// The reference keyframe.
+    pub keyframe: KeyFrameId,
+    /// T_frame_keyframe (world-to-camera of the frame times camera-to-world of the keyframe).
+    pub t_frame_keyframe: Isometry3<f64>,
 }
 
 /// A discontinuity of the trajectory: tracking was lost and a new map started.
@@ -364,6 +379,7 @@ impl Tracker {
             inliers: 0,
             local_map_points: 0,
             quality: TrackQuality::default(),
+            reference: None,
             tracking_s: 0.0,
             mapping_wait_s: 0.0,
             timings: TrackTimings::default(),
@@ -437,6 +453,7 @@ impl Tracker {
             let t_keyframe = Instant::now();
             self.keyframe_step(&mut map, result);
             result.timings.keyframe_s = t_keyframe.elapsed().as_secs_f64();
+            result.reference = self.frame_reference(&map);
             self.update_anchor(&map);
             return Ok(());
         }
@@ -484,6 +501,7 @@ impl Tracker {
             return Ok(());
         };
         result.initialised = true;
+        result.reference = self.frame_reference(&*Self::lock_map(&self.map)?);
         result.inliers = self.current.n_tracked();
         result.pose = Some(self.current.pose_cw.inverse());
         result.quality = TrackQuality {
@@ -496,6 +514,31 @@ impl Tracker {
             },
         };
         Ok(())
+    }
+
+    /// The current frame's pose relative to its reference keyframe (`None` without one).
+    fn frame_reference(&self, map: &Map) -> Option<FrameReference> {
+        let keyframe = self.reference_kf?;
+        let k = map.keyframe(keyframe)?;
+        Some(FrameReference {
+            keyframe,
+            t_frame_keyframe: normalized(&(self.current.pose_cw * k.pose_cw.inverse())),
+        })
+    }
+
+    /// A frame's camera-to-world pose in the map as it is now: `reference` (from its
+    /// [`TrackResult`]) composed with its keyframe's current pose, following culled keyframes
+    /// to their parents. This is the keyframe-relative trajectory ORB-SLAM3 saves at the end
+    /// of a run: a frame published before a local BA corrected its keyframe is moved with it.
+    /// `None` when that map was dropped after a loss (use the published pose then).
+    pub fn final_pose(
+        &self,
+        reference: &FrameReference,
+    ) -> Result<Option<Isometry3<f64>>, SlamError> {
+        let map = Self::lock_map(&self.map)?;
+        Ok(map
+            .keyframe_pose(reference.keyframe)
+            .map(|kf_cw| normalized(&(reference.t_frame_keyframe * kf_cw)).inverse()))
     }
 
     /// Drops the map after a loss; the next initialisation continues the trajectory.

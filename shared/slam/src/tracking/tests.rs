@@ -612,3 +612,59 @@ fn lockstep_mapping_wait_is_not_tracking_time() {
     let rt = run_timed(&root, 10, realtime);
     assert!(rt.iter().all(|(r, _)| r.mapping_wait_s == 0.0));
 }
+
+/// Largest entry of `T_a⁻¹ T_b − I`: 0 for the same pose.
+fn pose_gap(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
+    ((a.inverse() * b).to_homogeneous() - nalgebra::Matrix4::identity()).amax()
+}
+
+/// Every posed frame carries its pose relative to its reference keyframe; a frame that became
+/// a keyframe is referenced to itself, so its final pose is its keyframe's pose after local
+/// BA, and the final keyframe-relative trajectory moves the frames BA corrected after they
+/// were published (and only by what BA did: a keyframe frame's final pose is its keyframe's).
+#[test]
+fn final_poses_follow_their_keyframes_through_local_ba() {
+    let Some(root) = dataset() else {
+        return;
+    };
+    let mut src = open_gray_depth(&root);
+    let cam = src.info().camera.unwrap();
+    let mut tracker = Tracker::new(cam, TrackerParams::default()).unwrap();
+    let mut frame = Frame::default();
+    let mut posed = Vec::new();
+    for _ in 0..120 {
+        assert!(src.read_next(&mut frame).unwrap());
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let image = GrayImageView::new(&frame.pixels, w, h).unwrap();
+        let depth = DepthView::new(&frame.depth, w, h).unwrap();
+        let r = tracker
+            .track(frame.seq, frame.timestamp, &image, Some(&depth), None)
+            .unwrap();
+        if let Some(p) = r.pose {
+            let reference = r.reference.expect("a posed frame has a reference keyframe");
+            posed.push((p, reference, r.keyframe_event.is_some() || r.initialised));
+        }
+    }
+    tracker.wait_for_mapping().unwrap();
+    assert_eq!(posed.len(), 120);
+    let map = tracker.map();
+    let (mut keyframes, mut moved) = (0, 0);
+    for (published, reference, is_kf) in &posed {
+        let fin = tracker.final_pose(reference).unwrap().expect("map kept");
+        if *is_kf {
+            keyframes += 1;
+            // A keyframe frame is its own reference: relative pose identity.
+            assert!(pose_gap(&reference.t_frame_keyframe, &Isometry3::identity()) < 1e-9);
+            let kf_cw = map
+                .lock()
+                .unwrap()
+                .keyframe_pose(reference.keyframe)
+                .unwrap();
+            assert!(pose_gap(&fin, &kf_cw.inverse()) < 1e-9);
+            moved += usize::from(pose_gap(&fin, published) > 1e-6);
+        }
+    }
+    eprintln!("keyframe frames {keyframes}, moved by local BA after publication {moved}");
+    assert!(keyframes >= 3, "{keyframes} keyframes");
+    assert!(moved >= 1, "local BA moved no published keyframe pose");
+}
