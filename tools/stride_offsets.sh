@@ -25,6 +25,10 @@
 # poses as published online (`sol.tum`). `CASE final median ...` evaluates the final
 # keyframe-relative trajectory of the same runs (`sol.final.tum`, slam_run --out-final: each
 # frame relative to its reference keyframe after the last local BA, as ORB-SLAM3 saves it).
+# Measured (this script, medians online -> final, RPE rotation deg; ATE cm): rgbd-s1 0.235 ->
+# 0.233, s3 0.370 -> 0.369, s6 0.589 -> 0.587, s10 0.862 -> 0.850, s15 1.254 -> 1.225 (ATE
+# 4.19/4.15/4.41/5.23/6.21 -> 4.14/4.07/4.24/5.22/6.01); pseudo-s10 1.191 -> 1.135 (ATE 17.59
+# -> 17.38); kitti-s1 0.113 -> 0.102 (ATE 28.92 -> 28.57).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SLAM_RUN=${SLAM_RUN:-target/release/slam_run}
@@ -40,7 +44,7 @@ DK=${DEPTH_KITTI:-out/depthcache/kitti}
 SCENES=$SHARED/data/7scenes-redkitchen
 KITTI=$SHARED/data/kitti-odometry-07
 read -r -a xargs_ <<<"${XARGS:-}"
-[ $# -gt 0 ] || { sed -n 2,24p "$0"; exit 2; }
+[ $# -gt 0 ] || { sed -n 2,31p "$0"; exit 2; }
 [ -x "$SLAM_RUN" ] && [ -x "$SOL" ] || { echo "$SLAM_RUN or $SOL missing: cargo build --release --workspace --bins" >&2; exit 2; }
 mkdir -p "$OUT" "$PCACHE"
 echo "load at start: $(uptime)"
