@@ -107,12 +107,20 @@ pub struct SegmenterConfig {
     pub connectivity: u8,
     /// Instances smaller than this many pixels (at image resolution) are dropped.
     pub min_instance_area: usize,
-    /// Network input `[width, height]` in pixels; absent = the network's own (513 × 513 for
-    /// both DeepLabs). The layers are fully convolutional and the ASPP pools globally, so any
-    /// size works; the cost is about proportional to its area (the image is resized to it and
-    /// the labels are upsampled back to the image). Sizes of the form 16k + 1 keep the
-    /// align-corners grid of the output stride (257, 321, 385, 449, 513).
-    pub input_size: Option<[u32; 2]>,
+    /// Network input `[width, height]` in pixels (both DeepLabs were made for 513 × 513). The
+    /// layers are fully convolutional and the ASPP pools globally, so any size works; the cost
+    /// is about proportional to its area (the image is resized to it and the labels are
+    /// upsampled back to the image). Sizes of the form 16k + 1 keep the align-corners grid of
+    /// the output stride (257, 321, 385, 449, 513).
+    ///
+    /// Default 385 × 385, chosen by measurement (`seg_resolution`, learner-paced runs; no
+    /// ground truth was used to pick it, only to check it): 0.59× the CPU of 513 per keyframe
+    /// (7-Scenes, Pascal, 1 thread) with 95.6 % of the pixels labelled as at 513 (KITTI-07
+    /// grey: 0.63×, 95.5 %); learner-paced `config/ablation/7scenes-full.toml --max-frames
+    /// 300`: AbsRel 0.1651 vs 0.1662 at 513, ATE Sim(3) 2.61 vs 3.17 cm;
+    /// `config/kitti07-learner-paced.toml`: ATE Sim(3) 0.298 vs 0.309 m. Sizes below 385 agree
+    /// on fewer pixels (321: 91.9 %) and were not run through the learner.
+    pub input_size: [u32; 2],
 }
 
 impl Default for SegmenterConfig {
@@ -121,7 +129,7 @@ impl Default for SegmenterConfig {
             kind: SegmenterKind::Pascal,
             connectivity: 8,
             min_instance_area: 200,
-            input_size: None,
+            input_size: [385, 385],
         }
     }
 }
@@ -197,20 +205,19 @@ impl DepthConfig {
                 "must be 4 or 8",
             ));
         }
-        if let Some(size) = s.input_size {
-            if !size
-                .iter()
-                .all(|v| (MIN_SEGMENTER_SIDE..=MAX_SEGMENTER_SIDE).contains(v))
-            {
-                return Err(invalid(
-                    origin,
-                    "depth.segmenter.input_size",
-                    format!("{size:?}"),
-                    &format!(
-                        "width and height must be {MIN_SEGMENTER_SIDE}..={MAX_SEGMENTER_SIDE} (or leave the key out for the network's own)"
-                    ),
-                ));
-            }
+        if !s
+            .input_size
+            .iter()
+            .all(|v| (MIN_SEGMENTER_SIDE..=MAX_SEGMENTER_SIDE).contains(v))
+        {
+            return Err(invalid(
+                origin,
+                "depth.segmenter.input_size",
+                format!("{:?}", s.input_size),
+                &format!(
+                    "width and height must be {MIN_SEGMENTER_SIDE}..={MAX_SEGMENTER_SIDE} (513 x 513 is the networks' own)"
+                ),
+            ));
         }
         Ok(())
     }
@@ -237,21 +244,21 @@ mod tests {
     }
 
     #[test]
-    fn segmenter_input_size_is_the_networks_own_or_in_range() {
+    fn segmenter_input_size_is_in_range() {
         let parse = |size: &str| {
             crate::SolConfig::from_toml_str(
                 &format!("[depth.segmenter]\n{size}\n"),
                 Path::new("d.toml"),
             )
         };
-        assert_eq!(parse("").unwrap().depth.segmenter.input_size, None);
+        assert_eq!(parse("").unwrap().depth.segmenter.input_size, [385, 385]);
         assert_eq!(
             parse("input_size = [513, 385]")
                 .unwrap()
                 .depth
                 .segmenter
                 .input_size,
-            Some([513, 385])
+            [513, 385]
         );
         for bad in ["[1, 385]", "[385, 64]", "[513, 1026]"] {
             let err = parse(&format!("input_size = {bad}"))

@@ -1,5 +1,5 @@
 //! DeepLab segmenters (DeepLabV3 MobileNetV2 / Pascal VOC and DeepLab MobileNet-EdgeTPU /
-//! Cityscapes) at 513×513 (or the configured `input_size`): inverted-bottleneck backbone with dilated depthwise convs, an
+//! Cityscapes) at 513×513 (or the configured `input_size`, 385×385 by default): inverted-bottleneck backbone with dilated depthwise convs, an
 //! image-pooling ASPP head, bilinear (align-corners) upsampling to the image and arg-max.
 
 use crate::error::{NetError, Result};
@@ -169,12 +169,9 @@ impl Segmenter {
         }
         let am = g.expect("ARG_MAX")?;
         g.check_input(&am, last)?;
-        // The graph's own input size, unless the config asks for another: every layer is
+        // The configured input size, not necessarily the graph's own: every layer is
         // convolutional and the ASPP pools globally, so the plan runs at any size.
-        let input_hw = match cfg.input_size {
-            None => (g.input_hwc[0], g.input_hwc[1]),
-            Some([w, h]) => (h as usize, w as usize),
-        };
+        let input_hw = (cfg.input_size[1] as usize, cfg.input_size[0] as usize);
         let norm = g.norm;
         g.finish()?;
         let num_classes = head.classifier.cout;
@@ -217,7 +214,7 @@ impl Segmenter {
         self.num_classes
     }
 
-    /// Network input size `(H, W)`.
+    /// Network input size `(H, W)` (`depth.segmenter.input_size`).
     pub fn input_size(&self) -> (usize, usize) {
         self.input_hw
     }

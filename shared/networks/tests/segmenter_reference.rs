@@ -7,12 +7,15 @@ use sol_config::depth::{SegmenterConfig, SegmenterKind};
 use sol_networks::{ImageRef, PixelLayout, Segmenter};
 
 fn agreement(kind: SegmenterKind) -> f64 {
-    agreement_at(kind, None)
+    agreement_at(kind, NETWORK_SIZE)
 }
 
+/// The input size the DeepLab graphs (and so their reference outputs) were made for.
+const NETWORK_SIZE: [u32; 2] = [513, 513];
+
 /// The worst share of pixels whose class agrees with the float graph's, over the reference
-/// images, with the network input at `input_size` (`None` = the network's own).
-fn agreement_at(kind: SegmenterKind, input_size: Option<[u32; 2]>) -> f64 {
+/// images, with the network input at `input_size`.
+fn agreement_at(kind: SegmenterKind, input_size: [u32; 2]) -> f64 {
     let cfg = SegmenterConfig {
         kind,
         input_size,
@@ -71,6 +74,6 @@ fn cityscapes_deeplab_matches_reference() {
 /// assumptions would fail the input check or produce garbage labels here.
 #[test]
 fn a_smaller_input_size_keeps_most_labels() {
-    let a = agreement_at(SegmenterKind::Pascal, Some([385, 321]));
+    let a = agreement_at(SegmenterKind::Pascal, [385, 321]);
     assert!((0.8..1.0).contains(&a), "agreement at 385 x 321: {a}");
 }

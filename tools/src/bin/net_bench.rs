@@ -111,8 +111,10 @@ fn main() -> Result<()> {
                 } else {
                     SegmenterKind::Cityscapes
                 };
+                // The graph's own size, as the TFLite peer runs it.
                 let cfg = SegmenterConfig {
                     kind,
+                    input_size: [513, 513],
                     ..Default::default()
                 };
                 let mut seg = Segmenter::load(&models, &cfg, a.threads)?;

@@ -123,9 +123,9 @@ fn main() -> Result<()> {
         .models_dir
         .clone()
         .unwrap_or_else(|| sol_config::default_shared_dir().join("models"));
-    let mut sizes = vec![None];
+    let mut sizes = vec![[513, 513]];
     for s in &a.sizes {
-        sizes.push(Some(parse_size(s)?));
+        sizes.push(parse_size(s)?);
     }
     let mut segs = Vec::with_capacity(sizes.len());
     for &input_size in &sizes {
