@@ -416,7 +416,9 @@ impl AdaptHalf {
             u_nb: f.u_nb,
             v_nb: f.v_nb,
         }));
-        let t_t_from_s = sol_geometry::isometry_from_3x4(&h.t_kf_from_neighbour);
+        // A relative pose that is not a rigid transform is no valid pose.
+        let t_t_from_s = sol_geometry::isometry_from_3x4(&h.t_kf_from_neighbour)
+            .map_err(|_| GateReason::NoPose)?;
         let verdict = self.gate.judge(&PairEvidence {
             seq_t: h.keyframe_seq,
             seq_s: h.neighbour_seq,
@@ -514,6 +516,10 @@ impl AdaptHalf {
         let (Some(t), Some(s)) = (find(h.keyframe_seq), find(h.neighbour_seq)) else {
             return KeyframeOutcome::NotBuffered;
         };
+        // The gate took only rigid relative poses ([`Self::judge`]).
+        let Ok(t_t_from_s) = sol_geometry::isometry_from_3x4(&h.t_kf_from_neighbour) else {
+            return KeyframeOutcome::Gated(GateReason::NoPose);
+        };
         let sx = self.cam_net.width as f32 / self.cam_full.width as f32;
         let sy = self.cam_net.height as f32 / self.cam_full.height as f32;
         let m = |u: f32, k: f32| (u + 0.5) * k - 0.5;
@@ -536,7 +542,7 @@ impl AdaptHalf {
                     v_nb: m(f.v_nb, sy),
                 })
                 .collect(),
-            t_t_from_s: sol_geometry::isometry_from_3x4(&h.t_kf_from_neighbour),
+            t_t_from_s,
         };
         match self.worker.submit(job) {
             true => KeyframeOutcome::Submitted,

@@ -161,11 +161,16 @@ pub struct PoseInFrame<'a> {
 }
 
 impl<'a> PoseInFrame<'a> {
-    /// The pose of a 3×4 row-major camera-to-world `[R | t]` in `frame_id` at `ns`.
-    pub fn from_3x4(ns: u64, frame_id: &'a str, m: &[f64; 12]) -> Self {
-        let iso = sol_geometry::matrix3x4::isometry_from_3x4(m);
+    /// The pose of a 3×4 row-major camera-to-world `[R | t]` in `frame_id` at `ns`; an
+    /// error when the twelve numbers are not a rigid pose.
+    pub fn from_3x4(
+        ns: u64,
+        frame_id: &'a str,
+        m: &[f64; 12],
+    ) -> Result<Self, sol_geometry::PoseBlockError> {
+        let iso = sol_geometry::matrix3x4::isometry_from_3x4(m)?;
         let (t, q) = (iso.translation.vector, iso.rotation);
-        Self {
+        Ok(Self {
             timestamp: Time::from_ns(ns),
             frame_id,
             pose: Pose {
@@ -181,7 +186,7 @@ impl<'a> PoseInFrame<'a> {
                     w: q.w,
                 },
             },
-        }
+        })
     }
 }
 
@@ -300,7 +305,7 @@ mod tests {
     fn pose_of_a_rotation_about_z_has_its_quaternion() {
         let (s, c) = (0.5f64.sin(), 0.5f64.cos());
         let m = [c, -s, 0.0, 1.0, s, c, 0.0, 2.0, 0.0, 0.0, 1.0, 3.0];
-        let p = PoseInFrame::from_3x4(0, "world", &m);
+        let p = PoseInFrame::from_3x4(0, "world", &m).unwrap();
         let q = p.pose.orientation;
         assert!((q.z - 0.25f64.sin()).abs() < 1e-12 && (q.w - 0.25f64.cos()).abs() < 1e-12);
         assert_eq!((p.pose.position.x, p.pose.position.z), (1.0, 3.0));

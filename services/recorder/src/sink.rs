@@ -411,7 +411,8 @@ impl Writer {
             }
             Item::Pose(p) => {
                 let ns = json::seconds_to_ns(p.dataset_time_s);
-                let pose = json::PoseInFrame::from_3x4(ns, "world", &p.camera_to_world);
+                let pose = json::PoseInFrame::from_3x4(ns, "world", &p.camera_to_world)
+                    .map_err(|e| e.to_string())?;
                 json::to_buffer(body, &pose).map_err(|e| e.to_string())?;
                 Ok(ns)
             }

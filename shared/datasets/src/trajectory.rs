@@ -273,7 +273,9 @@ pub fn load_kitti(path: &Path, times: Option<&[f64]>) -> Result<Trajectory, Data
         }
         let mut m = [0.0; 12];
         m.copy_from_slice(&v);
-        traj.push(row as f64, sol_geometry::isometry_from_3x4(&m));
+        let pose = sol_geometry::isometry_from_3x4(&m)
+            .map_err(|e| DatasetError::parse(path, i + 1, e.to_string()))?;
+        traj.push(row as f64, pose);
     }
     if let Some(times) = times {
         if times.len() != rows {

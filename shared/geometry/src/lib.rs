@@ -25,7 +25,7 @@ pub mod sim3;
 pub use align::{umeyama, AlignError};
 pub use camera::{CameraError, ImageBounds, PinholeCamera};
 pub use distortion::Distortion;
-pub use matrix3x4::{isometry_from_3x4, isometry_to_3x4};
+pub use matrix3x4::{isometry_from_3x4, isometry_to_3x4, PoseBlockError};
 pub use nalgebra::{Isometry3, Matrix3, Matrix4, Point2, Point3, UnitQuaternion, Vector3};
 pub use remap::{RemapError, RemapTable};
 pub use sim3::Sim3;
