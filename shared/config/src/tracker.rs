@@ -92,6 +92,31 @@ pub struct TrackerConfig {
     /// decision at `close_depth`): the same on KITTI, 7-Scenes stride 1 52.2 (653 keyframes);
     /// without the close-point keyframe rule too, 52.8.
     pub predicted_close_fraction: f32,
+    /// With predicted depth: how far the network's depth may disagree with the map's geometry
+    /// before keyframes stop making points from the far part of the view (0 = off). Each
+    /// keyframe measures, over its tracked keypoints with depth, the median map/depth ratio of
+    /// the nearer and of the farther half (split at their median depth); a network whose depth
+    /// is one scale away from the map has equal ratios, one that compresses or warps the depth
+    /// (FastDepth on KITTI, out of its indoor domain) does not. When the median of
+    /// |ln(far / near)| over the run's keyframes after the first 4 (at least 5 of them;
+    /// the first keyframes agree with a map just made from the same network) exceeds this
+    /// value, a keyframe makes points only from keypoints below half its median keypoint depth
+    /// (and the 100 closest), as `predicted_close_fraction` 0.5 does for point creation; the
+    /// keyframe decision is unchanged. The statistic is scale-free and measured, not a
+    /// property of a dataset's metres. Per-run medians of the statistic (FastDepth, main):
+    /// KITTI-07 0.17–0.18, 7-Scenes redkitchen 0.05–0.07; 0.12 lies between, chosen from
+    /// that spread and then confirmed on both (`slam_run --depth predicted`, lockstep, ATE
+    /// Sim(3) cm, off -> 0.12): KITTI-07 stride 1 28.9 -> 33.9; stride 2 offsets 0/1
+    /// 75.1/100.4 -> 75.3/19.6; stride 3 offsets 0/1/2 520/273/239 -> 535/47.2/180 (offset 0
+    /// is lost in the first turn either way, before the gate closes); 7-Scenes stride 1 5.66,
+    /// stride 3 offsets 0-2 8.71/15.69/8.29 unchanged, stride 10 offsets 0-4 unchanged but
+    /// offset 2 37.9 -> 21.2 (the gate closed there). 0.15: the same but KITTI stride 1 36.0,
+    /// stride 2 offset 0 107, 7-Scenes stride 10 offset 2 not gated. Tried and not kept
+    /// (same measurements): weighting far predicted points by (0.5 × median / z)² in
+    /// motion-only pose optimisation (KITTI stride 3 562/566/198, 7-Scenes stride 3 better
+    /// 4.9/5.6/5.3 but stride 10 31.7–44.9), and fitting the keyframe depth scale on the
+    /// close half only (worse on both).
+    pub predicted_depth_consistency: f32,
     /// A motion-model pose with fewer local-map inliers than this is checked against a RANSAC
     /// PnP pose from reference-keyframe matches; the one with more inliers is kept (0 = never).
     /// 60 = 2 × `min_local_map_inliers`, chosen before measuring. Measured (slam_run, lockstep,
@@ -188,6 +213,7 @@ impl Default for TrackerConfig {
             close_depth: 3.5,
             depth_residual_baseline: 0.0,
             predicted_close_fraction: 0.0,
+            predicted_depth_consistency: 0.12,
             verify_below_inliers: 60,
             verify_inlier_drop: 0.5,
             lost_after_frames: 5,
@@ -281,6 +307,14 @@ impl TrackerConfig {
                 "slam.tracker.predicted_close_fraction",
                 c.to_string(),
                 "must be a non-negative fraction of the median depth (0 = off)",
+            );
+        }
+        let c = self.predicted_depth_consistency;
+        if !(c.is_finite() && c >= 0.0) {
+            return bad(
+                "slam.tracker.predicted_depth_consistency",
+                c.to_string(),
+                "must be a non-negative |ln| ratio (0 = off)",
             );
         }
         let f = self.keyframe_max_flow;

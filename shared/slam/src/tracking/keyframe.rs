@@ -61,6 +61,42 @@ impl Tracker {
         )
     }
 
+    /// The depth limit of the points the current keyframe makes from depth: the close limit of
+    /// the keyframe decision ([`Tracker::current_close_limit`]), lowered to
+    /// [`GATED_CLOSE_FRACTION`] × the median keypoint depth once the run's predicted depth has
+    /// shown it disagrees with the map (`predicted_depth_consistency`). Records this
+    /// keyframe's disagreement sample first.
+    fn creation_close_limit(&mut self, map: &Map) -> f32 {
+        let close = self.current_close_limit();
+        let tol = self.params.tracker.predicted_depth_consistency;
+        if !self.params.predicted_depth || tol <= 0.0 {
+            return close;
+        }
+        let sample = band_disagreement(map, &self.current, &mut self.ratio_pairs);
+        if let Some(d) = sample {
+            self.band_disagreement.push(d as f32);
+        }
+        let gated = depth_disagrees(&self.band_disagreement, tol, &mut self.close_scratch);
+        tracing::debug!(
+            target: "sol_slam::depth_scale",
+            seq = self.current.seq,
+            sample,
+            samples = self.band_disagreement.len(),
+            gated,
+            "predicted-depth disagreement"
+        );
+        if !gated {
+            return close;
+        }
+        let gated = close_limit(
+            &self.current.depth,
+            self.params.tracker.close_depth,
+            GATED_CLOSE_FRACTION,
+            &mut self.close_scratch,
+        );
+        close.min(gated)
+    }
+
     /// ORB-SLAM2's RGB-D keyframe criteria.
     pub(crate) fn need_new_keyframe(&mut self, map: &Map, inliers: usize) -> bool {
         let close = self.current_close_limit();
@@ -119,7 +155,7 @@ impl Tracker {
     /// points for the closest untracked keypoints with depth, covisibility links; hands it to
     /// local mapping and returns the event for SDD.
     pub(crate) fn create_keyframe(&mut self, map: &mut Map) -> Option<KeyframeEvent> {
-        let close = self.current_close_limit();
+        let close = self.creation_close_limit(map);
         let f = &mut self.current;
         let kf = KeyFrame {
             id: 0,
@@ -247,6 +283,68 @@ fn rms_flow(
 
 /// Fewest tracked points with depth for a depth-to-map scale estimate.
 const MIN_SCALE_SAMPLES: usize = 20;
+
+/// Fraction of the median keypoint depth below which a keyframe makes points once predicted
+/// depth disagrees with the map (as `predicted_close_fraction` 0.5, measured there).
+const GATED_CLOSE_FRACTION: f32 = 0.5;
+
+/// Keyframe samples the disagreement gate needs beyond the first [`WARMUP_SAMPLES`].
+const MIN_DISAGREEMENT_SAMPLES: usize = 5;
+
+/// The run's first keyframe samples, left out of the gate: the first keyframes agree with the
+/// map trivially (its points were made from the same network a few frames before).
+const WARMUP_SAMPLES: usize = 4;
+
+/// |ln(far / near)| of frame `f`'s tracked inlier keypoints with depth: `near` and `far` are
+/// the median map/depth ratios of the nearer and the farther half by depth (`pairs` is
+/// scratch: depth, ratio). `None` with fewer than 2 × [`MIN_SCALE_SAMPLES`] samples.
+fn band_disagreement(map: &Map, f: &super::Frame, pairs: &mut Vec<(f32, f64)>) -> Option<f64> {
+    pairs.clear();
+    pairs.extend(
+        f.map_points
+            .iter()
+            .zip(&f.outlier)
+            .zip(&f.depth)
+            .filter_map(|((mp, &out), &z)| {
+                let p = map.point((*mp)?)?;
+                if out || z <= 0.0 {
+                    return None;
+                }
+                let zc = (f.pose_cw * nalgebra::Point3::from(p.position)).z;
+                (zc > 0.0).then(|| (z, zc / z as f64))
+            }),
+    );
+    if pairs.len() < 2 * MIN_SCALE_SAMPLES {
+        return None;
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let h = pairs.len() / 2;
+    let median_ratio = |band: &mut [(f32, f64)]| {
+        let mid = band.len() / 2;
+        band.select_nth_unstable_by(mid, |a, b| a.1.total_cmp(&b.1))
+            .1
+             .1
+    };
+    let (near_band, far_band) = pairs.split_at_mut(h);
+    let (near, far) = (median_ratio(near_band), median_ratio(far_band));
+    (near > 0.0 && far > 0.0).then(|| (far / near).ln().abs())
+}
+
+/// Whether the median of the disagreement `samples` after the first [`WARMUP_SAMPLES`] (at
+/// least [`MIN_DISAGREEMENT_SAMPLES`] of them) exceeds `tol` (`scratch` holds the copy the
+/// median is selected in).
+fn depth_disagrees(samples: &[f32], tol: f32, scratch: &mut Vec<f32>) -> bool {
+    let Some(used) = samples.get(WARMUP_SAMPLES..) else {
+        return false;
+    };
+    if used.len() < MIN_DISAGREEMENT_SAMPLES {
+        return false;
+    }
+    scratch.clear();
+    scratch.extend_from_slice(used);
+    let mid = scratch.len() / 2;
+    *scratch.select_nth_unstable_by(mid, f32::total_cmp).1 > tol
+}
 
 /// Median of (map-point depth in the frame's camera / depth-map value) over the frame's tracked
 /// inlier keypoints that have depth; `None` with fewer than [`MIN_SCALE_SAMPLES`].
@@ -620,6 +718,105 @@ mod decision_tests {
         assert_eq!(close.len(), MIN_NEW_DEPTH_POINTS);
         let far = close.iter().copied().fold(0.0f32, f32::max);
         assert!(far < 1.6, "farthest point made from predicted depth: {far}");
+    }
+
+    /// The far/near disagreement of predicted depth with the map: a depth one scale away from
+    /// the map (0.5 × the map depth, a network in its domain) gives 0, a compressed one
+    /// (√ of the map depth, as FastDepth's metres on KITTI) gives a large value; too few
+    /// tracked keypoints give none.
+    #[test]
+    fn band_disagreement_separates_a_scaled_from_a_warped_depth() {
+        let n = 400;
+        let mut t = tracker(TrackerParams::default(), n, n, Isometry3::identity());
+        let map = t.map.clone();
+        let mut map = map.lock().unwrap();
+        let ids: Vec<crate::map::MapPointId> =
+            t.current.map_points.iter().map(|p| p.unwrap()).collect();
+        let z_of = |j: usize| 1.0 + 19.0 * j as f64 / n as f64; // 1..20 m
+        for (j, &p) in ids.iter().enumerate() {
+            map.point_mut(p).unwrap().position.z = z_of(j);
+        }
+        let mut pairs = Vec::new();
+        for j in 0..n {
+            t.current.depth[j] = (0.5 * z_of(j)) as f32;
+        }
+        let scaled = band_disagreement(&map, &t.current, &mut pairs).unwrap();
+        assert!(scaled < 1e-6, "{scaled}");
+        for j in 0..n {
+            t.current.depth[j] = z_of(j).sqrt() as f32;
+        }
+        let warped = band_disagreement(&map, &t.current, &mut pairs).unwrap();
+        assert!(warped > 0.3, "{warped}");
+        for j in 2 * MIN_SCALE_SAMPLES - 1..n {
+            t.current.depth[j] = 0.0;
+        }
+        assert_eq!(band_disagreement(&map, &t.current, &mut pairs), None);
+    }
+
+    /// The gate closes only on the median of at least 5 samples after the 4 warm-up ones
+    /// above the tolerance: one outlier keyframe does not close it, a run of disagreeing
+    /// keyframes does, and the warm-up keyframes (agreeing trivially) do not hold it open.
+    #[test]
+    fn disagreement_gate_needs_a_median_above_the_tolerance() {
+        let mut s = Vec::new();
+        let run = |tail: &[f32]| {
+            let mut v = vec![0.01f32; WARMUP_SAMPLES];
+            v.extend_from_slice(tail);
+            v
+        };
+        assert!(!depth_disagrees(&run(&[0.5; 4]), 0.12, &mut s));
+        assert!(depth_disagrees(&run(&[0.5; 5]), 0.12, &mut s));
+        assert!(!depth_disagrees(&[0.5; 8], 0.12, &mut s));
+        assert!(!depth_disagrees(
+            &run(&[0.05, 0.06, 0.9, 0.04, 0.07]),
+            0.12,
+            &mut s
+        ));
+        assert!(depth_disagrees(
+            &run(&[0.2, 0.06, 0.3, 0.15, 0.2]),
+            0.12,
+            &mut s
+        ));
+    }
+
+    /// With the gate closed (predicted depth, 9 disagreeing keyframes recorded), a keyframe
+    /// makes points only from the close part of its view, as `predicted_close_fraction` 0.5;
+    /// with agreeing keyframes, with the gate off or with sensor depth it makes them all.
+    #[test]
+    fn disagreeing_predicted_depth_makes_points_only_from_the_close_part() {
+        let n = 400;
+        let made = |predicted: bool, tol: f32, history: f32| {
+            let params = TrackerParams {
+                tracker: crate::TrackerConfig {
+                    predicted_depth_consistency: tol,
+                    ..Default::default()
+                },
+                predicted_depth: predicted,
+                ..Default::default()
+            };
+            // 5 tracked points: too few for a sample of this keyframe, so the history decides.
+            let mut t = tracker(params, n, 5, Isometry3::identity());
+            t.band_disagreement = vec![history; WARMUP_SAMPLES + MIN_DISAGREEMENT_SAMPLES];
+            let mut kp = test_keypoint();
+            kp.x = 319.5;
+            kp.y = 239.5;
+            t.current.features.keypoints = vec![kp; n];
+            t.current.features.descriptors =
+                (0..n).map(|j| Descriptor([j as u64, 1, 0, 0])).collect();
+            for j in 5..n {
+                t.current.depth[j] = 3.0 - 2.0 * (j - 5) as f32 / (n - 6) as f32;
+            }
+            let map = t.map.clone();
+            let mut map = map.lock().unwrap();
+            t.create_keyframe(&mut map);
+            (5..n)
+                .filter(|&j| t.current.map_points[j].is_some())
+                .count()
+        };
+        assert_eq!(made(true, 0.12, 0.3), MIN_NEW_DEPTH_POINTS);
+        assert_eq!(made(true, 0.12, 0.05), n - 5);
+        assert_eq!(made(true, 0.0, 0.3), n - 5);
+        assert_eq!(made(false, 0.12, 0.3), n - 5);
     }
 
     /// The measured RMS motion: 400 points 2 m ahead, camera turned by 5°.

@@ -195,6 +195,11 @@ pub struct Tracker {
     pub(crate) ratios: Vec<f64>,
     /// Scratch of the close-depth limit (the frame's keypoint depths, see [`keyframe`]).
     pub(crate) close_scratch: Vec<f32>,
+    /// Per keyframe of the run: |ln| of the far-half over the near-half depth-to-map ratio
+    /// (`predicted_depth_consistency`, see [`keyframe`]).
+    pub(crate) band_disagreement: Vec<f32>,
+    /// Scratch of the disagreement sample: (depth, map/depth ratio) per tracked keypoint.
+    pub(crate) ratio_pairs: Vec<(f32, f64)>,
     /// Reprojection RMSE (px) of the last pose optimisation.
     pub(crate) pose_rmse_px: f64,
     /// The last tracked frame (for the bridge after a loss).
@@ -269,6 +274,8 @@ impl Tracker {
             reloc_near: Vec::new(),
             ratios: Vec::new(),
             close_scratch: Vec::new(),
+            band_disagreement: Vec::new(),
+            ratio_pairs: Vec::new(),
             pose_rmse_px: 0.0,
             anchor: Anchor::default(),
             reloc_try: RelocTry::default(),
