@@ -664,15 +664,16 @@ fn loss_report(
     keyframe_seq: u64,
     guard: Option<&GuardReport>,
 ) -> LossReport {
-    let (val_candidate, val_accepted, val_frozen, code, holdout) = match guard {
+    let (val_candidate, val_accepted, val_frozen, code, holdout, evidence) = match guard {
         Some(g) => (
             g.candidate,
             g.accepted,
             g.frozen,
             g.decision.code(),
             g.holdout as u32,
+            g.evidence as u32,
         ),
-        None => (f64::NAN, f64::NAN, f64::NAN, 0, 0),
+        None => (f64::NAN, f64::NAN, f64::NAN, 0, 0, 0),
     };
     let counts = guard.map(|g| g.counts).unwrap_or_default();
     let count = |n: u64| u32::try_from(n).unwrap_or(u32::MAX);
@@ -681,6 +682,8 @@ fn loss_report(
         held_out_on_demand: count(counts.held_out_on_demand),
         expired: count(counts.expired),
         stale: count(counts.stale),
+        scored: count(counts.scored),
+        evidence,
         val_candidate,
         val_accepted,
         val_frozen,

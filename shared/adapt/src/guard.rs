@@ -141,6 +141,29 @@ pub struct GuardParams {
     /// are held, besides every `holdout_every`-th, so that evidence stays both fresh and
     /// plentiful when usable pairs come rarely (a realtime learner, a slow camera).
     pub hold_out_when_short: bool,
+    /// Where the evidence comes from: held-out pairs or every pair, scored on arrival.
+    pub evidence: Evidence,
+}
+
+/// The guard's source of evidence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Evidence {
+    /// Every `holdout_every`-th pair (and on demand) is held out in a ring, never trained on,
+    /// and re-scored by the candidate at every check.
+    Holdout,
+    /// Test-then-train ([`prequential`]): every pair is scored when it arrives, by states
+    /// that have not trained on it, and then trained on.
+    Prequential,
+}
+
+impl From<sol_config::adapt::GuardEvidenceConfig> for Evidence {
+    fn from(c: sol_config::adapt::GuardEvidenceConfig) -> Self {
+        use sol_config::adapt::GuardEvidenceConfig as C;
+        match c {
+            C::Holdout => Self::Holdout,
+            C::Prequential => Self::Prequential,
+        }
+    }
 }
 
 /// Which per-pair validation score decides ([`Validation`]).
@@ -196,6 +219,7 @@ impl From<&sol_config::adapt::GuardConfig> for GuardParams {
             photometric_veto: c.photometric_veto,
             half_life: c.half_life_frames,
             hold_out_when_short: c.hold_out_when_short,
+            evidence: c.evidence.into(),
         }
     }
 }
@@ -256,8 +280,12 @@ pub struct GuardReport {
     pub accepted: f64,
     /// Mean sparse depth error of the frozen network.
     pub frozen: f64,
-    /// Held-out pairs that could judge (enough triangulated points).
+    /// Held-out pairs that could judge (enough triangulated points); prequential: the
+    /// evidence pairs that judged the candidate (scored on arrival since its branch began).
     pub holdout: usize,
+    /// Prequential: evidence pairs kept at this check for the accepted state (fresh pairs
+    /// since it was formed, including those that accepted it); holdout: the held-out pairs.
+    pub evidence: usize,
     /// The guard's counts after this check (cumulative), for the run report.
     pub counts: GuardCounts,
 }
@@ -284,6 +312,8 @@ pub struct GuardCounts {
     pub expired: u64,
     /// Of `rolled_back_to_frozen`: because no fresh evidence was left for the accepted state.
     pub stale: u64,
+    /// Prequential: pairs scored on arrival (each then trained on).
+    pub scored: u64,
 }
 
 impl GuardCounts {
@@ -329,6 +359,8 @@ pub struct RegressionGuard {
     /// = fresh moments: the initial state, or after a roll-back).
     accepted_optimizer: Option<AdamState>,
     counts: GuardCounts,
+    /// The prequential evidence (empty with [`Evidence::Holdout`]).
+    preq: prequential::Ledger,
 }
 
 impl std::fmt::Debug for RegressionGuard {
@@ -401,6 +433,7 @@ impl RegressionGuard {
             accepted_is_frozen,
             accepted_optimizer: None,
             counts: GuardCounts::default(),
+            preq: prequential::Ledger::default(),
         })
     }
 
@@ -446,6 +479,24 @@ impl RegressionGuard {
         self.held
             .retain(|h| now.saturating_sub(h.sample.seq_t) <= max_age);
         self.counts.expired += (before - self.held.len()) as u64;
+    }
+
+    /// Offers a pair that passed the gate and returns it when it is to be trained on:
+    /// prequential evidence scores it first ([`RegressionGuard::admit`]) and always returns
+    /// it; held-out evidence routes it ([`RegressionGuard::route`]: `None` = held out).
+    pub fn offer(
+        &mut self,
+        sample: Sample,
+        adapter: &Adapter,
+        net: &dyn TrainableDepth,
+    ) -> Result<Option<Sample>> {
+        match (self.params.enabled, self.params.evidence) {
+            (true, Evidence::Prequential) => {
+                self.admit(adapter, net, &sample)?;
+                Ok(Some(sample))
+            }
+            _ => Ok(self.route(sample)),
+        }
     }
 
     /// Offers a pair that passed the gate: `Some` = train on it, `None` = held out.
@@ -505,10 +556,15 @@ impl RegressionGuard {
             accepted: f64::NAN,
             frozen: f64::NAN,
             holdout: self.held.len(),
+            evidence: self.held.len(),
             counts: self.counts,
         };
+        if self.params.evidence == Evidence::Prequential {
+            return self.check_prequential(adapter, &vars, report);
+        }
         self.expire();
         report.holdout = self.held.len();
+        report.evidence = self.held.len();
         if self.held.len() < self.params.min_holdout.max(1) {
             if !self.accepted_is_frozen {
                 // No fresh evidence is left for the accepted state: it goes back to frozen.
@@ -784,6 +840,8 @@ pub fn decide_weighted(
     };
     judged
 }
+
+pub mod prequential;
 
 #[cfg(test)]
 mod tests;

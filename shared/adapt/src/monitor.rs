@@ -4,11 +4,14 @@
 //!
 //! `loss.csv` columns ([`LOSS_CSV_HEADER`]): `step,total,photometric,smoothness,geometric,
 //! depth,lr,step_ms,keyframe_seq,ema,variance,stopped,guard,val_candidate,val_accepted,
-//! val_frozen,holdout`. `guard` is empty on steps without a check, else `waiting`, `accepted`,
-//! `rolled_back`, `rolled_back_to_frozen` or `pending`; the `val_*` columns are the mean sparse
-//! depth error (scale-invariant relative error at the triangulated points, see
-//! [`crate::guard`]) over the `holdout` held-out pairs that could judge, of the candidate, the
-//! last accepted refiners (before the decision) and the frozen network (empty while waiting).
+//! val_frozen,holdout,evidence,scored`. `guard` is empty on steps without a check, else
+//! `waiting`, `accepted`, `rolled_back`, `rolled_back_to_frozen` or `pending`; the `val_*`
+//! columns are the mean sparse depth error (scale-invariant relative error at the
+//! triangulated points, see [`crate::guard`]) over the `holdout` pairs that could judge (held
+//! out, or with prequential evidence the pairs scored on arrival in the candidate's branch),
+//! of the candidate, the last accepted refiners (before the decision) and the frozen network
+//! (empty while waiting). `evidence` is the pairs kept at the check (prequential: every fresh
+//! pair vouching for the accepted state), `scored` the pairs scored on arrival so far.
 //!
 //! Integration in the supervisor (about ten lines):
 //! ```ignore
@@ -62,7 +65,7 @@ impl From<&StepReport> for LossRow {
 
 /// The header line of `loss.csv`.
 pub const LOSS_CSV_HEADER: &str =
-    "step,total,photometric,smoothness,geometric,depth,lr,step_ms,keyframe_seq,ema,variance,stopped,guard,val_candidate,val_accepted,val_frozen,holdout";
+    "step,total,photometric,smoothness,geometric,depth,lr,step_ms,keyframe_seq,ema,variance,stopped,guard,val_candidate,val_accepted,val_frozen,holdout,evidence,scored";
 
 /// Name of a guard decision in `loss.csv` and `report.json`.
 pub fn decision_name(d: GuardDecision) -> &'static str {
@@ -78,7 +81,7 @@ pub fn decision_name(d: GuardDecision) -> &'static str {
 /// The guard columns of one row (all empty without a check; losses empty when not finite).
 fn guard_columns(g: Option<&GuardReport>) -> String {
     let Some(g) = g else {
-        return ",,,,".into();
+        return ",,,,,,".into();
     };
     let v = |x: f64| {
         if x.is_finite() {
@@ -88,12 +91,14 @@ fn guard_columns(g: Option<&GuardReport>) -> String {
         }
     };
     format!(
-        "{},{},{},{},{}",
+        "{},{},{},{},{},{},{}",
         decision_name(g.decision),
         v(g.candidate),
         v(g.accepted),
         v(g.frozen),
-        g.holdout
+        g.holdout,
+        g.evidence,
+        g.counts.scored
     )
 }
 
@@ -168,6 +173,7 @@ impl<W: Write> LearningMonitor<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::guard::GuardCounts;
 
     #[test]
     fn logs_every_row_and_stops_on_rule() {
@@ -200,7 +206,7 @@ mod tests {
         let lines: Vec<_> = text.lines().collect();
         assert_eq!(lines.len(), 7);
         assert_eq!(lines[0], LOSS_CSV_HEADER);
-        assert!(lines[6].ends_with(",1,,,,,"), "{}", lines[6]);
+        assert!(lines[6].ends_with(",1,,,,,,,"), "{}", lines[6]);
     }
 
     #[test]
@@ -213,7 +219,11 @@ mod tests {
             accepted: 0.5,
             frozen: 0.6,
             holdout: 3,
-            counts: Default::default(),
+            evidence: 5,
+            counts: GuardCounts {
+                scored: 7,
+                ..Default::default()
+            },
         };
         for guard in [
             None,
@@ -235,14 +245,14 @@ mod tests {
         let lines: Vec<_> = text.lines().collect();
         let cols = LOSS_CSV_HEADER.split(',').count();
         assert!(lines.iter().all(|l| l.split(',').count() == cols), "{text}");
-        assert!(lines[1].ends_with(",0,,,,,"), "{}", lines[1]);
+        assert!(lines[1].ends_with(",0,,,,,,,"), "{}", lines[1]);
         assert!(
-            lines[2].ends_with(",accepted,0.250000,0.500000,0.600000,3"),
+            lines[2].ends_with(",accepted,0.250000,0.500000,0.600000,3,5,7"),
             "{}",
             lines[2]
         );
         assert!(
-            lines[3].ends_with(",waiting,,0.500000,0.600000,3"),
+            lines[3].ends_with(",waiting,,0.500000,0.600000,3,5,7"),
             "{}",
             lines[3]
         );

@@ -327,7 +327,8 @@ fn learner<N, F, S>(
         let guard = match params.guard.enabled {
             true => Some(
                 RegressionGuard::new(params.guard, adapter.vars(), net.frozen_values())
-                    .map_err(|e| e.to_string())?,
+                    .map_err(|e| e.to_string())?
+                    .starting_at(adapter.steps()),
             ),
             false => None,
         };
@@ -450,8 +451,9 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
             if accepted {
                 // A held-out pair is never trained on; the job's steps still run on the
                 // buffer, so the step cadence does not depend on the guard.
+                // Prequential evidence scores the pair first (no state has trained on it).
                 let train = match self.guard.as_deref_mut() {
-                    Some(g) => g.route(s),
+                    Some(g) => g.offer(s, self.adapter, self.net)?,
                     None => Some(s),
                 };
                 if let Some(s) = train {

@@ -231,6 +231,22 @@ pub struct GuardConfig {
     /// On because it is the only setting under which the live system's learning ever reaches
     /// inference and the poison floor holds; the stride-3 trajectory is the open cost.
     pub hold_out_when_short: bool,
+    /// Where the evidence comes from (`sol_adapt::guard`): `holdout` (every
+    /// `holdout_every`-th pair, and on demand, is kept out of training in a ring of
+    /// `holdout_size`) or `prequential` (test-then-train: every pair is scored by the
+    /// candidate, the accepted and the frozen state when it arrives, before any step has
+    /// trained on it, then trained on; no pair is lost and learning starts at once).
+    pub evidence: GuardEvidenceConfig,
+}
+
+/// The regression guard's source of evidence (`sol_adapt::guard::Evidence`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum GuardEvidenceConfig {
+    /// A ring of held-out pairs, never trained on.
+    Holdout,
+    /// Every pair is scored when it arrives, then trained on (test-then-train).
+    Prequential,
 }
 
 /// The regression guard's deciding score (`sol_adapt::guard::GuardScore`).
@@ -259,6 +275,7 @@ impl Default for GuardConfig {
             photometric_veto: true,
             half_life_frames: 20.0,
             hold_out_when_short: true,
+            evidence: GuardEvidenceConfig::Prequential,
         }
     }
 }

@@ -201,6 +201,12 @@ pub struct LossReport {
     /// Roll-backs to the frozen network so far because no fresh evidence was left for the
     /// accepted refiners (a subset of the checks with code 4).
     pub stale: u32,
+    /// Pairs scored on arrival so far by the prequential guard (then trained on; 0 with
+    /// held-out evidence).
+    pub scored: u32,
+    /// Evidence pairs kept at the check (prequential: fresh pairs vouching for the accepted
+    /// state; held-out: the ring's pairs).
+    pub evidence: u32,
 }
 impl_header!(LossReport, step);
 
@@ -223,9 +229,10 @@ mod tests {
         assert_eq!(offset_of!(KeyframeHeader, state), 148);
         assert_eq!(offset_of!(KeyframeHeader, inliers), 152);
         assert_eq!(offset_of!(KeyframeHeader, reproj_rmse_px), 156);
-        assert_eq!(size_of::<LossReport>(), 88 + 24 + 8 + 16);
+        assert_eq!(size_of::<LossReport>(), 88 + 24 + 8 + 24);
         assert_eq!(offset_of!(LossReport, guard), 112);
         assert_eq!(offset_of!(LossReport, stale), 132);
+        assert_eq!(offset_of!(LossReport, evidence), 140);
     }
 
     #[test]

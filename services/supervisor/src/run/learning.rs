@@ -36,11 +36,13 @@ fn guard_of(r: &LossReport) -> Option<GuardReport> {
         accepted: r.val_accepted,
         frozen: r.val_frozen,
         holdout: r.holdout as usize,
+        evidence: r.evidence as usize,
         counts: GuardCounts {
             held_out: r.held_out.into(),
             held_out_on_demand: r.held_out_on_demand.into(),
             expired: r.expired.into(),
             stale: r.stale.into(),
+            scored: r.scored.into(),
             ..Default::default()
         },
     })
@@ -115,7 +117,8 @@ impl Learning {
     /// Summary for the report: the stop rule, and the regression guard's decisions (counted
     /// from the loss reports; the validation scores over time are `loss.csv`'s `val_*`
     /// columns) with its last check. `stale_to_frozen` (of `rolled_back_to_frozen`: no fresh
-    /// evidence left), `held_out`, `held_out_on_demand` and `expired` are the guard's own
+    /// evidence left), `held_out`, `held_out_on_demand`, `expired` and `scored` (pairs the
+    /// prequential guard scored on arrival) are the guard's own
     /// cumulative counts at its last check: after a restart of the depth service, those of the
     /// restarted learner (its guard starts empty), while the decision counts above span the run.
     pub fn summary(&self) -> Value {
@@ -128,6 +131,7 @@ impl Learning {
                 "val_accepted": finite(g.accepted),
                 "val_frozen": finite(g.frozen),
                 "holdout": g.holdout,
+                "evidence": g.evidence,
             })
         });
         let g = &self.guard;
@@ -149,6 +153,7 @@ impl Learning {
                 "held_out": held.held_out,
                 "held_out_on_demand": held.held_out_on_demand,
                 "expired": held.expired,
+                "scored": held.scored,
                 "last_check": last,
             },
         })

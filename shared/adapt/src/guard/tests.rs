@@ -6,12 +6,12 @@ use candle_core::Device;
 use nalgebra::{Isometry3, Translation3};
 use sol_geometry::camera::PinholeCamera;
 
-fn cam() -> PinholeCamera {
+pub(super) fn cam() -> PinholeCamera {
     PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap()
 }
 
 /// A keyframe pair on the plane Z = 2 (keyframe at x = tx, neighbour at the origin).
-fn sample(k: u64) -> Sample {
+pub(super) fn sample(k: u64) -> Sample {
     let cam = cam();
     let tx = 0.15 + 0.02 * k as f64;
     let ones = vec![1f32; H * W];
@@ -36,7 +36,7 @@ fn sample(k: u64) -> Sample {
     .unwrap()
 }
 
-fn adapter(net: &Slant) -> Adapter {
+pub(super) fn adapter(net: &Slant) -> Adapter {
     let params = AdapterParams {
         lr: 2e-2,
         lr_decay_every: 1000,
@@ -55,7 +55,7 @@ fn adapter(net: &Slant) -> Adapter {
     .unwrap()
 }
 
-fn params() -> GuardParams {
+pub(super) fn params() -> GuardParams {
     GuardParams {
         enabled: true,
         holdout_every: 2,
@@ -68,15 +68,16 @@ fn params() -> GuardParams {
         photometric_veto: false,
         half_life: 0.0,
         hold_out_when_short: false,
+        evidence: Evidence::Holdout,
     }
 }
 
-fn set(net: &Slant, c0: f32, c1: f32) {
+pub(super) fn set(net: &Slant, c0: f32, c1: f32) {
     let t = Tensor::from_vec(vec![c0, c1], 2, &Device::Cpu).unwrap();
     net.trainable_vars()[0].set(&t).unwrap();
 }
 
-fn values(net: &Slant) -> Vec<f32> {
+pub(super) fn values(net: &Slant) -> Vec<f32> {
     net.trainable_vars()[0].as_tensor().to_vec1().unwrap()
 }
 
@@ -278,7 +279,7 @@ fn a_rollback_resets_the_optimiser_moments() {
 /// `depth = 2·exp(slope·x)` (x from −1 to 1 across the image), so the flat state that was
 /// right on the old pairs is worse there than the frozen slant (0.4) when `slope` is nearer
 /// 0.4 than 0.
-fn slanted(k: u64, seq_t: u64, slope: f32) -> Sample {
+pub(super) fn slanted(k: u64, seq_t: u64, slope: f32) -> Sample {
     let mut s = sample(k);
     s.seq_t = seq_t;
     for q in s.sparse.iter_mut() {

@@ -179,6 +179,7 @@ fn guarded_learner_publishes_only_checked_states() {
             margin: 0.0,
             // Periodic hold-out only, so the first check has too few pairs (waiting).
             hold_out_when_short: false,
+            evidence: crate::guard::Evidence::Holdout,
             ..GuardParams::default()
         },
     };
@@ -311,4 +312,71 @@ fn has_room_follows_the_queue() {
     assert!(w.submit(job(&cam, 2)));
     w.stop();
     let _ = w.shutdown();
+}
+
+/// Prequential evidence in the learner: no pair is held out, so learning starts with the
+/// first full batch (job 2 of batch 2; held-out evidence every 2nd pair starts at job 3),
+/// every pair is scored before it is trained on, the evidence grows, and snapshots still come
+/// only with the checks.
+#[test]
+fn prequential_learner_trains_on_every_pair_from_the_first_batch() {
+    let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
+    let params = WorkerParams {
+        camera: cam,
+        adapter: AdapterParams {
+            lr: 2e-2,
+            batch_size: 2,
+            buffer_size: 8,
+            ..Default::default()
+        },
+        sample: SampleOptions::default(),
+        steps_per_job: 2,
+        queue: 16,
+        min_points: 10,
+        start_step: 0,
+        replay_when_idle: false,
+        guard: GuardParams {
+            enabled: true,
+            check_every: 2,
+            margin: 0.0,
+            max_age: 0,
+            half_life: 0.0,
+            evidence: crate::guard::Evidence::Prequential,
+            ..GuardParams::default()
+        },
+    };
+    let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
+    let (mut steps_per_job, mut checks, mut snapshots) = (Vec::new(), Vec::new(), 0);
+    for k in 0..10 {
+        assert!(w.submit(job(&cam, k)));
+        loop {
+            match w
+                .recv_timeout(Duration::from_secs(30))
+                .expect("learner stalled")
+            {
+                AdaptEvent::JobDone { steps, .. } => {
+                    steps_per_job.push(steps);
+                    break;
+                }
+                AdaptEvent::Step { guard, .. } => checks.extend(guard),
+                AdaptEvent::Weights { .. } => snapshots += 1,
+                AdaptEvent::Error(e) => panic!("{e}"),
+                _ => {}
+            }
+        }
+    }
+    w.stop();
+    let _ = w.shutdown();
+    assert_eq!(steps_per_job, [0, 2, 2, 2, 2, 2, 2, 2, 2, 2]);
+    assert_eq!((checks.len(), snapshots), (9, 9), "one snapshot per check");
+    let last = checks.last().unwrap();
+    assert_eq!((last.counts.scored, last.counts.held_out), (10, 0));
+    assert!(
+        checks.iter().any(|c| c.decision == GuardDecision::Accepted),
+        "{checks:?}"
+    );
+    // Without expiry the accepted state's evidence only grows between acceptances.
+    for c in &checks {
+        assert!(c.evidence >= c.holdout && c.evidence <= 10, "{c:?}");
+    }
 }

@@ -232,11 +232,10 @@ impl<'a> Loop<'a> {
         let params = AdapterParams::from(&cfg.adapt);
         let adapter = Adapter::new(params, intr, w, h, vars.clone(), &Device::Cpu)?;
         let guard = match cfg.adapt.guard.enabled && !args.no_guard {
-            true => Some(RegressionGuard::new(
-                GuardParams::from(&cfg.adapt.guard),
-                &vars,
-                None,
-            )?),
+            true => Some(
+                RegressionGuard::new(GuardParams::from(&cfg.adapt.guard), &vars, None)?
+                    .starting_at(adapter.steps()),
+            ),
             false => None,
         };
         // No map points here (no `depth_kf`), so no parallax to judge; the tool's neighbour
@@ -445,8 +444,9 @@ impl<'a> Loop<'a> {
             self.gated_poisoned += 1;
         }
         if !gated && sample.triangulation.accepted >= 20 {
+            // Prequential evidence scores the pair before it is trained on.
             let train = match self.guard.as_mut() {
-                Some(g) => g.route(sample),
+                Some(g) => g.offer(sample, &self.adapter, &self.net)?,
                 None => Some(sample),
             };
             match train {
