@@ -490,7 +490,7 @@ impl AdaptHalf {
                     self.phases.0 = **times;
                     // Handled here, not by `between_frames`: the step counts here too.
                     self.refined.on_step(*keyframe_seq);
-                    reports.push(loss_report(report, *keyframe_seq, guard.as_ref()));
+                    reports.push(loss_report(report, *keyframe_seq, guard.as_deref()));
                     false
                 }
                 _ => false,
@@ -571,7 +571,7 @@ impl AdaptHalf {
                 } => {
                     self.phases.0 = *times;
                     self.refined.on_step(keyframe_seq);
-                    reports.push(loss_report(&report, keyframe_seq, guard.as_ref()));
+                    reports.push(loss_report(&report, keyframe_seq, guard.as_deref()));
                 }
                 AdaptEvent::Weights {
                     step,

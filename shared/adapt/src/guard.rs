@@ -1,7 +1,16 @@
 //! The regression guard: learning may only ever make the published depth better.
 //!
-//! A robot cannot check ground truth, so the learner checks itself on data it never trained
-//! on. Every `holdout_every`-th pair that reaches the learner is held out in a small ring
+//! A robot cannot check ground truth, so the learner checks itself on data it has not trained
+//! on. Where that data comes from is [`Evidence`] (`adapt.guard.evidence`):
+//!
+//! * **prequential** (test-then-train, [`prequential`]): every pair is scored when it arrives,
+//!   before any step has trained on it, and then trained on; no pair is lost, learning starts
+//!   at the first batch, the evidence grows to every fresh pair, and checks decide on the
+//!   scores kept per pair (no forward pass). The decision rule below is the same; what
+//!   differs is which pairs judge (see that module);
+//! * **holdout** (the rest of this page): pairs are held out in a ring, never trained on.
+//!
+//! Every `holdout_every`-th pair that reaches the learner is held out in a small ring
 //! (newest replace oldest, so the set follows the scene). Every `check_every` learning steps
 //! the guard scores three refiner states on every held-out pair ([`Adapter::validate`]):
 //!

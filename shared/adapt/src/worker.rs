@@ -71,8 +71,9 @@ pub enum AdaptEvent<S> {
         report: StepReport,
         /// The keyframe whose job triggered it.
         keyframe_seq: u64,
-        /// The regression guard's check after this step, if one ran.
-        guard: Option<GuardReport>,
+        /// The regression guard's check after this step, if one ran (boxed: the other
+        /// events stay small).
+        guard: Option<Box<GuardReport>>,
         /// The learner's time per phase since it started, up to and including this step
         /// and its check (boxed: the other events stay small).
         times: Box<PhaseTimes>,
@@ -521,7 +522,7 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
                 let _ = self.events.send(AdaptEvent::Step {
                     report,
                     keyframe_seq,
-                    guard,
+                    guard: guard.map(Box::new),
                     times: Box::new(self.clock.totals()),
                 });
                 if let Some(g) = guard {

@@ -210,7 +210,7 @@ fn guarded_learner_publishes_only_checked_states() {
         match ev {
             AdaptEvent::Step { report, guard, .. } => {
                 assert_eq!(guard.is_some(), report.step % 2 == 0, "check every 2 steps");
-                checks.extend(*guard);
+                checks.extend(guard.as_deref().copied());
             }
             AdaptEvent::Weights {
                 step,
@@ -358,7 +358,7 @@ fn prequential_learner_trains_on_every_pair_from_the_first_batch() {
                     steps_per_job.push(steps);
                     break;
                 }
-                AdaptEvent::Step { guard, .. } => checks.extend(guard),
+                AdaptEvent::Step { guard, .. } => checks.extend(guard.map(|g| *g)),
                 AdaptEvent::Weights { .. } => snapshots += 1,
                 AdaptEvent::Error(e) => panic!("{e}"),
                 _ => {}
