@@ -233,9 +233,26 @@ pub struct GuardConfig {
     pub hold_out_when_short: bool,
     /// Where the evidence comes from (`sol_adapt::guard`): `holdout` (every
     /// `holdout_every`-th pair, and on demand, is kept out of training in a ring of
-    /// `holdout_size`) or `prequential` (test-then-train: every pair is scored by the
-    /// candidate, the accepted and the frozen state when it arrives, before any step has
-    /// trained on it, then trained on; no pair is lost and learning starts at once).
+    /// `holdout_size`; `holdout_every`, `holdout_size` and `hold_out_when_short` apply only
+    /// to it) or `prequential` (test-then-train, `sol_adapt::guard::prequential`: every pair
+    /// is scored by the candidate, the accepted and the frozen state when it arrives, before
+    /// any step has trained on it, then trained on; no pair is lost, learning starts at the
+    /// first batch, and the evidence is every fresh pair).
+    ///
+    /// Default `prequential`, measured against `holdout` in session 14 (learner-paced runs are
+    /// deterministic; `holdout` rows by main's binary at 0d0ccde, whose rule is unchanged;
+    /// load 10-17 on 2 shared cores):
+    /// * 7-Scenes 1000 frames (`sol run config/ablation/7scenes-full.toml --save-depth`,
+    ///   `sol eval depth` / `sol eval traj --align sim3`): AbsRel 0.2056 -> 0.2038 (frozen
+    ///   0.2082: 0.987x -> 0.979x), ATE 5.20 -> 5.21 cm (frozen 5.48); first step at keyframe
+    ///   108 -> 82, 295 -> 300 steps (stop rule fired), 26 pairs held out -> 0 of 64/63 used;
+    /// * KITTI-07 (`config/kitti07-learner-paced.toml`): ATE 0.322 -> 0.329 m (frozen 0.273;
+    ///   1.18x -> 1.21x, both above the 1.05x floor), 105 -> 135 steps;
+    /// * poison bench (`adapt_offline --frames 300 --baseline --poison-from 40 --poison-count
+    ///   20 --poison-deg 5`, the guard row of `tools/poison_bench.sh 300`): AbsRel against
+    ///   frozen in the poisoned window +1.06 % -> -10.62 %, from its start to the end -1.21 %
+    ///   -> -3.21 % (floor +2 %); the gate refused all 20 corrupted pairs in both;
+    /// * 7-Scenes `--stride 3` over offsets: see the README (`tools/offsets_bench.sh`).
     pub evidence: GuardEvidenceConfig,
 }
 
@@ -641,6 +658,10 @@ mod tests {
             toml::from_str("[gate]\nmin_inliers = 50\n[guard]\nenabled = false\n").unwrap();
         assert_eq!(t.gate.min_inliers, 50);
         assert!(!t.guard.enabled);
+        assert_eq!(ok.guard.evidence, GuardEvidenceConfig::Prequential);
+        let h: AdaptConfig = toml::from_str("[guard]\nevidence = \"holdout\"\n").unwrap();
+        assert_eq!(h.guard.evidence, GuardEvidenceConfig::Holdout);
+        assert!(toml::from_str::<AdaptConfig>("[guard]\nevidence = \"ring\"\n").is_err());
     }
 
     #[test]
