@@ -189,7 +189,8 @@ pub struct LossReport {
     /// 2 accepted, 3 rolled back, 4 rolled back to the frozen network, 5 pending (better,
     /// not by enough; training goes on).
     pub guard: u32,
-    /// Held-out pairs the check scored.
+    /// Pairs that judged the candidate at the check (held out; or, with prequential
+    /// evidence, scored on arrival in the candidate's branch).
     pub holdout: u32,
     /// Pairs held out so far by this learner instance (cumulative, at the last check; 0
     /// without one; a restarted learner's guard starts again from 0).
