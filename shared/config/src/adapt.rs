@@ -251,8 +251,17 @@ pub struct GuardConfig {
     /// * poison bench (`adapt_offline --frames 300 --baseline --poison-from 40 --poison-count
     ///   20 --poison-deg 5`, the guard row of `tools/poison_bench.sh 300`): AbsRel against
     ///   frozen in the poisoned window +1.06 % -> -10.62 %, from its start to the end -1.21 %
-    ///   -> -3.21 % (floor +2 %); the gate refused all 20 corrupted pairs in both;
-    /// * 7-Scenes `--stride 3` over offsets: see the README (`tools/offsets_bench.sh`).
+    ///   -> -3.21 % (floor +2 %); the gate refused all 20 corrupted pairs in both. With the
+    ///   poison let through to training (`--no-gate`, `adapt.sdd.max_reproj_px = 0`): window
+    ///   +0.65 % -> -11.23 %, to the end -2.44 % -> -7.41 %;
+    /// * 7-Scenes `--stride 3` over offsets 0 / 1 / 2 (`tools/offsets_bench.sh
+    ///   config/ablation/7scenes-full.toml 3`): ATE 9.97 / 7.01 / 15.83 -> 5.31 / 4.29 / 10.46
+    ///   cm (frozen 5.17 / 16.73 / 5.78; median ratio 1.72x -> 0.92x), AbsRel 0.2048 / 0.2047 /
+    ///   0.2048 -> 0.2069 / 0.1837 / 0.2045 (frozen 0.2087 / 0.2076 / 0.2082). The held-out
+    ///   figures are session 13's; main's binary reproduced offset 1 exactly in this session.
+    ///
+    /// KITTI-07's trajectory is the one figure that prefers `holdout` (by 2 %); every depth
+    /// figure and the stride-3 trajectory prefer `prequential`.
     pub evidence: GuardEvidenceConfig,
 }
 
