@@ -124,11 +124,12 @@ use std::collections::VecDeque;
 pub struct GuardParams {
     /// False: no pair is held out, every state is published (the paper's behaviour).
     pub enabled: bool,
-    /// Every this-many-th offered pair is held out.
+    /// Every this-many-th offered pair is held out (held-out evidence only).
     pub holdout_every: u32,
-    /// Held-out pairs kept.
+    /// Held-out pairs kept (held-out evidence only).
     pub holdout_size: usize,
-    /// Held-out pairs needed before a candidate can be judged.
+    /// Pairs needed before a candidate can be judged (held out; prequential: scored on
+    /// arrival by a candidate of the current branch).
     pub min_holdout: usize,
     /// Learning steps between two checks.
     pub check_every: u32,
@@ -148,7 +149,8 @@ pub struct GuardParams {
     pub half_life: f64,
     /// Hold out on demand: a pair is held out whenever fewer than `min_holdout` fresh pairs
     /// are held, besides every `holdout_every`-th, so that evidence stays both fresh and
-    /// plentiful when usable pairs come rarely (a realtime learner, a slow camera).
+    /// plentiful when usable pairs come rarely (a realtime learner, a slow camera). Held-out
+    /// evidence only.
     pub hold_out_when_short: bool,
     /// Where the evidence comes from: held-out pairs or every pair, scored on arrival.
     pub evidence: Evidence,
