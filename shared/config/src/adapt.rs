@@ -255,13 +255,14 @@ pub struct GuardConfig {
     ///   poison let through to training (`--no-gate`, `adapt.sdd.max_reproj_px = 0`): window
     ///   +0.65 % -> -11.23 %, to the end -2.44 % -> -7.41 %;
     /// * 7-Scenes `--stride 3` over offsets 0 / 1 / 2 (`tools/offsets_bench.sh
-    ///   config/ablation/7scenes-full.toml 3`): ATE 9.97 / 7.01 / 15.83 -> 5.31 / 4.29 / 10.46
-    ///   cm (frozen 5.17 / 16.73 / 5.78; median ratio 1.72x -> 0.92x), AbsRel 0.2048 / 0.2047 /
-    ///   0.2048 -> 0.2069 / 0.1837 / 0.2045 (frozen 0.2087 / 0.2076 / 0.2082). The held-out
-    ///   figures are session 13's; main's binary reproduced offset 1 exactly in this session.
+    ///   config/ablation/7scenes-full.toml 3`; the held-out rows by main's binary with the
+    ///   same config): ATE 6.05 / 7.01 / 15.83 -> 5.31 / 4.29 / 10.46 cm (frozen 5.17 / 16.73 /
+    ///   5.78; median ratio 1.21x -> 0.92x), AbsRel 0.2037 / 0.2047 / 0.2050 -> 0.2069 /
+    ///   0.1837 / 0.2045 (frozen 0.2087 / 0.2076 / 0.2082; median 0.983x -> 0.982x).
     ///
-    /// KITTI-07's trajectory is the one figure that prefers `holdout` (by 2 %); every depth
-    /// figure and the stride-3 trajectory prefer `prequential`.
+    /// Against `holdout`, KITTI-07's trajectory (by 2 %) and offset 0's AbsRel (0.2037 against
+    /// 0.2069) prefer it; the 7-Scenes 1000-frame AbsRel, both poison rows and the median
+    /// stride-3 trajectory prefer `prequential`.
     pub evidence: GuardEvidenceConfig,
 }
 
