@@ -71,8 +71,9 @@ pub enum AdaptEvent<S> {
         report: StepReport,
         /// The keyframe whose job triggered it.
         keyframe_seq: u64,
-        /// The regression guard's check after this step, if one ran.
-        guard: Option<GuardReport>,
+        /// The regression guard's check after this step, if one ran (boxed: the other
+        /// events stay small).
+        guard: Option<Box<GuardReport>>,
         /// The learner's time per phase since it started, up to and including this step
         /// and its check (boxed: the other events stay small).
         times: Box<PhaseTimes>,
@@ -327,7 +328,8 @@ fn learner<N, F, S>(
         let guard = match params.guard.enabled {
             true => Some(
                 RegressionGuard::new(params.guard, adapter.vars(), net.frozen_values())
-                    .map_err(|e| e.to_string())?,
+                    .map_err(|e| e.to_string())?
+                    .starting_at(adapter.steps()),
             ),
             false => None,
         };
@@ -450,8 +452,9 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
             if accepted {
                 // A held-out pair is never trained on; the job's steps still run on the
                 // buffer, so the step cadence does not depend on the guard.
+                // Prequential evidence scores the pair first (no state has trained on it).
                 let train = match self.guard.as_deref_mut() {
-                    Some(g) => g.route(s),
+                    Some(g) => g.offer(s, self.adapter, self.net)?,
                     None => Some(s),
                 };
                 if let Some(s) = train {
@@ -519,7 +522,7 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
                 let _ = self.events.send(AdaptEvent::Step {
                     report,
                     keyframe_seq,
-                    guard,
+                    guard: guard.map(Box::new),
                     times: Box::new(self.clock.totals()),
                 });
                 if let Some(g) = guard {

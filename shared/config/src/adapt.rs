@@ -231,6 +231,49 @@ pub struct GuardConfig {
     /// On because it is the only setting under which the live system's learning ever reaches
     /// inference and the poison floor holds; the stride-3 trajectory is the open cost.
     pub hold_out_when_short: bool,
+    /// Where the evidence comes from (`sol_adapt::guard`): `holdout` (every
+    /// `holdout_every`-th pair, and on demand, is kept out of training in a ring of
+    /// `holdout_size`; `holdout_every`, `holdout_size` and `hold_out_when_short` apply only
+    /// to it) or `prequential` (test-then-train, `sol_adapt::guard::prequential`: every pair
+    /// is scored by the candidate, the accepted and the frozen state when it arrives, before
+    /// any step has trained on it, then trained on; no pair is lost, learning starts at the
+    /// first batch, and the evidence is every fresh pair).
+    ///
+    /// Default `prequential`, measured against `holdout` in session 14 (learner-paced runs are
+    /// deterministic; `holdout` rows by main's binary at 0d0ccde, whose rule is unchanged;
+    /// load 10-17 on 2 shared cores):
+    /// * 7-Scenes 1000 frames (`sol run config/ablation/7scenes-full.toml --save-depth`,
+    ///   `sol eval depth` / `sol eval traj --align sim3`): AbsRel 0.2056 -> 0.2038 (frozen
+    ///   0.2082: 0.987x -> 0.979x), ATE 5.20 -> 5.21 cm (frozen 5.48); first step at keyframe
+    ///   108 -> 82, 295 -> 300 steps (stop rule fired), 26 pairs held out -> 0 of 64/63 used;
+    /// * KITTI-07 (`config/kitti07-learner-paced.toml`): ATE 0.322 -> 0.329 m (frozen 0.273;
+    ///   1.18x -> 1.21x, both above the 1.05x floor), 105 -> 135 steps;
+    /// * poison bench (`adapt_offline --frames 300 --baseline --poison-from 40 --poison-count
+    ///   20 --poison-deg 5`, the guard row of `tools/poison_bench.sh 300`): AbsRel against
+    ///   frozen in the poisoned window +1.06 % -> -10.62 %, from its start to the end -1.21 %
+    ///   -> -3.21 % (floor +2 %); the gate refused all 20 corrupted pairs in both. With the
+    ///   poison let through to training (`--no-gate`, `adapt.sdd.max_reproj_px = 0`): window
+    ///   +0.65 % -> -11.23 %, to the end -2.44 % -> -7.41 %;
+    /// * 7-Scenes `--stride 3` over offsets 0 / 1 / 2 (`tools/offsets_bench.sh
+    ///   config/ablation/7scenes-full.toml 3`; the held-out rows by main's binary with the
+    ///   same config): ATE 6.05 / 7.01 / 15.83 -> 5.31 / 4.29 / 10.46 cm (frozen 5.17 / 16.73 /
+    ///   5.78; median ratio 1.21x -> 0.92x), AbsRel 0.2037 / 0.2047 / 0.2050 -> 0.2069 /
+    ///   0.1837 / 0.2045 (frozen 0.2087 / 0.2076 / 0.2082; median 0.983x -> 0.982x).
+    ///
+    /// Against `holdout`, KITTI-07's trajectory (by 2 %) and offset 0's AbsRel (0.2037 against
+    /// 0.2069) prefer it; the 7-Scenes 1000-frame AbsRel, both poison rows and the median
+    /// stride-3 trajectory prefer `prequential`.
+    pub evidence: GuardEvidenceConfig,
+}
+
+/// The regression guard's source of evidence (`sol_adapt::guard::Evidence`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum GuardEvidenceConfig {
+    /// A ring of held-out pairs, never trained on.
+    Holdout,
+    /// Every pair is scored when it arrives, then trained on (test-then-train).
+    Prequential,
 }
 
 /// The regression guard's deciding score (`sol_adapt::guard::GuardScore`).
@@ -259,6 +302,7 @@ impl Default for GuardConfig {
             photometric_veto: true,
             half_life_frames: 20.0,
             hold_out_when_short: true,
+            evidence: GuardEvidenceConfig::Prequential,
         }
     }
 }
@@ -624,6 +668,10 @@ mod tests {
             toml::from_str("[gate]\nmin_inliers = 50\n[guard]\nenabled = false\n").unwrap();
         assert_eq!(t.gate.min_inliers, 50);
         assert!(!t.guard.enabled);
+        assert_eq!(ok.guard.evidence, GuardEvidenceConfig::Prequential);
+        let h: AdaptConfig = toml::from_str("[guard]\nevidence = \"holdout\"\n").unwrap();
+        assert_eq!(h.guard.evidence, GuardEvidenceConfig::Holdout);
+        assert!(toml::from_str::<AdaptConfig>("[guard]\nevidence = \"ring\"\n").is_err());
     }
 
     #[test]

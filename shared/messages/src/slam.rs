@@ -189,7 +189,8 @@ pub struct LossReport {
     /// 2 accepted, 3 rolled back, 4 rolled back to the frozen network, 5 pending (better,
     /// not by enough; training goes on).
     pub guard: u32,
-    /// Held-out pairs the check scored.
+    /// Pairs that judged the candidate at the check (held out; or, with prequential
+    /// evidence, scored on arrival in the candidate's branch).
     pub holdout: u32,
     /// Pairs held out so far by this learner instance (cumulative, at the last check; 0
     /// without one; a restarted learner's guard starts again from 0).
@@ -201,6 +202,12 @@ pub struct LossReport {
     /// Roll-backs to the frozen network so far because no fresh evidence was left for the
     /// accepted refiners (a subset of the checks with code 4).
     pub stale: u32,
+    /// Pairs scored on arrival so far by the prequential guard (then trained on; 0 with
+    /// held-out evidence).
+    pub scored: u32,
+    /// Evidence pairs kept at the check (prequential: fresh pairs vouching for the accepted
+    /// state; held-out: the ring's pairs).
+    pub evidence: u32,
 }
 impl_header!(LossReport, step);
 
@@ -223,9 +230,10 @@ mod tests {
         assert_eq!(offset_of!(KeyframeHeader, state), 148);
         assert_eq!(offset_of!(KeyframeHeader, inliers), 152);
         assert_eq!(offset_of!(KeyframeHeader, reproj_rmse_px), 156);
-        assert_eq!(size_of::<LossReport>(), 88 + 24 + 8 + 16);
+        assert_eq!(size_of::<LossReport>(), 88 + 24 + 8 + 24);
         assert_eq!(offset_of!(LossReport, guard), 112);
         assert_eq!(offset_of!(LossReport, stale), 132);
+        assert_eq!(offset_of!(LossReport, evidence), 140);
     }
 
     #[test]
