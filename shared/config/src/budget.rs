@@ -81,7 +81,15 @@ pub struct BudgetConfig {
     pub candle_threads: usize,
     /// Threads of the learner's kernel pool (its training copy of R-DepthNet); 0 = every core
     /// the depth service may use (the budget's cores, or its affinity list when set). At
-    /// `SCHED_IDLE` a wider pool only takes cycles that would otherwise idle (default 1).
+    /// `SCHED_IDLE` a wider pool only takes cycles that would otherwise idle. With k ≥ 2
+    /// threads a training step runs its batch as k chunks side by side (one per thread).
+    ///
+    /// Default 0 (every core), by measurement: README main job, realtime, 2 cores, load 1.5–3
+    /// (`/work/s14-rt2.sh`, alternating): 72 / 68 learning steps against 55 / 48 with one
+    /// thread, CPU per step 501 / 534 against 517 / 571 ms, tracking p99 14.4 / 15.5 ms
+    /// against 14.9 / 13.9 without learning, every pose and every keyframe's depth in all
+    /// runs. Learner-paced (deterministic) 7-Scenes 300 frames: AbsRel 0.16609 against
+    /// 0.16617 with one thread, the same trajectory.
     pub learner_threads: usize,
     /// Scheduling class of the learner thread: `idle` (`SCHED_IDLE`, nice 19 where refused;
     /// default), `nice` (nice 19) or `normal`. Not applied in a learner-paced lockstep run
@@ -102,7 +110,7 @@ impl Default for BudgetConfig {
         Self {
             cores: 0,
             candle_threads: 1,
-            learner_threads: 1,
+            learner_threads: 0,
             learner_class: LearnerClass::Idle,
             nice: PerService {
                 camera: 0,
