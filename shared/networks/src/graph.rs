@@ -193,6 +193,18 @@ impl GraphReader {
                 .inputs
                 .first()
                 .ok_or_else(|| self.err("QUANTIZE without input"))?;
+            // Every alias must name a fresh tensor after an existing chain, so that the
+            // aliases stay a forest and `resolve` ends (a mutated graph.json with a QUANTIZE
+            // whose output is its own input made it loop forever; found by the parser fuzz).
+            if self.resolve(src) == op.output
+                || self.alias.contains_key(&op.output)
+                || self.shapes.contains_key(&op.output)
+            {
+                return Err(self.err(format!(
+                    "QUANTIZE output {} is already a tensor (an alias cycle)",
+                    op.output
+                )));
+            }
             self.alias.insert(op.output, src);
             self.pos += 1;
         }
@@ -413,5 +425,37 @@ mod tests {
         assert_eq!(tf_same_pad(513, 3, 2, 1), (1, 1));
         assert_eq!(tf_same_pad(224, 3, 2, 1), (0, 1));
         assert_eq!(tf_same_pad(33, 3, 1, 2), (2, 2));
+    }
+
+    /// A QUANTIZE whose output is already a tensor (here its own input, or an alias made
+    /// before) is an error; before, `resolve` looped forever on the cycle (parser fuzz).
+    #[test]
+    fn a_quantize_alias_cycle_is_an_error_not_a_hang() {
+        let dir = tempfile::tempdir().unwrap();
+        let op = |index: usize, input: usize, output: usize| {
+            format!(
+                r#"{{"index":{index},"op":"QUANTIZE","inputs":[{input}],"output":{output},"output_shape":[1,4,4,3]}}"#
+            )
+        };
+        let graph = |ops: &[String]| {
+            format!(
+                r#"{{"input_shape_hwc":[4,4,3],"input_normalization":"x = (u8 - 0) * 1.0","ops":[{}]}}"#,
+                ops.join(",")
+            )
+        };
+        for ops in [
+            vec![op(0, 7, 7)],
+            vec![op(0, 7, 1), op(1, 1, 7)],
+            vec![op(0, 7, 1), op(1, 7, 1)],
+        ] {
+            let path = dir.path().join("graph.json");
+            std::fs::write(&path, graph(&ops)).unwrap();
+            let mut g = GraphReader::open(&path).unwrap();
+            let err = g.next_kind().unwrap_err().to_string();
+            assert!(
+                err.contains("alias cycle") && err.contains("graph.json"),
+                "{err}"
+            );
+        }
     }
 }
