@@ -44,14 +44,7 @@ struct Args {
 
 /// CPU time of the whole process (all threads), in milliseconds.
 fn process_cpu_ms() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_PROCESS_CPUTIME_ID is always available
-    // on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
+    sol_trace::clock::process_cpu_ns() as f64 * 1e-6
 }
 
 /// Wall and process-CPU time per run: (median wall, min wall, median CPU).

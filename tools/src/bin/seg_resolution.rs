@@ -47,17 +47,9 @@ struct Args {
     gray: bool,
 }
 
-/// CPU time of the calling thread in milliseconds (the segmenter runs on its own pool, so the
-/// process clock is used).
+/// CPU time of the whole process (all threads), in milliseconds.
 fn process_cpu_ms() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_PROCESS_CPUTIME_ID is always available
-    // on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
+    sol_trace::clock::process_cpu_ns() as f64 * 1e-6
 }
 
 /// Sums over frames of one side's comparison with the reference labels.

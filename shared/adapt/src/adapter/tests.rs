@@ -276,18 +276,7 @@ fn chunked_taped_pass_gives_the_one_pass_gradients() {
             source_depth_grad: true,
             ..Default::default()
         };
-        let mut ad = Adapter::new(
-            params,
-            [112.0, 112.0, 111.5, 111.5],
-            224,
-            224,
-            net.trainable_vars(),
-            &Device::Cpu,
-        )
-        .unwrap();
-        for s in chain_samples() {
-            ad.push(s).unwrap();
-        }
+        let ad = chain_adapter(&net, params);
         let (loss, images, grads) = ad.loss_and_gradients(&net, &refs).unwrap();
         runs.push((loss, images, grad_values(&net, &grads)));
     }
@@ -323,6 +312,13 @@ fn chain_learner(net: &RealNet, source_depth_grad: bool) -> Adapter {
         lr: 1e-3,
         ..Default::default()
     };
+    let mut ad = chain_adapter(net, params);
+    ad.step(net).unwrap().unwrap();
+    ad
+}
+
+/// A learner over `net` with `params`, holding the chain samples, before any step.
+fn chain_adapter(net: &RealNet, params: AdapterParams) -> Adapter {
     let mut ad = Adapter::new(
         params,
         [112.0, 112.0, 111.5, 111.5],
@@ -335,7 +331,6 @@ fn chain_learner(net: &RealNet, source_depth_grad: bool) -> Adapter {
     for s in chain_samples() {
         ad.push(s).unwrap();
     }
-    ad.step(net).unwrap().unwrap();
     ad
 }
 
