@@ -162,11 +162,12 @@ const KEYFRAME: &str = concat!(
     r#","keyframe_seq":{"type":"integer"},"neighbour_seq":{"type":"integer"},"matches":{"type":"integer"},"state":{"type":"string"},"inliers":{"type":"integer"},"reproj_rmse_px":{"type":"number"},"baseline_m":{"type":"number"}}}"#
 );
 
-/// `sol.Loss`: one adaptation step (`LossReport`); NaN validation scores are `null`.
+/// `sol.Loss`: one adaptation step (`LossReport`) with the regression guard's check and its
+/// running counts (evidence, scored, held out, expired, stale); NaN validation scores are `null`.
 const LOSS: &str = concat!(
     r#"{"title":"sol.Loss","type":"object","properties":{"timestamp":"#,
     time_schema!(),
-    r#","step":{"type":"integer"},"keyframe_seq":{"type":"integer"},"total":{"type":"number"},"photometric":{"type":"number"},"smoothness":{"type":"number"},"geometric":{"type":"number"},"depth":{"type":"number"},"lr":{"type":"number"},"step_ms":{"type":"number"},"guard":{"type":"integer"},"holdout":{"type":"integer"},"val_candidate":{"type":["number","null"]},"val_accepted":{"type":["number","null"]},"val_frozen":{"type":["number","null"]}}}"#
+    r#","step":{"type":"integer"},"keyframe_seq":{"type":"integer"},"total":{"type":"number"},"photometric":{"type":"number"},"smoothness":{"type":"number"},"geometric":{"type":"number"},"depth":{"type":"number"},"lr":{"type":"number"},"step_ms":{"type":"number"},"guard":{"type":"integer"},"holdout":{"type":"integer"},"val_candidate":{"type":["number","null"]},"val_accepted":{"type":["number","null"]},"val_frozen":{"type":["number","null"]},"evidence":{"type":"integer"},"scored":{"type":"integer"},"held_out":{"type":"integer"},"expired":{"type":"integer"},"stale":{"type":"integer"}}}"#
 );
 
 /// `sol.Latency`: per pose, camera publish → depth publish and → pose publish, ms (`null` when

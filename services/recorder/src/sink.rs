@@ -449,6 +449,11 @@ impl Writer {
                     val_candidate: json::finite(l.val_candidate),
                     val_accepted: json::finite(l.val_accepted),
                     val_frozen: json::finite(l.val_frozen),
+                    evidence: l.evidence,
+                    scored: l.scored,
+                    held_out: l.held_out,
+                    expired: l.expired,
+                    stale: l.stale,
                 };
                 json::to_buffer(body, &row).map_err(|e| e.to_string())?;
                 Ok(*ns)
@@ -517,11 +522,53 @@ struct LossRow {
     val_candidate: Option<f64>,
     val_accepted: Option<f64>,
     val_frozen: Option<f64>,
+    evidence: u32,
+    scored: u32,
+    held_out: u32,
+    expired: u32,
+    stale: u32,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every field a `sol.Loss` message carries is declared in its schema (and the other way
+    /// round), so a viewer can plot the guard's running counts, not only the losses.
+    #[test]
+    fn the_loss_rows_fields_are_exactly_its_schemas_properties() {
+        let row = LossRow {
+            timestamp: json::Time::from_ns(1),
+            step: 1,
+            keyframe_seq: 2,
+            total: 0.1,
+            photometric: 0.1,
+            smoothness: 0.0,
+            geometric: 0.0,
+            depth: 0.0,
+            lr: 1e-4,
+            step_ms: 300.0,
+            guard: 2,
+            holdout: 3,
+            val_candidate: Some(0.2),
+            val_accepted: None,
+            val_frozen: Some(0.3),
+            evidence: 4,
+            scored: 5,
+            held_out: 6,
+            expired: 7,
+            stale: 8,
+        };
+        let v = serde_json::to_value(&row).unwrap();
+        let schema: serde_json::Value = serde_json::from_str(Channel::Loss.schema()).unwrap();
+        let mut fields: Vec<&String> = v.as_object().unwrap().keys().collect();
+        let mut props: Vec<&String> = schema["properties"].as_object().unwrap().keys().collect();
+        fields.sort();
+        props.sort();
+        assert_eq!(fields, props);
+        assert_eq!(v["scored"], 5);
+        assert_eq!(v["evidence"], 4);
+    }
 
     /// A writer that cannot keep up with images still takes every pose: images fill only
     /// their share of the queue; everything is counted, and the file is a valid MCAP.
