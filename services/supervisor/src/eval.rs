@@ -120,6 +120,10 @@ pub enum EvalCommand {
         /// Prediction PNG value per metre (default 5000; u16 then ends at 13.1 m).
         #[arg(long, default_value_t = sol_datasets::PRED_DEPTH_SCALE)]
         pred_scale: f64,
+        /// A second prediction folder (e.g. the same run with `--no-adapt`): both are then
+        /// summarised on the frames both evaluated, with the AbsRel ratio (run / baseline).
+        #[arg(long)]
+        baseline: Option<PathBuf>,
         /// Print the full report as JSON.
         #[arg(long)]
         json: bool,
@@ -268,6 +272,7 @@ fn report(cmd: EvalCommand, out: &mut String) -> anyhow::Result<()> {
             max_depth,
             kitti_crop,
             pred_scale,
+            baseline,
             json,
         } => {
             anyhow::ensure!(
@@ -286,6 +291,27 @@ fn report(cmd: EvalCommand, out: &mut String) -> anyhow::Result<()> {
                 crop: if kitti_crop { Crop::Garg } else { Crop::None },
                 pred_scale,
             };
+            if let Some(base) = baseline {
+                let c = depth_eval::compare_depth_dirs(&dataset, &pred, &base, &opts)?;
+                if json {
+                    writeln!(out, "{}", serde_json::to_string_pretty(&c)?)?;
+                } else {
+                    writeln!(
+                        out,
+                        "{} common images ({} in the run only, {} in the baseline only)",
+                        c.common_frames, c.run_only, c.baseline_only
+                    )?;
+                    for (name, m) in [("run", &c.run.mean), ("baseline", &c.baseline.mean)] {
+                        writeln!(
+                            out,
+                            "{name:<8} abs_rel {:.4}  rmse {:.4}  d1 {:.4}",
+                            m.abs_rel, m.rmse, m.delta1
+                        )?;
+                    }
+                    writeln!(out, "abs_rel ratio {:.4}", c.abs_rel_ratio)?;
+                }
+                return Ok(());
+            }
             let r = depth_eval::evaluate_depth_dir(&dataset, &pred, &opts)?;
             if json {
                 writeln!(out, "{}", serde_json::to_string_pretty(&r)?)?;

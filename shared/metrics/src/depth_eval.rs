@@ -28,6 +28,89 @@ pub struct DepthDirReport {
     pub per_image: Vec<(f64, ImageDepthResult)>,
 }
 
+/// Result of [`compare_depth_dirs`]: a run's predictions and a baseline's (e.g. the same run
+/// with `--no-adapt`) on the frames *both* evaluated. Two realtime runs save depth for different
+/// frames (a learning run's depth service infers fewer), and AbsRel over different frames
+/// compares the frames as much as the networks; on the common frames the ratio is fair.
+#[derive(Debug, Clone, Serialize)]
+pub struct DepthComparison {
+    /// The run's metrics on the common frames.
+    pub run: DepthSummary,
+    /// The baseline's metrics on the same frames.
+    pub baseline: DepthSummary,
+    /// Frames evaluated in both.
+    pub common_frames: usize,
+    /// Frames evaluated in the run only (left out of both summaries).
+    pub run_only: usize,
+    /// Frames evaluated in the baseline only (left out of both summaries).
+    pub baseline_only: usize,
+    /// `run.mean.abs_rel / baseline.mean.abs_rel` on the common frames.
+    pub abs_rel_ratio: f64,
+    /// The run over all its own frames (what `sol eval depth` alone reports).
+    pub run_all: DepthDirReport,
+    /// The baseline over all its own frames.
+    pub baseline_all: DepthDirReport,
+}
+
+/// Two evaluations of the same dataset summarised on the frames both evaluated (in that
+/// order: `a`'s summary, `b`'s); empty summaries when they share none.
+pub fn on_common_frames(a: &DepthDirReport, b: &DepthDirReport) -> (DepthSummary, DepthSummary) {
+    // Both lists are in dataset order with the dataset's own timestamps, so a merge walk
+    // pairs them exactly.
+    let (a, b) = (&a.per_image, &b.per_image);
+    let (mut i, mut j) = (0, 0);
+    let (mut sa, mut sb) = (DepthSummary::default(), DepthSummary::default());
+    while i < a.len() && j < b.len() {
+        match a[i].0.total_cmp(&b[j].0) {
+            std::cmp::Ordering::Less => i += 1,
+            std::cmp::Ordering::Greater => j += 1,
+            std::cmp::Ordering::Equal => {
+                sa.add(&a[i].1);
+                sb.add(&b[j].1);
+                i += 1;
+                j += 1;
+            }
+        }
+    }
+    (sa, sb)
+}
+
+/// Evaluates two prediction folders against the same dataset and summarises both on the
+/// frames each of them evaluated ([`DepthComparison`]). An error when they share no frame.
+pub fn compare_depth_dirs(
+    dataset: &Path,
+    pred_dir: &Path,
+    baseline_dir: &Path,
+    opts: &DepthOptions,
+) -> Result<DepthComparison, MetricsError> {
+    let run_all = evaluate_depth_dir(dataset, pred_dir, opts)?;
+    let baseline_all = evaluate_depth_dir(dataset, baseline_dir, opts)?;
+    let (run, baseline) = on_common_frames(&run_all, &baseline_all);
+    let (a, b) = (&run_all.per_image, &baseline_all.per_image);
+    let common_frames = run.images;
+    if common_frames == 0 {
+        return Err(MetricsError::NoDepth {
+            reason: format!(
+                "{} and {} evaluated no frame in common ({} and {} frames each)",
+                pred_dir.display(),
+                baseline_dir.display(),
+                a.len(),
+                b.len()
+            ),
+        });
+    }
+    Ok(DepthComparison {
+        abs_rel_ratio: run.mean.abs_rel / baseline.mean.abs_rel,
+        run,
+        baseline,
+        common_frames,
+        run_only: a.len() - common_frames,
+        baseline_only: b.len() - common_frames,
+        run_all,
+        baseline_all,
+    })
+}
+
 /// Resamples `src` (`sw`×`sh`) to `dw`×`dh` into `dst`: bilinear where all four neighbours are
 /// valid (> 0), nearest otherwise (so invalid pixels do not bleed into valid ones).
 pub fn resample_depth(src: &[f32], sw: usize, sh: usize, dst: &mut Vec<f32>, dw: usize, dh: usize) {

@@ -182,6 +182,74 @@ fn depth_dir_on_7scenes() {
     ));
 }
 
+/// Two folders with different frames are compared on the frames both have: a run that is
+/// exact on its frames but also holds a frame the baseline lacks is judged only where both are.
+#[test]
+fn depth_comparison_uses_only_the_common_frames() {
+    let root = shared().join("data/7scenes-redkitchen");
+    let mut src = open_dataset(
+        &root,
+        &OpenOptions {
+            depth: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let run = tempfile::tempdir().unwrap();
+    let base = tempfile::tempdir().unwrap();
+    let mut scratch = Vec::new();
+    // run: frames 0, 100 exact and 300 at double depth; baseline: 0, 100, 200 at 1.5x.
+    for (seq, run_gain, base_gain) in [
+        (0u64, Some(1.0f32), Some(1.5f32)),
+        (100, Some(1.0), Some(1.5)),
+        (200, None, Some(1.5)),
+        (300, Some(2.0), None),
+    ] {
+        src.seek(seq).unwrap();
+        let f = src.next_frame().unwrap().unwrap();
+        for (dir, gain) in [(run.path(), run_gain), (base.path(), base_gain)] {
+            if let Some(g) = gain {
+                let d: Vec<f32> = f.depth.iter().map(|v| v * g).collect();
+                let p = sol_datasets::depth_png_path(dir, f.timestamp);
+                write_depth_png(&p, f.width, f.height, &d, PRED_DEPTH_SCALE, &mut scratch).unwrap();
+            }
+        }
+    }
+    let none = DepthOptions {
+        scaling: Scaling::None,
+        ..Default::default()
+    };
+    let c = depth_eval::compare_depth_dirs(&root, run.path(), base.path(), &none).unwrap();
+    assert_eq!((c.common_frames, c.run_only, c.baseline_only), (2, 1, 1));
+    assert!(c.run.mean.abs_rel < 1e-4, "{c:?}");
+    assert!((c.baseline.mean.abs_rel - 0.5).abs() < 1e-3, "{c:?}");
+    assert!(c.abs_rel_ratio < 1e-3, "{c:?}");
+    // Over all its own frames the run includes the doubled frame: AbsRel ~ 1/3.
+    assert!(
+        (c.run_all.summary.mean.abs_rel - 1.0 / 3.0).abs() < 1e-3,
+        "{c:?}"
+    );
+    let empty = tempfile::tempdir().unwrap();
+    let only_300 = tempfile::tempdir().unwrap();
+    src.seek(300).unwrap();
+    let f = src.next_frame().unwrap().unwrap();
+    let p = sol_datasets::depth_png_path(only_300.path(), f.timestamp);
+    write_depth_png(
+        &p,
+        f.width,
+        f.height,
+        &f.depth,
+        PRED_DEPTH_SCALE,
+        &mut scratch,
+    )
+    .unwrap();
+    assert!(matches!(
+        depth_eval::compare_depth_dirs(&root, only_300.path(), base.path(), &none),
+        Err(MetricsError::NoDepth { .. })
+    ));
+    assert!(depth_eval::compare_depth_dirs(&root, empty.path(), base.path(), &none).is_err());
+}
+
 #[test]
 fn resample_keeps_constant_and_invalid_regions() {
     let src = vec![2.0f32; 4 * 4];

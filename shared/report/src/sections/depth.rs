@@ -5,7 +5,7 @@ use super::Inputs;
 use crate::page::Page;
 use crate::run_dir::at;
 use crate::svg::{Plot, Series, Style, PALETTE};
-use sol_metrics::depth_eval::evaluate_depth_dir;
+use sol_metrics::depth_eval::{evaluate_depth_dir, on_common_frames};
 use sol_metrics::{Crop, DepthOptions};
 
 /// `sol eval depth`'s defaults, with the KITTI Garg crop and 80 m for KITTI inputs.
@@ -87,6 +87,22 @@ pub fn depth(inp: &Inputs, page: &mut Page) {
         }
         .render(),
     );
+    // Two runs rarely save the same frames (a learning run's depth service infers fewer in
+    // real time): the fair comparison is on the frames both have.
+    if let [(name_a, a), (name_b, b)] = evaluated.as_slice() {
+        let (sa, sb) = on_common_frames(a, b);
+        if sa.images > 0 {
+            for (name, s) in [(name_a, &sa), (name_b, &sb)] {
+                rows.push(vec![
+                    format!("{name} (common frames)"),
+                    s.images.to_string(),
+                    format!("{:.4}", s.mean.abs_rel),
+                    format!("{:.3}", s.mean.delta1),
+                    format!("{:.3}", s.mean.rmse),
+                ]);
+            }
+        }
+    }
     page.table(&["run", "images", "AbsRel", "δ<1.25", "RMSE m"], &rows);
     page.text(&format!(
         "Against the depth of {} ({:.1}–{:.0} m, per-image median scaling{}), as sol eval depth \
