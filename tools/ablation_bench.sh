@@ -10,7 +10,8 @@
 #
 # Output: per run AbsRel and delta<1.25 over every saved frame (lockstep saves the same frames in
 # every run), ATE Sim(3), learning steps, and AbsRel / ATE relative to the frozen network.
-# Runs in $OUT (default out/ablation_bench); ROWS selects a subset (e.g. ROWS="full frozen").
+# Runs in $OUT (default out/ablation_bench); ROWS selects a subset (e.g. ROWS="full frozen");
+# KEEP=1 keeps a row whose run already finished (its report.json exists) instead of re-running it.
 set -euo pipefail
 OUT=${OUT:-out/ablation_bench}
 ROWS=${ROWS:-full no-sdd no-dce no-msc no-mgc sparse-map frozen}
@@ -20,6 +21,7 @@ extra=("$@")
 [ -n "${MAX_FRAMES:-}" ] && extra+=(--max-frames "$MAX_FRAMES")
 for row in $ROWS; do
   d="$OUT/$row"
+  [ -n "${KEEP:-}" ] && [ -f "$d/report.json" ] && continue
   rm -rf "$d"
   case $row in
     frozen) args=(config/ablation/7scenes-full.toml --no-adapt) ;;
