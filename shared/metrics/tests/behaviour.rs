@@ -124,10 +124,10 @@ fn kitti_segments_measure_scale_drift() {
     assert_eq!(identical.kitti_t_rel_pct, Some(0.0));
 }
 
-#[test]
-fn depth_dir_on_7scenes() {
+/// The 7-Scenes sample with its depth maps, and its folder.
+fn redkitchen_with_depth() -> (PathBuf, sol_datasets::IndexedSource) {
     let root = shared().join("data/7scenes-redkitchen");
-    let mut src = open_dataset(
+    let src = open_dataset(
         &root,
         &OpenOptions {
             depth: true,
@@ -135,6 +135,12 @@ fn depth_dir_on_7scenes() {
         },
     )
     .unwrap();
+    (root, src)
+}
+
+#[test]
+fn depth_dir_on_7scenes() {
+    let (root, mut src) = redkitchen_with_depth();
     let exact = tempfile::tempdir().unwrap();
     let halved = tempfile::tempdir().unwrap();
     let mut scratch = Vec::new();
@@ -186,15 +192,7 @@ fn depth_dir_on_7scenes() {
 /// exact on its frames but also holds a frame the baseline lacks is judged only where both are.
 #[test]
 fn depth_comparison_uses_only_the_common_frames() {
-    let root = shared().join("data/7scenes-redkitchen");
-    let mut src = open_dataset(
-        &root,
-        &OpenOptions {
-            depth: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let (root, mut src) = redkitchen_with_depth();
     let run = tempfile::tempdir().unwrap();
     let base = tempfile::tempdir().unwrap();
     let mut scratch = Vec::new();
