@@ -303,6 +303,81 @@ fn take_lanes<const SKIP_SCORED: bool>(
 mod simd {
     use std::arch::x86_64::*;
 
+    /// The body of [`corner_scores16`] and [`corner_scores32`], one definition for both lane
+    /// widths: `$v` is the vector type and the other arguments its intrinsics; evaluates to the
+    /// corner mask (`$lanes`: the mask of the lanes that exist). Expands inside an `unsafe` block
+    /// of a function whose safety contract covers the loads and the instruction set.
+    macro_rules! corner_scores_body {
+        ($p:ident, $offs:ident, $t:ident, $out:ident, $lanes:expr, $v:ty, $set1:ident, $load:ident,
+         $store:ident, $xor:ident, $and:ident, $or:ident, $adds:ident, $subs:ident,
+         $cmpgt:ident, $cmpeq:ident, $min:ident, $max:ident, $zero:ident, $movemask:ident) => {{
+            let (p, offs, t, out) = ($p, $offs, $t, $out);
+            let delta = $set1(i8::MIN);
+            let tv = $set1(t as i8);
+            let c = $load(p as *const $v);
+            let hi = $xor($adds(c, tv), delta);
+            let lo = $xor($subs(c, tv), delta);
+            let ld = |k: usize| $load(p.offset(offs[k]) as *const $v);
+            let b = |x| $cmpgt($xor(x, delta), hi);
+            let d = |x| $cmpgt(lo, $xor(x, delta));
+            // An arc of 9 holds two neighbouring pixels of every residue class mod 4 of the
+            // circle; test classes 0 (pixels 1, 5, 9, 13) and 2 first, then 1 and 3.
+            let class = |r: usize| {
+                let (x0, x1, x2, x3) = (ld(r), ld(r + 4), ld(r + 8), ld(r + 12));
+                let qb = $and($or(b(x0), b(x2)), $or(b(x1), b(x3)));
+                let qd = $and($or(d(x0), d(x2)), $or(d(x1), d(x3)));
+                (qb, qd)
+            };
+            let (b0, d0) = class(0);
+            if $movemask($or(b0, d0)) == 0 {
+                return 0;
+            }
+            let (b2, d2) = class(2);
+            let (qb, qd) = ($and(b0, b2), $and(d0, d2));
+            if $movemask($or(qb, qd)) == 0 {
+                return 0;
+            }
+            let (b1, d1) = class(1);
+            let (b3, d3) = class(3);
+            let qb = $and(qb, $and(b1, b3));
+            let qd = $and(qd, $and(d1, d3));
+            if $movemask($or(qb, qd)) == 0 {
+                return 0;
+            }
+            let best = |up: bool| {
+                let mut e = [$zero(); 24];
+                for k in 0..16 {
+                    let x = ld(k);
+                    let v = if up { $subs(x, c) } else { $subs(c, x) };
+                    e[k] = v;
+                    if k < 8 {
+                        e[k + 16] = v;
+                    }
+                }
+                let mut n2 = [$zero(); 23];
+                for k in 0..23 {
+                    n2[k] = $min(e[k], e[k + 1]);
+                }
+                let mut n4 = [$zero(); 21];
+                for k in 0..21 {
+                    n4[k] = $min(n2[k], n2[k + 2]);
+                }
+                let mut m = $zero();
+                for s in 0..16 {
+                    let n9 = $min($min(n4[s], n4[s + 4]), e[s + 8]);
+                    m = $max(m, n9);
+                }
+                m
+            };
+            // score + 1 = largest arc minimum; corner ⇔ score + 1 > t.
+            let s1 = $max(best(true), best(false));
+            let score = $subs(s1, $set1(1));
+            $store(out.as_mut_ptr() as *mut $v, score);
+            let not_corner = $cmpeq($subs(s1, tv), $zero());
+            (!($movemask(not_corner) as u32)) & $lanes
+        }};
+    }
+
     /// FAST scores of the 16 pixels at `p` (written to `out[..16]`, valid where the returned
     /// bit is set) and the mask of those that are corners with threshold `t`. Uses saturating
     /// differences `max(p_k − c, 0)` and `max(c − p_k, 0)`, sliding minima over arcs of 9 and
@@ -320,73 +395,28 @@ mod simd {
         // SAFETY: SSE2 is part of the x86-64 baseline; the loads are covered by the caller's
         // contract.
         unsafe {
-            let delta = _mm_set1_epi8(i8::MIN);
-            let tv = _mm_set1_epi8(t as i8);
-            let c = _mm_loadu_si128(p as *const __m128i);
-            let hi = _mm_xor_si128(_mm_adds_epu8(c, tv), delta);
-            let lo = _mm_xor_si128(_mm_subs_epu8(c, tv), delta);
-            let ld = |k: usize| _mm_loadu_si128(p.offset(offs[k]) as *const __m128i);
-            let b = |x| _mm_cmpgt_epi8(_mm_xor_si128(x, delta), hi);
-            let d = |x| _mm_cmpgt_epi8(lo, _mm_xor_si128(x, delta));
-            // An arc of 9 holds two neighbouring pixels of every residue class mod 4 of the
-            // circle; test classes 0 (pixels 1, 5, 9, 13) and 2 first, then 1 and 3.
-            let class = |r: usize| {
-                let (x0, x1, x2, x3) = (ld(r), ld(r + 4), ld(r + 8), ld(r + 12));
-                let qb = _mm_and_si128(_mm_or_si128(b(x0), b(x2)), _mm_or_si128(b(x1), b(x3)));
-                let qd = _mm_and_si128(_mm_or_si128(d(x0), d(x2)), _mm_or_si128(d(x1), d(x3)));
-                (qb, qd)
-            };
-            let (b0, d0) = class(0);
-            if _mm_movemask_epi8(_mm_or_si128(b0, d0)) == 0 {
-                return 0;
-            }
-            let (b2, d2) = class(2);
-            let (qb, qd) = (_mm_and_si128(b0, b2), _mm_and_si128(d0, d2));
-            if _mm_movemask_epi8(_mm_or_si128(qb, qd)) == 0 {
-                return 0;
-            }
-            let (b1, d1) = class(1);
-            let (b3, d3) = class(3);
-            let qb = _mm_and_si128(qb, _mm_and_si128(b1, b3));
-            let qd = _mm_and_si128(qd, _mm_and_si128(d1, d3));
-            if _mm_movemask_epi8(_mm_or_si128(qb, qd)) == 0 {
-                return 0;
-            }
-            let best = |up: bool| {
-                let mut e = [_mm_setzero_si128(); 24];
-                for k in 0..16 {
-                    let x = ld(k);
-                    let v = if up {
-                        _mm_subs_epu8(x, c)
-                    } else {
-                        _mm_subs_epu8(c, x)
-                    };
-                    e[k] = v;
-                    if k < 8 {
-                        e[k + 16] = v;
-                    }
-                }
-                let mut n2 = [_mm_setzero_si128(); 23];
-                for k in 0..23 {
-                    n2[k] = _mm_min_epu8(e[k], e[k + 1]);
-                }
-                let mut n4 = [_mm_setzero_si128(); 21];
-                for k in 0..21 {
-                    n4[k] = _mm_min_epu8(n2[k], n2[k + 2]);
-                }
-                let mut m = _mm_setzero_si128();
-                for s in 0..16 {
-                    let n9 = _mm_min_epu8(_mm_min_epu8(n4[s], n4[s + 4]), e[s + 8]);
-                    m = _mm_max_epu8(m, n9);
-                }
-                m
-            };
-            // score + 1 = largest arc minimum; corner ⇔ score + 1 > t.
-            let s1 = _mm_max_epu8(best(true), best(false));
-            let score = _mm_subs_epu8(s1, _mm_set1_epi8(1));
-            _mm_storeu_si128(out.as_mut_ptr() as *mut __m128i, score);
-            let not_corner = _mm_cmpeq_epi8(_mm_subs_epu8(s1, tv), _mm_setzero_si128());
-            (!_mm_movemask_epi8(not_corner) as u32) & 0xffff
+            corner_scores_body!(
+                p,
+                offs,
+                t,
+                out,
+                0xffff,
+                __m128i,
+                _mm_set1_epi8,
+                _mm_loadu_si128,
+                _mm_storeu_si128,
+                _mm_xor_si128,
+                _mm_and_si128,
+                _mm_or_si128,
+                _mm_adds_epu8,
+                _mm_subs_epu8,
+                _mm_cmpgt_epi8,
+                _mm_cmpeq_epi8,
+                _mm_min_epu8,
+                _mm_max_epu8,
+                _mm_setzero_si128,
+                _mm_movemask_epi8
+            )
         }
     }
 
@@ -408,75 +438,28 @@ mod simd {
     ) -> u32 {
         // SAFETY: AVX2 and the loads are covered by the caller's contract.
         unsafe {
-            let delta = _mm256_set1_epi8(i8::MIN);
-            let tv = _mm256_set1_epi8(t as i8);
-            let c = _mm256_loadu_si256(p as *const __m256i);
-            let hi = _mm256_xor_si256(_mm256_adds_epu8(c, tv), delta);
-            let lo = _mm256_xor_si256(_mm256_subs_epu8(c, tv), delta);
-            let ld = |k: usize| _mm256_loadu_si256(p.offset(offs[k]) as *const __m256i);
-            let b = |x| _mm256_cmpgt_epi8(_mm256_xor_si256(x, delta), hi);
-            let d = |x| _mm256_cmpgt_epi8(lo, _mm256_xor_si256(x, delta));
-            // An arc of 9 holds two neighbouring pixels of every residue class mod 4 of the
-            // circle; test classes 0 (pixels 1, 5, 9, 13) and 2 first, then 1 and 3.
-            let class = |r: usize| {
-                let (x0, x1, x2, x3) = (ld(r), ld(r + 4), ld(r + 8), ld(r + 12));
-                let qb =
-                    _mm256_and_si256(_mm256_or_si256(b(x0), b(x2)), _mm256_or_si256(b(x1), b(x3)));
-                let qd =
-                    _mm256_and_si256(_mm256_or_si256(d(x0), d(x2)), _mm256_or_si256(d(x1), d(x3)));
-                (qb, qd)
-            };
-            let (b0, d0) = class(0);
-            if _mm256_movemask_epi8(_mm256_or_si256(b0, d0)) == 0 {
-                return 0;
-            }
-            let (b2, d2) = class(2);
-            let (qb, qd) = (_mm256_and_si256(b0, b2), _mm256_and_si256(d0, d2));
-            if _mm256_movemask_epi8(_mm256_or_si256(qb, qd)) == 0 {
-                return 0;
-            }
-            let (b1, d1) = class(1);
-            let (b3, d3) = class(3);
-            let qb = _mm256_and_si256(qb, _mm256_and_si256(b1, b3));
-            let qd = _mm256_and_si256(qd, _mm256_and_si256(d1, d3));
-            if _mm256_movemask_epi8(_mm256_or_si256(qb, qd)) == 0 {
-                return 0;
-            }
-            let best = |up: bool| {
-                let mut e = [_mm256_setzero_si256(); 24];
-                for k in 0..16 {
-                    let x = ld(k);
-                    let v = if up {
-                        _mm256_subs_epu8(x, c)
-                    } else {
-                        _mm256_subs_epu8(c, x)
-                    };
-                    e[k] = v;
-                    if k < 8 {
-                        e[k + 16] = v;
-                    }
-                }
-                let mut n2 = [_mm256_setzero_si256(); 23];
-                for k in 0..23 {
-                    n2[k] = _mm256_min_epu8(e[k], e[k + 1]);
-                }
-                let mut n4 = [_mm256_setzero_si256(); 21];
-                for k in 0..21 {
-                    n4[k] = _mm256_min_epu8(n2[k], n2[k + 2]);
-                }
-                let mut m = _mm256_setzero_si256();
-                for s in 0..16 {
-                    let n9 = _mm256_min_epu8(_mm256_min_epu8(n4[s], n4[s + 4]), e[s + 8]);
-                    m = _mm256_max_epu8(m, n9);
-                }
-                m
-            };
-            // score + 1 = largest arc minimum; corner ⇔ score + 1 > t.
-            let s1 = _mm256_max_epu8(best(true), best(false));
-            let score = _mm256_subs_epu8(s1, _mm256_set1_epi8(1));
-            _mm256_storeu_si256(out.as_mut_ptr() as *mut __m256i, score);
-            let not_corner = _mm256_cmpeq_epi8(_mm256_subs_epu8(s1, tv), _mm256_setzero_si256());
-            !(_mm256_movemask_epi8(not_corner) as u32)
+            corner_scores_body!(
+                p,
+                offs,
+                t,
+                out,
+                u32::MAX,
+                __m256i,
+                _mm256_set1_epi8,
+                _mm256_loadu_si256,
+                _mm256_storeu_si256,
+                _mm256_xor_si256,
+                _mm256_and_si256,
+                _mm256_or_si256,
+                _mm256_adds_epu8,
+                _mm256_subs_epu8,
+                _mm256_cmpgt_epi8,
+                _mm256_cmpeq_epi8,
+                _mm256_min_epu8,
+                _mm256_max_epu8,
+                _mm256_setzero_si256,
+                _mm256_movemask_epi8
+            )
         }
     }
 }
