@@ -72,6 +72,23 @@ pub struct TrackerConfig {
     /// - 7-Scenes pseudo RGB-D (FastDepth) stride 10, all depths: 17.59 → 15.47;
     /// - KITTI-07 (FastDepth) stride 1: 28.9 → 880 (close depths, 36 frames without pose),
     ///   781 (all depths); strides 2/3 (all depths) 87.8/273 → 502/767.
+    ///
+    /// Tried beside it for the RPE floor and not kept (branch s15-rpe-exp; the same script,
+    /// RGB-D strides 1/3/6/10/15 at 0.08, median RPE rotation deg, ATE cm; with this key alone
+    /// 0.235/0.370/0.589/0.862/1.254, ATE 4.19/4.15/4.41/5.23/6.21; peer RPE
+    /// 0.221/0.354/0.559/0.779/1.107). Each helped some strides and hurt stride 10, whose RPE
+    /// spans 0.83–0.98 over its offsets 0–9 (median 0.865, peer 0.783):
+    /// - the same residual in local BA too (ORB-SLAM3's RGB-D local BA; close depths × each
+    ///   keyframe's depth scale): 0.240/0.362/0.566/0.903/1.198, ATE 4.69/4.94/5.03/5.40/5.43;
+    /// - the last tracked frame's sensor depth in motion-only BA (frame-to-frame RGB-D
+    ///   odometry inside map tracking: a keypoint whose map point the last frame saw with a
+    ///   close depth also observes that frame's back-projected point, same weight, not
+    ///   counted as an inlier): 0.231/0.350/0.559/0.896/1.169, ATE 4.50/4.37/4.64/4.88/5.82,
+    ///   stride 10 over offsets 0–9 0.889; in the local-map stage only
+    ///   0.230/0.353/0.600/0.911/1.207; kept there only when no map inlier is lost
+    ///   0.235/0.361/0.562/0.881/1.241; with the local-BA residual too
+    ///   0.229/0.352/0.587/0.961/1.235 (ATE stride 1 4.84). Tracking thread CPU at stride 1
+    ///   (slam_run, load ~10) median 6.9 → 8.7 ms with last-frame points.
     pub depth_residual_baseline: f32,
     /// With predicted depth (pseudo RGB-D), a keypoint is close only below this fraction of the
     /// median depth of the frame's keypoints as well as below `close_depth` (0 = off:
