@@ -19,6 +19,13 @@
 # 16 runs meet the floor, 5 above 1 m, median 37.4 cm; stride 3 12 of 24, 12 above 1 m, median
 # 115.0 cm. With 8 more settings (16 in all) stride 1 stays 28.9-37.3 cm, stride 2 23 of 32
 # meet the floor (19.6-643 cm), stride 3 20 of 48 (21.4-851 cm).
+# Candidate measured with it and not kept (XARGS="--set keyframe_max_flow=0.02", DSO's flow
+# keyframe rule): stride 1 35.0-37.2 cm, stride 2 15 of 16 within the floor, 0 above 1 m,
+# stride 3 14 of 24, 10 above 1 m (0.03: 16/16, stride 3 10/24, 14 above 1 m). But the stress
+# bench (`tools/stress_bench.sh`, lockstep, same session, 0 -> 0.02 in the configs' [slam.tracker])
+# got worse where it must not: 7-Scenes pseudo RGB-D stride 10 5.98 -> 14.43 cm, stride 3 5.17
+# -> 5.58, KITTI-07 stride 1 32.66 -> 37.42, stride 3 40.93 -> 550.14 (lost); better: pseudo
+# stride 1 5.48 -> 4.85, RGB-D strides 1/10 4.19/5.12 -> 3.94/4.31, KITTI stride 2 83.17 -> 49.32.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SLAM_RUN=${SLAM_RUN:-target/release/slam_run}
