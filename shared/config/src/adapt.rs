@@ -408,6 +408,19 @@ pub struct OptimConfig {
     /// Initial learning rate (paper: 1e-4).
     pub lr: f64,
     /// Multiplicative decay of the learning rate (paper: 0.1) ...
+    ///
+    /// The paper's schedule stays the default, by measurement against a constant rate
+    /// (`lr_decay = 1.0`), which the issue suspected of suiting a live robot better (learning
+    /// barely moves after ~200 steps). Learner-paced lockstep, deterministic (`sol run
+    /// config/ablation/7scenes-full.toml --save-depth [--no-adapt]`, the same plus
+    /// `[adapt.optim] lr_decay = 1.0`; `config/kitti07-learner-paced.toml --max-frames 400`,
+    /// the whole 160 frames; session 15): 7-Scenes 1000 frames AbsRel 0.2024 (paper) / 0.1953
+    /// (constant) / 0.2082 (frozen), ATE Sim(3) 4.28 / 5.15 / 5.48 cm; KITTI-07 ATE 0.316 /
+    /// 0.324 / 0.327 m; 7-Scenes `--stride 3` offsets 0 / 1 / 2 ATE 9.60 / 5.37 / 3.53 (paper),
+    /// 11.74 / 8.03 / 4.49 (constant), 5.17 / 16.73 / 5.78 cm (frozen), AbsRel 0.2066 / 0.2070 /
+    /// 0.1703, 0.2041 / 0.2046 / 0.1800, 0.2087 / 0.2076 / 0.2082. A constant rate gives better
+    /// depth on 7-Scenes but a worse trajectory in every setting (stride-3 median ATE 8.03 against
+    /// 5.37 cm, 1.39x frozen's median), so it is not the default.
     pub lr_decay: f64,
     /// ... applied every this many steps (paper: 100).
     pub lr_decay_every: u32,
