@@ -138,6 +138,18 @@ fn redkitchen_with_depth() -> (PathBuf, sol_datasets::IndexedSource) {
     (root, src)
 }
 
+/// Writes frame `f`'s ground-truth depth times `gain` as a prediction PNG into `dir`.
+fn write_scaled_prediction(
+    dir: &std::path::Path,
+    f: &sol_datasets::Frame,
+    gain: f32,
+    scratch: &mut Vec<u8>,
+) {
+    let d: Vec<f32> = f.depth.iter().map(|v| v * gain).collect();
+    let p = sol_datasets::depth_png_path(dir, f.timestamp);
+    write_depth_png(&p, f.width, f.height, &d, PRED_DEPTH_SCALE, scratch).unwrap();
+}
+
 #[test]
 fn depth_dir_on_7scenes() {
     let (root, mut src) = redkitchen_with_depth();
@@ -147,19 +159,8 @@ fn depth_dir_on_7scenes() {
     for seq in [0u64, 100, 200] {
         src.seek(seq).unwrap();
         let f = src.next_frame().unwrap().unwrap();
-        let p = sol_datasets::depth_png_path(exact.path(), f.timestamp);
-        write_depth_png(
-            &p,
-            f.width,
-            f.height,
-            &f.depth,
-            PRED_DEPTH_SCALE,
-            &mut scratch,
-        )
-        .unwrap();
-        let half: Vec<f32> = f.depth.iter().map(|d| d * 0.5).collect();
-        let p = sol_datasets::depth_png_path(halved.path(), f.timestamp);
-        write_depth_png(&p, f.width, f.height, &half, PRED_DEPTH_SCALE, &mut scratch).unwrap();
+        write_scaled_prediction(exact.path(), &f, 1.0, &mut scratch);
+        write_scaled_prediction(halved.path(), &f, 0.5, &mut scratch);
     }
     let none = DepthOptions {
         scaling: Scaling::None,
@@ -207,9 +208,7 @@ fn depth_comparison_uses_only_the_common_frames() {
         let f = src.next_frame().unwrap().unwrap();
         for (dir, gain) in [(run.path(), run_gain), (base.path(), base_gain)] {
             if let Some(g) = gain {
-                let d: Vec<f32> = f.depth.iter().map(|v| v * g).collect();
-                let p = sol_datasets::depth_png_path(dir, f.timestamp);
-                write_depth_png(&p, f.width, f.height, &d, PRED_DEPTH_SCALE, &mut scratch).unwrap();
+                write_scaled_prediction(dir, &f, g, &mut scratch);
             }
         }
     }
@@ -231,16 +230,7 @@ fn depth_comparison_uses_only_the_common_frames() {
     let only_300 = tempfile::tempdir().unwrap();
     src.seek(300).unwrap();
     let f = src.next_frame().unwrap().unwrap();
-    let p = sol_datasets::depth_png_path(only_300.path(), f.timestamp);
-    write_depth_png(
-        &p,
-        f.width,
-        f.height,
-        &f.depth,
-        PRED_DEPTH_SCALE,
-        &mut scratch,
-    )
-    .unwrap();
+    write_scaled_prediction(only_300.path(), &f, 1.0, &mut scratch);
     assert!(matches!(
         depth_eval::compare_depth_dirs(&root, only_300.path(), base.path(), &none),
         Err(MetricsError::NoDepth { .. })
