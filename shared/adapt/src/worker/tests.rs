@@ -150,13 +150,9 @@ fn job_done_counts_steps_and_replay_keeps_learning() {
     }
 }
 
-/// With the guard on: every 2nd job is held out (never trained on), weights come only with
-/// the checks (every 2 steps), and every published snapshot is the accepted state: the frozen
-/// slant while waiting for held-out pairs, later only states that scored better on them.
-#[test]
-fn guarded_learner_publishes_only_checked_states() {
-    let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
-    let params = WorkerParams {
+/// The guarded learners' settings (2-pair batches, 2 steps per job, no replay) with `guard`.
+fn guarded_params(cam: PinholeCamera, guard: GuardParams) -> WorkerParams {
+    WorkerParams {
         camera: cam,
         adapter: AdapterParams {
             lr: 2e-2,
@@ -170,7 +166,19 @@ fn guarded_learner_publishes_only_checked_states() {
         min_points: 10,
         start_step: 0,
         replay_when_idle: false,
-        guard: GuardParams {
+        guard,
+    }
+}
+
+/// With the guard on: every 2nd job is held out (never trained on), weights come only with
+/// the checks (every 2 steps), and every published snapshot is the accepted state: the frozen
+/// slant while waiting for held-out pairs, later only states that scored better on them.
+#[test]
+fn guarded_learner_publishes_only_checked_states() {
+    let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
+    let params = guarded_params(
+        cam,
+        GuardParams {
             enabled: true,
             holdout_every: 2,
             holdout_size: 4,
@@ -182,7 +190,7 @@ fn guarded_learner_publishes_only_checked_states() {
             evidence: crate::guard::Evidence::Holdout,
             ..GuardParams::default()
         },
-    };
+    );
     let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
     let mut events = Vec::new();
     for k in 0..10 {
@@ -321,21 +329,9 @@ fn has_room_follows_the_queue() {
 #[test]
 fn prequential_learner_trains_on_every_pair_from_the_first_batch() {
     let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
-    let params = WorkerParams {
-        camera: cam,
-        adapter: AdapterParams {
-            lr: 2e-2,
-            batch_size: 2,
-            buffer_size: 8,
-            ..Default::default()
-        },
-        sample: SampleOptions::default(),
-        steps_per_job: 2,
-        queue: 16,
-        min_points: 10,
-        start_step: 0,
-        replay_when_idle: false,
-        guard: GuardParams {
+    let params = guarded_params(
+        cam,
+        GuardParams {
             enabled: true,
             check_every: 2,
             margin: 0.0,
@@ -344,7 +340,7 @@ fn prequential_learner_trains_on_every_pair_from_the_first_batch() {
             evidence: crate::guard::Evidence::Prequential,
             ..GuardParams::default()
         },
-    };
+    );
     let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
     let (mut steps_per_job, mut checks, mut snapshots) = (Vec::new(), Vec::new(), 0);
     for k in 0..10 {
