@@ -677,6 +677,28 @@ mod decision_tests {
         assert_eq!(close_limit(&far, 100.0, 0.5, &mut scratch), 15.0);
     }
 
+    /// Makes a keyframe of `t`'s current frame with `n` keypoints at the image centre, the
+    /// first 5 tracked, the others untracked with depth from 3 m down to 1 m (farthest first in
+    /// keypoint order, so the order of creation is by depth); returns the depths of the
+    /// untracked keypoints that got a map point.
+    fn depths_of_points_made(mut t: Tracker, n: usize) -> Vec<f32> {
+        let mut kp = test_keypoint();
+        kp.x = 319.5;
+        kp.y = 239.5;
+        t.current.features.keypoints = vec![kp; n];
+        t.current.features.descriptors = (0..n).map(|j| Descriptor([j as u64, 1, 0, 0])).collect();
+        for j in 5..n {
+            t.current.depth[j] = 3.0 - 2.0 * (j - 5) as f32 / (n - 6) as f32;
+        }
+        let map = t.map.clone();
+        let mut map = map.lock().unwrap();
+        t.create_keyframe(&mut map);
+        (5..n)
+            .filter(|&j| t.current.map_points[j].is_some())
+            .map(|j| t.current.depth[j])
+            .collect()
+    }
+
     /// A keyframe whose 395 untracked keypoints all have depth between 1 and 3 m (under
     /// `close_depth` 3.5): sensor depth makes a point for every one of them; predicted depth
     /// with `predicted_close_fraction` 0.5 (limit ≈ 1 m, half the median 2 m) only the
@@ -693,25 +715,8 @@ mod decision_tests {
                 predicted_depth: predicted,
                 ..Default::default()
             };
-            let mut t = tracker(params, n, 5, Isometry3::identity());
-            let mut kp = test_keypoint();
-            kp.x = 319.5;
-            kp.y = 239.5;
-            t.current.features.keypoints = vec![kp; n];
-            t.current.features.descriptors =
-                (0..n).map(|j| Descriptor([j as u64, 1, 0, 0])).collect();
-            for j in 5..n {
-                // Farthest first in keypoint order, so the order of creation is by depth.
-                t.current.depth[j] = 3.0 - 2.0 * (j - 5) as f32 / (n - 6) as f32;
-            }
-            let map = t.map.clone();
-            let mut map = map.lock().unwrap();
-            t.create_keyframe(&mut map);
-            let depths: Vec<f32> = (5..n)
-                .filter(|&j| t.current.map_points[j].is_some())
-                .map(|j| t.current.depth[j])
-                .collect();
-            depths
+            let t = tracker(params, n, 5, Isometry3::identity());
+            depths_of_points_made(t, n)
         };
         assert_eq!(made(false).len(), n - 5);
         let close = made(true);
@@ -797,21 +802,7 @@ mod decision_tests {
             // 5 tracked points: too few for a sample of this keyframe, so the history decides.
             let mut t = tracker(params, n, 5, Isometry3::identity());
             t.band_disagreement = vec![history; WARMUP_SAMPLES + MIN_DISAGREEMENT_SAMPLES];
-            let mut kp = test_keypoint();
-            kp.x = 319.5;
-            kp.y = 239.5;
-            t.current.features.keypoints = vec![kp; n];
-            t.current.features.descriptors =
-                (0..n).map(|j| Descriptor([j as u64, 1, 0, 0])).collect();
-            for j in 5..n {
-                t.current.depth[j] = 3.0 - 2.0 * (j - 5) as f32 / (n - 6) as f32;
-            }
-            let map = t.map.clone();
-            let mut map = map.lock().unwrap();
-            t.create_keyframe(&mut map);
-            (5..n)
-                .filter(|&j| t.current.map_points[j].is_some())
-                .count()
+            depths_of_points_made(t, n).len()
         };
         assert_eq!(made(true, 0.12, 0.3), MIN_NEW_DEPTH_POINTS);
         assert_eq!(made(true, 0.12, 0.05), n - 5);
