@@ -19,6 +19,7 @@ use crate::resume::{CheckpointFiles, LearnState, CHECKPOINT_EVERY_STEPS};
 use anyhow::{Context, Result};
 use candle_core::{Tensor, Var};
 use sol_adapt::gate::{GateMatch, PairEvidence};
+use sol_adapt::labels::{FrameLabeller, FrameLabels, FullFrame};
 use sol_adapt::phases::{Phase, PhaseTimes};
 use sol_adapt::sdd::PixelMatch;
 use sol_adapt::{
@@ -30,7 +31,7 @@ use sol_config::adapt::LEARNER_PACED_WAIT_MS;
 use sol_config::SolConfig;
 use sol_geometry::camera::PinholeCamera;
 use sol_messages::{FeatureMatch, KeyframeHeader, LossReport, TrackingState};
-use sol_networks::{AdamState, DepthNet, RefinerState};
+use sol_networks::{AdamState, DepthNet, ImageRef, RefinerState, Segmentation, Segmenter};
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -44,22 +45,78 @@ pub struct NetLearner {
     /// The optimiser state checkpointed with the reloaded refiners, until the learner's
     /// optimiser takes it.
     pub resumed_optimizer: Option<AdamState>,
+    /// The learner's segmenter, until the learner takes it ([`SegmenterLabeller`]).
+    pub labeller: Option<SegmenterLabeller>,
+}
+
+/// The segmentation network as the learner's [`FrameLabeller`]: labels at the depth
+/// network's input resolution (nearest neighbour), as SDD and DCE use them.
+pub struct SegmenterLabeller {
+    seg: Segmenter,
+    segmentation: Segmentation,
+    /// The depth network's input size, (width, height).
+    net_size: (usize, usize),
+}
+
+impl SegmenterLabeller {
+    /// Loads the configured segmenter with a kernel pool of `threads` (built on the calling
+    /// thread, whose scheduling class its threads inherit).
+    pub fn load(
+        models_dir: &Path,
+        cfg: &sol_config::depth::DepthConfig,
+        threads: usize,
+        net_size: (usize, usize),
+    ) -> Result<Self, String> {
+        let seg = Segmenter::load(models_dir, &cfg.segmenter, threads)
+            .map_err(|e| format!("loading the segmenter: {e}"))?;
+        Ok(Self {
+            seg,
+            segmentation: Segmentation::default(),
+            net_size,
+        })
+    }
+}
+
+impl FrameLabeller for SegmenterLabeller {
+    fn label(&mut self, frame: &FullFrame, out: &mut FrameLabels) -> Result<(), String> {
+        let img = ImageRef::packed(frame.width, frame.height, frame.layout, &frame.pixels);
+        self.seg
+            .segment_into(&img, &mut self.segmentation)
+            .map_err(|e| e.to_string())?;
+        crate::infer::downsample_labels(
+            &self.segmentation,
+            self.net_size,
+            &mut out.classes,
+            &mut out.instances,
+        );
+        Ok(())
+    }
 }
 
 impl NetLearner {
     /// Loads the network; with `reload`, the checkpointed refiners replace the fresh ones
     /// (whose values are kept as the frozen state for the regression guard).
+    /// With `labels`, the segmenter too (the learner labels the frames its jobs carry).
     fn load(
         dir: &Path,
         cfg: &sol_config::depth::DepthConfig,
         reload: Option<&Path>,
+        labels: bool,
     ) -> Result<Self, String> {
         let net = DepthNet::load(dir, cfg).map_err(|e| e.to_string())?;
+        let labeller = match labels {
+            true => {
+                let (h, w) = net.input_size();
+                Some(SegmenterLabeller::load(dir, cfg, cfg.threads, (w, h))?)
+            }
+            false => None,
+        };
         let Some(path) = reload else {
             return Ok(Self {
                 net,
                 frozen: None,
                 resumed_optimizer: None,
+                labeller,
             });
         };
         let frozen = net
@@ -75,6 +132,7 @@ impl NetLearner {
             net,
             frozen: Some(frozen),
             resumed_optimizer,
+            labeller,
         })
     }
 }
@@ -122,6 +180,12 @@ impl SnapshotDepth for NetLearner {
             .refiner_state()
             .map_err(|e| candle_core::Error::Msg(e.to_string()))
     }
+    fn take_labeller(&mut self) -> Option<Box<dyn FrameLabeller>> {
+        self.labeller
+            .take()
+            .map(|l| Box::new(l) as Box<dyn FrameLabeller>)
+    }
+
     fn take_resumed_optimizer(&mut self) -> Option<AdamState> {
         self.resumed_optimizer.take()
     }
@@ -162,6 +226,8 @@ pub struct AdaptHalf {
     refined: RefinedLatency,
     /// The learner's newest cumulative time per phase, and the part already counted.
     phases: (PhaseTimes, PhaseTimes),
+    /// Frames the learner segmented and frames its jobs left unlabelled, not yet counted.
+    labels: (u64, u64),
 }
 
 /// Keyframe qualities remembered for judging later pairs' neighbours.
@@ -253,6 +319,9 @@ impl AdaptHalf {
             cfg.budget.learner_class
         };
         let reload = resume.map(|_| checkpoint.refiners.clone());
+        // The learner segments its pairs' frames itself, in its own class, unless the
+        // inference side labels frames anyway (`depth.labels_every`, `labels_on_keyframes`).
+        let learner_labels = cfg.depth.labels_every == 0;
         let worker = AdaptWorker::spawn(params, move || {
             // On the learner thread, before its kernel pool exists: the pool's threads inherit
             // the class (SCHED_IDLE / nice are per thread on Linux).
@@ -261,7 +330,7 @@ impl AdaptHalf {
                 Some(w) => tracing::warn!(class = applied.applied, "learner class: {w}"),
                 None => tracing::info!(class = applied.applied, "learner class"),
             }
-            NetLearner::load(&dir, &depth_cfg, reload.as_deref())
+            NetLearner::load(&dir, &depth_cfg, reload.as_deref(), learner_labels)
         })
         .context("spawning the learning thread")?;
         let mut half = Self {
@@ -282,6 +351,7 @@ impl AdaptHalf {
             gate_matches: Vec::new(),
             refined: RefinedLatency::new(),
             phases: Default::default(),
+            labels: (0, 0),
         };
         if resume.is_some_and(|r| r.stopped) {
             half.stop();
@@ -376,18 +446,21 @@ impl AdaptHalf {
     }
 
     /// Hands an admitted keyframe event ([`AdaptHalf::admit`]) to the learner; `Busy` when
-    /// its queue filled meanwhile, `NotBuffered` when a frame left the buffer. With
-    /// `wait_for_learning`, an accepted job is waited for (its steps done) before returning;
-    /// meanwhile `keep_alive` gets the loss reports of finished steps (to publish them at
-    /// once, so the stop rule sees them) and says whether to go on waiting ([`Waiting`]).
+    /// its queue filled meanwhile, `NotBuffered` when a frame left the buffer. `full` gives
+    /// a frame at full resolution by sequence number (the learner segments the frames that
+    /// are buffered without labels; see [`sol_adapt::labels`]). With `wait_for_learning`,
+    /// an accepted job is waited for (its steps done) before returning; meanwhile
+    /// `keep_alive` gets the loss reports of finished steps (to publish them at once, so the
+    /// stop rule sees them) and says whether to go on waiting ([`Waiting`]).
     pub fn on_keyframe(
         &mut self,
         h: &KeyframeHeader,
         matches: &[FeatureMatch],
+        full: &dyn Fn(u64) -> Option<FullFrame>,
         keep_alive: &mut dyn FnMut(&[LossReport]) -> Waiting,
     ) -> KeyframeOutcome {
         self.refined.on_keyframe(h.keyframe_seq, h.publish_ns);
-        let outcome = self.submit_keyframe(h, matches);
+        let outcome = self.submit_keyframe(h, matches, full);
         if outcome == KeyframeOutcome::Submitted && self.wait_for_learning && !self.stopped {
             self.wait_job(h.keyframe_seq, keep_alive);
         }
@@ -508,7 +581,12 @@ impl AdaptHalf {
         tracing::warn!(keyframe_seq, "stopped waiting for the learner");
     }
 
-    fn submit_keyframe(&mut self, h: &KeyframeHeader, matches: &[FeatureMatch]) -> KeyframeOutcome {
+    fn submit_keyframe(
+        &mut self,
+        h: &KeyframeHeader,
+        matches: &[FeatureMatch],
+        full: &dyn Fn(u64) -> Option<FullFrame>,
+    ) -> KeyframeOutcome {
         if self.stopped {
             return KeyframeOutcome::Stopped;
         }
@@ -533,6 +611,8 @@ impl AdaptHalf {
             classes_t: t.classes.clone(),
             instances_t: t.instances.clone(),
             instances_s: s.instances.clone(),
+            frame_t: t.classes.is_empty().then(|| full(t.seq)).flatten(),
+            frame_s: s.instances.is_empty().then(|| full(s.seq)).flatten(),
             matches: matches
                 .iter()
                 .map(|f| PixelMatch {
@@ -589,7 +669,14 @@ impl AdaptHalf {
                 }
                 AdaptEvent::Stopped { .. } => finished = true,
                 AdaptEvent::Error(e) => tracing::warn!(error = %e, "adaptation job failed"),
-                AdaptEvent::JobDone { .. } => {}
+                AdaptEvent::JobDone {
+                    labelled,
+                    labels_missed,
+                    ..
+                } => {
+                    self.labels.0 += u64::from(labelled);
+                    self.labels.1 += u64::from(labels_missed);
+                }
             }
         }
         if let Some((step, state, optimizer)) = newest {
@@ -618,9 +705,19 @@ impl AdaptHalf {
         self.refined.on_inference(|kf| span.flow(kf));
     }
 
-    /// Adds the learner's time per phase since the last call to `stats`
-    /// (`learner_<phase>_{cpu,runqueue,wall}_us`, see [`sol_adapt::phases`]).
-    pub fn count_phases(&mut self, stats: &mut sol_runtime::service::ServiceStats) {
+    /// Adds the learner's counters since the last call to `stats`: its time per phase
+    /// (`learner_<phase>_{cpu,runqueue,wall}_us`, see [`sol_adapt::phases`]) and the frames
+    /// it segmented (`adapt_frames_labelled`) or had to leave unlabelled
+    /// (`adapt_labels_missed`).
+    pub fn count_learner(&mut self, stats: &mut sol_runtime::service::ServiceStats) {
+        for (name, n) in [
+            ("adapt_frames_labelled", &mut self.labels.0),
+            ("adapt_labels_missed", &mut self.labels.1),
+        ] {
+            if *n > 0 {
+                stats.add(name, std::mem::take(n));
+            }
+        }
         let (now, counted) = &mut self.phases;
         if now == counted {
             return;

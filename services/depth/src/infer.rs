@@ -8,6 +8,7 @@ use crate::adapt::{AdaptHalf, KeyframeOutcome, Waiting};
 use crate::resume::CheckpointFiles;
 use crate::schedule::{DemandScheduler, Next};
 use anyhow::{Context, Result};
+use sol_adapt::labels::FullFrame;
 use sol_config::run::RunMode;
 use sol_ipc::clock::monotonic_ns;
 use sol_ipc::stats::{histogram, SharedHistogram};
@@ -99,8 +100,8 @@ impl DepthService {
         let cfg = &cfg;
         let models = cfg.depth.models_dir(&cfg.run.shared_dir);
         let net = DepthNet::load(&models, &cfg.depth).context("loading the depth network")?;
-        let wants_labels =
-            cfg.depth.labels_every > 0 || cfg.depth.labels_on_keyframes || cfg.run.adapt;
+        // The learner segments the frames it learns from itself (`sol_adapt::labels`).
+        let wants_labels = cfg.depth.labels_every > 0 || cfg.depth.labels_on_keyframes;
         let seg = if wants_labels {
             Some(
                 Segmenter::load(&models, &cfg.depth.segmenter, cfg.depth.threads)
@@ -234,7 +235,7 @@ impl DepthService {
             for r in a.between_frames(&self.net)? {
                 self.loss_pub.send(r)?;
             }
-            a.count_phases(&mut ctx.stats);
+            a.count_learner(&mut ctx.stats);
         }
         if self.demand.is_some() {
             return self.step_on_demand(ctx, false);
@@ -538,14 +539,14 @@ impl DepthService {
                 };
                 ctx.stats.add(counter, 1);
             }
-            // The gate and the learner's queue decide first: a pair is segmented (~0.2 s of
-            // CPU per frame here) only when the learner will take it. Its sample needs the
-            // keyframe's classes (SDD) and both frames' instances (DCE); the neighbour is an
-            // earlier keyframe, labelled already when the learner took that one.
+            // The gate and the learner's queue decide first. The learner segments the pair's
+            // frames itself (`sol_adapt::labels`); only labels published here
+            // (`depth.labels_on_keyframes`) are made on this thread, and then handed to the
+            // learner too.
             let verdict = self.adapt.as_mut().map(|a| a.admit(&h, kf.payload()));
             let learn = matches!(verdict, Some(None));
-            let kf_segmented = learn && self.label_for_adapt(ctx, h.keyframe_seq)?;
             if self.labels_on_keyframes {
+                let kf_segmented = learn && self.label_for_adapt(ctx, h.keyframe_seq)?;
                 if kf_segmented {
                     self.publish_labels(ctx, h.keyframe_seq, h.keyframe_time_s)?;
                 } else if let Some(time) = self.segment_cached(h.keyframe_seq, true)? {
@@ -553,9 +554,9 @@ impl DepthService {
                 } else {
                     ctx.stats.add("keyframe_labels_missed", 1);
                 }
-            }
-            if learn {
-                self.label_for_adapt(ctx, h.neighbour_seq)?;
+                if learn {
+                    self.label_for_adapt(ctx, h.neighbour_seq)?;
+                }
             }
             if let Some(a) = &mut self.adapt {
                 let loss_pub = &mut self.loss_pub;
@@ -573,9 +574,11 @@ impl DepthService {
                         Waiting::Continue
                     }
                 };
+                let cache = &self.cache;
+                let full = |seq: u64| full_frame(cache, seq);
                 let outcome = match verdict {
                     Some(Some(refused)) => refused,
-                    _ => a.on_keyframe(&h, kf.payload(), &mut keep_alive),
+                    _ => a.on_keyframe(&h, kf.payload(), &full, &mut keep_alive),
                 };
                 count_outcome(ctx, outcome);
             }
@@ -611,7 +614,7 @@ impl DepthService {
             for r in a.between_frames(&self.net)? {
                 self.loss_pub.send(r)?;
             }
-            a.count_phases(&mut ctx.stats);
+            a.count_learner(&mut ctx.stats);
         }
         ctx.stats.add("frames_processed", self.processed);
         Ok(())
@@ -691,6 +694,16 @@ fn layout_of(f: PixelFormat) -> PixelLayout {
     }
 }
 
+/// Cached frame `seq` as an owned full-resolution frame (for the learner to segment).
+fn full_frame(cache: &VecDeque<Cached>, seq: u64) -> Option<FullFrame> {
+    cache.iter().find(|c| c.seq == seq).map(|c| FullFrame {
+        width: c.width,
+        height: c.height,
+        layout: c.layout,
+        pixels: c.pixels.clone(),
+    })
+}
+
 fn empty_cached() -> Cached {
     Cached {
         seq: 0,
@@ -703,7 +716,7 @@ fn empty_cached() -> Cached {
 }
 
 /// Nearest-neighbour labels at the network resolution (what the adaptation keeps).
-fn downsample_labels(
+pub(crate) fn downsample_labels(
     s: &Segmentation,
     (w, h): (usize, usize),
     classes: &mut Vec<u8>,

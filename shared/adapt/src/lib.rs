@@ -10,6 +10,7 @@
 //! - [`dce`]: dynamic consistency enhancement — W_s, M_sc, M_gc and M.
 //! - [`loss`]: the differentiable loss W_s·L_p + λ1·L_s + M·(λ2·L_g + λ3·L_d) with bilinear warping.
 //! - [`sdd`]: sparse depth from two-view triangulation, densified per grid cell and class.
+//! - [`labels`]: segmentation labels of a pair, made on the learner's thread.
 //! - [`worker`]: the learning thread of the depth service (jobs in; losses and weights out).
 //! - [`phases`]: CPU, run-queue and wall time of the learner per phase of its loop.
 //! - [`stop`]: the stop-learning rule (EMA of the loss, variance over a window).
@@ -22,6 +23,7 @@ pub mod dce;
 pub mod error;
 pub mod gate;
 pub mod guard;
+pub mod labels;
 pub mod loss;
 pub mod monitor;
 pub mod phases;
@@ -37,6 +39,7 @@ pub use adapter::{Adapter, AdapterParams, LossTerms, StepReport, TrainableDepth}
 pub use error::{AdaptError, Result};
 pub use gate::{GateCounts, GateParams, GateReason, PoseQuality, PoseTrust, SupervisionGate};
 pub use guard::{GuardDecision, GuardParams, GuardReport, GuardScore, RegressionGuard};
+pub use labels::{FrameLabeller, FrameLabels, FullFrame, LabelCache};
 pub use monitor::{LearningMonitor, LossRow, LOSS_CSV_HEADER};
 pub use sample::{sparse_rel_error, PairInputs, Sample, SampleBuilder, SampleOptions, SparseDepth};
 

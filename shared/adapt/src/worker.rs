@@ -9,6 +9,7 @@
 
 use crate::adapter::{Adapter, AdapterParams, StepReport, TrainableDepth};
 use crate::guard::{GuardDecision, GuardParams, GuardReport, RegressionGuard};
+use crate::labels::{FrameLabeller, FullFrame, LabelCache};
 use crate::phases::{Phase, PhaseClock, PhaseTimes};
 use crate::sample::{PairInputs, SampleBuilder, SampleOptions};
 use crate::sdd::PixelMatch;
@@ -30,6 +31,12 @@ pub trait SnapshotDepth: TrainableDepth {
     /// The optimiser state checkpointed with the refiners this network was loaded from (a
     /// restarted learner), handed over once to the learner's optimiser; `None` = fresh.
     fn take_resumed_optimizer(&mut self) -> Option<AdamState> {
+        None
+    }
+    /// The segmenter that labels the full-resolution frames a job carries
+    /// ([`AdaptJob::frame_t`]), handed over once to the learner; `None` = jobs come labelled
+    /// (or unlabelled: SDD then uses one class and DCE no instances).
+    fn take_labeller(&mut self) -> Option<Box<dyn FrameLabeller>> {
         None
     }
 }
@@ -56,6 +63,12 @@ pub struct AdaptJob {
     pub instances_t: Vec<u8>,
     /// Instance ids of the neighbour (empty = none).
     pub instances_s: Vec<u8>,
+    /// The keyframe at full resolution, for the learner to segment when `classes_t` is
+    /// empty (see [`crate::labels`]); `None` = not available.
+    pub frame_t: Option<FullFrame>,
+    /// The neighbour at full resolution, for the learner to segment when `instances_s` is
+    /// empty and it did not label that frame already.
+    pub frame_s: Option<FullFrame>,
     /// Matches in network-resolution pixels.
     pub matches: Vec<PixelMatch>,
     /// Neighbour camera → keyframe camera (SLAM units).
@@ -104,6 +117,11 @@ pub enum AdaptEvent<S> {
         /// Steps run for this job (0 while the buffer holds less than a batch or the pair
         /// had too few triangulated points).
         steps: usize,
+        /// Frames of the job the learner segmented (0–2).
+        labelled: u32,
+        /// Frames of the job that stayed without labels: neither labelled by the caller,
+        /// nor carried at full resolution, nor labelled earlier by the learner.
+        labels_missed: u32,
     },
 }
 
@@ -293,10 +311,17 @@ fn learner<N, F, S>(
     N: SnapshotDepth<Snapshot = S>,
     F: FnOnce() -> Result<N, String>,
 {
-    type Setup<N> = (N, Adapter, SampleBuilder, Option<RegressionGuard>);
+    type Setup<N> = (
+        N,
+        Adapter,
+        SampleBuilder,
+        Option<RegressionGuard>,
+        Option<Box<dyn FrameLabeller>>,
+    );
     let setup = || -> Result<Setup<N>, String> {
         let mut net = make_net()?;
         let resumed = net.take_resumed_optimizer();
+        let labeller = net.take_labeller();
         let c = &params.camera;
         let mut adapter = Adapter::new(
             params.adapter,
@@ -333,9 +358,9 @@ fn learner<N, F, S>(
             ),
             false => None,
         };
-        Ok((net, adapter, builder, guard))
+        Ok((net, adapter, builder, guard, labeller))
     };
-    let (net, mut adapter, mut builder, mut guard) = match setup() {
+    let (net, mut adapter, mut builder, mut guard, labeller) = match setup() {
         Ok(x) => x,
         Err(e) => {
             let _ = events.send(AdaptEvent::Error(format!("learner setup: {e}")));
@@ -350,6 +375,8 @@ fn learner<N, F, S>(
         guard: guard.as_mut(),
         events: &events,
         stop_flag: &stop_flag,
+        labeller,
+        labels: LabelCache::default(),
         // After setup: the network's pool threads exist now.
         clock: PhaseClock::for_this_thread(),
     };
@@ -402,13 +429,56 @@ struct LearnerLoop<'a, N: SnapshotDepth> {
     guard: Option<&'a mut RegressionGuard>,
     events: &'a mpsc::Sender<AdaptEvent<N::Snapshot>>,
     stop_flag: &'a AtomicBool,
+    /// Segments the frames jobs carry unlabelled.
+    labeller: Option<Box<dyn FrameLabeller>>,
+    /// Labels of the frames segmented last (a keyframe is the next pair's neighbour).
+    labels: LabelCache,
     /// Time per phase of this loop.
     clock: PhaseClock,
 }
 
 impl<N: SnapshotDepth> LearnerLoop<'_, N> {
-    /// Builds the job's sample, buffers it, runs `steps_per_job` steps, reports `JobDone`.
+    /// Builds the job's sample (segmenting its frames first if they came unlabelled), buffers
+    /// it, runs `steps_per_job` steps, reports `JobDone`.
     fn job(&mut self, job: &AdaptJob) {
+        self.clock.enter(Phase::Sample);
+        let (mut labelled, mut labels_missed) = (0, 0);
+        // The job's own labels win; otherwise the learner's (kept, or segmented now).
+        let mut own = |seq: u64, given: bool, frame: &Option<FullFrame>| -> bool {
+            if given {
+                return false;
+            }
+            let Some(labeller) = self.labeller.as_deref_mut() else {
+                labels_missed += 1;
+                return false;
+            };
+            let span = sol_trace::span("segmentation", seq);
+            let mut made = false;
+            let got = self
+                .labels
+                .get_or_label(seq, frame.as_ref(), labeller, &mut made)
+                .map(|l| l.is_some());
+            drop(span);
+            labelled += u32::from(made);
+            match got {
+                Ok(found) => {
+                    labels_missed += u32::from(!found);
+                    found
+                }
+                Err(e) => {
+                    labels_missed += 1;
+                    let _ = self
+                        .events
+                        .send(AdaptEvent::Error(format!("segmenting frame {seq}: {e}")));
+                    false
+                }
+            }
+        };
+        let mine_t = own(job.seq_t, !job.classes_t.is_empty(), &job.frame_t);
+        let mine_s = own(job.seq_s, !job.instances_s.is_empty(), &job.frame_s);
+        // Both are kept: the cache holds more than the two frames of one pair.
+        let labels_t = self.labels.get(job.seq_t).filter(|_| mine_t);
+        let labels_s = self.labels.get(job.seq_s).filter(|_| mine_s);
         let inputs = PairInputs {
             seq_t: job.seq_t,
             seq_s: job.seq_s,
@@ -417,14 +487,13 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
             rgb_s: &job.rgb_s,
             depth_t: &job.depth_t,
             depth_s: &job.depth_s,
-            classes_t: opt(&job.classes_t),
-            instances_t: opt(&job.instances_t),
-            instances_s: opt(&job.instances_s),
+            classes_t: opt(labels_t.map_or(&job.classes_t, |l| &l.classes)),
+            instances_t: opt(labels_t.map_or(&job.instances_t, |l| &l.instances)),
+            instances_s: opt(labels_s.map_or(&job.instances_s, |l| &l.instances)),
             matches: &job.matches,
             t_t_from_s: &job.t_t_from_s,
         };
         let min_points = self.params.min_points;
-        self.clock.enter(Phase::Sample);
         let span = sol_trace::span("learning sample", job.seq_t);
         span.flow(job.seq_t);
         let built = self.builder.build(&inputs);
@@ -483,6 +552,8 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
         let _ = self.events.send(AdaptEvent::JobDone {
             keyframe_seq: job.seq_t,
             steps,
+            labelled,
+            labels_missed,
         });
     }
 

@@ -124,6 +124,7 @@ fn job_done_counts_steps_and_replay_keeps_learning() {
                     AdaptEvent::JobDone {
                         keyframe_seq,
                         steps,
+                        ..
                     } => {
                         done.push((keyframe_seq, steps));
                         break;
@@ -375,4 +376,159 @@ fn prequential_learner_trains_on_every_pair_from_the_first_batch() {
     for c in &checks {
         assert!(c.evidence >= c.holdout && c.evidence <= 10, "{c:?}");
     }
+}
+
+/// The toy model plus a labeller that records, per segmentation, the frame's first byte and
+/// the thread it ran on.
+struct LabelledSlant {
+    slant: Slant,
+    labeller: Option<Box<dyn crate::labels::FrameLabeller>>,
+}
+
+/// Per segmentation: the frame's first byte and the name of the thread it ran on.
+type Calls = std::sync::Arc<std::sync::Mutex<Vec<(u8, Option<String>)>>>;
+
+struct Recorder(Calls);
+
+impl crate::labels::FrameLabeller for Recorder {
+    fn label(
+        &mut self,
+        frame: &FullFrame,
+        out: &mut crate::labels::FrameLabels,
+    ) -> Result<(), String> {
+        let first = *frame.pixels.first().ok_or("empty frame")?;
+        let thread = std::thread::current().name().map(str::to_owned);
+        self.0
+            .lock()
+            .map_err(|e| e.to_string())?
+            .push((first, thread));
+        out.classes.clear();
+        out.classes.resize(H * W, 1);
+        out.instances.clear();
+        out.instances.resize(H * W, 0);
+        Ok(())
+    }
+}
+
+impl TrainableDepth for LabelledSlant {
+    fn forward_train(
+        &self,
+        images: &candle_core::Tensor,
+    ) -> candle_core::Result<candle_core::Tensor> {
+        self.slant.forward_train(images)
+    }
+    fn trainable_vars(&self) -> Vec<candle_core::Var> {
+        self.slant.trainable_vars()
+    }
+}
+
+impl SnapshotDepth for LabelledSlant {
+    type Snapshot = Vec<f32>;
+    fn snapshot(&self) -> candle_core::Result<Vec<f32>> {
+        self.slant.snapshot()
+    }
+    fn take_labeller(&mut self) -> Option<Box<dyn crate::labels::FrameLabeller>> {
+        self.labeller.take()
+    }
+}
+
+fn full(first: u8) -> FullFrame {
+    FullFrame {
+        width: W,
+        height: H,
+        layout: sol_networks::PixelLayout::Gray8,
+        pixels: vec![first; H * W],
+    }
+}
+
+/// Jobs carrying full-resolution frames are segmented on the learner's thread, each frame
+/// once: a keyframe labelled as a target is not segmented again as the next pair's
+/// neighbour; labels a job brings are used as they are; a frame with neither is counted.
+#[test]
+fn the_learner_segments_unlabelled_frames_once_on_its_thread() {
+    let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
+    let params = WorkerParams {
+        camera: cam,
+        adapter: AdapterParams {
+            lr: 2e-2,
+            buffer_size: 8,
+            ..Default::default()
+        },
+        sample: SampleOptions::default(),
+        steps_per_job: 1,
+        queue: 16,
+        min_points: 10,
+        start_step: 0,
+        replay_when_idle: false,
+        guard: unguarded(),
+    };
+    let calls: Calls = Default::default();
+    let rec = Recorder(calls.clone());
+    let mut w = AdaptWorker::spawn(params, move || {
+        Ok(LabelledSlant {
+            slant: Slant::new(0.4),
+            labeller: Some(Box::new(rec) as Box<dyn crate::labels::FrameLabeller>),
+        })
+    })
+    .unwrap();
+    // Pairs (1, 0), (2, 1), (3, 2) with both frames; then (4, 3) labelled by the caller;
+    // then (5, 9): the neighbour was never seen and comes without its frame.
+    let mut jobs = Vec::new();
+    for k in 0..3u64 {
+        let mut j = job(&cam, k);
+        j.seq_s = k;
+        j.frame_t = Some(full(k as u8 + 1));
+        j.frame_s = Some(full(k as u8));
+        jobs.push(j);
+    }
+    let mut given = job(&cam, 3);
+    given.seq_s = 3;
+    given.classes_t = vec![2; H * W];
+    given.instances_t = vec![0; H * W];
+    given.instances_s = vec![0; H * W];
+    given.frame_t = Some(full(4));
+    jobs.push(given);
+    let mut unseen = job(&cam, 4);
+    unseen.seq_s = 9;
+    unseen.frame_t = Some(full(5));
+    jobs.push(unseen);
+    let mut done = Vec::new();
+    for j in jobs {
+        assert!(w.submit(j));
+        loop {
+            match w
+                .recv_timeout(Duration::from_secs(30))
+                .expect("learner stalled")
+            {
+                AdaptEvent::JobDone {
+                    keyframe_seq,
+                    labelled,
+                    labels_missed,
+                    ..
+                } => {
+                    done.push((keyframe_seq, labelled, labels_missed));
+                    break;
+                }
+                AdaptEvent::Error(e) => panic!("{e}"),
+                _ => {}
+            }
+        }
+    }
+    w.stop();
+    w.shutdown();
+    assert_eq!(
+        done,
+        vec![(1, 2, 0), (2, 1, 0), (3, 1, 0), (4, 0, 0), (5, 1, 1)]
+    );
+    let calls = calls.lock().unwrap().clone();
+    let firsts: Vec<u8> = calls.iter().map(|c| c.0).collect();
+    assert_eq!(
+        firsts,
+        vec![1, 0, 2, 3, 5],
+        "each frame once, the caller's labels kept"
+    );
+    assert!(
+        calls.iter().all(|c| c.1.as_deref() == Some("sol-adapt")),
+        "segmented on the learner's thread: {calls:?}"
+    );
 }
