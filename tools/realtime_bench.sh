@@ -10,6 +10,8 @@
 #
 #   tools/realtime_bench.sh [extra sol-run args...]
 #   e.g. ROUNDS=3 tools/realtime_bench.sh
+#        CONFIG=config/kitti07.toml tools/realtime_bench.sh   (KITTI-07, 10 Hz; its ATE from
+#        poses/07.txt; the --save-depth pair then reports that there is no depth ground truth)
 #
 # Output: one row per run (poses, deadline misses, learning steps, CPU per step, tracking and
 # glass-to-pose p99, cores used, ATE Sim(3)), then the ratios the floors name. Runs in $OUT
@@ -40,11 +42,16 @@ python3 - "$OUT" "$S" "$ROUNDS" <<'PY'
 import json, os, subprocess, sys
 out, sol, rounds = sys.argv[1], sys.argv[2], int(sys.argv[3])
 def ate(d, ds):
-    gt = os.path.join(ds, "groundtruth.txt")
+    # TUM layout (groundtruth.txt) or KITTI odometry (poses/NN.txt beside sequences/NN).
+    gt, est, fmt = os.path.join(ds, "groundtruth.txt"), os.path.join(d, "trajectory.tum"), "tum"
+    poses = os.path.join(ds, "poses")
+    if not os.path.exists(gt) and os.path.isdir(poses) and len(os.listdir(poses)) == 1:
+        gt = os.path.join(poses, os.listdir(poses)[0])
+        est, fmt = os.path.join(d, "trajectory.kitti"), "kitti"
     if not os.path.exists(gt):
         return float("nan")
-    p = subprocess.run([sol, "eval", "traj", "--gt", gt, "--est", os.path.join(d, "trajectory.tum"),
-                        "--format", "tum", "--align", "sim3", "--json"], capture_output=True, text=True)
+    p = subprocess.run([sol, "eval", "traj", "--gt", gt, "--est", est,
+                        "--format", fmt, "--align", "sim3", "--json"], capture_output=True, text=True)
     return json.loads(p.stdout)["ate_rmse_m"] * 100 if p.returncode == 0 else float("nan")
 rows = {}
 print(f"{'run':<11} {'poses':>11} {'misses':>7} {'steps':>5} {'cpu/step':>8} {'trk p99':>7} {'g2p p99':>7} {'cores':>5} {'ATE cm':>7}")
@@ -71,5 +78,5 @@ ds = json.load(open(os.path.join(out, "sd-adapt", "report.json")))["dataset"]
 p = subprocess.run([sol, "eval", "depth", "--dataset", ds, "--pred", os.path.join(out, "sd-adapt", "depth"),
                     "--baseline", os.path.join(out, "sd-noadapt", "depth")], capture_output=True, text=True)
 print("--save-depth pair, AbsRel on the frames both saved:")
-print(p.stdout.strip() or p.stderr.strip())
+print(p.stdout.strip() or (p.stderr.strip().splitlines() or ["(no output)"])[0])
 PY
