@@ -79,3 +79,37 @@ fn every_keyframe_of_a_realtime_run_has_its_own_depth() {
     // `depth.spare_every_frames` (6) frames, so never more than a sixth of them plus one.
     assert!(n("frames_spare_inferred") <= FRAMES / 6 + 1, "{d}");
 }
+
+/// At a low frame rate (`--stride 10`: 3 Hz, 333 ms between frames) a keyframe candidate's
+/// depth comes long before the next frame, and the keyframe is made then, between frames,
+/// so local mapping has it before the next keyframe decision (ORB-SLAM's "local mapping
+/// idle" condition; in lockstep it always holds). Made only at the next frame, every other
+/// candidate at 10 Hz and below found mapping busy, and tracking was lost at KITTI-07's first
+/// turn at `--stride 3`. The depth service must answer within a frame period for one of the
+/// run's candidates: 333 ms, against ~40 ms on an idle 2-core machine.
+#[test]
+fn a_keyframe_is_made_as_soon_as_its_depth_comes_not_at_the_next_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = it::write_config(
+        tmp.path(),
+        &["camera", "depth", "slam"],
+        "[slam]\nkeyframe_depth_wait_frames = 100000\n",
+    );
+    let run_id = it::test_run_id("demand-between");
+    let mut run = it::SolRun::start(&cfg, &run_id, &["--max-frames", "24", "--stride", "10"]);
+    let code = run.wait(Duration::from_secs(300));
+    assert_eq!(code, Some(0), "sol run exit");
+    it::assert_no_processes(&run_id);
+    let r = run.report();
+    let d = &r["depth_demand"];
+    let n = |k: &str| d[k].as_u64().unwrap_or_else(|| panic!("{k} missing: {d}"));
+    // The first keyframe starts the map (from a held frame); the others were candidates.
+    assert!(n("keyframes") >= 3, "{d}");
+    assert_eq!(n("keyframes_with_depth"), n("keyframes"), "{d}");
+    let slam = &r["services"]["slam"]["counters"];
+    let between = slam["keyframes_completed_between_frames"]
+        .as_u64()
+        .unwrap_or(0);
+    assert!(between >= 1, "no keyframe made between frames: {slam}");
+    assert_eq!(r["tracking"]["frames_without_pose"], 0, "{}", r["tracking"]);
+}

@@ -102,6 +102,29 @@ impl DepthRing {
     }
 }
 
+/// Makes the waiting keyframe from its frame's map in `ring` (the caller checked it is
+/// there); `seq` is the newest frame seen, for the frames-waited counter.
+fn complete_with_depth(
+    ctx: &mut ServiceContext,
+    tracker: &mut Tracker,
+    ring: &DepthRing,
+    seq: u64,
+) -> anyhow::Result<Option<KeyframeEvent>> {
+    let Some(p) = tracker.pending_keyframe() else {
+        return Ok(None);
+    };
+    let Some(view) = ring.exact(p).and_then(DepthMap::view) else {
+        return Ok(None);
+    };
+    ctx.stats
+        .add("keyframe_depth_waited_frames", seq.saturating_sub(p));
+    let ev = tracker.complete_keyframe(&view)?;
+    if ev.is_some() {
+        ctx.stats.add("keyframes_with_depth", 1);
+    }
+    Ok(ev)
+}
+
 fn empty_map() -> DepthMap {
     DepthMap {
         seq: 0,
@@ -154,14 +177,8 @@ impl DepthDemand {
         let Some(p) = tracker.pending_keyframe() else {
             return Ok(None);
         };
-        if let Some(view) = ring.exact(p).and_then(DepthMap::view) {
-            ctx.stats
-                .add("keyframe_depth_waited_frames", seq.saturating_sub(p));
-            let ev = tracker.complete_keyframe(&view)?;
-            if ev.is_some() {
-                ctx.stats.add("keyframes_with_depth", 1);
-            }
-            return Ok(ev);
+        if ring.exact(p).is_some() {
+            return complete_with_depth(ctx, tracker, ring, seq);
         }
         if seq.saturating_sub(p) > self.wait_frames {
             if tracker.tracking_weak() && !ring.maps.iter().any(|m| m.seq >= p) {
@@ -190,6 +207,26 @@ impl DepthDemand {
             tracing::debug!(seq = p, "keyframe candidate gave up waiting for its depth");
         }
         Ok(None)
+    }
+
+    /// Between frames: makes the waiting keyframe as soon as its frame's own map is in `ring`
+    /// (the event to publish; `None` when nothing waits or its map has not come), `last_seq`
+    /// being the newest frame tracked. Without it the keyframe would be made only when the
+    /// next frame arrives, just before that frame is tracked: local mapping would then still
+    /// be busy with it at that frame's keyframe decision (ORB-SLAM's "mapping idle"
+    /// condition fails), so at 10 Hz and below every other keyframe was lost, and each came a
+    /// whole frame period late (KITTI-07 at `--stride 3`: tracking lost at the first turn).
+    pub fn complete_ready(
+        &mut self,
+        ctx: &mut ServiceContext,
+        tracker: &mut Tracker,
+        ring: &DepthRing,
+        last_seq: u64,
+    ) -> anyhow::Result<Option<KeyframeEvent>> {
+        match tracker.pending_keyframe() {
+            Some(p) if ring.exact(p).is_some() => complete_with_depth(ctx, tracker, ring, last_seq),
+            _ => Ok(None),
+        }
     }
 
     /// After frame `hdr` was tracked (its pixels still at hand): asks for its depth when the

@@ -47,6 +47,9 @@ use sol_runtime::camera_info::CameraInfoWatch;
 use sol_runtime::lockstep::Acker;
 use sol_runtime::service::{init_tracing, ServiceArgs, ServiceContext};
 use sol_slam::Tracker;
+
+/// How often the loop looks for the depth of a waiting keyframe candidate between frames.
+const KEYFRAME_DEPTH_POLL: Duration = Duration::from_millis(3);
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -152,7 +155,13 @@ fn run(args: Args) -> anyhow::Result<()> {
         Duration::from_millis(depth_timeout_ms),
     );
     while ctx.running() {
-        let Some(frame) = p.ports.frames.recv_timeout(ctx.poll_interval())? else {
+        // A keyframe waiting for its depth is made as soon as the depth comes, between frames.
+        let wait = match p.keyframe_pending() {
+            true => KEYFRAME_DEPTH_POLL.min(ctx.poll_interval()),
+            false => ctx.poll_interval(),
+        };
+        let Some(frame) = p.ports.frames.recv_timeout(wait)? else {
+            p.complete_pending_keyframe(&mut ctx)?;
             continue;
         };
         if let Some(changed) = camera_info.poll_change()? {

@@ -33,6 +33,22 @@ fn msg_state(r: &TrackResult) -> MsgState {
 
 /// Adds the tracker's new losses / relocalisations / maps since the last call to the stats
 /// (summed into report.json's `tracking` section by the supervisor).
+/// Publishes a keyframe made after its frame was tracked (its depth came later).
+fn publish_deferred(
+    ctx: &mut ServiceContext,
+    ports: &Ports,
+    map_saver: Option<&mut MapSaver>,
+    tracker: &Tracker,
+    ev: &KeyframeEvent,
+) -> anyhow::Result<()> {
+    publish_keyframe(&ports.keyframes, ev)?;
+    ctx.stats.add("keyframes", 1);
+    if let Some(saver) = map_saver {
+        saver.on_keyframe(tracker, &mut ctx.stats)?;
+    }
+    Ok(())
+}
+
 fn count_recoveries(ctx: &mut ServiceContext, seen: &mut TrackCounters, now: TrackCounters) {
     ctx.stats.add("tracking_losses", now.losses - seen.losses);
     ctx.stats.add(
@@ -138,6 +154,8 @@ pub struct Pipeline {
     breaks_seen: usize,
     warned_empty_depth: bool,
     counters_seen: TrackCounters,
+    /// The newest frame tracked.
+    last_tracked: u64,
 }
 
 impl Pipeline {
@@ -173,7 +191,37 @@ impl Pipeline {
             breaks_seen: 0,
             warned_empty_depth: false,
             counters_seen: TrackCounters::default(),
+            last_tracked: 0,
         }
+    }
+
+    /// True while a keyframe candidate waits for its depth map (realtime, depth on demand).
+    pub fn keyframe_pending(&self) -> bool {
+        self.demand.is_some() && self.tracker.pending_keyframe().is_some()
+    }
+
+    /// Between frames: takes the depth maps that came and makes the waiting keyframe if its
+    /// own map is among them ([`DepthDemand::complete_ready`]), publishing its event, so local
+    /// mapping has it before the next frame is tracked.
+    pub fn complete_pending_keyframe(&mut self, ctx: &mut ServiceContext) -> anyhow::Result<()> {
+        if !self.keyframe_pending() {
+            return Ok(());
+        }
+        self.ring.drain(&mut self.ports.depth)?;
+        let Some(d) = self.demand.as_mut() else {
+            return Ok(());
+        };
+        if let Some(ev) = d.complete_ready(ctx, &mut self.tracker, &self.ring, self.last_tracked)? {
+            ctx.stats.add("keyframes_completed_between_frames", 1);
+            publish_deferred(
+                ctx,
+                &self.ports,
+                self.map_saver.as_mut(),
+                &self.tracker,
+                &ev,
+            )?;
+        }
+        Ok(())
     }
 
     /// Tracks one frame (`hdr` and its payload) and publishes what it produced.
@@ -199,11 +247,7 @@ impl Pipeline {
             None => None,
         };
         if let Some(ev) = &deferred_event {
-            publish_keyframe(&self.ports.keyframes, ev)?;
-            ctx.stats.add("keyframes", 1);
-            if let Some(saver) = self.map_saver.as_mut() {
-                saver.on_keyframe(&self.tracker, &mut ctx.stats)?;
-            }
+            publish_deferred(ctx, &self.ports, self.map_saver.as_mut(), &self.tracker, ev)?;
         }
         let age = if self.lockstep { 0 } else { self.max_age };
         let depth = match depth_use {
@@ -261,6 +305,7 @@ impl Pipeline {
             d.after_track(ctx, hdr, pixels, r.keyframe_deferred)?;
         }
         ctx.stats.add("frames_tracked", 1);
+        self.last_tracked = self.last_tracked.max(hdr.seq);
         self.map_size.record(r.local_map_points);
         if r.pose.is_none() {
             ctx.stats.add("frames_without_pose", 1);
