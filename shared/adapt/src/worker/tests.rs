@@ -10,6 +10,31 @@ fn unguarded() -> GuardParams {
     }
 }
 
+/// The unguarded learners' settings (lr 2e-2, an 8-sample buffer, 10 points a pair) with
+/// `steps_per_job` steps per job, a queue of `queue` jobs and replay on or off.
+fn unguarded_params(
+    cam: PinholeCamera,
+    steps_per_job: usize,
+    queue: usize,
+    replay_when_idle: bool,
+) -> WorkerParams {
+    WorkerParams {
+        camera: cam,
+        adapter: AdapterParams {
+            lr: 2e-2,
+            buffer_size: 8,
+            ..Default::default()
+        },
+        sample: SampleOptions::default(),
+        steps_per_job,
+        queue,
+        min_points: 10,
+        start_step: 0,
+        replay_when_idle,
+        guard: unguarded(),
+    }
+}
+
 fn job(cam: &PinholeCamera, k: u64) -> AdaptJob {
     let tx = 0.15 + 0.02 * k as f64;
     AdaptJob {
@@ -30,21 +55,7 @@ fn job(cam: &PinholeCamera, k: u64) -> AdaptJob {
 #[test]
 fn learner_thread_reports_steps_weights_and_stops() {
     let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
-    let params = WorkerParams {
-        camera: cam,
-        adapter: AdapterParams {
-            lr: 2e-2,
-            buffer_size: 8,
-            ..Default::default()
-        },
-        sample: SampleOptions::default(),
-        steps_per_job: 2,
-        queue: 16,
-        min_points: 10,
-        start_step: 0,
-        replay_when_idle: false,
-        guard: unguarded(),
-    };
+    let params = unguarded_params(cam, 2, 16, false);
     let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
     let mut bad = job(&cam, 0);
     bad.rgb_t.truncate(5);
@@ -97,21 +108,7 @@ fn learner_thread_reports_steps_weights_and_stops() {
 fn job_done_counts_steps_and_replay_keeps_learning() {
     let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
     for replay in [false, true] {
-        let params = WorkerParams {
-            camera: cam,
-            adapter: AdapterParams {
-                lr: 2e-2,
-                buffer_size: 8,
-                ..Default::default()
-            },
-            sample: SampleOptions::default(),
-            steps_per_job: 3,
-            queue: 16,
-            min_points: 10,
-            start_step: 0,
-            replay_when_idle: replay,
-            guard: unguarded(),
-        };
+        let params = unguarded_params(cam, 3, 16, replay);
         let mut w = AdaptWorker::spawn(params, || Ok(Slant::new(0.4))).unwrap();
         let mut done = Vec::new();
         for k in 0..5 {
@@ -281,21 +278,7 @@ fn guarded_learner_publishes_only_checked_states() {
 #[test]
 fn has_room_follows_the_queue() {
     let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
-    let params = WorkerParams {
-        camera: cam,
-        adapter: AdapterParams {
-            lr: 2e-2,
-            buffer_size: 8,
-            ..Default::default()
-        },
-        sample: SampleOptions::default(),
-        steps_per_job: 1,
-        queue: 1,
-        min_points: 10,
-        start_step: 0,
-        replay_when_idle: false,
-        guard: unguarded(),
-    };
+    let params = unguarded_params(cam, 1, 1, false);
     // The learner thread builds its network only when the test lets it, so nothing is taken
     // from the queue before that.
     let (release, gate) = mpsc::channel::<()>();
@@ -447,21 +430,7 @@ fn full(first: u8) -> FullFrame {
 #[test]
 fn the_learner_segments_unlabelled_frames_once_on_its_thread() {
     let cam = PinholeCamera::new(30.0, 30.0, 15.5, 11.5, W as u32, H as u32).unwrap();
-    let params = WorkerParams {
-        camera: cam,
-        adapter: AdapterParams {
-            lr: 2e-2,
-            buffer_size: 8,
-            ..Default::default()
-        },
-        sample: SampleOptions::default(),
-        steps_per_job: 1,
-        queue: 16,
-        min_points: 10,
-        start_step: 0,
-        replay_when_idle: false,
-        guard: unguarded(),
-    };
+    let params = unguarded_params(cam, 1, 16, false);
     let calls: Calls = Default::default();
     let rec = Recorder(calls.clone());
     let mut w = AdaptWorker::spawn(params, move || {
