@@ -144,19 +144,24 @@ fn a_recorded_run_opens_with_the_mcap_reader_and_adds_up_with_the_report() {
     let jpeg = unbase64(frame["data"].as_str().unwrap());
     let decoded = image::load_from_memory_with_format(&jpeg, image::ImageFormat::Jpeg).unwrap();
     assert_eq!((decoded.width(), decoded.height()), (640, 480));
-    // A depth map holds width x height little-endian floats, metres.
+    // A depth map holds width x height little-endian u16 millimetres.
     let d = &messages["/depth/depth"][0];
-    assert_eq!(d["encoding"], "32FC1");
+    assert_eq!(d["encoding"], "16UC1");
     let (w, h) = (d["width"].as_u64().unwrap(), d["height"].as_u64().unwrap());
-    assert_eq!(d["step"].as_u64(), Some(w * 4));
+    assert_eq!(d["step"].as_u64(), Some(w * 2));
     let raw = unbase64(d["data"].as_str().unwrap());
-    assert_eq!(raw.len() as u64, w * h * 4);
-    let valid: Vec<f32> = raw
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .filter(|v| *v > 0.0)
+    assert_eq!(raw.len() as u64, w * h * 2);
+    let valid: Vec<u16> = raw
+        .chunks_exact(2)
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .filter(|v| *v > 0)
         .collect();
-    assert!(!valid.is_empty() && valid.iter().all(|v| v.is_finite() && *v < 100.0));
+    // Kitchen depth: metres, not saturated.
+    assert!(
+        !valid.is_empty() && valid.iter().all(|v| *v < 20_000),
+        "{:?}",
+        &valid[..10.min(valid.len())]
+    );
 
     // The calibration: once, at the first frame's time, with the dataset's intrinsics
     // (7-Scenes redkitchen's camera.toml: fx = fy = 585, cx = 320, cy = 240, no distortion).

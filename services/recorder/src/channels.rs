@@ -8,9 +8,9 @@ use sol_ipc::topics;
 pub enum Channel {
     /// Camera frames as JPEG (`foxglove.CompressedImage`).
     Image,
-    /// Dataset (sensor) depth, metres (`foxglove.RawImage`, `32FC1`).
+    /// Dataset (sensor) depth, millimetres (`foxglove.RawImage`, `16UC1`).
     SensorDepth,
-    /// Predicted depth, metres (`foxglove.RawImage`, `32FC1`).
+    /// Predicted depth, millimetres (`foxglove.RawImage`, `16UC1`).
     Depth,
     /// Dynamic masks (0 / 255) or class ids (`foxglove.RawImage`, `mono8`).
     Labels,

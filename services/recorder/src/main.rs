@@ -1,6 +1,6 @@
 //! sol-recorder-service: records a run into an MCAP file (`sol run --record PATH.mcap`) that
 //! Foxglove opens: frames as JPEG (`foxglove.CompressedImage`), sensor and predicted depth
-//! (`foxglove.RawImage`, `32FC1`), masks (`mono8`), poses (`foxglove.PoseInFrame`), the
+//! (`foxglove.RawImage`, `16UC1` millimetres), masks (`mono8`), poses (`foxglove.PoseInFrame`), the
 //! camera's calibration (`foxglove.CameraCalibration`) and JSON
 //! channels for keyframes, loss rows and latency ([`channels`]).
 //!

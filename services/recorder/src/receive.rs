@@ -161,10 +161,7 @@ impl Ports {
             while let Some(d) = sub.try_recv()? {
                 let h = *d.header();
                 let mut bytes = sink.buffer();
-                bytes.reserve(d.payload().len() * 4);
-                for v in d.payload() {
-                    bytes.extend_from_slice(&v.to_le_bytes());
-                }
+                crate::sink::depth_to_mm_bytes(d.payload(), &mut bytes);
                 drop(d);
                 if c == Channel::Depth {
                     self.recent.depth(h.frame_seq, h.publish_ns);

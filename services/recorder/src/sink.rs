@@ -50,12 +50,35 @@ pub enum RecordError {
     Thread(String),
 }
 
+/// Foxglove encoding of the depth channels: 16-bit millimetres, as ROS' `16UC1` depth images
+/// (and 7-Scenes' depth PNGs) are. Half the bytes of `32FC1` metres: depth was 82 % of a recorded
+/// 7-Scenes run (333 of 406 MB, 1.64 MB of base64 JSON per 640 × 480 map); 1 mm steps up to
+/// 65.535 m, 0 = no depth.
+pub const DEPTH_ENCODING: &str = "16UC1";
+
+/// Depth in metres → `u16` little-endian millimetres appended to `out` (cleared first):
+/// rounded, values ≥ 65.535 m saturate at 65535, NaN and values ≤ 0 become 0 (no depth).
+pub fn depth_to_mm_bytes(depth: &[f32], out: &mut Vec<u8>) {
+    out.clear();
+    out.reserve(depth.len() * 2);
+    for &d in depth {
+        // `as` saturates (and maps NaN to 0): exactly the clamp wanted.
+        let mm = if d > 0.0 {
+            (d * 1000.0).round() as u16
+        } else {
+            0
+        };
+        out.extend_from_slice(&mm.to_le_bytes());
+    }
+}
+
 /// One item for the writer thread; byte buffers come from [`Sink::buffer`].
 #[derive(Debug)]
 pub enum Item {
     /// A frame, pixels packed (`stride = width × channels`).
     Frame(FrameHeader, Vec<u8>),
-    /// A depth map on `channel`, `f32` little-endian bytes.
+    /// A depth map on `channel`, millimetres as `u16` little-endian bytes
+    /// ([`depth_to_mm_bytes`]).
     Depth(Channel, DepthHeader, Vec<u8>),
     /// A label image.
     Labels(LabelsHeader, Vec<u8>),
@@ -392,8 +415,8 @@ impl Writer {
                 let shape = RawShape {
                     width: h.width,
                     height: h.height,
-                    encoding: "32FC1",
-                    step: h.width * 4,
+                    encoding: DEPTH_ENCODING,
+                    step: h.width * 2,
                 };
                 json::raw_image(body, ns, "camera", shape, bytes);
                 Ok(ns)
@@ -527,6 +550,25 @@ struct LossRow {
     held_out: u32,
     expired: u32,
     stale: u32,
+}
+
+#[cfg(test)]
+mod depth_mm_tests {
+    use super::depth_to_mm_bytes;
+
+    #[test]
+    fn depth_is_rounded_millimetres_and_no_depth_is_zero() {
+        let mut out = vec![9u8; 3];
+        depth_to_mm_bytes(
+            &[1.2344, 0.0, -1.0, f32::NAN, 70.0, 0.0005, 65.535],
+            &mut out,
+        );
+        let mm: Vec<u16> = out
+            .chunks_exact(2)
+            .map(|b| u16::from_le_bytes([b[0], b[1]]))
+            .collect();
+        assert_eq!(mm, vec![1234, 0, 0, 0, 65535, 1, 65535]);
+    }
 }
 
 #[cfg(test)]
