@@ -12,20 +12,28 @@ use std::time::Duration;
 
 const FRAMES: u64 = 200;
 
-#[test]
-fn every_keyframe_of_a_realtime_run_has_its_own_depth() {
-    let tmp = tempfile::tempdir().unwrap();
+/// A realtime run of camera, depth and SLAM whose keyframe candidates wait for their depth
+/// however long it takes (`slam.keyframe_depth_wait_frames` larger than the run), with `args`;
+/// returns the finished run (exit 0, no process left).
+fn demand_run(tmp: &std::path::Path, name: &str, args: &[&str]) -> it::SolRun {
     let cfg = it::write_config(
-        tmp.path(),
+        tmp,
         &["camera", "depth", "slam"],
         "[slam]\nkeyframe_depth_wait_frames = 100000\n",
     );
-    let run_id = it::test_run_id("demand");
-    let frames = FRAMES.to_string();
-    let mut run = it::SolRun::start(&cfg, &run_id, &["--max-frames", &frames]);
+    let run_id = it::test_run_id(name);
+    let mut run = it::SolRun::start(&cfg, &run_id, args);
     let code = run.wait(Duration::from_secs(300));
     assert_eq!(code, Some(0), "sol run exit");
     it::assert_no_processes(&run_id);
+    run
+}
+
+#[test]
+fn every_keyframe_of_a_realtime_run_has_its_own_depth() {
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = FRAMES.to_string();
+    let run = demand_run(tmp.path(), "demand", &["--max-frames", &frames]);
     let r = run.report();
     assert_eq!(r["mode"], "realtime", "{r}");
     let d = &r["depth_demand"];
@@ -90,17 +98,8 @@ fn every_keyframe_of_a_realtime_run_has_its_own_depth() {
 #[test]
 fn a_keyframe_is_made_as_soon_as_its_depth_comes_not_at_the_next_frame() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = it::write_config(
-        tmp.path(),
-        &["camera", "depth", "slam"],
-        "[slam]\nkeyframe_depth_wait_frames = 100000\n",
-    );
-    let run_id = it::test_run_id("demand-between");
-    let mut run = it::SolRun::start(&cfg, &run_id, &["--max-frames", "24", "--stride", "10"]);
-    let code = run.wait(Duration::from_secs(300));
-    assert_eq!(code, Some(0), "sol run exit");
-    it::assert_no_processes(&run_id);
-    let r = run.report();
+    let args = ["--max-frames", "24", "--stride", "10"];
+    let r = demand_run(tmp.path(), "demand-between", &args).report();
     let d = &r["depth_demand"];
     let n = |k: &str| d[k].as_u64().unwrap_or_else(|| panic!("{k} missing: {d}"));
     // The first keyframe starts the map (from a held frame); the others were candidates.

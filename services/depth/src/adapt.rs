@@ -96,21 +96,15 @@ impl FrameLabeller for SegmenterLabeller {
 impl NetLearner {
     /// Loads the network; with `reload`, the checkpointed refiners replace the fresh ones
     /// (whose values are kept as the frozen state for the regression guard).
-    /// With `labels`, the segmenter too (the learner labels the frames its jobs carry).
+    /// The segmenter too: the learner labels the frames its jobs carry unlabelled.
     fn load(
         dir: &Path,
         cfg: &sol_config::depth::DepthConfig,
         reload: Option<&Path>,
-        labels: bool,
     ) -> Result<Self, String> {
         let net = DepthNet::load(dir, cfg).map_err(|e| e.to_string())?;
-        let labeller = match labels {
-            true => {
-                let (h, w) = net.input_size();
-                Some(SegmenterLabeller::load(dir, cfg, cfg.threads, (w, h))?)
-            }
-            false => None,
-        };
+        let (h, w) = net.input_size();
+        let labeller = Some(SegmenterLabeller::load(dir, cfg, cfg.threads, (w, h))?);
         let Some(path) = reload else {
             return Ok(Self {
                 net,
@@ -319,9 +313,9 @@ impl AdaptHalf {
             cfg.budget.learner_class
         };
         let reload = resume.map(|_| checkpoint.refiners.clone());
-        // The learner segments its pairs' frames itself, in its own class, unless the
-        // inference side labels frames anyway (`depth.labels_every`, `labels_on_keyframes`).
-        let learner_labels = cfg.depth.labels_every == 0;
+        // The learner segments its pairs' frames itself, in its own class; frames the
+        // inference side labelled anyway (`depth.labels_every`, `labels_on_keyframes`) come
+        // with their labels and are not segmented again.
         let worker = AdaptWorker::spawn(params, move || {
             // On the learner thread, before its kernel pool exists: the pool's threads inherit
             // the class (SCHED_IDLE / nice are per thread on Linux).
@@ -330,7 +324,7 @@ impl AdaptHalf {
                 Some(w) => tracing::warn!(class = applied.applied, "learner class: {w}"),
                 None => tracing::info!(class = applied.applied, "learner class"),
             }
-            NetLearner::load(&dir, &depth_cfg, reload.as_deref(), learner_labels)
+            NetLearner::load(&dir, &depth_cfg, reload.as_deref())
         })
         .context("spawning the learning thread")?;
         let mut half = Self {

@@ -10,6 +10,41 @@ fn unguarded() -> GuardParams {
     }
 }
 
+/// What a `JobDone` event said.
+struct Done {
+    keyframe_seq: u64,
+    steps: usize,
+    labelled: u32,
+    labels_missed: u32,
+}
+
+/// Waits (30 s at most) for the `JobDone` of the job just submitted; an error event fails the
+/// test.
+fn submitted_job_done<S: Send + 'static>(w: &AdaptWorker<S>) -> Done {
+    loop {
+        match w
+            .recv_timeout(Duration::from_secs(30))
+            .expect("learner stalled")
+        {
+            AdaptEvent::JobDone {
+                keyframe_seq,
+                steps,
+                labelled,
+                labels_missed,
+            } => {
+                return Done {
+                    keyframe_seq,
+                    steps,
+                    labelled,
+                    labels_missed,
+                }
+            }
+            AdaptEvent::Error(e) => panic!("{e}"),
+            _ => {}
+        }
+    }
+}
+
 /// The unguarded learners' settings (lr 2e-2, an 8-sample buffer, 10 points a pair) with
 /// `steps_per_job` steps per job, a queue of `queue` jobs and replay on or off.
 fn unguarded_params(
@@ -113,23 +148,8 @@ fn job_done_counts_steps_and_replay_keeps_learning() {
         let mut done = Vec::new();
         for k in 0..5 {
             assert!(w.submit(job(&cam, k)));
-            loop {
-                match w
-                    .recv_timeout(Duration::from_secs(30))
-                    .expect("learner stalled")
-                {
-                    AdaptEvent::JobDone {
-                        keyframe_seq,
-                        steps,
-                        ..
-                    } => {
-                        done.push((keyframe_seq, steps));
-                        break;
-                    }
-                    AdaptEvent::Error(e) => panic!("{e}"),
-                    _ => {}
-                }
-            }
+            let d = submitted_job_done(&w);
+            done.push((d.keyframe_seq, d.steps));
         }
         // The batch (4) is complete from the 4th job on.
         assert_eq!(done, vec![(1, 0), (2, 0), (3, 0), (4, 3), (5, 3)]);
@@ -464,24 +484,8 @@ fn the_learner_segments_unlabelled_frames_once_on_its_thread() {
     let mut done = Vec::new();
     for j in jobs {
         assert!(w.submit(j));
-        loop {
-            match w
-                .recv_timeout(Duration::from_secs(30))
-                .expect("learner stalled")
-            {
-                AdaptEvent::JobDone {
-                    keyframe_seq,
-                    labelled,
-                    labels_missed,
-                    ..
-                } => {
-                    done.push((keyframe_seq, labelled, labels_missed));
-                    break;
-                }
-                AdaptEvent::Error(e) => panic!("{e}"),
-                _ => {}
-            }
-        }
+        let d = submitted_job_done(&w);
+        done.push((d.keyframe_seq, d.labelled, d.labels_missed));
     }
     w.stop();
     w.shutdown();
