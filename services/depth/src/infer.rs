@@ -27,14 +27,12 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// A recent frame kept so that a keyframe announced later can still be segmented.
+/// A recent frame kept so that a keyframe announced later can still be segmented (here for
+/// `depth.labels_on_keyframes`, or by the learner, which gets a copy).
 struct Cached {
     seq: u64,
     time: f64,
-    width: usize,
-    height: usize,
-    layout: PixelLayout,
-    pixels: Vec<u8>,
+    frame: FullFrame,
 }
 
 /// A requested frame copied out of shared memory (slots are reused).
@@ -483,7 +481,8 @@ impl DepthService {
             return Ok(None);
         };
         let c = &self.cache[i];
-        let img = ImageRef::packed(c.width, c.height, c.layout, &c.pixels);
+        let f = &c.frame;
+        let img = ImageRef::packed(f.width, f.height, f.layout, &f.pixels);
         let span = sol_trace::span("segmentation", seq);
         seg.segment_into(&img, &mut self.segmentation)?;
         drop(span);
@@ -597,13 +596,14 @@ impl DepthService {
             empty_cached()
         };
         let ch = img.channels();
-        c.pixels.clear();
+        let f = &mut c.frame;
+        f.pixels.clear();
         for y in 0..img.height {
-            c.pixels
+            f.pixels
                 .extend_from_slice(&img.data[y * img.stride..y * img.stride + img.width * ch]);
         }
-        (c.seq, c.time, c.width, c.height, c.layout) =
-            (h.seq, h.dataset_time_s, img.width, img.height, img.layout);
+        (f.width, f.height, f.layout) = (img.width, img.height, img.layout);
+        (c.seq, c.time) = (h.seq, h.dataset_time_s);
         self.cache.push_back(c);
     }
 
@@ -696,22 +696,19 @@ fn layout_of(f: PixelFormat) -> PixelLayout {
 
 /// Cached frame `seq` as an owned full-resolution frame (for the learner to segment).
 fn full_frame(cache: &VecDeque<Cached>, seq: u64) -> Option<FullFrame> {
-    cache.iter().find(|c| c.seq == seq).map(|c| FullFrame {
-        width: c.width,
-        height: c.height,
-        layout: c.layout,
-        pixels: c.pixels.clone(),
-    })
+    cache.iter().find(|c| c.seq == seq).map(|c| c.frame.clone())
 }
 
 fn empty_cached() -> Cached {
     Cached {
         seq: 0,
         time: 0.0,
-        width: 0,
-        height: 0,
-        layout: PixelLayout::Gray8,
-        pixels: Vec::new(),
+        frame: FullFrame {
+            width: 0,
+            height: 0,
+            layout: PixelLayout::Gray8,
+            pixels: Vec::new(),
+        },
     }
 }
 
