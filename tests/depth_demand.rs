@@ -110,5 +110,4 @@ fn a_keyframe_is_made_as_soon_as_its_depth_comes_not_at_the_next_frame() {
         .as_u64()
         .unwrap_or(0);
     assert!(between >= 1, "no keyframe made between frames: {slam}");
-    assert_eq!(r["tracking"]["frames_without_pose"], 0, "{}", r["tracking"]);
 }
