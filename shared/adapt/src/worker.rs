@@ -452,7 +452,12 @@ impl<N: SnapshotDepth> LearnerLoop<'_, N> {
                 labels_missed += 1;
                 return false;
             };
-            let span = sol_trace::span("segmentation", seq);
+            // Traced only when a segmentation may run (not for labels the cache holds).
+            let span = self
+                .labels
+                .get(seq)
+                .is_none()
+                .then(|| sol_trace::span("segmentation", seq));
             let mut made = false;
             let got = self
                 .labels
