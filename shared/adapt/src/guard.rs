@@ -154,6 +154,53 @@ pub struct GuardParams {
     pub hold_out_when_short: bool,
     /// Where the evidence comes from: held-out pairs or every pair, scored on arrival.
     pub evidence: Evidence,
+    /// When a candidate or the accepted state is given up.
+    pub roll_back: RollBack,
+}
+
+/// When the guard gives a state up: the candidate (back to the accepted state, its training
+/// discarded) or the accepted state (back to the frozen network).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RollBack {
+    /// Whenever the evidence's mean does not say it is better: a candidate whose mean change
+    /// against the accepted state is ≥ 0, an accepted state whose mean against frozen is > 0
+    /// (or, with the veto, whose photometric mean is).
+    UnlessBetter,
+    /// Only on evidence of harm: a candidate worse than the accepted state by more than the
+    /// margin plus one standard error, an accepted state worse than frozen by more than one
+    /// standard error (deciding score or, with the veto, photometric error). A candidate that
+    /// is neither accepted nor rolled back stays pending: unpublished, it trains on.
+    WhenWorse,
+}
+
+impl RollBack {
+    /// Whether a candidate goes back to the accepted state, by its paired comparison with
+    /// it (relative changes: positive = the candidate is worse).
+    pub fn drops_candidate(self, cand_vs_accepted: &Paired, margin: f64) -> bool {
+        match self {
+            Self::UnlessBetter => cand_vs_accepted.mean >= 0.0,
+            Self::WhenWorse => cand_vs_accepted.worse_by(margin),
+        }
+    }
+
+    /// Whether the accepted state goes back to the frozen network, by one paired comparison
+    /// with it (the deciding score's, or the photometric veto's).
+    pub fn drops_accepted(self, accepted_vs_frozen: &Paired) -> bool {
+        match self {
+            Self::UnlessBetter => accepted_vs_frozen.mean > 0.0,
+            Self::WhenWorse => accepted_vs_frozen.worse_by(0.0),
+        }
+    }
+}
+
+impl From<sol_config::adapt::GuardRollBackConfig> for RollBack {
+    fn from(c: sol_config::adapt::GuardRollBackConfig) -> Self {
+        use sol_config::adapt::GuardRollBackConfig as C;
+        match c {
+            C::UnlessBetter => Self::UnlessBetter,
+            C::WhenWorse => Self::WhenWorse,
+        }
+    }
 }
 
 /// The guard's source of evidence.
@@ -231,6 +278,7 @@ impl From<&sol_config::adapt::GuardConfig> for GuardParams {
             half_life: c.half_life_frames,
             hold_out_when_short: c.hold_out_when_short,
             evidence: c.evidence.into(),
+            roll_back: c.roll_back.into(),
         }
     }
 }
@@ -761,6 +809,11 @@ impl Paired {
     pub fn better_by(&self, margin: f64) -> bool {
         self.mean + self.se < -margin
     }
+
+    /// A is worse than B by more than `margin` plus one standard error.
+    pub fn worse_by(&self, margin: f64) -> bool {
+        self.mean - self.se > margin
+    }
 }
 
 /// What [`decide`] concluded, with the figures it used.
@@ -833,7 +886,7 @@ pub fn decide_weighted(
             let a_f = by(&photo, 1, 2);
             let ok = c_f.mean < 0.0 && c_a.mean <= params.margin;
             // Not finite (no score): no veto against frozen, but no acceptance either.
-            (ok, a_f.mean > 0.0)
+            (ok, params.roll_back.drops_accepted(&a_f))
         }
     };
     judged.decision = if veto_ok
@@ -842,9 +895,16 @@ pub fn decide_weighted(
         && cand_vs_frozen.better_by(0.0)
     {
         GuardDecision::Accepted
-    } else if !accepted_is_frozen && (acc_vs_frozen.mean > 0.0 || veto_frozen) {
+    } else if !accepted_is_frozen
+        && (params.roll_back.drops_accepted(&acc_vs_frozen) || veto_frozen)
+    {
         GuardDecision::RolledBackToFrozen
-    } else if !cand_loss.is_finite() || cand_vs_acc.mean.is_nan() || cand_vs_acc.mean >= 0.0 {
+    } else if !cand_loss.is_finite()
+        || cand_vs_acc.mean.is_nan()
+        || params
+            .roll_back
+            .drops_candidate(&cand_vs_acc, params.margin)
+    {
         GuardDecision::RolledBack
     } else {
         GuardDecision::Pending

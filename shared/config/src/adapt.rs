@@ -264,6 +264,23 @@ pub struct GuardConfig {
     /// 0.2069) prefer it; the 7-Scenes 1000-frame AbsRel, both poison rows and the median
     /// stride-3 trajectory prefer `prequential`.
     pub evidence: GuardEvidenceConfig,
+    /// When a candidate (or the accepted state) is given up (`sol_adapt::guard::RollBack`):
+    /// `unless_better` (a candidate that is not better than the accepted state on the mean goes
+    /// back to it at once; an accepted state whose mean is worse than frozen goes back to
+    /// frozen) or `when_worse` (only on evidence of harm: worse by more than one standard
+    /// error, beyond the margin for a candidate; otherwise the candidate stays pending and
+    /// trains on, unpublished).
+    pub roll_back: GuardRollBackConfig,
+}
+
+/// When the regression guard gives a state up (`sol_adapt::guard::RollBack`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum GuardRollBackConfig {
+    /// Whenever the mean does not say it is better.
+    UnlessBetter,
+    /// Only when it is worse by more than one standard error.
+    WhenWorse,
 }
 
 /// The regression guard's source of evidence (`sol_adapt::guard::Evidence`).
@@ -303,6 +320,7 @@ impl Default for GuardConfig {
             half_life_frames: 20.0,
             hold_out_when_short: true,
             evidence: GuardEvidenceConfig::Prequential,
+            roll_back: GuardRollBackConfig::UnlessBetter,
         }
     }
 }

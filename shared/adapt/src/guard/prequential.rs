@@ -273,8 +273,9 @@ impl RegressionGuard {
                     .map(|(p, w)| (f(&p.accepted), f(&p.frozen), *w)),
             )
         };
-        let worse = by(&|v| score.of(v)).mean > 0.0;
-        let veto = self.params.photometric_veto && by(&|v| v.photometric).mean > 0.0;
+        let drop = |p: Paired| self.params.roll_back.drops_accepted(&p);
+        let worse = drop(by(&|v| score.of(v)));
+        let veto = self.params.photometric_veto && drop(by(&|v| v.photometric));
         Some(worse || veto)
     }
 }
