@@ -156,6 +156,8 @@ pub struct GuardParams {
     pub evidence: Evidence,
     /// When a candidate or the accepted state is given up.
     pub roll_back: RollBack,
+    /// Standard errors beyond the margin a candidate's mean gain must reach to be accepted.
+    pub accept_standard_errors: f64,
 }
 
 /// When the guard gives a state up: the candidate (back to the accepted state, its training
@@ -279,6 +281,7 @@ impl From<&sol_config::adapt::GuardConfig> for GuardParams {
             hold_out_when_short: c.hold_out_when_short,
             evidence: c.evidence.into(),
             roll_back: c.roll_back.into(),
+            accept_standard_errors: c.accept_standard_errors,
         }
     }
 }
@@ -810,6 +813,11 @@ impl Paired {
         self.mean + self.se < -margin
     }
 
+    /// A is better than B by more than `margin` plus `k` standard errors.
+    pub fn better_by_se(&self, margin: f64, k: f64) -> bool {
+        self.mean + k * self.se < -margin
+    }
+
     /// A is worse than B by more than `margin` plus one standard error.
     pub fn worse_by(&self, margin: f64) -> bool {
         self.mean - self.se > margin
@@ -891,8 +899,8 @@ pub fn decide_weighted(
     };
     judged.decision = if veto_ok
         && loss_ok
-        && cand_vs_acc.better_by(params.margin)
-        && cand_vs_frozen.better_by(0.0)
+        && cand_vs_acc.better_by_se(params.margin, params.accept_standard_errors)
+        && cand_vs_frozen.better_by_se(0.0, params.accept_standard_errors)
     {
         GuardDecision::Accepted
     } else if !accepted_is_frozen

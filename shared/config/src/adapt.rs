@@ -271,6 +271,9 @@ pub struct GuardConfig {
     /// error, beyond the margin for a candidate; otherwise the candidate stays pending and
     /// trains on, unpublished).
     pub roll_back: GuardRollBackConfig,
+    /// Standard errors the candidate's mean gain over the accepted state must exceed the
+    /// margin by to be accepted (`mean + k·se < −margin`; default 1). 0 = the mean alone.
+    pub accept_standard_errors: f64,
 }
 
 /// When the regression guard gives a state up (`sol_adapt::guard::RollBack`).
@@ -321,6 +324,7 @@ impl Default for GuardConfig {
             hold_out_when_short: true,
             evidence: GuardEvidenceConfig::Prequential,
             roll_back: GuardRollBackConfig::UnlessBetter,
+            accept_standard_errors: 1.0,
         }
     }
 }
@@ -616,6 +620,16 @@ impl AdaptConfig {
                 "must lie in [0, 1)",
             ));
         }
+        if !(g.accept_standard_errors.is_finite()
+            && (0.0..=10.0).contains(&g.accept_standard_errors))
+        {
+            return Err(invalid(
+                origin,
+                "adapt.guard.accept_standard_errors",
+                g.accept_standard_errors,
+                "must lie in [0, 10]",
+            ));
+        }
         if !(g.half_life_frames.is_finite() && g.half_life_frames >= 0.0) {
             return Err(invalid(
                 origin,
@@ -691,6 +705,10 @@ mod tests {
         bad(&|c| c.guard.min_holdout = 9, "adapt.guard.min_holdout");
         bad(&|c| c.guard.check_every = 0, "adapt.guard.check_every");
         bad(&|c| c.guard.margin = 1.0, "adapt.guard.margin");
+        bad(
+            &|c| c.guard.accept_standard_errors = -1.0,
+            "adapt.guard.accept_standard_errors",
+        );
         bad(
             &|c| c.guard.half_life_frames = -1.0,
             "adapt.guard.half_life_frames",

@@ -70,6 +70,7 @@ pub(super) fn params() -> GuardParams {
         hold_out_when_short: false,
         evidence: Evidence::Holdout,
         roll_back: RollBack::UnlessBetter,
+        accept_standard_errors: 1.0,
     }
 }
 
@@ -535,6 +536,22 @@ fn when_worse_rolls_back_only_on_evidence_of_harm() {
     let split = [[0.21, 0.21, 0.2], [0.291, 0.291, 0.3]];
     assert_eq!(rule_ww(&split, false), Pending);
     assert_eq!(rule(&split, false), RolledBackToFrozen);
+}
+
+/// `accept_standard_errors` 0: the mean gain alone (beyond the margin) accepts; the case the
+/// standard error keeps pending in [`decision_rule`] is accepted, one within the margin is not.
+#[test]
+fn acceptance_on_the_mean_alone() {
+    use GuardDecision::*;
+    let mean_only = GuardParams {
+        accept_standard_errors: 0.0,
+        ..params()
+    };
+    let split = [[0.12, 0.2, 0.2], [0.31, 0.3, 0.3]];
+    assert_eq!(rule(&split, true), Pending);
+    assert_eq!(decide(&pairs(&split), true, &mean_only).decision, Accepted);
+    let within = [[0.199, 0.2, 0.2], [0.2985, 0.3, 0.3]];
+    assert_eq!(decide(&pairs(&within), true, &mean_only).decision, Pending);
 }
 
 /// The photometric veto: a candidate the sparse error calls better is not accepted while the
