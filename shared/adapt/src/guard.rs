@@ -40,24 +40,29 @@
 //! (`stale` in [`GuardCounts`]): a state validated on where the camera was is not vouched for
 //! where it goes.
 //!
-//! Decision ([`GuardDecision`], [`decide_weighted`]):
-//! * candidate better than the accepted state by `margin` plus one standard error, better
-//!   than the frozen network by one standard error, its self-supervised loss not worse
-//!   than the accepted state's by more than `margin`, and (veto) its photometric error below
-//!   the frozen network's and not above the accepted state's by more than `margin` →
-//!   **Accepted**: published;
+//! Decision ([`GuardDecision`], [`decide_weighted`]; `k` = `accept_standard_errors`,
+//! default 0, and [`RollBack`], default [`RollBack::WhenWorse`]):
+//! * candidate better than the accepted state by `margin` plus `k` standard errors (default:
+//!   on the mean), better than the frozen network by `k` standard errors, its
+//!   self-supervised loss not worse than the accepted state's by more than `margin`, and
+//!   (veto) its photometric error below the frozen network's and not above the accepted
+//!   state's by more than `margin` → **Accepted**: published;
 //! * else, the accepted state worse than the frozen network on the fresh pairs by the
-//!   deciding score or (veto) by the photometric error, or no fresh pair left →
+//!   deciding score or (veto) by the photometric error — by more than one standard error
+//!   (`WhenWorse`) or on the mean (`UnlessBetter`) — or no fresh pair left →
 //!   **RolledBackToFrozen**: accepted state and training copy become the frozen network;
-//! * else, the candidate worse than the accepted state (or non-finite) → **RolledBack**:
-//!   the training copy returns to the accepted state;
-//! * else (better, but not by enough yet) → **Pending**: nothing is published and training
-//!   goes on from the candidate. Rolling such a candidate back every check locked learning
-//!   in at an early state (each restart from the accepted state with fresh optimiser moments
-//!   got only `check_every` steps to beat it): measured on the poison bench, 37 of 46 checks.
-//!   Keeping also candidates a little *worse* (rolling back only beyond `margin` + 1 SE)
-//!   was measured and is not the rule: over the whole poison-bench run AbsRel vs frozen
-//!   −5.8 % against −14.1 % with this rule (during the poisoned window +18.3 % with both).
+//! * else, the candidate worse than the accepted state — by `margin` plus one standard error
+//!   (`WhenWorse`) or on the mean, equal included (`UnlessBetter`) — or non-finite →
+//!   **RolledBack**: the training copy returns to the accepted state;
+//! * else → **Pending**: nothing is published and training goes on from the candidate.
+//!   Rolling candidates back on noise locks learning in at an early state (each restart from
+//!   the accepted state with fresh optimiser moments gets only `check_every` steps to beat
+//!   it): measured on the poison bench with held-out evidence, 37 of 46 checks. With
+//!   held-out evidence and acceptance at one standard error, keeping also candidates a
+//!   little *worse* (`WhenWorse`) measured worse over the whole poison-bench run (AbsRel vs
+//!   frozen −5.8 % against −14.1 %); with prequential evidence and acceptance on the mean it
+//!   is the default, measured better on every dev setting (figures in
+//!   `sol_config::adapt::GuardConfig::roll_back`'s doc).
 //!
 //! **The +18 % of the poisoned window is not the poison** (measured on the bench, 7-Scenes,
 //! `--poison-from 40 --poison-count 20`, one thread; figures are means of `frames.csv`'s

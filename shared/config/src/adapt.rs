@@ -194,7 +194,8 @@ pub struct GuardConfig {
     /// a learner-paced run validates once per keyframe).
     pub check_every: u32,
     /// Relative margin: the candidate is accepted only if its sparse depth error is below the
-    /// last accepted refiners' by `margin` plus one standard error over the pairs, and its
+    /// last accepted refiners' by `margin` plus `accept_standard_errors` standard errors over
+    /// the pairs, and its
     /// self-supervised loss is at most `(1 + margin)` × theirs (default 0.01).
     pub margin: f64,
     /// Held-out pairs whose keyframe is more than this many frames older than the newest
@@ -265,14 +266,47 @@ pub struct GuardConfig {
     /// stride-3 trajectory prefer `prequential`.
     pub evidence: GuardEvidenceConfig,
     /// When a candidate (or the accepted state) is given up (`sol_adapt::guard::RollBack`):
-    /// `unless_better` (a candidate that is not better than the accepted state on the mean goes
-    /// back to it at once; an accepted state whose mean is worse than frozen goes back to
-    /// frozen) or `when_worse` (only on evidence of harm: worse by more than one standard
-    /// error, beyond the margin for a candidate; otherwise the candidate stays pending and
-    /// trains on, unpublished).
+    /// `when_worse` (default: only on evidence of harm, worse by more than one standard error,
+    /// beyond the margin for a candidate; otherwise the candidate stays pending and trains on,
+    /// unpublished) or `unless_better` (the rule before: a candidate whose mean is not better
+    /// than the accepted state's goes back to it at once, an accepted state whose mean is
+    /// worse than frozen goes back to frozen).
+    ///
+    /// Default `when_worse` with `accept_standard_errors` 0, by measurement (session 17, both
+    /// keys together; learner-paced lockstep, deterministic, the old rule's rows bit for bit
+    /// those of session 15's README). Chosen on 7-Scenes 1000 frames, confirmed on KITTI-07,
+    /// on 7-Scenes at `--stride 3` (three offsets: other motion) and on the poison bench;
+    /// old rule → new rule, frozen network in brackets:
+    /// * 7-Scenes (`sol run config/ablation/7scenes-full.toml --save-depth`, `sol eval
+    ///   depth`, `sol eval traj --align sim3`): AbsRel 0.2024 → **0.1766** (0.2082: 0.972× →
+    ///   0.848×), ATE 4.28 → 3.97 cm (5.48); accepted 6 → 10, rolled back 9 → 1, to frozen
+    ///   4 → 1 of 73 / 75 checks;
+    /// * KITTI-07 (`sol run config/kitti07-learner-paced.toml --max-frames 400`, `--format
+    ///   kitti`): ATE 31.55 → 31.39 cm (32.66: 0.966× → 0.961×);
+    /// * 7-Scenes `--stride 3 --stride-offset 0 / 1 / 2`, the first config: AbsRel 0.2066 /
+    ///   0.2072 / 0.1703 → 0.1722 / 0.1807 / 0.1784 (0.2087 / 0.2076 / 0.2082), ATE 9.60 /
+    ///   5.37 / 3.53 → 4.09 / 4.50 / 3.54 cm (5.17 / 16.73 / 5.78): better than frozen at
+    ///   every offset in both (the old rule's offset 0 was 1.86× frozen);
+    /// * poison bench (`adapt_offline --frames 600 --baseline --poison-from 40
+    ///   --poison-count 20 --poison-deg 5`, the guard row of `tools/poison_bench.sh`): AbsRel
+    ///   against frozen in the poisoned window −10.64 % → −1.15 %, from its start to the end
+    ///   −1.55 % → +0.59 % (floor +2 %; the gate refused all 20 corrupted pairs in both);
+    ///   with the poison let through to training (`--no-gate`, `adapt.sdd.max_reproj_px =
+    ///   0`): window −11.25 % → +0.19 %, to the end −4.81 % → −2.69 % (without the guard
+    ///   −9.78 % / −11.72 %: on this bench the 5° poison does not make AbsRel worse than
+    ///   frozen even unguarded, so it shows no regression either rule would have caught).
+    ///
+    /// Each key alone was worse: `when_worse` with 1 standard error kept most candidates
+    /// pending (7-Scenes AbsRel 0.2057, KITTI-07 ATE 34.17 cm); acceptance on the mean with
+    /// `unless_better` rolled the learning back on noise (7-Scenes AbsRel 0.2044, ATE 9.63 cm).
+    /// Without the guard (`enabled = false`, the paper's behaviour), same commands: 7-Scenes
+    /// AbsRel 0.1717, ATE 4.05 cm; KITTI-07 ATE 33.68 cm (1.031× frozen: worse); stride 3
+    /// AbsRel 0.1736 / 0.1746 / 0.1735, ATE 3.69 / 4.31 / 4.45 cm. The new rule gives up a
+    /// little of the unguarded depth gain on 7-Scenes and keeps KITTI-07 better than frozen.
     pub roll_back: GuardRollBackConfig,
     /// Standard errors the candidate's mean gain over the accepted state must exceed the
-    /// margin by to be accepted (`mean + k·se < −margin`; default 1). 0 = the mean alone.
+    /// margin by to be accepted (`mean + k·se < −margin`); default 0 (the mean alone, with
+    /// `roll_back = "when_worse"`: see there), 1 = the rule before.
     pub accept_standard_errors: f64,
 }
 
@@ -323,8 +357,8 @@ impl Default for GuardConfig {
             half_life_frames: 20.0,
             hold_out_when_short: true,
             evidence: GuardEvidenceConfig::Prequential,
-            roll_back: GuardRollBackConfig::UnlessBetter,
-            accept_standard_errors: 1.0,
+            roll_back: GuardRollBackConfig::WhenWorse,
+            accept_standard_errors: 0.0,
         }
     }
 }

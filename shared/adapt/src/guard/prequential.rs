@@ -17,8 +17,8 @@
 //! **The candidate's evidence is its branch.** A candidate grows from the accepted state in
 //! a branch of training that starts at every decision that resets it (accepted: training
 //! goes on from the published state; rolled back; back to frozen). The candidate tests of
-//! [`decide_weighted`] (better than the accepted state by the margin plus one standard error,
-//! better than frozen, loss and photometric veto) run on the branch's pairs that a distinct
+//! [`decide_weighted`] (better than the accepted state by the margin plus
+//! `accept_standard_errors` standard errors, better than frozen, loss and photometric veto) run on the branch's pairs that a distinct
 //! candidate scored: each pair's candidate score comes from the branch's state just before it
 //! trained on that pair, the standard prequential estimate of the online learner against the
 //! fixed accepted state. A branch's pairs are at most `check_every` steps apart from the state
