@@ -493,9 +493,9 @@ fn decision_rule() {
     assert_eq!(GuardDecision::from_code(0), None);
 }
 
-/// `RollBack::WhenWorse`: a state is given up only on evidence of harm. The cases of
-/// [`decision_rule`] that `UnlessBetter` rolls back on noise stay pending; clear harm still
-/// rolls back, and acceptance is unchanged.
+/// `RollBack::WhenWorse`: a state is given up only on evidence of harm. Each case with the
+/// decision of both rules: what `UnlessBetter` rolls back on noise stays pending, clear harm
+/// still rolls back, and acceptance is the same.
 #[test]
 fn when_worse_rolls_back_only_on_evidence_of_harm() {
     use GuardDecision::*;
@@ -503,39 +503,63 @@ fn when_worse_rolls_back_only_on_evidence_of_harm() {
         roll_back: RollBack::WhenWorse,
         ..params()
     };
-    let rule_ww = |errs: &[[f64; 3]], accepted_is_frozen: bool| {
-        decide(&pairs(errs), accepted_is_frozen, &ww).decision
-    };
-    // Acceptance is the same rule.
-    assert_eq!(
-        rule_ww(&[[0.18, 0.2, 0.2], [0.27, 0.3, 0.3]], true),
-        Accepted
-    );
-    // Equal, or 0.3 % worse (within the margin): pending, the candidate trains on.
-    assert_eq!(rule_ww(&[[0.2, 0.2, 0.2], [0.3, 0.3, 0.3]], true), Pending);
-    assert_eq!(
-        rule_ww(&[[0.201, 0.2, 0.2], [0.3006, 0.3, 0.3]], true),
-        Pending
-    );
-    // 10 % worse on the mean, but the pairs disagree (+30 %, -10 %): not evidence of harm.
-    assert_eq!(
-        rule_ww(&[[0.26, 0.2, 0.2], [0.27, 0.3, 0.3]], true),
-        Pending
-    );
-    // 10 % worse on both pairs: rolled back, as before.
-    assert_eq!(
-        rule_ww(&[[0.22, 0.2, 0.2], [0.33, 0.3, 0.3]], true),
-        RolledBack
-    );
-    // The accepted state 5 % worse than frozen on both pairs: back to frozen...
-    assert_eq!(
-        rule_ww(&[[0.21, 0.21, 0.2], [0.315, 0.315, 0.3]], false),
-        RolledBackToFrozen
-    );
-    // ...but not when the pairs disagree (+5 %, -3 %), where `UnlessBetter` goes back.
-    let split = [[0.21, 0.21, 0.2], [0.291, 0.291, 0.3]];
-    assert_eq!(rule_ww(&split, false), Pending);
-    assert_eq!(rule(&split, false), RolledBackToFrozen);
+    // (pairs [candidate, accepted, frozen], accepted is frozen, UnlessBetter, WhenWorse)
+    type Case = (&'static [[f64; 3]], bool, GuardDecision, GuardDecision);
+    let cases: [Case; 7] = [
+        // 10 % better on both pairs.
+        (
+            &[[0.18, 0.2, 0.2], [0.27, 0.3, 0.3]],
+            true,
+            Accepted,
+            Accepted,
+        ),
+        // Equal, or 0.3 % worse (within the margin).
+        (
+            &[[0.2, 0.2, 0.2], [0.3, 0.3, 0.3]],
+            true,
+            RolledBack,
+            Pending,
+        ),
+        (
+            &[[0.201, 0.2, 0.2], [0.3006, 0.3, 0.3]],
+            true,
+            RolledBack,
+            Pending,
+        ),
+        // 10 % worse on the mean, but the pairs disagree (+30 %, −10 %).
+        (
+            &[[0.26, 0.2, 0.2], [0.27, 0.3, 0.3]],
+            true,
+            RolledBack,
+            Pending,
+        ),
+        // 10 % worse on both pairs.
+        (
+            &[[0.22, 0.2, 0.2], [0.33, 0.3, 0.3]],
+            true,
+            RolledBack,
+            RolledBack,
+        ),
+        // The accepted state 5 % worse than frozen on both pairs...
+        (
+            &[[0.21, 0.21, 0.2], [0.315, 0.315, 0.3]],
+            false,
+            RolledBackToFrozen,
+            RolledBackToFrozen,
+        ),
+        // ...or on one, 3 % better on the other.
+        (
+            &[[0.21, 0.21, 0.2], [0.291, 0.291, 0.3]],
+            false,
+            RolledBackToFrozen,
+            Pending,
+        ),
+    ];
+    for (errs, accepted_is_frozen, unless_better, when_worse) in cases {
+        assert_eq!(rule(errs, accepted_is_frozen), unless_better, "{errs:?}");
+        let got = decide(&pairs(errs), accepted_is_frozen, &ww).decision;
+        assert_eq!(got, when_worse, "{errs:?}");
+    }
 }
 
 /// `accept_standard_errors` 0: the mean gain alone (beyond the margin) accepts; the case the
