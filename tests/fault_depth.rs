@@ -29,13 +29,16 @@ fn loss_steps(out: &std::path::Path) -> Vec<u64> {
 }
 
 /// Frames of the run. Learning starts at the keyframe of frame 61 and the first checkpoint
-/// (step 12) follows the keyframe of frame 82. The restarted learner's sample buffer starts
-/// empty (only the refiners and the step count are checkpointed) and steps once it holds a
-/// batch (4 keyframe pairs, frame 140), so 165 frames give it two keyframes of steps. The
-/// restarted regression guard would first hold out two pairs of its own
-/// (`adapt.guard.hold_out_when_short`), which needs ~6 keyframes more; the test turns that
-/// off (it is about the checkpoint, not the guard, whose hold-outs `shared/adapt` tests).
-const MAX_FRAMES: &str = "165";
+/// (step 12) follows the keyframe of frame 108. The restarted learner's sample buffer and frame
+/// buffer start empty (only the refiners and the step count are checkpointed): a pair counts
+/// only once both its frames came after the restart, and it steps once it holds a batch of 4.
+/// With keyframes every 10–12 frames that is about frame 160, so 165 frames left no margin
+/// (the guard's session-17 default moved the keyframes: 0 steps after the restart); 220 give
+/// three keyframes of steps (12 steps, ~23 s). The restarted regression guard would first
+/// hold out two pairs of its own (`adapt.guard.hold_out_when_short`), which needs ~6
+/// keyframes more; the test turns that off (it is about the checkpoint, not the guard, whose
+/// hold-outs `shared/adapt` tests).
+const MAX_FRAMES: &str = "220";
 /// Longest wait for a step of the run; only a hung run reaches it.
 const HANG_CAP_S: u64 = 300;
 
