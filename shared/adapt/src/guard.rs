@@ -813,13 +813,8 @@ impl Paired {
         }
     }
 
-    /// A is better than B by more than `margin` plus one standard error.
-    pub fn better_by(&self, margin: f64) -> bool {
-        self.mean + self.se < -margin
-    }
-
     /// A is better than B by more than `margin` plus `k` standard errors.
-    pub fn better_by_se(&self, margin: f64, k: f64) -> bool {
+    pub fn better_by(&self, margin: f64, k: f64) -> bool {
         self.mean + k * self.se < -margin
     }
 
@@ -904,8 +899,8 @@ pub fn decide_weighted(
     };
     judged.decision = if veto_ok
         && loss_ok
-        && cand_vs_acc.better_by_se(params.margin, params.accept_standard_errors)
-        && cand_vs_frozen.better_by_se(0.0, params.accept_standard_errors)
+        && cand_vs_acc.better_by(params.margin, params.accept_standard_errors)
+        && cand_vs_frozen.better_by(0.0, params.accept_standard_errors)
     {
         GuardDecision::Accepted
     } else if !accepted_is_frozen

@@ -618,13 +618,15 @@ fn paired_comparison() {
     let p = Paired::of([0.9, 1.8].into_iter(), [1.0, 2.0].into_iter());
     assert_eq!(p.n, 2);
     assert!((p.mean + 0.1).abs() < 1e-12 && p.se < 1e-12, "{p:?}");
+    assert!(p.better_by(0.05, 1.0) && !p.better_by(0.1, 0.0) && !p.worse_by(0.0));
     let p = Paired::of(
         [0.8, 1.2, f64::NAN].into_iter(),
         [1.0, 1.0, 1.0].into_iter(),
     );
     assert_eq!(p.n, 2, "a non-finite pair is left out");
     assert!(p.mean.abs() < 1e-12 && (p.se - 0.2).abs() < 1e-12, "{p:?}");
-    assert!(!p.better_by(0.0));
+    // Even: within a standard error either way, whatever the bar.
+    assert!(!p.better_by(0.0, 1.0) && !p.worse_by(0.0) && p.better_by(-0.1, 0.0));
     let w = Paired::weighted([(0.8, 1.0, 1.0), (1.2, 1.0, 1.0)].into_iter());
     assert!((w.mean - p.mean).abs() < 1e-12 && (w.se - p.se).abs() < 1e-12);
 }
