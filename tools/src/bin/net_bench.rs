@@ -70,6 +70,8 @@ fn report(name: &str, threads: usize, runs: usize, (med, min, cpu): (f64, f64, f
 }
 
 fn main() -> Result<()> {
+    // The allocator settings of the depth service, whose learner this times.
+    sol_runtime::alloc::retain_freed_memory();
     let a = Args::parse();
     let models = a
         .models_dir
