@@ -14,6 +14,7 @@
 //! - [`worker`]: the learning thread of the depth service (jobs in; losses and weights out).
 //! - [`phases`]: CPU, run-queue and wall time of the learner per phase of its loop.
 //! - [`stop`]: the stop-learning rule (EMA of the loss, variance over a window).
+//! - [`wire`]: a keyframe job as versioned bytes, for a learner in another process or host.
 //!
 //! Everything here runs in one process; the depth service wraps it in a thread.
 #![warn(missing_docs)]
@@ -33,6 +34,7 @@ pub mod sdd;
 pub mod stop;
 #[cfg(test)]
 mod test_util;
+pub mod wire;
 pub mod worker;
 
 pub use adapter::{Adapter, AdapterParams, LossTerms, StepReport, TrainableDepth};

@@ -80,6 +80,7 @@ pub mod preprocess;
 pub mod refined_ops;
 pub mod refiner;
 pub mod segmenter;
+pub mod update;
 pub mod weights;
 
 pub use adam::{Adam, AdamParams, AdamState};
@@ -90,3 +91,4 @@ pub use instances::Instance;
 pub use preprocess::{ImageRef, PixelLayout};
 pub use refiner::RefinerInit;
 pub use segmenter::{Segmentation, Segmenter};
+pub use update::{decode_update, encode_update, RefinerUpdate};

@@ -107,3 +107,59 @@ fn checkpoint_round_trips_refiners_and_adam_exactly() {
     let err = b.set_refiner_state(&state).err().unwrap().to_string();
     assert!(err.contains("base model"), "{err}");
 }
+
+/// A learner's refiner update reaches another process's network exactly: the receiving
+/// network then predicts bit for bit what the sender's does, and a network of another rank
+/// refuses it. The byte count is the one `sol_networks::update` documents.
+#[test]
+fn fastdepth_update_round_trips_exactly() {
+    let a = net(8, 1);
+    let x = Tensor::rand(0f32, 1f32, (1, 3, 224, 224), &Device::Cpu).unwrap();
+    let mut adam = Adam::new(
+        a.named_refiner_vars(),
+        AdamParams {
+            lr: 1e-2,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let loss = a.forward(&x).unwrap().mean_all().unwrap();
+    let grads = a.install(|| loss.backward()).unwrap();
+    adam.step(&grads).unwrap();
+    let update = sol_networks::RefinerUpdate {
+        step: 1,
+        state: a.refiner_state().unwrap(),
+    };
+    let bytes = sol_networks::encode_update(&update).unwrap();
+    let values: usize = update
+        .state
+        .tensors
+        .iter()
+        .map(|(_, t)| 4 * t.elem_count())
+        .sum();
+    assert_eq!(
+        (update.state.tensors.len(), values, bytes.len()),
+        (76, 309_504, 318_336)
+    );
+    let back = sol_networks::decode_update(&bytes).unwrap();
+    assert_eq!(back.step, 1);
+    let b = net(8, 2);
+    b.set_refiner_state(&back.state).unwrap();
+    let depth = |n: &DepthNet| -> Vec<u32> {
+        let v: Vec<f32> = n
+            .forward(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        v.iter().map(|p| p.to_bits()).collect()
+    };
+    assert_eq!(depth(&a), depth(&b));
+    let err = net(4, 1)
+        .set_refiner_state(&back.state)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("rank") || err.contains("tensor"), "{err}");
+}
