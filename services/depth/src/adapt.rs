@@ -280,7 +280,10 @@ impl AdaptHalf {
         let replay = cfg.adapt.replay_when_idle && !wait_for_learning;
         let params = WorkerParams {
             camera: cam_net,
-            adapter: AdapterParams::from(&cfg.adapt),
+            adapter: AdapterParams {
+                lr: cfg.adapt.initial_lr(wait_for_learning),
+                ..AdapterParams::from(&cfg.adapt)
+            },
             sample: SampleOptions::from(&cfg.adapt),
             // Free-running with replay: one step per new keyframe, then replay steps that end
             // as soon as the next keyframe is queued, so new keyframes are never starved.
@@ -298,6 +301,7 @@ impl AdaptHalf {
         tracing::info!(
             steps_per_keyframe = params.steps_per_job,
             replay = params.replay_when_idle,
+            lr = params.adapter.lr,
             wait_for_learning,
             "adaptation learner"
         );

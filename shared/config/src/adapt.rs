@@ -66,6 +66,17 @@ impl AdaptConfig {
     pub fn learner_paced(&self, lockstep: bool, adapt: bool) -> bool {
         lockstep && adapt && self.enabled && self.lockstep_wait_for_learning
     }
+
+    /// The initial learning rate of the learner: [`OptimConfig::lr`] when it paces the run
+    /// (`learner_paced`), else [`OptimConfig::lr_free_running`]. One definition for every
+    /// caller that starts a learner.
+    pub fn initial_lr(&self, learner_paced: bool) -> f64 {
+        if learner_paced {
+            self.optim.lr
+        } else {
+            self.optim.lr_free_running
+        }
+    }
 }
 
 impl Default for AdaptConfig {
@@ -461,8 +472,35 @@ pub struct OptimConfig {
     pub beta1: f64,
     /// Adam β2 (paper: 0.99).
     pub beta2: f64,
-    /// Initial learning rate (paper: 1e-4).
+    /// Initial learning rate of a learner that paces the run (paper: 1e-4):
+    /// `lockstep_wait_for_learning`, where each keyframe's `steps_per_keyframe` steps finish
+    /// before the next frame (the paper's GPU learner; the ablation and learner-paced configs).
+    /// A free-running learner starts from [`Self::lr_free_running`] instead
+    /// ([`AdaptConfig::initial_lr`]).
     pub lr: f64,
+    /// Initial learning rate of a free-running learner (realtime, and lockstep without
+    /// `lockstep_wait_for_learning`): it learns on spare CPU and takes about one step per new
+    /// keyframe pair plus replay (40–70 steps on 1000 7-Scenes frames on 2 cores), where a
+    /// learner-paced run takes `steps_per_keyframe` (5) per pair (~300 steps).
+    ///
+    /// Default 2e-4, by measurement: chosen on 7-Scenes in real time, confirmed on 7-Scenes at
+    /// stride 3 (different motion) and KITTI-07, four rounds each alternating with 1e-4 and
+    /// `--no-adapt` (session 18, load ≤ 2.9, nothing else running; `sol run config/7scenes.toml
+    /// --save-depth [--stride 3]`, `sol run config/kitti07.toml`, AbsRel on the frames both runs
+    /// saved via `sol eval depth --baseline`): 7-Scenes AbsRel ratio to `--no-adapt` 0.953 (mean of
+    /// four, 0.920–1.001) against 0.980 (0.963–0.995) at 1e-4, ATE Sim(3) 4.57 cm (4.28–5.01)
+    /// against 6.52 (4.09–12.29; `--no-adapt` 6.26); stride 3 0.853 (0.822–0.868) against 0.911
+    /// (0.883–0.952), ATE 4.15 against 4.35 cm (`--no-adapt` 6.54); KITTI-07 ATE Sim(3) 35.69 cm
+    /// (35.11–36.24) against 35.62 (35.19–35.86) at 1e-4 and 35.55 with `--no-adapt` (1.004×). Few
+    /// steps per pair is the regime where the rate matters: learner-paced with one step per
+    /// keyframe (~60 steps, deterministic) 2e-4 gives 7-Scenes AbsRel 0.1719 against 0.1977 at 1e-4
+    /// (frozen 0.2082) and stride 3 offsets 0/1/2 0.1733 / 0.1829 / 0.1710 against 0.1811 / 0.1757
+    /// / 0.1884; at the learner-paced 5 steps per pair, 2e-4 is worse (7-Scenes 0.2014 against
+    /// 0.1766, ATE 4.65 against 3.97 cm), which is why `lr` stays the paper's. 4e-4 in real time:
+    /// AbsRel ratio 0.893 / 0.927 on 7-Scenes and 0.875 / 0.870 at stride 3 (two rounds; 1e-4 in
+    /// the same rounds 0.963 / 0.974 and 0.918 / 0.952) but ATE Sim(3) 1.12× that of 1e-4 on
+    /// 7-Scenes and 1.21× at stride 3.
+    pub lr_free_running: f64,
     /// Multiplicative decay of the learning rate (paper: 0.1) ...
     ///
     /// The paper's schedule stays the default, by measurement against a constant rate
@@ -492,6 +530,7 @@ impl Default for OptimConfig {
             beta1: 0.9,
             beta2: 0.99,
             lr: 1e-4,
+            lr_free_running: 2e-4,
             lr_decay: 0.1,
             lr_decay_every: 100,
             batch_size: 4,
@@ -598,13 +637,13 @@ impl AdaptConfig {
         nonneg("adapt.loss.lambda_depth", self.loss.lambda_depth)?;
         unit("adapt.optim.beta1", self.optim.beta1, false)?;
         unit("adapt.optim.beta2", self.optim.beta2, false)?;
-        if !(self.optim.lr.is_finite() && self.optim.lr > 0.0) {
-            return Err(invalid(
-                origin,
-                "adapt.optim.lr",
-                self.optim.lr,
-                "must be positive",
-            ));
+        for (key, lr) in [
+            ("adapt.optim.lr", self.optim.lr),
+            ("adapt.optim.lr_free_running", self.optim.lr_free_running),
+        ] {
+            if !(lr.is_finite() && lr > 0.0) {
+                return Err(invalid(origin, key, lr, "must be positive"));
+            }
         }
         unit("adapt.optim.lr_decay", self.optim.lr_decay, true)?;
         pos_int("adapt.optim.lr_decay_every", self.optim.lr_decay_every)?;
@@ -710,6 +749,8 @@ mod tests {
             (0.9, 0.99, 1e-4)
         );
         assert_eq!((c.optim.lr_decay, c.optim.lr_decay_every), (0.1, 100));
+        // The paper's rate where the learner paces the run, twice it where it runs free.
+        assert_eq!((c.initial_lr(true), c.initial_lr(false)), (1e-4, 2e-4));
         assert_eq!(c.optim.batch_size, 4);
         assert_eq!((c.stop.min_steps, c.stop.window), (300, 50));
         assert_eq!((c.stop.tau, c.stop.ema_smoothing), (0.1, 0.6));
@@ -763,5 +804,11 @@ mod tests {
         c.stop.ema_smoothing = 1.5;
         let e = c.validate(Path::new("x.toml")).unwrap_err().to_string();
         assert!(e.contains("adapt.stop.ema_smoothing"), "{e}");
+        for bad in [0.0, -1e-4, f64::NAN] {
+            let mut c = AdaptConfig::default();
+            c.optim.lr_free_running = bad;
+            let e = c.validate(Path::new("x.toml")).unwrap_err().to_string();
+            assert!(e.contains("adapt.optim.lr_free_running"), "{bad}: {e}");
+        }
     }
 }
