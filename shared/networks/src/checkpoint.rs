@@ -167,12 +167,7 @@ impl DepthNet {
                 path: path.to_path_buf(),
                 tensor: name.into(),
             })?;
-            let data: Vec<f32> = v
-                .data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect();
-            Ok(Tensor::from_vec(data, v.shape(), &Device::Cpu)?)
+            f32_tensor(&v)
         };
         let names: Vec<String> = self
             .named_refiner_vars()
@@ -235,18 +230,41 @@ impl DepthNet {
     }
 }
 
+/// A tensor's name, shape and little-endian f32 bytes: what a safetensors view borrows.
+pub(crate) type F32Buffer = (String, Vec<usize>, Vec<u8>);
+
+/// [`F32Buffer`]s of named tensors (checkpoint files and refiner updates).
+pub(crate) fn f32_buffers<'a>(
+    named: impl IntoIterator<Item = (&'a str, &'a Tensor)>,
+) -> Result<Vec<F32Buffer>> {
+    named
+        .into_iter()
+        .map(|(n, t)| {
+            let data: Vec<f32> = t.flatten_all()?.to_vec1()?;
+            let bytes = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+            Ok((n.to_string(), t.dims().to_vec(), bytes))
+        })
+        .collect()
+}
+
+/// A safetensors view's little-endian f32 values as a CPU tensor of its shape (the caller
+/// checked the dtype, or wrote the buffer itself).
+pub(crate) fn f32_tensor(v: &safetensors::tensor::TensorView<'_>) -> Result<Tensor> {
+    let data: Vec<f32> = v
+        .data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    Ok(Tensor::from_vec(data, v.shape(), &Device::Cpu)?)
+}
+
 /// Writes f32 tensors plus string metadata as safetensors.
 fn write_safetensors(
     path: &Path,
     named: &[(String, Tensor)],
     meta: HashMap<String, String>,
 ) -> Result<()> {
-    let mut bufs = Vec::with_capacity(named.len());
-    for (n, t) in named {
-        let data: Vec<f32> = t.flatten_all()?.to_vec1()?;
-        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-        bufs.push((n.clone(), t.dims().to_vec(), bytes));
-    }
+    let bufs = f32_buffers(named.iter().map(|(n, t)| (n.as_str(), t)))?;
     let views = bufs
         .iter()
         .map(|(n, shape, bytes)| {

@@ -12,9 +12,8 @@
 //!
 //! [`DepthNet::set_refiner_state`]: crate::DepthNet::set_refiner_state
 
-use crate::checkpoint::RefinerState;
+use crate::checkpoint::{f32_buffers, f32_tensor, RefinerState};
 use crate::error::{NetError, Result};
-use candle_core::{Device, Tensor};
 use std::collections::HashMap;
 
 /// The `format` metadata of every update.
@@ -49,12 +48,7 @@ pub fn encode_update(update: &RefinerUpdate) -> Result<Vec<u8>> {
     );
     let names: Vec<&str> = s.tensors.iter().map(|(n, _)| n.as_str()).collect();
     meta.insert("order".to_string(), names.join("\n"));
-    let mut bufs = Vec::with_capacity(s.tensors.len());
-    for (n, t) in &s.tensors {
-        let data: Vec<f32> = t.flatten_all()?.to_vec1()?;
-        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-        bufs.push((n.as_str(), t.dims().to_vec(), bytes));
-    }
+    let bufs = f32_buffers(s.tensors.iter().map(|(n, t)| (n.as_str(), t)))?;
     let views = bufs
         .iter()
         .map(|(n, shape, bytes)| {
@@ -107,15 +101,7 @@ pub fn decode_update(bytes: &[u8]) -> Result<RefinerUpdate> {
                     v.dtype()
                 )));
             }
-            let data: Vec<f32> = v
-                .data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect();
-            Ok((
-                n.to_string(),
-                Tensor::from_vec(data, v.shape(), &Device::Cpu)?,
-            ))
+            Ok((n.to_string(), f32_tensor(&v)?))
         })
         .collect::<Result<Vec<_>>>()?;
     if tensors.len() != st.len() {
@@ -141,6 +127,7 @@ pub fn decode_update(bytes: &[u8]) -> Result<RefinerUpdate> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::{Device, Tensor};
 
     fn update() -> RefinerUpdate {
         let t = |v: Vec<f32>, shape: &[usize]| Tensor::from_vec(v, shape, &Device::Cpu).unwrap();

@@ -19,11 +19,11 @@ fn net_with_gain(rank: usize, seed: u64, scale_shift_gain: f64) -> DepthNet {
     DepthNet::load_dir(&common::models().join("fastdepth-nyu-224"), Some(init), 2).unwrap()
 }
 
-#[test]
-fn checkpoint_round_trips_refiners_and_adam_exactly() {
+/// A rank-8 network after one real training step on `batch` random images (so that its
+/// refiners and Adam moments are non-trivial), the optimiser and the images.
+fn trained(batch: usize) -> (DepthNet, Adam, Tensor) {
     let a = net(8, 1);
-    // One real training step so that refiners and moments are non-trivial.
-    let x = Tensor::rand(0f32, 1f32, (2, 3, 224, 224), &Device::Cpu).unwrap();
+    let x = Tensor::rand(0f32, 1f32, (batch, 3, 224, 224), &Device::Cpu).unwrap();
     let mut adam = Adam::new(
         a.named_refiner_vars(),
         AdamParams {
@@ -35,6 +35,12 @@ fn checkpoint_round_trips_refiners_and_adam_exactly() {
     let loss = a.forward(&x).unwrap().mean_all().unwrap();
     let grads = a.install(|| loss.backward()).unwrap();
     adam.step(&grads).unwrap();
+    (a, adam, x)
+}
+
+#[test]
+fn checkpoint_round_trips_refiners_and_adam_exactly() {
+    let (a, adam, x) = trained(2);
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("refiners.safetensors");
     a.save_refiners(&path, Some(&adam.state().unwrap()))
@@ -113,19 +119,7 @@ fn checkpoint_round_trips_refiners_and_adam_exactly() {
 /// refuses it. The byte count is the one `sol_networks::update` documents.
 #[test]
 fn fastdepth_update_round_trips_exactly() {
-    let a = net(8, 1);
-    let x = Tensor::rand(0f32, 1f32, (1, 3, 224, 224), &Device::Cpu).unwrap();
-    let mut adam = Adam::new(
-        a.named_refiner_vars(),
-        AdamParams {
-            lr: 1e-2,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let loss = a.forward(&x).unwrap().mean_all().unwrap();
-    let grads = a.install(|| loss.backward()).unwrap();
-    adam.step(&grads).unwrap();
+    let (a, _, x) = trained(1);
     let update = sol_networks::RefinerUpdate {
         step: 1,
         state: a.refiner_state().unwrap(),
