@@ -74,21 +74,7 @@ fn checkpoint_round_trips_refiners_and_adam_exactly() {
         assert!(eq(ma, mb) && eq(va, vb));
     }
     // Identical outputs after the round trip.
-    let ya: Vec<f32> = a
-        .forward(&x)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    let yb: Vec<f32> = b
-        .forward(&x)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    assert!(ya.iter().zip(&yb).all(|(p, q)| p.to_bits() == q.to_bits()));
+    assert_eq!(common::forward_bits(&a, &x), common::forward_bits(&b, &x));
     // Moments of another refiner layout are refused and leave the optimiser as it was.
     let c = net(4, 3);
     let mut adam_c = Adam::new(c.named_refiner_vars(), AdamParams::default()).unwrap();
@@ -139,17 +125,7 @@ fn fastdepth_update_round_trips_exactly() {
     assert_eq!(back.step, 1);
     let b = net(8, 2);
     b.set_refiner_state(&back.state).unwrap();
-    let depth = |n: &DepthNet| -> Vec<u32> {
-        let v: Vec<f32> = n
-            .forward(&x)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
-        v.iter().map(|p| p.to_bits()).collect()
-    };
-    assert_eq!(depth(&a), depth(&b));
+    assert_eq!(common::forward_bits(&a, &x), common::forward_bits(&b, &x));
     let err = net(4, 1)
         .set_refiner_state(&back.state)
         .err()

@@ -36,3 +36,15 @@ pub fn references(model: &str) -> Vec<(PathBuf, PathBuf)> {
     v.sort();
     v
 }
+
+/// The training path's depth of `x` as bit patterns, to compare two networks exactly.
+pub fn forward_bits(net: &sol_networks::DepthNet, x: &candle_core::Tensor) -> Vec<u32> {
+    let v: Vec<f32> = net
+        .forward(x)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    v.iter().map(|p| p.to_bits()).collect()
+}
